@@ -1,0 +1,130 @@
+//! The control laws, one file each, behind the [`Controller`] trait.
+//!
+//! The lifecycle follows ros2_control: a law is *configured* from typed
+//! parameters off the control thread ([`LawSpec::build`]: parsing, validation and
+//! every allocation happen there), *activated* from the current measurement at a
+//! tick boundary ([`Controller::activate`]), then *updated* once per period
+//! ([`Controller::update`]), which must not allocate, lock, log or make a syscall.
+//! The manager (the daemon, or the in-process runner) owns timing and switching;
+//! a law only computes.
+
+pub mod closed_loop;
+pub mod ct;
+pub mod pd;
+mod registry;
+
+pub use registry::{build, find, ConfigError, LawSpec, REGISTRY};
+
+use arm_model::{ArmModel, Theta};
+use nalgebra::Vector2;
+
+/// What a law sees at one tick: the measurement and the setpoint for the tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlInput {
+    /// Time of the tick, s.
+    pub t: f64,
+    /// Control period, s.
+    pub dt: f64,
+    /// Measured joint positions, velocities and the acceleration of the plant's
+    /// last integration step (the paper's direct adaptive law uses it).
+    pub q: Vector2<f64>,
+    pub qd: Vector2<f64>,
+    pub qdd: Vector2<f64>,
+    /// Desired q_d, q̇_d, q̈_d.
+    pub q_d: Vector2<f64>,
+    pub qd_d: Vector2<f64>,
+    pub qdd_d: Vector2<f64>,
+}
+
+impl ControlInput {
+    /// Tracking error e = q_d − q (the paper's sign, section 2.1).
+    #[inline]
+    pub fn e(&self) -> Vector2<f64> {
+        self.q_d - self.q
+    }
+    /// ė = q̇_d − q̇.
+    #[inline]
+    pub fn ed(&self) -> Vector2<f64> {
+        self.qd_d - self.qd
+    }
+    /// True when every number is finite; the daemon drops inputs that are not
+    /// before they reach a law.
+    pub fn is_finite(&self) -> bool {
+        [self.q, self.qd, self.qdd, self.q_d, self.qd_d, self.qdd_d]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()))
+            && self.t.is_finite()
+            && self.dt.is_finite()
+    }
+}
+
+/// Everything a law may be configured against, shared by all laws: the true and
+/// nominal models, the gains of the error dynamics, the period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawContext {
+    /// The plant's true model (only laws that assume an exactly known model,
+    /// `pd` and `ct-exact`, may use it).
+    pub true_model: ArmModel,
+    /// The nominal model (m_p = 0, no friction in the canonical scenario).
+    pub nominal: ArmModel,
+    /// Diagonal gains K_p, K_v of eq 4.
+    pub kp: Vector2<f64>,
+    pub kv: Vector2<f64>,
+    /// Control period, s.
+    pub dt: f64,
+}
+
+/// Why a law could not produce a torque this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LawError {
+    /// The computed torque or an internal state is NaN or infinite.
+    NonFinite,
+    /// An internal state (weights, estimates, covariance) left its allowed bound.
+    Diverged,
+    /// The estimated inertia matrix could not be inverted.
+    SingularInertia,
+}
+
+impl core::fmt::Display for LawError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::NonFinite => "non-finite output",
+            Self::Diverged => "internal state diverged",
+            Self::SingularInertia => "estimated inertia is singular",
+        })
+    }
+}
+impl std::error::Error for LawError {}
+
+/// A control law. Implementations live one per file in this crate.
+pub trait Controller: Send {
+    /// The law's name, as in the registry (part of the interface).
+    fn name(&self) -> &'static str;
+
+    /// Seeds internal state from the current measurement and setpoint so that the
+    /// first update after a switch has no derivative kick and no jump from a
+    /// zeroed filter. Called on the control thread at a tick boundary: no
+    /// allocation.
+    fn activate(&mut self, input: &ControlInput);
+
+    /// One control period: the joint torque τ. No allocation, lock, log or syscall.
+    fn update(&mut self, input: &ControlInput) -> Result<Vector2<f64>, LawError>;
+
+    /// Current parameter estimate θ̂ = [m_p, v1, v2, C1, C2] for laws that have one.
+    fn theta_hat(&self) -> Option<Theta> {
+        None
+    }
+}
+
+/// `Ok(tau)` if finite, the error otherwise: the check every law ends with.
+#[inline]
+pub fn finite_or_err(tau: Vector2<f64>) -> Result<Vector2<f64>, LawError> {
+    if tau[0].is_finite() && tau[1].is_finite() {
+        Ok(tau)
+    } else {
+        Err(LawError::NonFinite)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod testutil;
