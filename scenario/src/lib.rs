@@ -1,1 +1,10 @@
+//! The scenario: one TOML file that every process reads, validated at load so
+//! that a bad value stops everything before anything starts; and the summaries
+//! the processes write at the end of a run.
 
+pub mod cli;
+mod config;
+mod summary;
+
+pub use config::*;
+pub use summary::*;

@@ -1,1 +1,297 @@
-fn main() {}
+//! trajectory-gen: publishes the setpoint of every tick, stamped with the tick
+//! it is for, `trajectory_gen.lead_ticks` ahead of need, so that the controller
+//! finds the setpoint for its tick when it wakes.
+//!
+//! - realtime: follows the clock, waking every `batch_ticks` periods to top up.
+//! - lockstep: serves the tick the plant is at: it wakes on each joint state
+//!   and tops up to state.seq + lead.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use iceoryx2::prelude::PortFactory;
+use ipc_types::*;
+use rt_timing::{now_ns, shutdown, sleep_until};
+use scenario::cli::{init_logging, CommonArgs, Mode};
+use scenario::{write_json, TrajectorySummary};
+use tracing::{error, info};
+use trajectory::{tick_time, Trajectory, TrajectorySpec};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "trajectory-gen",
+    version,
+    about = "Publishes the desired trajectory q_d, qd_d, qdd_d ahead of need",
+    long_about = "Publishes the desired trajectory q_d, qd_d, qdd_d ahead of need.\n\n\
+        Default: the [trajectory] of the scenario (the paper's q1d = 0.4 sin(0.4 pi t), \
+        q2d = -0.5 sin(0.5 pi t)). Override with exactly one of --traj-sine, --traj-file, --traj-csv, --traj-min-jerk."
+)]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// q1d = A1 sin(W1 t), q2d = A2 sin(W2 t): "A1,W1,A2,W2" in rad and rad/s.
+    #[arg(long, value_name = "A1,W1,A2,W2", allow_hyphen_values = true)]
+    traj_sine: Option<String>,
+    /// A TOML file with one [trajectory] table (kind = "sines" | "min-jerk" | "csv").
+    #[arg(long, value_name = "PATH")]
+    traj_file: Option<PathBuf>,
+    /// Play back a CSV file (t,q1,q2 or t,q1,q2,qd1,qd2,qdd1,qdd2).
+    #[arg(long, value_name = "PATH")]
+    traj_csv: Option<PathBuf>,
+    /// Minimum-jerk move "Q1,Q2,T0,D": from rest at the initial q to (Q1,Q2), starting at T0, lasting D s.
+    #[arg(long, value_name = "Q1,Q2,T0,D", allow_hyphen_values = true)]
+    traj_min_jerk: Option<String>,
+    /// Ticks of lead (overrides trajectory_gen.lead_ticks).
+    #[arg(long)]
+    lead_ticks: Option<u32>,
+    /// Write the generator's run summary here (JSON).
+    #[arg(long, value_name = "PATH")]
+    summary_json: Option<PathBuf>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrajFile {
+    trajectory: TrajectorySpec,
+}
+
+fn main() -> ExitCode {
+    shutdown::install();
+    init_logging();
+    let cli = Cli::parse();
+    match run(&cli) {
+        Ok(s) => {
+            if let Some(p) = &cli.summary_json {
+                if let Err(e) = write_json(p, &s) {
+                    error!("cannot write {}: {e}", p.display());
+                    return ExitCode::FAILURE;
+                }
+            }
+            if s.exit.starts_with("error") {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            }
+        }
+        Err(e) => {
+            error!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The trajectory from the command line, else from the scenario.
+fn trajectory_spec(
+    cli: &Cli,
+    scenario: &TrajectorySpec,
+    q0: [f64; 2],
+) -> Result<TrajectorySpec, String> {
+    let given = [
+        cli.traj_sine.is_some(),
+        cli.traj_file.is_some(),
+        cli.traj_csv.is_some(),
+        cli.traj_min_jerk.is_some(),
+    ];
+    if given.iter().filter(|x| **x).count() > 1 {
+        return Err(
+            "give at most one of --traj-sine, --traj-file, --traj-csv, --traj-min-jerk".into(),
+        );
+    }
+    if let Some(s) = &cli.traj_sine {
+        return TrajectorySpec::parse_sine_arg(s).map_err(|e| e.0);
+    }
+    if let Some(p) = &cli.traj_file {
+        let text =
+            std::fs::read_to_string(p).map_err(|e| format!("--traj-file {}: {e}", p.display()))?;
+        let f: TrajFile =
+            toml::from_str(&text).map_err(|e| format!("--traj-file {}: {e}", p.display()))?;
+        return Ok(f.trajectory);
+    }
+    if let Some(p) = &cli.traj_csv {
+        return Ok(TrajectorySpec::Csv {
+            path: p.display().to_string(),
+        });
+    }
+    if let Some(s) = &cli.traj_min_jerk {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| format!("--traj-min-jerk {s:?}: want Q1,Q2,T0,D (4 numbers)"))?;
+        if v.len() != 4 {
+            return Err(format!(
+                "--traj-min-jerk {s:?}: want Q1,Q2,T0,D (4 numbers)"
+            ));
+        }
+        return Ok(TrajectorySpec::MinJerk {
+            q_start: q0,
+            q_end: [v[0], v[1]],
+            t_start: v[2],
+            duration: v[3],
+        });
+    }
+    Ok(scenario.clone())
+}
+
+struct Gen {
+    traj: Trajectory,
+    dt: f64,
+    publisher: Pub<Setpoint>,
+    ev: Wake,
+    next: u64,
+    published: u64,
+}
+
+impl Gen {
+    /// Publishes setpoints `next..=upto`.
+    fn top_up(&mut self, upto: u64) {
+        if self.next > upto {
+            return;
+        }
+        while self.next <= upto {
+            let t = tick_time(self.next, self.dt);
+            let s = self.traj.sample(t);
+            send(
+                &self.publisher,
+                Setpoint {
+                    seq: self.next,
+                    t,
+                    q_d: s.q.into(),
+                    qd_d: s.qd.into(),
+                    qdd_d: s.qdd.into(),
+                    flags: 0,
+                    _pad: 0,
+                },
+            );
+            self.next += 1;
+            self.published += 1;
+        }
+        let _ = self.ev.notifier.notify();
+    }
+}
+
+fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
+    cli.common.validate()?;
+    let mut cfg = cli.common.scenario().map_err(|e| e.to_string())?;
+    if let Some(l) = cli.lead_ticks {
+        cfg.trajectory_gen.lead_ticks = l;
+        cfg.validate().map_err(|e| format!("--lead-ticks: {e}"))?;
+    }
+    let spec = trajectory_spec(cli, &cfg.trajectory, cfg.initial.q)?;
+    let traj = spec.build().map_err(|e| e.0)?;
+    let ns = Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?;
+    let node = create_node("trajectory-gen").map_err(|e| e.to_string())?;
+    let sp_svc = setpoint_service(&node, &ns).map_err(|e| e.to_string())?;
+    let publisher = publisher(&sp_svc, &ns.service(topic::SETPOINT)).map_err(|e| e.to_string())?;
+    let ev = topic_event(&node, &ns, topic::SETPOINT, false).map_err(|e| e.to_string())?;
+    let lead = cfg.trajectory_gen.lead_ticks as u64;
+    let mut g = Gen {
+        traj,
+        dt: cfg.dt(),
+        publisher,
+        ev,
+        next: 0,
+        published: 0,
+    };
+    let ticks = cli.common.ticks(&cfg);
+    info!(
+        "trajectory-gen: namespace {ns}, {} mode, lead {lead} ticks, {spec:?}",
+        cli.common.mode.as_str()
+    );
+    let mut summary = TrajectorySummary {
+        mode: cli.common.mode.as_str().into(),
+        ..Default::default()
+    };
+    let res = match cli.common.mode {
+        Mode::Lockstep => {
+            // Serve the tick the plant is at: wake on its joint states.
+            let st_svc = state_service(&node, &ns).map_err(|e| e.to_string())?;
+            let st_sub = subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)
+                .map_err(|e| e.to_string())?;
+            let st_ev =
+                topic_event(&node, &ns, topic::JOINT_STATE, true).map_err(|e| e.to_string())?;
+            let listener = st_ev.listener.as_ref().expect("listener requested");
+            // Wait for the controller to subscribe: setpoints sent before would be lost.
+            let t0 = now_ns();
+            let mut res = Ok(());
+            while sp_svc.dynamic_config().number_of_subscribers() == 0 {
+                if shutdown::requested() {
+                    break;
+                }
+                if now_ns() - t0 > cli.common.peer_timeout_ns() {
+                    res = Err(
+                        "no controller subscribed to setpoints within --peer-timeout".to_string(),
+                    );
+                    break;
+                }
+                let _ = listener.timed_wait(|_| {}, core::time::Duration::from_millis(10));
+            }
+            if res.is_ok() {
+                g.top_up(lead);
+                let mut last_seen = now_ns();
+                loop {
+                    if shutdown::requested() {
+                        break;
+                    }
+                    let _ = listener.timed_wait(|_| {}, core::time::Duration::from_millis(100));
+                    let mut newest = None;
+                    while let Ok(Some(s)) = st_sub.receive() {
+                        newest = Some(*s);
+                    }
+                    match newest {
+                        Some(s) => {
+                            last_seen = now_ns();
+                            if s.flags & FLAG_END_OF_RUN != 0 {
+                                break;
+                            }
+                            g.top_up(s.seq + lead);
+                        }
+                        None if now_ns() - last_seen > cli.common.peer_timeout_ns() => {
+                            res =
+                                Err("the plant published no state within --peer-timeout"
+                                    .to_string());
+                            break;
+                        }
+                        None => {}
+                    }
+                }
+            }
+            res
+        }
+        Mode::Realtime => {
+            let period = cfg.period_ns();
+            let start = cli.common.start_ns();
+            let batch = cfg.trajectory_gen.batch_ticks as u64;
+            // Tick j's setpoint goes out by start + (j - lead)·period.
+            let mut wake = start.saturating_sub(lead * period);
+            loop {
+                sleep_until(wake);
+                if shutdown::requested() {
+                    break;
+                }
+                let now_tick = now_ns().saturating_sub(start) / period;
+                let upto = now_tick + lead;
+                g.top_up(ticks.map_or(upto, |n| upto.min(n)));
+                if ticks.is_some_and(|n| now_tick >= n) {
+                    break;
+                }
+                wake += batch * period;
+            }
+            Ok(())
+        }
+    };
+    summary.setpoints_published = g.published;
+    summary.exit = match res {
+        Ok(()) => shutdown::signal_name().unwrap_or("completed").to_string(),
+        Err(e) => {
+            error!("{e}");
+            format!("error: {e}")
+        }
+    };
+    info!(
+        "trajectory-gen: published {} setpoints ({})",
+        g.published, summary.exit
+    );
+    Ok(summary)
+}

@@ -1,0 +1,375 @@
+//! The control loop and its two drivers: realtime (own absolute deadlines) and
+//! lockstep (one tick per joint state).
+
+use control_laws::closed_loop::{control_input, Metrics};
+use control_laws::Controller;
+use crossbeam_channel::Sender;
+use ipc_types::*;
+use rt_timing::{now_ns, shutdown, wait_until};
+use scenario::cli::Mode;
+use scenario::{ControllerSummary, ScenarioConfig};
+use tracing::info;
+
+use crate::reporter::{Report, TickRecord};
+use crate::setpoints::SetpointRing;
+use crate::Cli;
+
+struct Ports {
+    state_sub: Sub<JointState>,
+    state_ev: Wake,
+    sp_sub: Sub<Setpoint>,
+    sp_ev: Wake,
+    torque_pub: Option<Pub<TorqueCommand>>,
+    torque_ev: Wake,
+    telemetry_pub: Pub<LoopTelemetry>,
+}
+
+struct Daemon {
+    ports: Ports,
+    law: Box<dyn Controller>,
+    law_name: LawName,
+    active: bool,
+    ring: SetpointRing,
+    metrics: Metrics,
+    dt: f64,
+    tx: Sender<Report>,
+    tick: u64,
+    /// Newest good joint state, and the seq/epoch of the one last used.
+    state: Option<JointState>,
+    last_used_seq: Option<u64>,
+    s: ControllerSummary,
+    last_wake: u64,
+    end_seen: bool,
+}
+
+impl Daemon {
+    /// Moves everything waiting in the queues into the daemon's own state.
+    /// Non-finite or out-of-order messages are dropped and counted.
+    #[inline]
+    fn drain(&mut self) {
+        while let Ok(Some(s)) = self.ports.sp_sub.receive() {
+            if !self.ring.insert(*s) {
+                self.s.rejected_messages += 1;
+            }
+        }
+        while let Ok(Some(sample)) = self.ports.state_sub.receive() {
+            let st = *sample;
+            let finite = st.t.is_finite()
+                && [st.q, st.qd, st.qdd]
+                    .iter()
+                    .all(|v| v.iter().all(|x| x.is_finite()));
+            let newer = match self.state {
+                Some(old) => st.epoch != old.epoch || st.seq > old.seq,
+                None => true,
+            };
+            if finite && newer {
+                if st.flags & FLAG_END_OF_RUN != 0 {
+                    self.end_seen = true;
+                }
+                self.state = Some(st);
+            } else {
+                self.s.rejected_messages += 1;
+            }
+        }
+    }
+
+    /// One tick: law update on the newest state and the setpoint for `tick`,
+    /// publish torque and telemetry. `deadline` is the tick's absolute deadline
+    /// (lockstep: the wake time itself).
+    #[inline]
+    fn tick(&mut self, tick: u64, wake: u64, deadline: u64) {
+        let Some(st) = self.state else { return };
+        if self.last_used_seq == Some(st.seq) {
+            self.s.stale_states += 1;
+        }
+        self.last_used_seq = Some(st.seq);
+        let (sp, found) = self.ring.take(tick);
+        if !found {
+            self.s.missing_setpoints += 1;
+        }
+        let Some(sp) = sp else { return };
+        let plant_state = arm_model::PlantState {
+            q: st.q.into(),
+            qd: st.qd.into(),
+            qdd: st.qdd.into(),
+        };
+        let input = control_input(tick, self.dt, &plant_state, &sp);
+        if !self.active {
+            self.law.activate(&input);
+            self.active = true;
+        }
+        let t0 = now_ns();
+        let tau = self.law.update(&input);
+        let t1 = now_ns();
+        let tau = match tau {
+            Ok(t) => t,
+            // Until the fault-handling layer lands, a failing law stops the run:
+            // the plant's command timeout then applies zero torque.
+            Err(e) => {
+                self.s.exit = format!("error: law {} failed at tick {tick}: {e}", self.law.name());
+                shutdown::request();
+                return;
+            }
+        };
+        let e = input.e();
+        self.metrics.record(tick, &e, &tau);
+        if let Some(p) = &self.ports.torque_pub {
+            send(
+                p,
+                TorqueCommand {
+                    seq: tick,
+                    state_seq: st.seq,
+                    stamp_ns: now_ns(),
+                    tau: tau.into(),
+                    controller: self.law_name,
+                    flags: 0,
+                    _pad: 0,
+                },
+            );
+            let _ = self.ports.torque_ev.notifier.notify();
+        }
+        let lateness = wake as i64 - deadline as i64;
+        let period = if self.last_wake == 0 {
+            0
+        } else {
+            wake as i64 - self.last_wake as i64
+        };
+        self.last_wake = wake;
+        let age = wake.saturating_sub(st.stamp_ns);
+        send(
+            &self.ports.telemetry_pub,
+            LoopTelemetry {
+                tick,
+                state_seq: st.seq,
+                t: input.t,
+                wake_lateness_ns: lateness,
+                period_ns: period,
+                compute_ns: t1 - t0,
+                state_age_ns: age,
+                e: e.into(),
+                tau: tau.into(),
+                controller: self.law_name,
+                safe_state: 0,
+                flags: 0,
+                deadline_misses: self.s.deadline_misses,
+                missing_setpoints: self.s.missing_setpoints,
+            },
+        );
+        let _ = self.tx.try_send(Report::Tick(TickRecord {
+            t: input.t,
+            e: e.into(),
+            lateness_ns: lateness,
+            period_ns: period,
+            compute_ns: t1 - t0,
+            state_age_ns: age,
+            deadline_misses: self.s.deadline_misses,
+            law: self.law.name(),
+        }));
+    }
+}
+
+pub fn run(
+    cli: &Cli,
+    cfg: &ScenarioConfig,
+    law: Box<dyn Controller>,
+    tx: Sender<Report>,
+) -> Result<ControllerSummary, String> {
+    let ns = Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?;
+    let node = create_node("controller-daemon").map_err(|e| e.to_string())?;
+    let st_svc = state_service(&node, &ns).map_err(|e| e.to_string())?;
+    let sp_svc = setpoint_service(&node, &ns).map_err(|e| e.to_string())?;
+    let tq_svc = torque_service(&node, &ns).map_err(|e| e.to_string())?;
+    let tm_svc = telemetry_service(&node, &ns).map_err(|e| e.to_string())?;
+    let mode = cli.common.mode;
+    let ports = Ports {
+        state_sub: subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)
+            .map_err(|e| e.to_string())?,
+        state_ev: topic_event(&node, &ns, topic::JOINT_STATE, mode == Mode::Lockstep)
+            .map_err(|e| e.to_string())?,
+        sp_sub: subscriber(&sp_svc, &ns.service(topic::SETPOINT), SETPOINT_BUFFER)
+            .map_err(|e| e.to_string())?,
+        sp_ev: topic_event(&node, &ns, topic::SETPOINT, true).map_err(|e| e.to_string())?,
+        torque_pub: None,
+        torque_ev: topic_event(&node, &ns, topic::TORQUE, false).map_err(|e| e.to_string())?,
+        telemetry_pub: publisher(&tm_svc, &ns.service(topic::TELEMETRY))
+            .map_err(|e| e.to_string())?,
+    };
+    let ticks = cli.common.ticks(cfg);
+    let law_name = law.name();
+    let mut d = Daemon {
+        ports,
+        law_name: LawName::new(law_name),
+        law,
+        active: false,
+        ring: SetpointRing::new(),
+        metrics: Metrics::new(cfg.residual_from(ticks.unwrap_or(u64::MAX))),
+        dt: cfg.dt(),
+        tx,
+        tick: 0,
+        state: None,
+        last_used_seq: None,
+        s: ControllerSummary {
+            controller: law_name.to_string(),
+            mode: mode.as_str().into(),
+            rate_hz: cfg.timing.rate_hz,
+            ..Default::default()
+        },
+        last_wake: 0,
+        end_seen: false,
+    };
+    info!(
+        "controller-daemon: namespace {ns}, law {law_name}, {} mode, {} Hz, {}",
+        mode.as_str(),
+        cfg.timing.rate_hz,
+        ticks
+            .map(|t| format!("{t} ticks"))
+            .unwrap_or("until stopped".into())
+    );
+    let peer_timeout = cli.common.peer_timeout_ns();
+    let res = match mode {
+        Mode::Lockstep => lockstep(&mut d, &tq_svc, &ns, peer_timeout),
+        Mode::Realtime => {
+            d.ports.torque_pub =
+                Some(publisher(&tq_svc, &ns.service(topic::TORQUE)).map_err(|e| e.to_string())?);
+            realtime(&mut d, cli, cfg, ticks)
+        }
+    };
+    if let Err(e) = res {
+        d.s.exit = format!("error: {e}");
+    } else if d.s.exit.is_empty() {
+        d.s.exit = if d.end_seen {
+            "completed".into()
+        } else {
+            shutdown::signal_name().unwrap_or("completed").into()
+        };
+    }
+    let m = &d.metrics;
+    let (i, r, mx, rms) = (m.i(), m.residual(), m.max_abs_e(), m.rms_tau());
+    d.s.ticks = m.ticks();
+    d.s.duration_s = m.ticks() as f64 * d.dt;
+    (d.s.i1, d.s.i2, d.s.residual_i1, d.s.residual_i2) = (i[0], i[1], r[0], r[1]);
+    (d.s.max_abs_e1, d.s.max_abs_e2, d.s.rms_tau1, d.s.rms_tau2) = (mx[0], mx[1], rms[0], rms[1]);
+    d.s.theta_hat = d.law.theta_hat().map(|t| t.iter().copied().collect());
+    Ok(d.s)
+}
+
+/// Blocks on `wake`'s listener for at most `timeout_ns` (no spinning).
+fn wait_event(w: &Wake, timeout_ns: u64) {
+    if let Some(l) = &w.listener {
+        let _ = l.timed_wait(
+            |_| {},
+            core::time::Duration::from_nanos(timeout_ns.max(1000)),
+        );
+    }
+}
+
+fn lockstep(
+    d: &mut Daemon,
+    tq_svc: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        iceoryx2::prelude::ipc::Service,
+        TorqueCommand,
+        (),
+    >,
+    ns: &Namespace,
+    peer_timeout: u64,
+) -> Result<(), String> {
+    // Announce readiness (the torque publisher) only once setpoint 0 is here.
+    let t0 = now_ns();
+    loop {
+        d.drain();
+        if d.ring.has(0) {
+            break;
+        }
+        if shutdown::requested() {
+            return Ok(());
+        }
+        if now_ns() - t0 > peer_timeout {
+            return Err(
+                "no setpoint for tick 0 arrived within --peer-timeout (is trajectory-gen running?)"
+                    .into(),
+            );
+        }
+        wait_event(&d.ports.sp_ev, 10_000_000);
+    }
+    d.ports.torque_pub =
+        Some(publisher(tq_svc, &ns.service(topic::TORQUE)).map_err(|e| e.to_string())?);
+    let _ = d.ports.torque_ev.notifier.notify();
+    let mut last_progress = now_ns();
+    loop {
+        if shutdown::requested() {
+            return Ok(());
+        }
+        d.drain();
+        let fresh = match (d.state, d.last_used_seq) {
+            (Some(s), Some(u)) => s.seq != u,
+            (Some(_), None) => true,
+            _ => false,
+        };
+        if d.end_seen {
+            return Ok(());
+        }
+        if !fresh {
+            if now_ns() - last_progress > peer_timeout {
+                return Err("the plant published no new state within --peer-timeout".into());
+            }
+            wait_event(&d.ports.state_ev, 100_000_000);
+            continue;
+        }
+        let seq = d.state.map(|s| s.seq).unwrap_or(0);
+        // The setpoint for this state's tick must be here before we answer.
+        while !d.ring.has(seq) {
+            if shutdown::requested() {
+                return Ok(());
+            }
+            if now_ns() - last_progress > peer_timeout {
+                return Err(format!("no setpoint for tick {seq} within --peer-timeout"));
+            }
+            wait_event(&d.ports.sp_ev, 100_000_000);
+            d.drain();
+        }
+        let wake = now_ns();
+        d.tick(seq, wake, wake);
+        d.tick = seq + 1;
+        last_progress = now_ns();
+    }
+}
+
+fn realtime(
+    d: &mut Daemon,
+    cli: &Cli,
+    cfg: &ScenarioConfig,
+    ticks: Option<u64>,
+) -> Result<(), String> {
+    let period = cfg.period_ns();
+    let start = cli.common.start_ns();
+    let offset = (cfg.controller.phase_offset * period as f64) as u64;
+    let margin = cli.hybrid_margin_us * 1000;
+    // One second of grace after the last tick for the plant's end-of-run state.
+    let last_tick = ticks.map(|n| n + cfg.timing.rate_hz as u64);
+    let mut k: u64 = 0;
+    loop {
+        let deadline = start + k * period + offset;
+        let wake = wait_until(deadline, cli.wait, margin);
+        if shutdown::requested() {
+            return Ok(());
+        }
+        d.drain();
+        if d.end_seen || last_tick.is_some_and(|n| k >= n) {
+            return Ok(());
+        }
+        if ticks.is_none_or(|n| k < n) {
+            d.tick(k, wake, deadline);
+        }
+        // Skip periods we can no longer meet rather than bursting to catch up.
+        let next = k + 1;
+        let now = now_ns();
+        let due = start + next * period + offset;
+        if now > due {
+            let missed = (now - due) / period + 1;
+            d.s.deadline_misses += missed;
+            k = next + missed;
+        } else {
+            k = next;
+        }
+    }
+}

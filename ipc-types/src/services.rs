@@ -1,0 +1,411 @@
+use core::fmt;
+
+use iceoryx2::config::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+use crate::{JointState, LoopTelemetry, Setpoint, TorqueCommand};
+
+/// Publisher/subscriber/notifier/listener of the inter-process (`ipc`) flavour.
+pub type Pub<T> = Publisher<ipc::Service, T, ()>;
+pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
+pub type Notif = Notifier<ipc::Service>;
+pub type Listen = Listener<ipc::Service>;
+pub type IpcNode = Node<ipc::Service>;
+
+/// Most setpoints a subscriber can hold: the trajectory's lead must stay below.
+pub const SETPOINT_BUFFER: usize = 256;
+/// Telemetry a recording subscriber can hold between two drains.
+pub const TELEMETRY_BUFFER: usize = 4096;
+
+/// Why a process could not join its peers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum IpcError {
+    /// The namespace is not usable in a service name.
+    BadNamespace {
+        namespace: String,
+        reason: &'static str,
+    },
+    /// A peer created the service with a different message layout (another
+    /// `ipc-types` version): refuse rather than misread its bytes.
+    IncompatibleLayout { service: String, ours: String },
+    /// Anything else iceoryx2 refused, with its own error text.
+    Iceoryx {
+        what: String,
+        service: String,
+        detail: String,
+    },
+}
+
+impl fmt::Display for IpcError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::BadNamespace { namespace, reason } => write!(f, "namespace {namespace:?}: {reason}"),
+            Self::IncompatibleLayout { service, ours } => write!(
+                f,
+                "service {service:?} exists with an incompatible message layout (we use {ours}, ipc-types layout v{}); \
+                 a peer was built from another ipc-types version: rebuild all processes from one tree",
+                crate::LAYOUT_VERSION
+            ),
+            Self::Iceoryx { what, service, detail } => write!(f, "{what} {service:?}: {detail}"),
+        }
+    }
+}
+impl std::error::Error for IpcError {}
+
+/// The iceoryx2 configuration every process of ours uses. Passing it explicitly
+/// keeps iceoryx2 from searching for config files (and warning when none is found).
+pub fn iox_config() -> Config {
+    Config::default()
+}
+
+/// A validated service-name prefix: several systems and parallel tests each get
+/// their own and never see each other's services.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Namespace(String);
+
+impl Namespace {
+    pub fn new(s: &str) -> Result<Self, IpcError> {
+        let bad = |reason| {
+            Err(IpcError::BadNamespace {
+                namespace: s.to_string(),
+                reason,
+            })
+        };
+        if s.is_empty() || s.len() > 64 {
+            return bad("must be 1 to 64 characters");
+        }
+        if !s
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+        {
+            return bad("only ASCII letters, digits, '-', '_' and '.' are allowed");
+        }
+        Ok(Self(s.to_string()))
+    }
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+    /// `<namespace>/<topic>`.
+    pub fn service(&self, topic: &str) -> String {
+        format!("arm/{}/{}", self.0, topic)
+    }
+}
+
+impl fmt::Display for Namespace {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Topics of the system, each with its settings.
+pub mod topic {
+    pub const JOINT_STATE: &str = "joint_state";
+    pub const SETPOINT: &str = "setpoint";
+    pub const TORQUE: &str = "torque";
+    pub const TELEMETRY: &str = "telemetry";
+    pub const CONTROLLER_LOCK: &str = "controller_lock";
+}
+
+/// Every service name of a namespace (for cleanup checks and `armctl`).
+pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
+    use topic::*;
+    let mut v: Vec<(String, MessagingPattern)> = [JOINT_STATE, SETPOINT, TORQUE, TELEMETRY]
+        .iter()
+        .map(|t| (ns.service(t), MessagingPattern::PublishSubscribe))
+        .collect();
+    for t in [JOINT_STATE, SETPOINT, TORQUE] {
+        v.push((ns.service(&format!("{t}/ev")), MessagingPattern::Event));
+    }
+    v
+}
+
+/// Node with our config and our own signal handling (the processes install a
+/// handler themselves, so iceoryx2's lazy one never races it).
+pub fn create_node(name: &str) -> Result<IpcNode, IpcError> {
+    let node_name = NodeName::new(name).map_err(|e| err("node name", name, e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(&iox_config())
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| err("create node", name, e))
+}
+
+fn err(what: &str, service: &str, e: impl fmt::Debug) -> IpcError {
+    IpcError::Iceoryx {
+        what: what.to_string(),
+        service: service.to_string(),
+        detail: format!("{e:?}"),
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name).map_err(|e| err("service name", name, e))
+}
+
+/// Settings of a latest-value or buffered pub-sub service.
+struct Qos {
+    buffer: usize,
+    history: usize,
+    max_publishers: usize,
+    max_subscribers: usize,
+}
+
+fn pubsub<T: ZeroCopySend + fmt::Debug + 'static>(
+    node: &IpcNode,
+    name: &str,
+    qos: Qos,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    IpcError,
+> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(qos.buffer)
+        .history_size(qos.history)
+        .enable_safe_overflow(true)
+        .max_publishers(qos.max_publishers)
+        .max_subscribers(qos.max_subscribers)
+        .max_nodes(64)
+        .open_or_create()
+        .map_err(|e| {
+            let detail = format!("{e:?}");
+            if detail.contains("IncompatibleTypes") {
+                IpcError::IncompatibleLayout {
+                    service: name.to_string(),
+                    ours: format!(
+                        "{} ({} bytes)",
+                        core::any::type_name::<T>(),
+                        core::mem::size_of::<T>()
+                    ),
+                }
+            } else {
+                IpcError::Iceoryx {
+                    what: "open service".into(),
+                    service: name.to_string(),
+                    detail,
+                }
+            }
+        })
+}
+
+fn event(
+    node: &IpcNode,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(16)
+        .max_listeners(16)
+        .max_nodes(64)
+        .open_or_create()
+        .map_err(|e| err("open event service", name, e))
+}
+
+type StateFactory =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, JointState, ()>;
+
+/// Joint states: latest value only (buffer 1, safe overflow), so a slow reader
+/// never blocks the plant; two publishers so a restarted plant can overlap its
+/// dead predecessor until that one is cleaned up.
+pub fn state_service(node: &IpcNode, ns: &Namespace) -> Result<StateFactory, IpcError> {
+    pubsub::<JointState>(
+        node,
+        &ns.service(topic::JOINT_STATE),
+        Qos {
+            buffer: 1,
+            history: 1,
+            max_publishers: 2,
+            max_subscribers: 16,
+        },
+    )
+}
+
+/// Setpoints: buffered, because the generator publishes ahead of need.
+pub fn setpoint_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Setpoint, ()>,
+    IpcError,
+> {
+    pubsub::<Setpoint>(
+        node,
+        &ns.service(topic::SETPOINT),
+        Qos {
+            buffer: SETPOINT_BUFFER,
+            history: SETPOINT_BUFFER,
+            max_publishers: 2,
+            max_subscribers: 8,
+        },
+    )
+}
+
+/// Torques: latest value only.
+pub fn torque_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        ipc::Service,
+        TorqueCommand,
+        (),
+    >,
+    IpcError,
+> {
+    pubsub::<TorqueCommand>(
+        node,
+        &ns.service(topic::TORQUE),
+        Qos {
+            buffer: 1,
+            history: 1,
+            max_publishers: 2,
+            max_subscribers: 8,
+        },
+    )
+}
+
+/// Per-tick telemetry: a recorder may buffer up to [`TELEMETRY_BUFFER`]; a monitor
+/// asks for a buffer of 1 and sees the newest.
+pub fn telemetry_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        ipc::Service,
+        LoopTelemetry,
+        (),
+    >,
+    IpcError,
+> {
+    pubsub::<LoopTelemetry>(
+        node,
+        &ns.service(topic::TELEMETRY),
+        Qos {
+            buffer: TELEMETRY_BUFFER,
+            history: 1,
+            max_publishers: 1,
+            max_subscribers: 4,
+        },
+    )
+}
+
+/// Endpoints of one event service ("new data on topic X").
+pub struct Wake {
+    pub notifier: Notif,
+    pub listener: Option<Listen>,
+}
+
+/// The event paired with a data topic: publishers notify after sending, and a
+/// process that waits for the topic blocks on the listener instead of polling.
+pub fn topic_event(
+    node: &IpcNode,
+    ns: &Namespace,
+    topic: &str,
+    listen: bool,
+) -> Result<Wake, IpcError> {
+    let name = ns.service(&format!("{topic}/ev"));
+    let svc = event(node, &name)?;
+    let notifier = svc
+        .notifier_builder()
+        .create()
+        .map_err(|e| err("create notifier", &name, e))?;
+    let listener = if listen {
+        Some(
+            svc.listener_builder()
+                .create()
+                .map_err(|e| err("create listener", &name, e))?,
+        )
+    } else {
+        None
+    };
+    Ok(Wake { notifier, listener })
+}
+
+/// Creates a publisher, naming the service on failure.
+pub fn publisher<T: ZeroCopySend + fmt::Debug + 'static>(
+    f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    name: &str,
+) -> Result<Pub<T>, IpcError> {
+    f.publisher_builder()
+        .create()
+        .map_err(|e| err("create publisher on", name, e))
+}
+
+/// Creates a subscriber with the given queue length.
+pub fn subscriber<T: ZeroCopySend + fmt::Debug + 'static>(
+    f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    name: &str,
+    buffer: usize,
+) -> Result<Sub<T>, IpcError> {
+    f.subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| err("create subscriber on", name, e))
+}
+
+/// Sends one value by copy into a loaned sample (no allocation).
+#[inline]
+pub fn send<T: ZeroCopySend + fmt::Debug + 'static>(p: &Pub<T>, value: T) -> bool {
+    match p.loan_uninit() {
+        Ok(s) => s.write_payload(value).send().is_ok(),
+        Err(_) => false,
+    }
+}
+
+/// True if any service of this namespace still exists (used by shutdown checks).
+pub fn services_left(ns: &Namespace) -> Vec<String> {
+    let cfg = iox_config();
+    all_services(ns)
+        .into_iter()
+        .filter(|(name, pat)| {
+            ServiceName::new(name)
+                .ok()
+                .and_then(|n| ipc::Service::does_exist(&n, &cfg, *pat).ok())
+                .unwrap_or(false)
+        })
+        .map(|(n, _)| n)
+        .collect()
+}
+
+/// Removes the resources of every dead node of our iceoryx2 domain (a process
+/// that was killed before it could clean up). Returns (removed, failed).
+pub fn cleanup_dead_nodes() -> (usize, usize) {
+    let cfg = iox_config();
+    let mut dead = Vec::new();
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    let mut removed = 0;
+    let mut failed = 0;
+    for view in dead {
+        match view.try_remove_stale_resources() {
+            Ok(()) => removed += 1,
+            Err(_) => failed += 1,
+        }
+    }
+    (removed, failed)
+}
+
+/// Alive nodes of ours, as (name, pid): for "is anything left running" checks.
+pub fn alive_nodes() -> Vec<(String, u32)> {
+    use iceoryx2::node::NodeView;
+    let cfg = iox_config();
+    let mut v = Vec::new();
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Alive(view) = &state {
+            if let Some(d) = view.details() {
+                v.push((d.name().to_string(), d.process_id().value() as u32));
+            }
+        }
+        CallbackProgression::Continue
+    });
+    v
+}

@@ -1,0 +1,236 @@
+//! Timing building blocks of the real-time loops.
+//!
+//! - [`now_ns`] / [`sleep_until`]: CLOCK_MONOTONIC, the clock every process
+//!   shares on one machine, and `clock_nanosleep(TIMER_ABSTIME)` so that a loop
+//!   paced on absolute deadlines does not drift (the iceoryx2 WaitSet interval
+//!   rounds to whole milliseconds and is not used as a clock).
+//! - [`shutdown`]: SIGINT/SIGTERM set a flag the loops poll; no allocation, no
+//!   syscall per check.
+//! - [`Histogram`]: an HDR histogram allocated before the loop starts;
+//!   recording never allocates.
+
+use serde::{Deserialize, Serialize};
+
+/// CLOCK_MONOTONIC now, ns.
+#[inline]
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (returns at once
+/// if it has passed). Restarts after signal interruptions unless `stop()` says to
+/// return, so that Ctrl-C is seen within one period.
+#[inline]
+pub fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+        let r = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                core::ptr::null_mut(),
+            )
+        };
+        if r != libc::EINTR || shutdown::requested() {
+            return;
+        }
+    }
+}
+
+/// How a loop waits for its next deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitMode {
+    /// `clock_nanosleep` to the deadline: cheap, late by the kernel's timer slack.
+    Sleep,
+    /// Busy-wait on the clock: on time, one core at 100 %.
+    Spin,
+    /// Sleep until `margin` before the deadline, then spin.
+    Hybrid,
+}
+
+impl core::str::FromStr for WaitMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "sleep" => Ok(Self::Sleep),
+            "spin" => Ok(Self::Spin),
+            "hybrid" => Ok(Self::Hybrid),
+            _ => Err(format!("wait mode {s:?}: want sleep, spin or hybrid")),
+        }
+    }
+}
+
+/// Waits until `deadline_ns` using `mode`; returns the wake time.
+#[inline]
+pub fn wait_until(deadline_ns: u64, mode: WaitMode, hybrid_margin_ns: u64) -> u64 {
+    match mode {
+        WaitMode::Sleep => sleep_until(deadline_ns),
+        WaitMode::Spin => spin_until(deadline_ns),
+        WaitMode::Hybrid => {
+            sleep_until(deadline_ns.saturating_sub(hybrid_margin_ns));
+            spin_until(deadline_ns);
+        }
+    }
+    now_ns()
+}
+
+#[inline]
+fn spin_until(deadline_ns: u64) {
+    while now_ns() < deadline_ns {
+        if shutdown::requested() {
+            return;
+        }
+        core::hint::spin_loop();
+    }
+}
+
+/// Process-wide stop request from SIGINT or SIGTERM.
+pub mod shutdown {
+    use core::sync::atomic::{AtomicI32, Ordering};
+
+    static SIGNAL: AtomicI32 = AtomicI32::new(0);
+
+    extern "C" fn on_signal(sig: libc::c_int) {
+        SIGNAL.store(sig, Ordering::SeqCst);
+    }
+
+    /// Installs the handler for SIGINT and SIGTERM (call once, first thing in main).
+    pub fn install() {
+        for sig in [libc::SIGINT, libc::SIGTERM] {
+            // SAFETY: the handler only stores to an atomic, which is async-signal-safe;
+            // sigaction is given a zeroed, then filled, struct.
+            unsafe {
+                let mut sa: libc::sigaction = core::mem::zeroed();
+                sa.sa_sigaction = on_signal as *const () as usize;
+                libc::sigemptyset(&mut sa.sa_mask);
+                sa.sa_flags = 0; // no SA_RESTART: blocking waits return EINTR and see the flag
+                libc::sigaction(sig, &sa, core::ptr::null_mut());
+            }
+        }
+    }
+
+    /// True once a stop signal arrived.
+    #[inline]
+    pub fn requested() -> bool {
+        SIGNAL.load(Ordering::Relaxed) != 0
+    }
+
+    /// The signal's name, for the log line at exit.
+    pub fn signal_name() -> Option<&'static str> {
+        match SIGNAL.load(Ordering::Relaxed) {
+            0 => None,
+            libc::SIGINT => Some("SIGINT"),
+            libc::SIGTERM => Some("SIGTERM"),
+            _ => Some("signal"),
+        }
+    }
+
+    /// Requests a stop from inside the process (end of a bounded run).
+    pub fn request() {
+        SIGNAL.store(-1, Ordering::SeqCst);
+    }
+}
+
+/// Percentiles of a distribution, ns (the JSON summary's shape).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Distribution {
+    pub count: u64,
+    pub p50: u64,
+    pub p99: u64,
+    pub p999: u64,
+    pub max: u64,
+}
+
+/// A fixed-size HDR histogram of non-negative ns values, 1 ns to 10 s at 3
+/// significant digits. Values outside are clamped, never dropped.
+pub struct Histogram {
+    h: hdrhistogram::Histogram<u64>,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Histogram {
+    pub const MAX_NS: u64 = 10_000_000_000;
+
+    /// Allocates the buckets once; [`Histogram::record`] never allocates.
+    pub fn new() -> Self {
+        let h = hdrhistogram::Histogram::new_with_bounds(1, Self::MAX_NS, 3)
+            .expect("static histogram bounds are valid");
+        Self { h }
+    }
+
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        // saturating record: clamps to the highest trackable value
+        self.h.saturating_record(ns.max(1));
+    }
+
+    pub fn count(&self) -> u64 {
+        self.h.len()
+    }
+
+    pub fn reset(&mut self) {
+        self.h.reset();
+    }
+
+    pub fn summary(&self) -> Distribution {
+        if self.h.is_empty() {
+            return Distribution::default();
+        }
+        Distribution {
+            count: self.h.len(),
+            p50: self.h.value_at_quantile(0.5),
+            p99: self.h.value_at_quantile(0.99),
+            p999: self.h.value_at_quantile(0.999),
+            max: self.h.max(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_percentiles_follow_the_data() {
+        let mut h = Histogram::new();
+        for v in 1..=1000u64 {
+            h.record(v * 1000);
+        }
+        let s = h.summary();
+        assert_eq!(s.count, 1000);
+        assert!((s.p50 as f64 / 500_000.0 - 1.0).abs() < 0.01, "{s:?}");
+        assert!((s.p99 as f64 / 990_000.0 - 1.0).abs() < 0.01, "{s:?}");
+        assert!(s.max >= 999_000, "{s:?}");
+    }
+
+    #[test]
+    fn absolute_sleep_does_not_return_early() {
+        let t0 = now_ns();
+        let target = t0 + 2_000_000;
+        sleep_until(target);
+        assert!(now_ns() >= target);
+    }
+
+    #[test]
+    fn wait_mode_parses_and_names_bad_value() {
+        assert_eq!("hybrid".parse::<WaitMode>().unwrap(), WaitMode::Hybrid);
+        assert!("fast".parse::<WaitMode>().unwrap_err().contains("\"fast\""));
+    }
+}

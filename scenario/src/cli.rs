@@ -1,0 +1,125 @@
+//! Command-line options every process shares, so that the launcher can hand the
+//! same words to all three.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+
+use crate::{ConfigFileError, ScenarioConfig};
+
+/// How the plant paces the world.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Mode {
+    /// Wall-clock schedule: the plant runs on its own absolute deadlines, like
+    /// hardware; late commands are counted.
+    Realtime,
+    /// The plant waits for the torque answering state k before stepping:
+    /// deterministic, as fast as the machine allows.
+    Lockstep,
+}
+
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Realtime => "realtime",
+            Self::Lockstep => "lockstep",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct CommonArgs {
+    /// Scenario file (TOML); default: the compiled-in canonical scenario
+    /// (config/canonical.toml).
+    #[arg(long, value_name = "PATH")]
+    pub config: Option<PathBuf>,
+
+    /// Prefix of every service name: systems (and tests) with different
+    /// namespaces never see each other.
+    #[arg(long, default_value = "default", value_name = "NS")]
+    pub namespace: String,
+
+    /// realtime or lockstep.
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub mode: Mode,
+
+    /// Control rate, Hz (overrides timing.rate_hz of the config).
+    #[arg(long, value_name = "HZ")]
+    pub rate_hz: Option<f64>,
+
+    /// Simulated seconds to run; 0 = until SIGINT/SIGTERM (realtime only).
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub duration: f64,
+
+    /// Realtime: CLOCK_MONOTONIC instant (ns) of tick 0, shared by the three
+    /// processes so that ticks line up. Default: 300 ms after this process starts.
+    #[arg(long, value_name = "NS")]
+    pub start_at_ns: Option<u64>,
+
+    /// Longest wait for a peer to appear (or, in lockstep, to answer), s.
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub peer_timeout: f64,
+}
+
+impl CommonArgs {
+    /// Loads and validates the scenario with the command-line overrides applied.
+    pub fn scenario(&self) -> Result<ScenarioConfig, ConfigFileError> {
+        let mut cfg = ScenarioConfig::load(self.config.as_deref())?;
+        let file = self
+            .config
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "<canonical>".into());
+        if let Some(r) = self.rate_hz {
+            cfg.timing.rate_hz = r;
+            cfg.validate().map_err(|m| ConfigFileError {
+                file: file.clone(),
+                message: format!("--rate-hz: {m}"),
+            })?;
+        }
+        Ok(cfg)
+    }
+
+    /// Checks the run-shape options, naming the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.duration.is_finite() && self.duration >= 0.0) {
+            return Err(format!("--duration {}: must be >= 0", self.duration));
+        }
+        if self.mode == Mode::Lockstep && self.duration == 0.0 {
+            return Err(
+                "--duration 0 (until Ctrl-C) is only for realtime; lockstep needs a duration"
+                    .into(),
+            );
+        }
+        if !(self.peer_timeout.is_finite() && self.peer_timeout > 0.0) {
+            return Err(format!("--peer-timeout {}: must be > 0", self.peer_timeout));
+        }
+        Ok(())
+    }
+
+    pub fn peer_timeout_ns(&self) -> u64 {
+        (self.peer_timeout * 1e9) as u64
+    }
+
+    /// Ticks of the run (`None`: unbounded).
+    pub fn ticks(&self, cfg: &ScenarioConfig) -> Option<u64> {
+        (self.duration > 0.0).then(|| cfg.ticks_for(self.duration))
+    }
+
+    pub fn start_ns(&self) -> u64 {
+        self.start_at_ns
+            .unwrap_or_else(|| rt_timing::now_ns() + 300_000_000)
+    }
+}
+
+/// Logging to stderr, level from `RUST_LOG` (default `info`).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .try_init();
+}

@@ -1,0 +1,389 @@
+use std::path::{Path, PathBuf};
+
+use arm_model::{ArmModel, ArmParams};
+use control_laws::closed_loop::RunSpec;
+use control_laws::LawContext;
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+use trajectory::{Trajectory, TrajectorySpec};
+
+/// The canonical scenario, compiled in: what every process uses without `--config`.
+pub const CANONICAL_TOML: &str = include_str!("../../config/canonical.toml");
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioConfig {
+    /// The plant's true arm.
+    pub plant: ArmParams,
+    /// The controllers' nominal model.
+    pub nominal: ArmParams,
+    #[serde(default)]
+    pub initial: Initial,
+    pub gains: Gains,
+    pub timing: Timing,
+    pub trajectory: TrajectorySpec,
+    #[serde(default)]
+    pub controller: ControllerCfg,
+    #[serde(default)]
+    pub plant_sim: PlantSimCfg,
+    #[serde(default)]
+    pub trajectory_gen: TrajectoryGenCfg,
+    /// `[laws.<name>]` parameter tables.
+    #[serde(default)]
+    pub laws: toml::Table,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Initial {
+    pub q: [f64; 2],
+    pub qd: [f64; 2],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    pub kp: [f64; 2],
+    pub kv: [f64; 2],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Timing {
+    pub rate_hz: f64,
+    pub substeps: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerCfg {
+    pub law: String,
+    pub residual_window_s: f64,
+    pub phase_offset: f64,
+}
+
+impl Default for ControllerCfg {
+    fn default() -> Self {
+        Self {
+            law: "ct-nominal".into(),
+            residual_window_s: 5.0,
+            phase_offset: 0.25,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantSimCfg {
+    pub command_timeout_periods: u32,
+}
+
+impl Default for PlantSimCfg {
+    fn default() -> Self {
+        Self {
+            command_timeout_periods: 3,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrajectoryGenCfg {
+    pub lead_ticks: u32,
+    pub batch_ticks: u32,
+}
+
+impl Default for TrajectoryGenCfg {
+    fn default() -> Self {
+        Self {
+            lead_ticks: 50,
+            batch_ticks: 10,
+        }
+    }
+}
+
+/// A configuration that cannot be used, naming the file and the problem.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigFileError {
+    pub file: String,
+    pub message: String,
+}
+
+impl core::fmt::Display for ConfigFileError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "config {}: {}", self.file, self.message)
+    }
+}
+impl std::error::Error for ConfigFileError {}
+
+/// Largest setpoint lead (must stay below the setpoint buffer of ipc-types).
+pub const MAX_LEAD_TICKS: u32 = 200;
+
+impl ScenarioConfig {
+    /// Loads `path`, or the compiled-in canonical scenario when `None`, and
+    /// validates every value (including building each configured law once).
+    pub fn load(path: Option<&Path>) -> Result<Self, ConfigFileError> {
+        let (file, text) = match path {
+            None => ("<canonical>".to_string(), CANONICAL_TOML.to_string()),
+            Some(p) => {
+                let file = p.display().to_string();
+                let text = std::fs::read_to_string(p).map_err(|e| ConfigFileError {
+                    file: file.clone(),
+                    message: format!("cannot read: {e}"),
+                })?;
+                (file, text)
+            }
+        };
+        Self::parse(&file, &text)
+    }
+
+    pub fn parse(file: &str, text: &str) -> Result<Self, ConfigFileError> {
+        let fail = |message: String| ConfigFileError {
+            file: file.to_string(),
+            message,
+        };
+        let cfg: Self = toml::from_str(text)
+            .map_err(|e| fail(e.to_string().trim_end().replace('\n', " | ")))?;
+        cfg.validate().map_err(fail)?;
+        Ok(cfg)
+    }
+
+    /// Every check that does not need the processes: the message names key and value.
+    pub fn validate(&self) -> Result<(), String> {
+        self.plant.validate().map_err(|e| format!("plant.{e}"))?;
+        self.nominal
+            .validate()
+            .map_err(|e| format!("nominal.{e}"))?;
+        let t = &self.timing;
+        if !(t.rate_hz.is_finite() && t.rate_hz >= 1.0 && t.rate_hz <= 100_000.0) {
+            return Err(format!(
+                "timing.rate_hz = {}: must be in [1, 100000]",
+                t.rate_hz
+            ));
+        }
+        if !(1..=1000).contains(&t.substeps) {
+            return Err(format!(
+                "timing.substeps = {}: must be in [1, 1000]",
+                t.substeps
+            ));
+        }
+        for (name, g) in [("kp", self.gains.kp), ("kv", self.gains.kv)] {
+            for (j, v) in g.iter().enumerate() {
+                if !(v.is_finite() && *v > 0.0) {
+                    return Err(format!(
+                        "gains.{name}[{j}] = {v}: must be > 0 (the error dynamics need positive-definite gains)"
+                    ));
+                }
+            }
+        }
+        for (name, v) in [
+            ("initial.q", self.initial.q),
+            ("initial.qd", self.initial.qd),
+        ] {
+            if !v.iter().all(|x| x.is_finite()) {
+                return Err(format!("{name} = {v:?}: must be finite"));
+            }
+        }
+        let c = &self.controller;
+        if !(c.residual_window_s.is_finite() && c.residual_window_s >= 0.0) {
+            return Err(format!(
+                "controller.residual_window_s = {}: must be >= 0",
+                c.residual_window_s
+            ));
+        }
+        if !(c.phase_offset.is_finite() && (0.0..1.0).contains(&c.phase_offset)) {
+            return Err(format!(
+                "controller.phase_offset = {}: must be in [0, 1) of a period",
+                c.phase_offset
+            ));
+        }
+        if self.plant_sim.command_timeout_periods == 0 {
+            return Err("plant_sim.command_timeout_periods = 0: must be >= 1".into());
+        }
+        let tg = &self.trajectory_gen;
+        if tg.lead_ticks == 0 || tg.lead_ticks > MAX_LEAD_TICKS {
+            return Err(format!(
+                "trajectory_gen.lead_ticks = {}: must be in [1, {MAX_LEAD_TICKS}]",
+                tg.lead_ticks
+            ));
+        }
+        if tg.batch_ticks == 0 || tg.batch_ticks > tg.lead_ticks {
+            return Err(format!(
+                "trajectory_gen.batch_ticks = {}: must be in [1, lead_ticks = {}]",
+                tg.batch_ticks, tg.lead_ticks
+            ));
+        }
+        self.trajectory.build().map_err(|e| e.0)?;
+        control_laws::find(&c.law).ok_or_else(|| {
+            format!(
+                "controller.law = {:?}: unknown law; known: {}",
+                c.law,
+                law_names().join(", ")
+            )
+        })?;
+        let ctx = self.law_context();
+        for (name, params) in &self.laws {
+            let table = params.as_table().ok_or_else(|| {
+                format!("laws.{name}: must be a table of parameters, got {params}")
+            })?;
+            if control_laws::find(name).is_none() {
+                return Err(format!(
+                    "laws.{name}: unknown law; known: {}",
+                    law_names().join(", ")
+                ));
+            }
+            control_laws::build(name, table, &ctx).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
+    pub fn dt(&self) -> f64 {
+        1.0 / self.timing.rate_hz
+    }
+
+    /// Period in ns, rounded.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.timing.rate_hz).round() as u64
+    }
+
+    pub fn law_context(&self) -> LawContext {
+        LawContext {
+            true_model: ArmModel::new(self.plant),
+            nominal: ArmModel::new(self.nominal),
+            kp: Vector2::from(self.gains.kp),
+            kv: Vector2::from(self.gains.kv),
+            dt: self.dt(),
+        }
+    }
+
+    /// The `[laws.<name>]` table (empty if absent: all defaults).
+    pub fn law_params(&self, name: &str) -> toml::Table {
+        self.laws
+            .get(name)
+            .and_then(|v| v.as_table())
+            .cloned()
+            .unwrap_or_default()
+    }
+
+    /// Builds law `name` from this scenario's parameters.
+    pub fn build_law(
+        &self,
+        name: &str,
+    ) -> Result<Box<dyn control_laws::Controller>, control_laws::ConfigError> {
+        control_laws::build(name, &self.law_params(name), &self.law_context())
+    }
+
+    pub fn build_trajectory(&self) -> Trajectory {
+        self.trajectory.build().expect("validated at load")
+    }
+
+    /// Number of control ticks in `duration_s`.
+    pub fn ticks_for(&self, duration_s: f64) -> u64 {
+        (duration_s * self.timing.rate_hz).round() as u64
+    }
+
+    /// First tick of the residual window for a run of `ticks`.
+    pub fn residual_from(&self, ticks: u64) -> u64 {
+        ticks.saturating_sub(self.ticks_for(self.controller.residual_window_s))
+    }
+
+    /// The in-process run of this scenario for `ticks` ticks.
+    pub fn run_spec(&self, ticks: u64, record_series: bool) -> RunSpec {
+        RunSpec {
+            plant_model: ArmModel::new(self.plant),
+            q0: Vector2::from(self.initial.q),
+            qd0: Vector2::from(self.initial.qd),
+            dt: self.dt(),
+            substeps: self.timing.substeps,
+            ticks,
+            residual_from: self.residual_from(ticks),
+            trajectory: self.build_trajectory(),
+            record_series,
+        }
+    }
+}
+
+pub fn law_names() -> Vec<&'static str> {
+    control_laws::REGISTRY.iter().map(|s| s.name).collect()
+}
+
+/// Resolves a `--config` argument: `None` means the canonical scenario.
+pub fn config_path(arg: &Option<PathBuf>) -> Option<&Path> {
+    arg.as_deref()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn canonical_scenario_loads_and_is_the_issue_s_numbers() {
+        let c = ScenarioConfig::load(None).unwrap();
+        assert_eq!(c.plant, ArmParams::canonical_true());
+        assert_eq!(c.nominal, ArmParams::canonical_nominal());
+        assert_eq!(c.gains.kp, [50.0, 50.0]);
+        assert_eq!(c.gains.kv, [6.0, 15.0]);
+        assert_eq!(c.period_ns(), 1_000_000);
+        assert_eq!(c.trajectory, TrajectorySpec::paper());
+    }
+
+    fn with(replace: &str, by: &str) -> Result<ScenarioConfig, ConfigFileError> {
+        assert!(CANONICAL_TOML.contains(replace), "{replace}");
+        ScenarioConfig::parse("test.toml", &CANONICAL_TOML.replacen(replace, by, 1))
+    }
+
+    #[test]
+    fn unknown_key_is_refused_with_its_name_and_the_file() {
+        let e = with("substeps = 10", "substeps = 10\nsubstepz = 3").unwrap_err();
+        assert!(
+            e.to_string().contains("substepz") && e.to_string().contains("test.toml"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn wrong_type_is_refused() {
+        let e = with("rate_hz = 1000.0", "rate_hz = \"fast\"").unwrap_err();
+        assert!(e.message.contains("rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        assert!(with("kp = [50.0, 50.0]", "kp = [50.0, -1.0]")
+            .unwrap_err()
+            .message
+            .contains("gains.kp[1] = -1"));
+        assert!(with("rate_hz = 1000.0", "rate_hz = 0.0")
+            .unwrap_err()
+            .message
+            .contains("timing.rate_hz = 0"));
+        assert!(
+            with("command_timeout_periods = 3", "command_timeout_periods = 0")
+                .unwrap_err()
+                .message
+                .contains("command_timeout_periods = 0")
+        );
+        assert!(with("law = \"ct-nominal\"", "law = \"nope\"")
+            .unwrap_err()
+            .message
+            .contains("\"nope\""));
+        assert!(with("l2 = 0.5", "l2 = -0.5")
+            .unwrap_err()
+            .message
+            .contains("plant.l2 = -0.5"));
+        assert!(with("[laws]", "[laws.bogus]\nx = 1")
+            .unwrap_err()
+            .message
+            .contains("laws.bogus"));
+        assert!(with("[laws]", "[laws.pd]\nx = 1")
+            .unwrap_err()
+            .message
+            .contains("laws.pd"));
+    }
+
+    #[test]
+    fn missing_file_is_named() {
+        let e = ScenarioConfig::load(Some(Path::new("/nonexistent/x.toml"))).unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/x.toml"), "{e}");
+    }
+}

@@ -1,0 +1,70 @@
+use rt_timing::Distribution;
+use serde::{Deserialize, Serialize};
+
+/// What the controller daemon writes at the end of a run (`--summary-json`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ControllerSummary {
+    pub controller: String,
+    pub mode: String,
+    pub rate_hz: f64,
+    /// Simulated time covered by the ticks, s.
+    pub duration_s: f64,
+    pub ticks: u64,
+    /// Eqs 45-46 over the run.
+    pub i1: f64,
+    pub i2: f64,
+    pub residual_i1: f64,
+    pub residual_i2: f64,
+    pub max_abs_e1: f64,
+    pub max_abs_e2: f64,
+    pub rms_tau1: f64,
+    pub rms_tau2: f64,
+    /// Ticks whose work did not finish before the next deadline, plus skipped periods.
+    pub deadline_misses: u64,
+    /// Ticks for which no setpoint had arrived (the previous one was held).
+    pub missing_setpoints: u64,
+    /// Ticks whose newest state was older than the previous tick's.
+    pub stale_states: u64,
+    /// Messages dropped at the boundary for NaN/Inf or a non-increasing sequence.
+    pub rejected_messages: u64,
+    pub wake_lateness_ns: Distribution,
+    pub period_ns: Distribution,
+    pub compute_ns: Distribution,
+    pub state_age_ns: Distribution,
+    /// Final θ̂ for laws that estimate θ.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub theta_hat: Option<Vec<f64>>,
+    /// Why the run ended ("completed", "SIGTERM", an error...).
+    pub exit: String,
+}
+
+/// What the plant writes at the end of a run.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PlantSummary {
+    pub mode: String,
+    pub steps: u64,
+    /// Steps for which the torque answering the previous state had not arrived in time.
+    pub late_commands: u64,
+    /// Steps run on zero torque because no fresh command arrived within the timeout.
+    pub zero_torque_steps: u64,
+    pub rejected_messages: u64,
+    /// Plant publish of state k → plant receipt of the torque answering k.
+    pub e2e_ns: Distribution,
+    pub wake_lateness_ns: Distribution,
+    pub exit: String,
+}
+
+/// What the trajectory generator writes at the end of a run.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TrajectorySummary {
+    pub mode: String,
+    pub setpoints_published: u64,
+    pub exit: String,
+}
+
+/// Writes `value` as pretty JSON, atomically (temp file + rename).
+pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n")?;
+    std::fs::rename(tmp, path)
+}
