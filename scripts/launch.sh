@@ -138,6 +138,8 @@ if [ -f "$outdir/controller.json" ]; then
   [ -f "$outdir/trajectory.json" ] && sargs+=(--trajectory "$outdir/trajectory.json")
   [ -n "$summary" ] && sargs+=(--out "$summary")
   "$bin/armctl" summary "${sargs[@]}" || status=1
+elif [ "$interrupted" = 1 ]; then
+  echo "launch.sh: stopped before the run started"
 else
   echo "launch.sh: no controller summary (see $outdir/controller.log)" >&2
   status=1

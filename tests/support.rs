@@ -1,1 +1,286 @@
+//! Helpers for tests that start the real processes.
+//!
+//! Every test gets its own namespace, so tests run in parallel without seeing
+//! each other. Every process a test starts is wrapped in [`Proc`], which
+//! terminates (then kills) it on drop, so a failing test leaves nothing behind.
+//! Every wait is bounded.
 
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// Directory of the release binaries (the test executable lives in `deps/` below it).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps")
+        .to_path_buf()
+}
+
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.exists(),
+        "{} missing: run the tests with scripts/test.sh (it builds the binaries first)",
+        p.display()
+    );
+    p
+}
+
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+/// A namespace unique to this test and process.
+pub fn namespace(test: &str) -> String {
+    format!("t-{test}-{}", std::process::id())
+}
+
+/// A scratch directory for one test, removed on drop.
+pub struct Scratch(pub PathBuf);
+impl Scratch {
+    pub fn new(test: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("arm-test-{test}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        Self(p)
+    }
+    pub fn path(&self, f: &str) -> PathBuf {
+        self.0.join(f)
+    }
+}
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A child process that is stopped (SIGTERM, then SIGKILL after 3 s) on drop.
+pub struct Proc {
+    pub name: String,
+    pub child: Option<Child>,
+    pub log: PathBuf,
+}
+
+impl Proc {
+    pub fn spawn(name: &str, args: &[String], log: PathBuf) -> Proc {
+        let f = std::fs::File::create(&log).unwrap();
+        let child = Command::new(bin(name))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(f.try_clone().unwrap())
+            .stderr(f)
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawn {name}: {e}"));
+        Proc {
+            name: name.to_string(),
+            child: Some(child),
+            log,
+        }
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.child.as_ref().map(|c| c.id() as i32).unwrap_or(-1)
+    }
+
+    pub fn signal(&self, sig: i32) {
+        if let Some(c) = &self.child {
+            // SAFETY: sending a signal to our own child's pid.
+            unsafe { libc::kill(c.id() as i32, sig) };
+        }
+    }
+
+    /// Waits at most `timeout` for the process to exit.
+    pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let deadline = Instant::now() + timeout;
+        let c = self.child.as_mut()?;
+        loop {
+            if let Ok(Some(s)) = c.try_wait() {
+                self.child = None;
+                return Some(s);
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Waits for exit, panicking with the log if it takes longer than `timeout`.
+    pub fn wait_ok(&mut self, timeout: Duration) -> ExitStatus {
+        match self.wait_timeout(timeout) {
+            Some(s) => s,
+            None => panic!(
+                "{} did not exit within {timeout:?}; log:\n{}",
+                self.name,
+                self.log_text()
+            ),
+        }
+    }
+
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            // SAFETY: signalling our own child.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            let deadline = Instant::now() + Duration::from_secs(3);
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = c.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+            ipc_types::cleanup_dead_nodes();
+        }
+    }
+}
+
+/// The three processes of one system.
+pub struct System {
+    pub traj: Proc,
+    pub ctrl: Proc,
+    pub plant: Proc,
+    pub ns: String,
+    pub dir: Scratch,
+}
+
+/// Options for a system run.
+pub struct Run<'a> {
+    pub test: &'a str,
+    pub mode: &'a str,
+    pub duration: f64,
+    pub controller: &'a str,
+    pub common: Vec<String>,
+    pub ctrl_extra: Vec<String>,
+    pub plant_extra: Vec<String>,
+    pub traj_extra: Vec<String>,
+}
+
+impl<'a> Run<'a> {
+    pub fn new(test: &'a str, mode: &'a str, duration: f64, controller: &'a str) -> Self {
+        Self {
+            test,
+            mode,
+            duration,
+            controller,
+            common: vec![],
+            ctrl_extra: vec![],
+            plant_extra: vec![],
+            traj_extra: vec![],
+        }
+    }
+
+    pub fn start(self) -> System {
+        let ns = namespace(self.test);
+        let dir = Scratch::new(self.test);
+        let start = rt_timing::now_ns() + 500_000_000;
+        let mut common: Vec<String> = vec![
+            "--namespace".into(),
+            ns.clone(),
+            "--mode".into(),
+            self.mode.into(),
+            "--duration".into(),
+            self.duration.to_string(),
+            "--start-at-ns".into(),
+            start.to_string(),
+        ];
+        common.extend(self.common);
+        let with = |extra: &[String], summary: &Path| {
+            let mut v = common.clone();
+            v.extend_from_slice(extra);
+            v.push("--summary-json".into());
+            v.push(summary.display().to_string());
+            v
+        };
+        let traj = Proc::spawn(
+            "trajectory-gen",
+            &with(&self.traj_extra, &dir.path("traj.json")),
+            dir.path("traj.log"),
+        );
+        let mut ce = vec![
+            "--controller".to_string(),
+            self.controller.to_string(),
+            "--status-interval".into(),
+            "0".into(),
+        ];
+        ce.extend(self.ctrl_extra);
+        let ctrl = Proc::spawn(
+            "controller-daemon",
+            &with(&ce, &dir.path("ctrl.json")),
+            dir.path("ctrl.log"),
+        );
+        let plant = Proc::spawn(
+            "plant-sim",
+            &with(&self.plant_extra, &dir.path("plant.json")),
+            dir.path("plant.log"),
+        );
+        System {
+            traj,
+            ctrl,
+            plant,
+            ns,
+            dir,
+        }
+    }
+}
+
+impl System {
+    /// Waits for all three to exit successfully; panics with their logs otherwise.
+    pub fn finish(&mut self, timeout: Duration) {
+        for p in [&mut self.plant, &mut self.ctrl, &mut self.traj] {
+            let s = p.wait_ok(timeout);
+            assert!(
+                s.success(),
+                "{} exited with {s}; log:\n{}",
+                p.name,
+                p.log_text()
+            );
+        }
+    }
+
+    pub fn json(&self, f: &str) -> serde_json::Value {
+        let p = self.dir.path(f);
+        let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        serde_json::from_str(&t).unwrap()
+    }
+
+    pub fn controller_summary(&self) -> serde_json::Value {
+        self.json("ctrl.json")
+    }
+}
+
+pub fn f(v: &serde_json::Value, k: &str) -> f64 {
+    v.get(k)
+        .and_then(|x| x.as_f64())
+        .unwrap_or_else(|| panic!("no number {k} in {v}"))
+}
+
+/// Runs a binary to completion with a bound, returning (status, stdout+stderr).
+pub fn run_to_end(name: &str, args: &[&str], timeout: Duration) -> (ExitStatus, String) {
+    let dir = std::env::temp_dir();
+    let log = dir.join(format!(
+        "arm-run-{}-{}-{}.log",
+        name,
+        std::process::id(),
+        rt_timing::now_ns()
+    ));
+    let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+    let mut p = Proc::spawn(name, &args, log.clone());
+    let s = p.wait_ok(timeout);
+    let text = p.log_text();
+    let _ = std::fs::remove_file(log);
+    (s, text)
+}

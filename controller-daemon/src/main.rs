@@ -86,6 +86,15 @@ fn main() -> ExitCode {
                 ExitCode::SUCCESS
             }
         }
+        // A stop request during start-up interrupts iceoryx2's service creation:
+        // that is a clean stop, not a failure.
+        Err(_) if shutdown::requested() => {
+            info!(
+                "stopped during start-up ({})",
+                shutdown::signal_name().unwrap_or("signal")
+            );
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             error!("{e}");
             ExitCode::FAILURE
