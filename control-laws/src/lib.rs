@@ -8,8 +8,11 @@
 //! The manager (the daemon, or the in-process runner) owns timing and switching;
 //! a law only computes.
 
+mod adaptive_common;
+pub mod adaptive_direct;
 pub mod closed_loop;
 pub mod ct;
+pub mod lyapunov;
 pub mod pd;
 mod registry;
 
@@ -128,3 +131,5 @@ pub fn finite_or_err(tau: Vector2<f64>) -> Result<Vector2<f64>, LawError> {
 
 #[cfg(test)]
 pub(crate) mod testutil;
+#[cfg(test)]
+mod adaptive_report;
