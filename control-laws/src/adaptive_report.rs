@@ -14,7 +14,7 @@ pub(crate) fn trajectories() -> [(&'static str, TrajectorySpec); 3] {
 
 #[test]
 fn adaptive_figures_table() {
-    let laws = ["ct-exact", "ct-nominal", "adaptive-direct"];
+    let laws = ["ct-exact", "ct-nominal", "adaptive-direct", "adaptive-indirect"];
     let none = toml::Table::new();
     println!("| trajectory | law | I1 | I2 | residual1 | residual2 | θ̂ = [m_p, v1, v2, C1, C2] |");
     println!("|---|---|---|---|---|---|---|");

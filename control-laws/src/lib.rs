@@ -10,6 +10,7 @@
 
 mod adaptive_common;
 pub mod adaptive_direct;
+pub mod adaptive_indirect;
 pub mod closed_loop;
 pub mod ct;
 pub mod lyapunov;

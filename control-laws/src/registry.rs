@@ -57,6 +57,7 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::ct::EXACT_SPEC,
     crate::ct::NOMINAL_SPEC,
     crate::adaptive_direct::SPEC,
+    crate::adaptive_indirect::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {

@@ -1,0 +1,491 @@
+//! `adaptive-indirect`: computed torque with the filtered-torque least-squares
+//! estimator, eqs 15-27.
+//!
+//! Filter h = ω_f/(s + ω_f). Without acceleration measurements (errata point 5):
+//! J q̈ + V q̇ + G + F = d/dt(J q̇) + n(q, q̇), n = V q̇ + G + F − J̇ q̇, and for a
+//! signal w, h ∗ ẇ = ω_f (w − h ∗ w) when the filter of w starts at w(0). Column
+//! by column (the known torque T_C, then the five columns of R):
+//!
+//!   Φ_i = ω_f (p_i − h ∗ p_i) + h ∗ n_i,
+//!
+//! p_C = J_C q̇,  n_C = V_C q̇ + G_C − J̇_C q̇;   p_mp = J_m q̇,  n_mp = V_m q̇ + G_m − J̇_m q̇;
+//! the friction columns [q̇1,0], [0,q̇2], [sgn q̇1,0], [0,sgn q̇2] have p = 0 and sit
+//! wholly in n (the Coulomb columns are never differentiated).
+//!
+//! ε_f = T_Cf + Φ θ̂ − T_f (eq 23) with T_f the filtered torque this law applied;
+//! θ̂̇ = −Γ Φᵀ ε_f (eq 25), Γ̇ = −Γ ΦᵀΦ Γ (eq 26), discretised as recursive least
+//! squares (the exact update of Γ⁻¹ += ΦᵀΦ dt), with a minimum-eigenvalue floor
+//! on Γ against covariance collapse (errata point 6). Control: eq 27.
+//!
+//! Discretisation of the filters (exact for the hold each signal has): the
+//! applied torque is a zero-order hold, so T_f uses the exact ZOH step; p and n
+//! are continuous, sampled at the ticks, and use the exact first-order-hold
+//! (piecewise-linear) step. See docs/controllers-adaptive.md.
+
+use arm_model::{sgn, ArmModel, Theta};
+use nalgebra::{Cholesky, Matrix2, SMatrix, SymmetricEigen, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::adaptive_common::{check_positive, check_positive_scalar, check_theta, inertia_pd};
+use crate::ct::t_prime;
+use crate::registry::{defaults_of, parse_params, ConfigError, LawSpec};
+use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
+
+pub const NAME: &str = "adaptive-indirect";
+
+type Matrix5 = SMatrix<f64, 5, 5>;
+/// Column 0: the known torque; columns 1..=5: the regressor R.
+type Cols = SMatrix<f64, 2, 6>;
+pub(crate) type Phi = SMatrix<f64, 2, 5>;
+
+/// Tunables of `adaptive-indirect` (`[laws.adaptive-indirect]`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdaptiveIndirectParams {
+    /// Filter bandwidth ω_f of H(s) = ω_f/(s + ω_f), rad/s.
+    pub omega_f: f64,
+    /// Diagonal of Γ(0), for θ = [m_p, v1, v2, C1, C2].
+    pub gamma0: [f64; 5],
+    /// Floor on the eigenvalues of Γ (covariance-collapse safeguard, eq 26).
+    pub gamma_min: f64,
+    /// |θ̂_i| above this is divergence.
+    pub theta_bound: f64,
+}
+
+impl Default for AdaptiveIndirectParams {
+    fn default() -> Self {
+        Self {
+            omega_f: 20.0,
+            gamma0: [1.0e6; 5],
+            gamma_min: 0.01,
+            theta_bound: 100.0,
+        }
+    }
+}
+
+pub const SPEC: LawSpec = LawSpec {
+    name: NAME,
+    summary: "computed torque + filtered-torque least squares (eqs 15-27), no acceleration needed",
+    param_docs: &[
+        ("omega_f", "bandwidth ω_f of the filter ω_f/(s+ω_f), rad/s; default 20"),
+        ("gamma0", "diagonal of Γ(0) (eq 26) for [m_p, v1, v2, C1, C2]; default [1e6; 5] (a negligible prior)"),
+        ("gamma_min", "floor on the eigenvalues of Γ against covariance collapse; default 0.01"),
+        ("theta_bound", "divergence bound on |θ̂_i|; default 100"),
+    ],
+    defaults: defaults_of::<AdaptiveIndirectParams>,
+    build: |t, ctx| {
+        let p: AdaptiveIndirectParams = parse_params(NAME, t)?;
+        Ok(Box::new(AdaptiveIndirect::new(&p, ctx)?))
+    },
+};
+
+/// The filtered known torque T_Cf, regressor Φ and torque T_f, computed from
+/// (q, q̇) and the applied torque only.
+#[derive(Debug, Clone)]
+pub(crate) struct FilteredRegressor {
+    omega_f: f64,
+    dt: f64,
+    /// exp(−ω_f dt)
+    a: f64,
+    /// FOH weights of the previous and the current sample.
+    b0: f64,
+    b1: f64,
+    /// The known structure (θ = 0) and the same with a unit payload.
+    m0: ArmModel,
+    m1: ArmModel,
+    pf: Cols,
+    nf: Cols,
+    tf: Vector2<f64>,
+    p_prev: Cols,
+    n_prev: Cols,
+    qd_prev: Vector2<f64>,
+}
+
+impl FilteredRegressor {
+    pub(crate) fn new(nominal: &ArmModel, omega_f: f64, dt: f64) -> Self {
+        let a = (-omega_f * dt).exp();
+        let b1 = 1.0 - (1.0 - a) / (omega_f * dt);
+        let b0 = (1.0 - a) - b1;
+        let mut unit = Theta::zeros();
+        unit[0] = 1.0;
+        Self {
+            omega_f,
+            dt,
+            a,
+            b0,
+            b1,
+            m0: nominal.with_theta(&Theta::zeros()),
+            m1: nominal.with_theta(&unit),
+            pf: Cols::zeros(),
+            nf: Cols::zeros(),
+            tf: Vector2::zeros(),
+            p_prev: Cols::zeros(),
+            n_prev: Cols::zeros(),
+            qd_prev: Vector2::zeros(),
+        }
+    }
+
+    /// The momentum-like parts p_i and the rest n_i of every column at (q, q̇).
+    #[inline]
+    fn samples(&self, q: &Vector2<f64>, qd: &Vector2<f64>) -> (Cols, Cols) {
+        let (m0, m1) = (&self.m0, &self.m1);
+        let j0 = m0.inertia(q);
+        let jm = m1.inertia(q) - j0;
+        let jd0 = m0.inertia_dot(q, qd);
+        let jdm = m1.inertia_dot(q, qd) - jd0;
+        let c0 = m0.coriolis_torque(q, qd);
+        let cm = m1.coriolis_torque(q, qd) - c0;
+        let g0 = m0.gravity(q);
+        let gm = m1.gravity(q) - g0;
+        let mut p = Cols::zeros();
+        let mut n = Cols::zeros();
+        p.set_column(0, &(j0 * qd));
+        n.set_column(0, &(c0 + g0 + m0.friction(qd) - jd0 * qd));
+        p.set_column(1, &(jm * qd));
+        n.set_column(1, &(cm + gm - jdm * qd));
+        n[(0, 2)] = qd[0];
+        n[(1, 3)] = qd[1];
+        n[(0, 4)] = sgn(qd[0]);
+        n[(1, 5)] = sgn(qd[1]);
+        (p, n)
+    }
+
+    /// Starts the filters at (q, q̇): h∗p at p (so the derivative identity holds
+    /// exactly from here on, whatever q̇ is), h∗n and h∗T at zero.
+    pub(crate) fn reset(&mut self, q: &Vector2<f64>, qd: &Vector2<f64>) {
+        let (p, n) = self.samples(q, qd);
+        self.pf = p;
+        self.nf = Cols::zeros();
+        self.tf = Vector2::zeros();
+        self.p_prev = p;
+        self.n_prev = n;
+        self.qd_prev = *qd;
+    }
+
+    /// Advances the filters by one period to the state (q, q̇) that
+    /// `tau_applied` (held over the period) led to. Returns (Φ, T_Cf, T_f).
+    #[inline]
+    pub(crate) fn step(
+        &mut self,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+        tau_applied: &Vector2<f64>,
+    ) -> (Phi, Vector2<f64>, Vector2<f64>) {
+        let (p, n) = self.samples(q, qd);
+        self.pf = self.pf * self.a + self.p_prev * self.b0 + p * self.b1;
+        let coulomb_f = [self.nf[(0, 4)], self.nf[(1, 5)]];
+        self.nf = self.nf * self.a + self.n_prev * self.b0 + n * self.b1;
+        // The Coulomb columns are steps, not ramps: with q̇ linear over the
+        // period, sgn q̇ switches once at the zero crossing; filter that step
+        // exactly instead of interpolating the sign.
+        for j in 0..2 {
+            let (v0, v1) = (self.qd_prev[j], qd[j]);
+            let (s0, s1) = (sgn(v0), sgn(v1));
+            // fraction of the period before the switch
+            let f = if s0 == s1 || s0 == 0.0 { 0.0 } else if s1 == 0.0 { 1.0 } else { v0 / (v0 - v1) };
+            let tail = (-self.omega_f * self.dt * (1.0 - f)).exp(); // weight decay after the switch
+            self.nf[(j, 4 + j)] = coulomb_f[j] * self.a + s0 * (tail - self.a) + s1 * (1.0 - tail);
+        }
+        self.tf = self.tf * self.a + tau_applied * (1.0 - self.a);
+        self.p_prev = p;
+        self.n_prev = n;
+        self.qd_prev = *qd;
+        let full = (p - self.pf) * self.omega_f + self.nf;
+        (
+            full.fixed_columns::<5>(1).into_owned(),
+            full.column(0).into_owned(),
+            self.tf,
+        )
+    }
+}
+
+/// Eqs 25-26 as recursive least squares with an eigenvalue floor on Γ.
+#[derive(Debug, Clone)]
+pub(crate) struct LeastSquares {
+    pub(crate) theta: Theta,
+    pub(crate) gamma: Matrix5,
+    gamma_min: f64,
+    /// How many times the floor lifted Γ (for tests and diagnostics).
+    pub(crate) floor_hits: u64,
+}
+
+impl LeastSquares {
+    pub(crate) fn new(theta0: Theta, gamma0: &[f64; 5], gamma_min: f64) -> Self {
+        Self {
+            theta: theta0,
+            gamma: Matrix5::from_diagonal(&Theta::from(*gamma0)),
+            gamma_min,
+            floor_hits: 0,
+        }
+    }
+
+    /// One period: Γ⁻¹ ← Γ⁻¹ + ΦᵀΦ dt (via the 2×2 Woodbury form), then
+    /// θ̂ ← θ̂ − dt Γ Φᵀ ε_f with the updated Γ; then the floor.
+    #[inline]
+    pub(crate) fn step(&mut self, phi: &Phi, tcf: &Vector2<f64>, tf: &Vector2<f64>, dt: f64) -> Result<(), LawError> {
+        let eps = tcf + phi * self.theta - tf;
+        let gpt = self.gamma * phi.transpose(); // 5×2
+        let s = Matrix2::identity() + phi * gpt * dt;
+        let s_inv = s.try_inverse().ok_or(LawError::Diverged)?;
+        let k = gpt * s_inv; // = Γ_new Φᵀ
+        self.gamma -= k * gpt.transpose() * dt;
+        self.gamma = (self.gamma + self.gamma.transpose()) * 0.5;
+        self.theta -= k * eps * dt;
+        // Safeguard: keep every eigenvalue of Γ at or above gamma_min. Cheap test
+        // first (Γ − γ_min I positive definite ⇔ its Cholesky exists).
+        if Cholesky::new(self.gamma - Matrix5::identity() * self.gamma_min).is_none() {
+            let mut eig = SymmetricEigen::new(self.gamma);
+            for l in eig.eigenvalues.iter_mut() {
+                *l = l.max(self.gamma_min);
+            }
+            self.gamma = eig.recompose();
+            self.gamma = (self.gamma + self.gamma.transpose()) * 0.5;
+            self.floor_hits += 1;
+        }
+        if self.gamma.iter().all(|x| x.is_finite()) {
+            Ok(())
+        } else {
+            Err(LawError::Diverged)
+        }
+    }
+}
+
+pub struct AdaptiveIndirect {
+    nominal: ArmModel,
+    kp: Vector2<f64>,
+    kv: Vector2<f64>,
+    dt: f64,
+    filt: FilteredRegressor,
+    ls: LeastSquares,
+    gamma_bound: f64,
+    theta_bound: f64,
+    prev_tau: Vector2<f64>,
+    /// False on the first tick after `activate`: no applied torque to pair yet.
+    primed: bool,
+}
+
+impl AdaptiveIndirect {
+    pub fn new(p: &AdaptiveIndirectParams, ctx: &LawContext) -> Result<Self, ConfigError> {
+        check_positive_scalar(NAME, "omega_f", p.omega_f)?;
+        if p.omega_f * ctx.dt > 1.0 {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.omega_f"),
+                p.omega_f,
+                format!("must be at most 1/dt = {} rad/s (the filter must be slower than the sampling)", 1.0 / ctx.dt),
+            ));
+        }
+        check_positive(NAME, "gamma0", &p.gamma0)?;
+        check_positive_scalar(NAME, "theta_bound", p.theta_bound)?;
+        let g0_min = p.gamma0.iter().cloned().fold(f64::INFINITY, f64::min);
+        if !(p.gamma_min.is_finite() && p.gamma_min > 0.0 && p.gamma_min <= g0_min) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.gamma_min"),
+                p.gamma_min,
+                "must be > 0 and at most the smallest entry of gamma0",
+            ));
+        }
+        let theta0 = ctx.nominal.theta();
+        check_theta(&theta0, p.theta_bound).map_err(|_| {
+            ConfigError::new(format!("laws.{NAME}.theta_bound"), p.theta_bound, "the nominal θ lies outside the bound")
+        })?;
+        let g0_max = p.gamma0.iter().cloned().fold(0.0, f64::max);
+        Ok(Self {
+            nominal: ctx.nominal,
+            kp: ctx.kp,
+            kv: ctx.kv,
+            dt: ctx.dt,
+            filt: FilteredRegressor::new(&ctx.nominal, p.omega_f, ctx.dt),
+            ls: LeastSquares::new(theta0, &p.gamma0, p.gamma_min),
+            // RLS only shrinks Γ and the floor lifts it to gamma_min ≤ gamma0:
+            // anything above the initial trace is numerical trouble.
+            gamma_bound: 10.0 * 5.0 * g0_max,
+            theta_bound: p.theta_bound,
+            prev_tau: Vector2::zeros(),
+            primed: false,
+        })
+    }
+}
+
+impl Controller for AdaptiveIndirect {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    /// Restarts the filters from the current state; keeps θ̂ and Γ.
+    fn activate(&mut self, input: &ControlInput) {
+        self.filt.reset(&input.q, &input.qd);
+        self.primed = false;
+    }
+
+    fn update(&mut self, i: &ControlInput) -> Result<Vector2<f64>, LawError> {
+        if self.primed {
+            let (phi, tcf, tf) = self.filt.step(&i.q, &i.qd, &self.prev_tau);
+            self.ls.step(&phi, &tcf, &tf, self.dt)?;
+            check_theta(&self.ls.theta, self.theta_bound)?;
+            if self.ls.gamma.trace() > self.gamma_bound {
+                return Err(LawError::Diverged);
+            }
+        } else {
+            self.filt.reset(&i.q, &i.qd);
+            self.primed = true;
+        }
+        // eq 27
+        let model = self.nominal.with_theta(&self.ls.theta);
+        let j = inertia_pd(&model, &i.q)?;
+        let tau = finite_or_err(j * t_prime(i, &self.kp, &self.kv) + model.h_vec(&i.q, &i.qd))?;
+        self.prev_tau = tau;
+        Ok(tau)
+    }
+
+    fn theta_hat(&self) -> Option<Theta> {
+        Some(self.ls.theta)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::closed_loop::control_input;
+    use crate::testutil::*;
+    use arm_model::Plant;
+    use trajectory::{tick_time, TrajectorySpec};
+
+    fn true_theta() -> Theta {
+        ctx().true_model.theta()
+    }
+
+    /// Drives the true plant with `ct-exact` along `traj` and calls `f` every
+    /// tick with the state and the torque applied over the previous period.
+    fn drive_true_plant(traj: TrajectorySpec, t: f64, mut f: impl FnMut(u64, &ControlInput, &Vector2<f64>)) {
+        let c = ctx();
+        let mut law = crate::build("ct-exact", &toml::Table::new(), &c).unwrap();
+        let traj = traj.build().unwrap();
+        let mut plant = Plant::new(c.true_model, Vector2::zeros(), Vector2::zeros(), c.dt, 10);
+        let mut prev = Vector2::zeros();
+        for k in 0..(t / c.dt).round() as u64 {
+            let input = control_input(k, c.dt, &plant.state, &traj.sample(tick_time(k, c.dt)));
+            f(k, &input, &prev);
+            let tau = law.update(&input).unwrap();
+            plant.step(&tau).unwrap();
+            prev = tau;
+        }
+    }
+
+    #[test]
+    fn indirect_filtered_regressor_reproduces_the_filtered_torque_of_the_true_plant() {
+        let c = ctx();
+        let th = true_theta();
+        let mut f = FilteredRegressor::new(&c.nominal, 20.0, c.dt);
+        let (mut worst, mut scale) = (0.0f64, 0.0f64);
+        drive_true_plant(TrajectorySpec::sines(0.5, 0.7, 0.3, 1.7), 10.0, |k, i, prev| {
+            if k == 0 {
+                f.reset(&i.q, &i.qd);
+                return;
+            }
+            let (phi, tcf, tf) = f.step(&i.q, &i.qd, prev);
+            let mismatch = (tcf + phi * th - tf).abs().max();
+            worst = worst.max(mismatch);
+            scale = scale.max(tf.abs().max());
+        });
+        // O(dt²) from the first-order hold, plus the Coulomb switch inside a period
+        assert!(worst < 1e-3 * scale, "worst {worst} of {scale}");
+    }
+
+    #[test]
+    fn indirect_estimator_alone_converges_to_the_true_theta_on_a_known_excitation() {
+        let c = ctx();
+        let mut f = FilteredRegressor::new(&c.nominal, 20.0, c.dt);
+        let mut ls = LeastSquares::new(Theta::zeros(), &[1.0e6; 5], 1e-6);
+        drive_true_plant(TrajectorySpec::paper(), 10.0, |k, i, prev| {
+            if k == 0 {
+                f.reset(&i.q, &i.qd);
+                return;
+            }
+            let (phi, tcf, tf) = f.step(&i.q, &i.qd, prev);
+            ls.step(&phi, &tcf, &tf, c.dt).unwrap();
+        });
+        let rel = (ls.theta - true_theta()).component_div(&true_theta()).abs();
+        assert!(rel.max() < 1e-3, "θ̂ {:?}", ls.theta);
+    }
+
+    #[test]
+    fn indirect_covariance_floor_keeps_the_estimator_alert_after_a_payload_change() {
+        // A long, strong excitation collapses Γ; then the payload changes.
+        let phi_at = |k: u64| {
+            let t = k as f64 * 1e-3;
+            Phi::new(
+                3.0 + (1.3 * t).sin(), (2.1 * t).cos(), 0.0, (0.7 * t).sin().signum(), 0.0,
+                1.0 + (0.9 * t).cos(), 0.0, (1.7 * t).sin(), 0.0, (1.1 * t).cos().signum(),
+            )
+        };
+        let run = |gamma_min: f64| {
+            let mut ls = LeastSquares::new(Theta::zeros(), &[100.0; 5], gamma_min);
+            let mut th = true_theta();
+            for k in 0..200_000u64 {
+                if k == 100_000 {
+                    th[0] += 1.0; // the payload grows by 1 kg at t = 100 s
+                }
+                let phi = phi_at(k);
+                ls.step(&phi, &Vector2::zeros(), &(phi * th), 1e-3).unwrap();
+            }
+            let lmin = ls.gamma.symmetric_eigenvalues().min();
+            ((ls.theta[0] - th[0]).abs(), lmin, ls.floor_hits)
+        };
+        let (err_floor, lmin_floor, hits) = run(0.05);
+        let (err_plain, lmin_plain, _) = run(1e-12);
+        assert!(hits > 0 && lmin_floor >= 0.05 * (1.0 - 1e-9), "{lmin_floor} {hits}");
+        assert!(lmin_plain < 0.01, "no collapse to guard against: {lmin_plain}");
+        assert!(err_floor < 0.01, "with the floor: payload error {err_floor}");
+        assert!(err_plain > 0.2 && err_plain > 10.0 * err_floor, "without: {err_plain} vs {err_floor}");
+    }
+
+    #[test]
+    fn indirect_closed_loop_converges_and_matches_ct_exact() {
+        let r = run_law(NAME, 20.0);
+        let ex = run_law("ct-exact", 20.0);
+        let nom = run_law("ct-nominal", 20.0);
+        let th = r.theta_hat.unwrap();
+        let rel = (th - true_theta()).component_div(&true_theta()).abs();
+        assert!(rel.max() < 0.01, "θ̂ {th:?}");
+        for j in 0..2 {
+            assert!((r.i[j] / ex.i[j] - 1.0).abs() < 0.1, "I{} {:?} vs ct-exact {:?}", j + 1, r.i, ex.i);
+            assert!(r.residual[j] * 1000.0 < nom.residual[j], "{r:?} vs {nom:?}");
+        }
+    }
+
+    #[test]
+    fn indirect_target_holds_on_two_untuned_trajectories() {
+        let none = toml::Table::new();
+        for traj in [TrajectorySpec::sines(0.3, 1.0, -0.4, 2.0), TrajectorySpec::sines(0.5, 0.7, 0.3, 1.7)] {
+            let r = run_law_with(NAME, &none, 20.0, traj.clone());
+            let ex = run_law_with("ct-exact", &none, 20.0, traj.clone());
+            let nom = run_law_with("ct-nominal", &none, 20.0, traj.clone());
+            let th = r.theta_hat.unwrap();
+            let rel = (th - true_theta()).component_div(&true_theta()).abs();
+            assert!(rel.max() < 0.01, "{traj:?}: θ̂ {th:?}");
+            for j in 0..2 {
+                assert!((r.i[j] / ex.i[j] - 1.0).abs() < 0.1, "{traj:?}: I {:?} vs {:?}", r.i, ex.i);
+                assert!(r.residual[j] * 1000.0 < nom.residual[j], "{traj:?}: {r:?} vs {nom:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn indirect_bad_parameters_are_rejected_with_the_key_named() {
+        let c = ctx();
+        for (key, val) in [
+            ("omega_f", toml::Value::Float(-1.0)),
+            ("omega_f", toml::Value::Float(5000.0)),
+            ("gamma0", toml::Value::try_from([1.0, 1.0, 0.0, 1.0, 1.0]).unwrap()),
+            ("gamma_min", toml::Value::Float(1.0e7)),
+            ("gamma_min", toml::Value::Float(0.0)),
+            ("theta_bound", toml::Value::Float(-3.0)),
+        ] {
+            let mut t = toml::Table::new();
+            t.insert(key.into(), val);
+            let err = crate::build(NAME, &t, &c).err().expect("must be rejected");
+            assert_eq!(err.key, format!("laws.{NAME}.{key}"), "{err}");
+        }
+        assert!(crate::build(NAME, &(SPEC.defaults)(), &c).is_ok());
+    }
+}
