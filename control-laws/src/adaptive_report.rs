@@ -14,7 +14,7 @@ pub(crate) fn trajectories() -> [(&'static str, TrajectorySpec); 3] {
 
 #[test]
 fn adaptive_figures_table() {
-    let laws = ["ct-exact", "ct-nominal", "adaptive-direct", "adaptive-indirect"];
+    let laws = ["ct-exact", "ct-nominal", "adaptive-direct", "adaptive-indirect", "slotine-li"];
     let none = toml::Table::new();
     println!("| trajectory | law | I1 | I2 | residual1 | residual2 | θ̂ = [m_p, v1, v2, C1, C2] |");
     println!("|---|---|---|---|---|---|---|");
@@ -31,9 +31,36 @@ fn adaptive_figures_table() {
             );
         }
     }
+    // eq 13 with the printed sign, on the paper trajectory
+    let c = ctx();
+    let p = crate::adaptive_direct::AdaptiveDirectParams::default();
+    let mut law = crate::adaptive_direct::AdaptiveDirect::new(&p, &c, -1.0).unwrap();
+    let spec = crate::closed_loop::RunSpec {
+        plant_model: c.true_model,
+        q0: nalgebra::Vector2::zeros(),
+        qd0: nalgebra::Vector2::zeros(),
+        dt: c.dt,
+        substeps: 10,
+        ticks: 20000,
+        residual_from: 15000,
+        trajectory: TrajectorySpec::paper().build().unwrap(),
+        record_series: false,
+    };
+    let r = crate::closed_loop::run(&mut law, &spec);
+    println!(
+        "adaptive-direct with the printed sign of eq 13: error {:?} after {} ticks, I {:?}, θ̂ {:?}",
+        r.error,
+        r.metrics.ticks(),
+        r.metrics.i(),
+        r.theta_hat.map(|t| t.as_slice().to_vec())
+    );
 }
 
+/// Tuning aid: `ADAPT_LAW=<law> ADAPT_PARAMS='<toml>' cargo test -p control-laws
+/// --release tune_env -- --ignored --nocapture` prints the figures on the three
+/// trajectories for a parameter set.
 #[test]
+#[ignore]
 fn tune_env() {
     let Ok(law) = std::env::var("ADAPT_LAW") else { return };
     let params: toml::Table = toml::from_str(&std::env::var("ADAPT_PARAMS").unwrap_or_default()).unwrap();

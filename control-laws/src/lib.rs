@@ -15,6 +15,7 @@ pub mod closed_loop;
 pub mod ct;
 pub mod lyapunov;
 pub mod pd;
+pub mod slotine_li;
 mod registry;
 
 pub use registry::{build, find, ConfigError, LawSpec, REGISTRY};

@@ -58,6 +58,7 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::ct::NOMINAL_SPEC,
     crate::adaptive_direct::SPEC,
     crate::adaptive_indirect::SPEC,
+    crate::slotine_li::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {
