@@ -51,7 +51,10 @@ pub(crate) fn check_theta(theta: &Theta, bound: f64) -> Result<(), LawError> {
 /// The inertia of the model with θ̂, refused if it is not positive definite
 /// (a negative payload estimate can make it so long before it is singular).
 #[inline]
-pub(crate) fn inertia_pd(model: &ArmModel, q: &Vector2<f64>) -> Result<nalgebra::Matrix2<f64>, LawError> {
+pub(crate) fn inertia_pd(
+    model: &ArmModel,
+    q: &Vector2<f64>,
+) -> Result<nalgebra::Matrix2<f64>, LawError> {
     let j = model.inertia(q);
     let det = j[(0, 0)] * j[(1, 1)] - j[(0, 1)] * j[(1, 0)];
     if j[(0, 0)] > 0.0 && det > 0.0 && det.is_finite() {

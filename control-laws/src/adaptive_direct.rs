@@ -46,10 +46,17 @@ impl Default for AdaptiveDirectParams {
 
 pub const SPEC: LawSpec = LawSpec {
     name: NAME,
-    summary: "computed torque + gradient adaptation (eqs 7-14, sign of eq 13 corrected, measured q̈)",
+    summary:
+        "computed torque + gradient adaptation (eqs 7-14, sign of eq 13 corrected, measured q̈)",
     param_docs: &[
-        ("omega", "diagonal of Ω (eq 13) for [m_p, v1, v2, C1, C2]; default [2e4, 2e4, 2e3, 2e4, 2e3]"),
-        ("q", "diagonal of Q (eq 14) for [e1, e2, ė1, ė2]; default [1, 1, 1, 1]"),
+        (
+            "omega",
+            "diagonal of Ω (eq 13) for [m_p, v1, v2, C1, C2]; default [2e4, 2e4, 2e3, 2e4, 2e3]",
+        ),
+        (
+            "q",
+            "diagonal of Q (eq 14) for [e1, e2, ė1, ė2]; default [1, 1, 1, 1]",
+        ),
         ("theta_bound", "divergence bound on |θ̂_i|; default 100"),
     ],
     defaults: defaults_of::<AdaptiveDirectParams>,
@@ -75,7 +82,11 @@ pub struct AdaptiveDirect {
 
 impl AdaptiveDirect {
     /// `sign` = +1 is the stable law; −1 reproduces the paper's printed sign.
-    pub(crate) fn new(p: &AdaptiveDirectParams, ctx: &LawContext, sign: f64) -> Result<Self, ConfigError> {
+    pub(crate) fn new(
+        p: &AdaptiveDirectParams,
+        ctx: &LawContext,
+        sign: f64,
+    ) -> Result<Self, ConfigError> {
         check_positive(NAME, "omega", &p.omega)?;
         check_positive(NAME, "q", &p.q)?;
         check_positive_scalar(NAME, "theta_bound", p.theta_bound)?;
@@ -90,7 +101,11 @@ impl AdaptiveDirect {
         })?;
         let theta_hat = ctx.nominal.theta();
         check_theta(&theta_hat, p.theta_bound).map_err(|_| {
-            ConfigError::new(format!("laws.{NAME}.theta_bound"), p.theta_bound, "the nominal θ lies outside the bound")
+            ConfigError::new(
+                format!("laws.{NAME}.theta_bound"),
+                p.theta_bound,
+                "the nominal θ lies outside the bound",
+            )
         })?;
         Ok(Self {
             nominal: ctx.nominal,
@@ -208,11 +223,17 @@ mod tests {
         );
         // the torque the estimate gets wrong shrinks over the run
         // (slowly: with measured q̈ and Q = I about a third is left at 20 s, errata 4)
-        assert!(e20 < e2 && e2 < 0.6 * e0, "{e0} -> {e2} -> {e20}; θ̂(20) {late:?}");
+        assert!(
+            e20 < e2 && e2 < 0.6 * e0,
+            "{e0} -> {e2} -> {e20}; θ̂(20) {late:?}"
+        );
         assert!(e20 < 0.4 * e0, "{e0} -> {e20}; θ̂(20) {late:?}");
         // the payload, the best excited parameter, is learned; the viscous and
         // Coulomb coefficients of a joint trade off against each other (errata 4)
-        assert!(rel_err(&late)[0] < rel_err(&early)[0] && rel_err(&late)[0] < 0.5, "{late:?}");
+        assert!(
+            rel_err(&late)[0] < rel_err(&early)[0] && rel_err(&late)[0] < 0.5,
+            "{late:?}"
+        );
     }
 
     #[test]
@@ -246,7 +267,10 @@ mod tests {
             let r = run_law_with(NAME, &none, 20.0, traj.clone());
             let nom = run_law_with("ct-nominal", &none, 20.0, traj.clone());
             for j in 0..2 {
-                assert!(r.residual[j] * 10.0 < nom.residual[j], "{traj:?}: {r:?} vs {nom:?}");
+                assert!(
+                    r.residual[j] * 10.0 < nom.residual[j],
+                    "{traj:?}: {r:?} vs {nom:?}"
+                );
             }
         }
     }
@@ -255,7 +279,10 @@ mod tests {
     fn direct_bad_parameters_are_rejected_with_the_key_named() {
         let c = ctx();
         for (key, val) in [
-            ("omega", toml::Value::try_from([1.0, 1.0, -1.0, 1.0, 1.0]).unwrap()),
+            (
+                "omega",
+                toml::Value::try_from([1.0, 1.0, -1.0, 1.0, 1.0]).unwrap(),
+            ),
             ("q", toml::Value::try_from([1.0, 0.0, 1.0, 1.0]).unwrap()),
             ("theta_bound", toml::Value::Float(f64::NAN)),
         ] {
@@ -267,7 +294,10 @@ mod tests {
         let mut t = toml::Table::new();
         t.insert("eta".into(), toml::Value::Float(1.0));
         let err = crate::build(NAME, &t, &c).err().unwrap();
-        assert!(err.key == format!("laws.{NAME}") && err.reason.contains("eta"), "{err}");
+        assert!(
+            err.key == format!("laws.{NAME}") && err.reason.contains("eta"),
+            "{err}"
+        );
         // defaults round-trip through the registry
         assert!(crate::build(NAME, &(SPEC.defaults)(), &c).is_ok());
     }

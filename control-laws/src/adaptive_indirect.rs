@@ -182,7 +182,13 @@ impl FilteredRegressor {
             let (v0, v1) = (self.qd_prev[j], qd[j]);
             let (s0, s1) = (sgn(v0), sgn(v1));
             // fraction of the period before the switch
-            let f = if s0 == s1 || s0 == 0.0 { 0.0 } else if s1 == 0.0 { 1.0 } else { v0 / (v0 - v1) };
+            let f = if s0 == s1 || s0 == 0.0 {
+                0.0
+            } else if s1 == 0.0 {
+                1.0
+            } else {
+                v0 / (v0 - v1)
+            };
             let tail = (-self.omega_f * self.dt * (1.0 - f)).exp(); // weight decay after the switch
             self.nf[(j, 4 + j)] = coulomb_f[j] * self.a + s0 * (tail - self.a) + s1 * (1.0 - tail);
         }
@@ -222,7 +228,13 @@ impl LeastSquares {
     /// One period: Γ⁻¹ ← Γ⁻¹ + ΦᵀΦ dt (via the 2×2 Woodbury form), then
     /// θ̂ ← θ̂ − dt Γ Φᵀ ε_f with the updated Γ; then the floor.
     #[inline]
-    pub(crate) fn step(&mut self, phi: &Phi, tcf: &Vector2<f64>, tf: &Vector2<f64>, dt: f64) -> Result<(), LawError> {
+    pub(crate) fn step(
+        &mut self,
+        phi: &Phi,
+        tcf: &Vector2<f64>,
+        tf: &Vector2<f64>,
+        dt: f64,
+    ) -> Result<(), LawError> {
         let eps = tcf + phi * self.theta - tf;
         let gpt = self.gamma * phi.transpose(); // 5×2
         let s = Matrix2::identity() + phi * gpt * dt;
@@ -271,7 +283,10 @@ impl AdaptiveIndirect {
             return Err(ConfigError::new(
                 format!("laws.{NAME}.omega_f"),
                 p.omega_f,
-                format!("must be at most 1/dt = {} rad/s (the filter must be slower than the sampling)", 1.0 / ctx.dt),
+                format!(
+                    "must be at most 1/dt = {} rad/s (the filter must be slower than the sampling)",
+                    1.0 / ctx.dt
+                ),
             ));
         }
         check_positive(NAME, "gamma0", &p.gamma0)?;
@@ -286,7 +301,11 @@ impl AdaptiveIndirect {
         }
         let theta0 = ctx.nominal.theta();
         check_theta(&theta0, p.theta_bound).map_err(|_| {
-            ConfigError::new(format!("laws.{NAME}.theta_bound"), p.theta_bound, "the nominal θ lies outside the bound")
+            ConfigError::new(
+                format!("laws.{NAME}.theta_bound"),
+                p.theta_bound,
+                "the nominal θ lies outside the bound",
+            )
         })?;
         let g0_max = p.gamma0.iter().cloned().fold(0.0, f64::max);
         Ok(Self {
@@ -356,7 +375,11 @@ mod tests {
 
     /// Drives the true plant with `ct-exact` along `traj` and calls `f` every
     /// tick with the state and the torque applied over the previous period.
-    fn drive_true_plant(traj: TrajectorySpec, t: f64, mut f: impl FnMut(u64, &ControlInput, &Vector2<f64>)) {
+    fn drive_true_plant(
+        traj: TrajectorySpec,
+        t: f64,
+        mut f: impl FnMut(u64, &ControlInput, &Vector2<f64>),
+    ) {
         let c = ctx();
         let mut law = crate::build("ct-exact", &toml::Table::new(), &c).unwrap();
         let traj = traj.build().unwrap();
@@ -377,16 +400,20 @@ mod tests {
         let th = true_theta();
         let mut f = FilteredRegressor::new(&c.nominal, 20.0, c.dt);
         let (mut worst, mut scale) = (0.0f64, 0.0f64);
-        drive_true_plant(TrajectorySpec::sines(0.5, 0.7, 0.3, 1.7), 10.0, |k, i, prev| {
-            if k == 0 {
-                f.reset(&i.q, &i.qd);
-                return;
-            }
-            let (phi, tcf, tf) = f.step(&i.q, &i.qd, prev);
-            let mismatch = (tcf + phi * th - tf).abs().max();
-            worst = worst.max(mismatch);
-            scale = scale.max(tf.abs().max());
-        });
+        drive_true_plant(
+            TrajectorySpec::sines(0.5, 0.7, 0.3, 1.7),
+            10.0,
+            |k, i, prev| {
+                if k == 0 {
+                    f.reset(&i.q, &i.qd);
+                    return;
+                }
+                let (phi, tcf, tf) = f.step(&i.q, &i.qd, prev);
+                let mismatch = (tcf + phi * th - tf).abs().max();
+                worst = worst.max(mismatch);
+                scale = scale.max(tf.abs().max());
+            },
+        );
         // O(dt²) from the first-order hold, plus the Coulomb switch inside a period
         assert!(worst < 1e-3 * scale, "worst {worst} of {scale}");
     }
@@ -414,8 +441,16 @@ mod tests {
         let phi_at = |k: u64| {
             let t = k as f64 * 1e-3;
             Phi::new(
-                3.0 + (1.3 * t).sin(), (2.1 * t).cos(), 0.0, (0.7 * t).sin().signum(), 0.0,
-                1.0 + (0.9 * t).cos(), 0.0, (1.7 * t).sin(), 0.0, (1.1 * t).cos().signum(),
+                3.0 + (1.3 * t).sin(),
+                (2.1 * t).cos(),
+                0.0,
+                (0.7 * t).sin().signum(),
+                0.0,
+                1.0 + (0.9 * t).cos(),
+                0.0,
+                (1.7 * t).sin(),
+                0.0,
+                (1.1 * t).cos().signum(),
             )
         };
         let run = |gamma_min: f64| {
@@ -433,10 +468,22 @@ mod tests {
         };
         let (err_floor, lmin_floor, hits) = run(0.05);
         let (err_plain, lmin_plain, _) = run(1e-12);
-        assert!(hits > 0 && lmin_floor >= 0.05 * (1.0 - 1e-9), "{lmin_floor} {hits}");
-        assert!(lmin_plain < 0.01, "no collapse to guard against: {lmin_plain}");
-        assert!(err_floor < 0.01, "with the floor: payload error {err_floor}");
-        assert!(err_plain > 0.2 && err_plain > 10.0 * err_floor, "without: {err_plain} vs {err_floor}");
+        assert!(
+            hits > 0 && lmin_floor >= 0.05 * (1.0 - 1e-9),
+            "{lmin_floor} {hits}"
+        );
+        assert!(
+            lmin_plain < 0.01,
+            "no collapse to guard against: {lmin_plain}"
+        );
+        assert!(
+            err_floor < 0.01,
+            "with the floor: payload error {err_floor}"
+        );
+        assert!(
+            err_plain > 0.2 && err_plain > 10.0 * err_floor,
+            "without: {err_plain} vs {err_floor}"
+        );
     }
 
     #[test]
@@ -448,7 +495,13 @@ mod tests {
         let rel = (th - true_theta()).component_div(&true_theta()).abs();
         assert!(rel.max() < 0.01, "θ̂ {th:?}");
         for j in 0..2 {
-            assert!((r.i[j] / ex.i[j] - 1.0).abs() < 0.1, "I{} {:?} vs ct-exact {:?}", j + 1, r.i, ex.i);
+            assert!(
+                (r.i[j] / ex.i[j] - 1.0).abs() < 0.1,
+                "I{} {:?} vs ct-exact {:?}",
+                j + 1,
+                r.i,
+                ex.i
+            );
             assert!(r.residual[j] * 1000.0 < nom.residual[j], "{r:?} vs {nom:?}");
         }
     }
@@ -456,7 +509,10 @@ mod tests {
     #[test]
     fn indirect_target_holds_on_two_untuned_trajectories() {
         let none = toml::Table::new();
-        for traj in [TrajectorySpec::sines(0.3, 1.0, -0.4, 2.0), TrajectorySpec::sines(0.5, 0.7, 0.3, 1.7)] {
+        for traj in [
+            TrajectorySpec::sines(0.3, 1.0, -0.4, 2.0),
+            TrajectorySpec::sines(0.5, 0.7, 0.3, 1.7),
+        ] {
             let r = run_law_with(NAME, &none, 20.0, traj.clone());
             let ex = run_law_with("ct-exact", &none, 20.0, traj.clone());
             let nom = run_law_with("ct-nominal", &none, 20.0, traj.clone());
@@ -464,8 +520,16 @@ mod tests {
             let rel = (th - true_theta()).component_div(&true_theta()).abs();
             assert!(rel.max() < 0.01, "{traj:?}: θ̂ {th:?}");
             for j in 0..2 {
-                assert!((r.i[j] / ex.i[j] - 1.0).abs() < 0.1, "{traj:?}: I {:?} vs {:?}", r.i, ex.i);
-                assert!(r.residual[j] * 1000.0 < nom.residual[j], "{traj:?}: {r:?} vs {nom:?}");
+                assert!(
+                    (r.i[j] / ex.i[j] - 1.0).abs() < 0.1,
+                    "{traj:?}: I {:?} vs {:?}",
+                    r.i,
+                    ex.i
+                );
+                assert!(
+                    r.residual[j] * 1000.0 < nom.residual[j],
+                    "{traj:?}: {r:?} vs {nom:?}"
+                );
             }
         }
     }
@@ -476,7 +540,10 @@ mod tests {
         for (key, val) in [
             ("omega_f", toml::Value::Float(-1.0)),
             ("omega_f", toml::Value::Float(5000.0)),
-            ("gamma0", toml::Value::try_from([1.0, 1.0, 0.0, 1.0, 1.0]).unwrap()),
+            (
+                "gamma0",
+                toml::Value::try_from([1.0, 1.0, 0.0, 1.0, 1.0]).unwrap(),
+            ),
             ("gamma_min", toml::Value::Float(1.0e7)),
             ("gamma_min", toml::Value::Float(0.0)),
             ("theta_bound", toml::Value::Float(-3.0)),

@@ -15,8 +15,8 @@ pub mod closed_loop;
 pub mod ct;
 pub mod lyapunov;
 pub mod pd;
-pub mod slotine_li;
 mod registry;
+pub mod slotine_li;
 
 pub use registry::{build, find, ConfigError, LawSpec, REGISTRY};
 
@@ -132,6 +132,6 @@ pub fn finite_or_err(tau: Vector2<f64>) -> Result<Vector2<f64>, LawError> {
 }
 
 #[cfg(test)]
-pub(crate) mod testutil;
-#[cfg(test)]
 mod adaptive_report;
+#[cfg(test)]
+pub(crate) mod testutil;

@@ -71,7 +71,11 @@ mod tests {
         let a = error_dynamics(&Vector2::new(50.0, 50.0), &Vector2::new(6.0, 15.0));
         let q = Matrix4::identity();
         let p = solve_lyapunov4(&a, &q).unwrap();
-        assert!(residual(&a, &p, &q) < 1e-12, "residual {}", residual(&a, &p, &q));
+        assert!(
+            residual(&a, &p, &q) < 1e-12,
+            "residual {}",
+            residual(&a, &p, &q)
+        );
         assert!((p - p.transpose()).abs().max() == 0.0);
         assert!(p.symmetric_eigenvalues().min() > 0.0);
     }

@@ -50,9 +50,15 @@ pub const SPEC: LawSpec = LawSpec {
     name: NAME,
     summary: "Slotine-Li passivity-based adaptive control (Christoffel C), no q'' and no J^-1",
     param_docs: &[
-        ("lambda", "diagonal of Λ in s = ė + Λe, 1/s; default [10, 10]"),
+        (
+            "lambda",
+            "diagonal of Λ in s = ė + Λe, 1/s; default [10, 10]",
+        ),
         ("kd", "diagonal of K_d, N·m·s/rad; default [100, 20]"),
-        ("gamma", "diagonal of Γ in θ̂̇ = Γ Yᵀ s for [m_p, v1, v2, C1, C2]; default [20, 50, 20, 20, 10]"),
+        (
+            "gamma",
+            "diagonal of Γ in θ̂̇ = Γ Yᵀ s for [m_p, v1, v2, C1, C2]; default [20, 50, 20, 20, 10]",
+        ),
         ("theta_bound", "divergence bound on |θ̂_i|; default 100"),
     ],
     defaults: defaults_of::<SlotineLiParams>,
@@ -75,7 +81,8 @@ pub fn slotine_regressor(
     qd_r: &Vector2<f64>,
     qdd_r: &Vector2<f64>,
 ) -> (Vector2<f64>, Regressor) {
-    let part = |m: &ArmModel| m.inertia(q) * qdd_r + m.coriolis_christoffel(q, qd) * qd_r + m.gravity(q);
+    let part =
+        |m: &ArmModel| m.inertia(q) * qdd_r + m.coriolis_christoffel(q, qd) * qd_r + m.gravity(q);
     let known = part(m0);
     let mut y = Regressor::zeros();
     y.set_column(0, &(part(m1) - known));
@@ -105,7 +112,11 @@ impl SlotineLi {
         check_positive_scalar(NAME, "theta_bound", p.theta_bound)?;
         let theta_hat = ctx.nominal.theta();
         check_theta(&theta_hat, p.theta_bound).map_err(|_| {
-            ConfigError::new(format!("laws.{NAME}.theta_bound"), p.theta_bound, "the nominal θ lies outside the bound")
+            ConfigError::new(
+                format!("laws.{NAME}.theta_bound"),
+                p.theta_bound,
+                "the nominal θ lies outside the bound",
+            )
         })?;
         let mut unit = Theta::zeros();
         unit[0] = 1.0;
@@ -163,17 +174,26 @@ mod tests {
         let c = ctx();
         let mut unit = Theta::zeros();
         unit[0] = 1.0;
-        let (m0, m1) = (c.nominal.with_theta(&Theta::zeros()), c.nominal.with_theta(&unit));
+        let (m0, m1) = (
+            c.nominal.with_theta(&Theta::zeros()),
+            c.nominal.with_theta(&unit),
+        );
         let (q, qd) = (Vector2::new(0.3, -0.7), Vector2::new(0.4, -1.1));
         let (qd_r, qdd_r) = (Vector2::new(-0.2, 0.9), Vector2::new(1.5, 0.3));
         let (known, y) = slotine_regressor(&m0, &m1, &q, &qd, &qd_r, &qdd_r);
         let m = c.true_model;
-        let direct = m.inertia(&q) * qdd_r + m.coriolis_christoffel(&q, &qd) * qd_r + m.gravity(&q) + m.friction(&qd);
+        let direct = m.inertia(&q) * qdd_r
+            + m.coriolis_christoffel(&q, &qd) * qd_r
+            + m.gravity(&q)
+            + m.friction(&qd);
         assert!((known + y * true_theta() - direct).abs().max() < 1e-12);
         // with q̇_r = q̇, q̈_r = q̈ it is the paper's regressor (same C q̇ product)
         let (k2, y2) = slotine_regressor(&m0, &m1, &q, &qd, &qd, &qdd_r);
         let r = c.nominal.regressor(&q, &qd, &qdd_r);
-        assert!((y2 - r).abs().max() < 1e-12 && (k2 - m0.inverse_dynamics(&q, &qd, &qdd_r)).abs().max() < 1e-12);
+        assert!(
+            (y2 - r).abs().max() < 1e-12
+                && (k2 - m0.inverse_dynamics(&q, &qd, &qdd_r)).abs().max() < 1e-12
+        );
     }
 
     #[test]
@@ -192,7 +212,10 @@ mod tests {
         let late = run_law(NAME, 20.0).theta_hat.unwrap();
         let d = |t: &Theta| (t - true_theta()).component_div(&true_theta()).abs();
         // from θ̂(0) = 0 every relative error starts at 1
-        assert!(d(&late).sum() < d(&early).sum() && d(&late).sum() < 5.0, "θ̂(2) {early:?} θ̂(20) {late:?}");
+        assert!(
+            d(&late).sum() < d(&early).sum() && d(&late).sum() < 5.0,
+            "θ̂(2) {early:?} θ̂(20) {late:?}"
+        );
         assert!(d(&late)[0] < 0.1, "payload: {late:?}");
     }
 
@@ -207,7 +230,10 @@ mod tests {
             let r = run_law_with(NAME, &none, 20.0, traj.clone());
             let nom = run_law_with("ct-nominal", &none, 20.0, traj.clone());
             for j in 0..2 {
-                assert!(r.residual[j] * 10.0 < nom.residual[j], "{traj:?}: {r:?} vs {nom:?}");
+                assert!(
+                    r.residual[j] * 10.0 < nom.residual[j],
+                    "{traj:?}: {r:?} vs {nom:?}"
+                );
             }
         }
     }
@@ -218,7 +244,10 @@ mod tests {
         for (key, val) in [
             ("lambda", toml::Value::try_from([1.0, -1.0]).unwrap()),
             ("kd", toml::Value::try_from([0.0, 1.0]).unwrap()),
-            ("gamma", toml::Value::try_from([1.0, 1.0, 1.0, f64::INFINITY, 1.0]).unwrap()),
+            (
+                "gamma",
+                toml::Value::try_from([1.0, 1.0, 1.0, f64::INFINITY, 1.0]).unwrap(),
+            ),
             ("theta_bound", toml::Value::Float(0.0)),
         ] {
             let mut t = toml::Table::new();
