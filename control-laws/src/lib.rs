@@ -8,10 +8,15 @@
 //! The manager (the daemon, or the in-process runner) owns timing and switching;
 //! a law only computes.
 
+mod adaptive_common;
+pub mod adaptive_direct;
+pub mod adaptive_indirect;
 pub mod closed_loop;
 pub mod ct;
+pub mod lyapunov;
 pub mod pd;
 mod registry;
+pub mod slotine_li;
 
 pub use registry::{build, find, ConfigError, LawSpec, REGISTRY};
 
@@ -126,5 +131,7 @@ pub fn finite_or_err(tau: Vector2<f64>) -> Result<Vector2<f64>, LawError> {
     }
 }
 
+#[cfg(test)]
+mod adaptive_report;
 #[cfg(test)]
 pub(crate) mod testutil;

@@ -56,6 +56,9 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::pd::SPEC,
     crate::ct::EXACT_SPEC,
     crate::ct::NOMINAL_SPEC,
+    crate::adaptive_direct::SPEC,
+    crate::adaptive_indirect::SPEC,
+    crate::slotine_li::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {
