@@ -10,6 +10,8 @@
 
 pub mod closed_loop;
 pub mod ct;
+pub mod mlp;
+pub mod nn_feedforward;
 pub mod pd;
 mod registry;
 
@@ -128,3 +130,5 @@ pub fn finite_or_err(tau: Vector2<f64>) -> Result<Vector2<f64>, LawError> {
 
 #[cfg(test)]
 pub(crate) mod testutil;
+#[cfg(test)]
+mod figures;

@@ -56,6 +56,7 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::pd::SPEC,
     crate::ct::EXACT_SPEC,
     crate::ct::NOMINAL_SPEC,
+    crate::nn_feedforward::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {

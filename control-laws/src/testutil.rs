@@ -64,3 +64,87 @@ pub fn closed_form_i(t: f64) -> (f64, f64) {
     let r = cf(c.kp, c.kv, ed0, t);
     (r[0], r[1])
 }
+
+/// Runs law `name` and returns the raw result (errors included, not asserted).
+pub fn run_raw(
+    name: &str,
+    params: &toml::Table,
+    t: f64,
+    traj: TrajectorySpec,
+) -> crate::closed_loop::RunResult {
+    let c = ctx();
+    let mut law = crate::build(name, params, &c).unwrap();
+    let ticks = (t / c.dt).round() as u64;
+    let spec = RunSpec {
+        plant_model: c.true_model,
+        q0: Vector2::zeros(),
+        qd0: Vector2::zeros(),
+        dt: c.dt,
+        substeps: 10,
+        ticks,
+        residual_from: ticks.saturating_sub(5000),
+        trajectory: traj.build().unwrap(),
+        record_series: false,
+    };
+    run(law.as_mut(), &spec)
+}
+
+/// The paper trajectory and the two the neural laws were not tuned on.
+pub fn three_trajectories() -> [(&'static str, TrajectorySpec); 3] {
+    [
+        ("paper", TrajectorySpec::paper()),
+        ("sines(0.3,1.0,-0.4,2.0)", TrajectorySpec::sines(0.3, 1.0, -0.4, 2.0)),
+        ("sines(0.5,0.7,0.3,1.7)", TrajectorySpec::sines(0.5, 0.7, 0.3, 1.7)),
+    ]
+}
+
+/// The "Done means" for a model-based neural law with default parameters
+/// at T = 20 s on all three trajectories: I1, I2 within 10 % of `ct-exact`, and
+/// residuals at least 1000x below `ct-nominal`'s.
+pub fn assert_model_based_targets(name: &str) {
+    let none = toml::Table::new();
+    for (tn, tr) in three_trajectories() {
+        let ex = run_law_with("ct-exact", &none, 20.0, tr.clone());
+        let nom = run_law_with("ct-nominal", &none, 20.0, tr.clone());
+        let r = run_law_with(name, &none, 20.0, tr);
+        for j in 0..2 {
+            assert!(
+                (r.i[j] / ex.i[j] - 1.0).abs() < 0.10,
+                "{name} on {tn}: I{} = {:e} vs ct-exact {:e}",
+                j + 1,
+                r.i[j],
+                ex.i[j]
+            );
+            assert!(
+                r.residual[j] * 1000.0 < nom.residual[j],
+                "{name} on {tn}: residual{} = {:e} vs ct-nominal {:e}",
+                j + 1,
+                r.residual[j],
+                nom.residual[j]
+            );
+        }
+    }
+}
+
+/// Residuals of a 5 s run (window 0-5 s) against those of a 20 s run (15-20 s).
+pub fn early_and_late_residuals(name: &str) -> ([f64; 2], [f64; 2]) {
+    let none = toml::Table::new();
+    let early = run_law_with(name, &none, 5.0, TrajectorySpec::paper()).residual;
+    let late = run_law_with(name, &none, 20.0, TrajectorySpec::paper()).residual;
+    (early, late)
+}
+
+/// Building law `name` with `key = value` fails and names `laws.<name>.<key>`.
+pub fn assert_rejected(name: &str, key: &str, value: toml::Value) {
+    let mut t = toml::Table::new();
+    t.insert(key.into(), value.clone());
+    match crate::build(name, &t, &ctx()) {
+        Ok(_) => panic!("{name}: {key} = {value} was accepted"),
+        Err(e) => assert!(
+            e.key == format!("laws.{name}.{key}") || (e.key == format!("laws.{name}") && e.reason.contains(key)),
+            "{name}: {key} = {value} rejected under {:?}: {}",
+            e.key,
+            e
+        ),
+    }
+}

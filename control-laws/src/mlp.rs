@@ -1,0 +1,399 @@
+//! A small fixed-size multilayer perceptron for the neural laws (section 3).
+//!
+//! y = W2 tanh(W1 (s ∘ x) + b1) + b2: one tanh hidden layer, a linear output
+//! layer, fixed per-input scale factors s. Every array is a const-generic nalgebra
+//! matrix, so the forward pass, the backpropagation and the weight update never
+//! allocate. Training follows eq 35: for a given output-side signal g (u of eq 30
+//! pushed through ∂φ/∂y), Δw(t) = η (∂yᵀ/∂w) g + α Δw(t−1), w += Δw.
+//!
+//! The divergence guard ([`Mlp::check`]) reports non-finite weights or a weight
+//! norm above a bound; the laws turn that into `LawError::Diverged`.
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use crate::LawError;
+
+/// splitmix64: a tiny deterministic PRNG (Steele, Lea, Flood 2014) for the seeded
+/// initialisation. Not for anything that needs statistical quality.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [−1, 1).
+    pub fn uniform_pm1(&mut self) -> f64 {
+        // 53 random bits → [0, 1)
+        let u = (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+        2.0 * u - 1.0
+    }
+}
+
+/// Everything one forward pass computed that the backward pass needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pass<const I: usize, const H: usize, const O: usize> {
+    /// Scaled input s ∘ x.
+    pub s: SVector<f64, I>,
+    /// Hidden activations tanh(W1 s + b1).
+    pub h: SVector<f64, H>,
+    /// Output.
+    pub y: SVector<f64, O>,
+}
+
+impl<const I: usize, const H: usize, const O: usize> Default for Pass<I, H, O> {
+    fn default() -> Self {
+        Self {
+            s: SVector::zeros(),
+            h: SVector::zeros(),
+            y: SVector::zeros(),
+        }
+    }
+}
+
+/// The weights and their last increments (the momentum term of eq 35).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp<const I: usize, const H: usize, const O: usize> {
+    pub w1: SMatrix<f64, H, I>,
+    pub b1: SVector<f64, H>,
+    pub w2: SMatrix<f64, O, H>,
+    pub b2: SVector<f64, O>,
+    dw1: SMatrix<f64, H, I>,
+    db1: SVector<f64, H>,
+    dw2: SMatrix<f64, O, H>,
+    db2: SVector<f64, O>,
+    /// Fixed per-input scale factors s.
+    pub in_scale: SVector<f64, I>,
+}
+
+/// The weights as plain numbers, for saving and loading (off the control thread).
+/// Matrices are row-major.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MlpWeights {
+    pub inputs: usize,
+    pub hidden: usize,
+    pub outputs: usize,
+    pub w1: Vec<f64>,
+    pub b1: Vec<f64>,
+    pub w2: Vec<f64>,
+    pub b2: Vec<f64>,
+}
+
+impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
+    /// Seeded initialisation: W1, b1 uniform in ±`init_scale`/√I (so a hidden
+    /// unit's pre-activation has about the spread `init_scale` for unit-range
+    /// scaled inputs); W2, b2 start at zero so the network's output is zero and
+    /// the law starts as its network-free base law (no kick, no random torque).
+    pub fn new(seed: u64, init_scale: f64, in_scale: SVector<f64, I>) -> Self {
+        let mut rng = SplitMix64::new(seed);
+        let a = init_scale / (I as f64).sqrt();
+        let w1 = SMatrix::<f64, H, I>::from_fn(|_, _| a * rng.uniform_pm1());
+        let b1 = SVector::<f64, H>::from_fn(|_, _| a * rng.uniform_pm1());
+        Self {
+            w1,
+            b1,
+            w2: SMatrix::zeros(),
+            b2: SVector::zeros(),
+            dw1: SMatrix::zeros(),
+            db1: SVector::zeros(),
+            dw2: SMatrix::zeros(),
+            db2: SVector::zeros(),
+            in_scale,
+        }
+    }
+
+    /// Forward pass.
+    #[inline]
+    pub fn forward(&self, x: &SVector<f64, I>) -> Pass<I, H, O> {
+        let s = self.in_scale.component_mul(x);
+        let mut h = self.w1 * s + self.b1;
+        h.apply(|v| *v = v.tanh());
+        let y = self.w2 * h + self.b2;
+        Pass { s, h, y }
+    }
+
+    /// Gradient of gᵀ y with respect to every weight, at the pass `p` (that is,
+    /// (∂yᵀ/∂w) g): returned as (dW1, db1, dW2, db2).
+    #[inline]
+    #[allow(clippy::type_complexity)]
+    pub fn backprop(
+        &self,
+        p: &Pass<I, H, O>,
+        g: &SVector<f64, O>,
+    ) -> (
+        SMatrix<f64, H, I>,
+        SVector<f64, H>,
+        SMatrix<f64, O, H>,
+        SVector<f64, O>,
+    ) {
+        let gw2 = g * p.h.transpose();
+        let gb2 = *g;
+        // back through W2 and tanh' = 1 − h²
+        let mut gh = self.w2.transpose() * g;
+        for k in 0..H {
+            gh[k] *= 1.0 - p.h[k] * p.h[k];
+        }
+        let gw1 = gh * p.s.transpose();
+        (gw1, gh, gw2, gb2)
+    }
+
+    /// Eq 35: Δw(t) = η (∂yᵀ/∂w) g + α Δw(t−1), then w += Δw. `g` is the
+    /// output-side training signal (u for φ = y). `eta_out_bias` multiplies η for
+    /// the output biases b2 only (1 = plain eq 35).
+    #[inline]
+    pub fn train(&mut self, p: &Pass<I, H, O>, g: &SVector<f64, O>, eta: f64, alpha: f64, eta_out_bias: f64) {
+        let (gw1, gb1, gw2, gb2) = self.backprop(p, g);
+        self.dw1 = gw1 * eta + self.dw1 * alpha;
+        self.db1 = gb1 * eta + self.db1 * alpha;
+        self.dw2 = gw2 * eta + self.dw2 * alpha;
+        self.db2 = gb2 * (eta * eta_out_bias) + self.db2 * alpha;
+        self.w1 += self.dw1;
+        self.b1 += self.db1;
+        self.w2 += self.dw2;
+        self.b2 += self.db2;
+    }
+
+    /// Forgets the momentum (on activation: the previous increments belong to
+    /// another episode).
+    pub fn clear_momentum(&mut self) {
+        self.dw1.fill(0.0);
+        self.db1.fill(0.0);
+        self.dw2.fill(0.0);
+        self.db2.fill(0.0);
+    }
+
+    /// Euclidean norm of all weights and biases together.
+    pub fn weight_norm(&self) -> f64 {
+        (self.w1.norm_squared() + self.b1.norm_squared() + self.w2.norm_squared() + self.b2.norm_squared())
+            .sqrt()
+    }
+
+    /// The divergence guard: `Err(Diverged)` if any weight is not finite or the
+    /// weight norm exceeds `bound`. (A NaN norm fails the `<=` test too.)
+    #[inline]
+    pub fn check(&self, bound: f64) -> Result<(), LawError> {
+        let n = self.weight_norm();
+        if n.is_finite() && n <= bound {
+            Ok(())
+        } else {
+            Err(LawError::Diverged)
+        }
+    }
+
+    /// The weights as plain numbers (allocates: not for the control thread).
+    pub fn weights(&self) -> MlpWeights {
+        let row_major = |m: &[f64], rows: usize, cols: usize| -> Vec<f64> {
+            // nalgebra is column-major
+            let mut v = Vec::with_capacity(rows * cols);
+            for r in 0..rows {
+                for c in 0..cols {
+                    v.push(m[c * rows + r]);
+                }
+            }
+            v
+        };
+        MlpWeights {
+            inputs: I,
+            hidden: H,
+            outputs: O,
+            w1: row_major(self.w1.as_slice(), H, I),
+            b1: self.b1.as_slice().to_vec(),
+            w2: row_major(self.w2.as_slice(), O, H),
+            b2: self.b2.as_slice().to_vec(),
+        }
+    }
+
+    /// Loads weights saved by [`Self::weights`]; the sizes must match.
+    pub fn set_weights(&mut self, w: &MlpWeights) -> Result<(), String> {
+        if (w.inputs, w.hidden, w.outputs) != (I, H, O)
+            || w.w1.len() != H * I
+            || w.b1.len() != H
+            || w.w2.len() != O * H
+            || w.b2.len() != O
+        {
+            return Err(format!(
+                "weights are for a {}-{}-{} network, this law's is {I}-{H}-{O}",
+                w.inputs, w.hidden, w.outputs
+            ));
+        }
+        if !w.w1.iter().chain(&w.b1).chain(&w.w2).chain(&w.b2).all(|x| x.is_finite()) {
+            return Err("weights contain a non-finite number".into());
+        }
+        self.w1 = SMatrix::from_row_slice(&w.w1);
+        self.b1 = SVector::from_column_slice(&w.b1);
+        self.w2 = SMatrix::from_row_slice(&w.w2);
+        self.b2 = SVector::from_column_slice(&w.b2);
+        self.clear_momentum();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn net() -> Mlp<3, 4, 2> {
+        let mut m = Mlp::<3, 4, 2>::new(7, 1.5, SVector::from([1.0, 0.5, 2.0]));
+        // non-zero output layer so the hidden gradients are exercised
+        let mut r = SplitMix64::new(99);
+        m.w2 = SMatrix::from_fn(|_, _| r.uniform_pm1());
+        m.b2 = SVector::from_fn(|_, _| r.uniform_pm1());
+        m
+    }
+
+    #[test]
+    fn backprop_matches_finite_differences_of_every_weight() {
+        let m = net();
+        let x = SVector::from([0.3, -0.7, 0.2]);
+        let g = SVector::from([0.8, -1.3]);
+        let p = m.forward(&x);
+        let (gw1, gb1, gw2, gb2) = m.backprop(&p, &g);
+        let f = |m: &Mlp<3, 4, 2>| g.dot(&m.forward(&x).y);
+        let eps = 1e-6;
+        let check = |an: f64, plus: Mlp<3, 4, 2>, minus: Mlp<3, 4, 2>| {
+            let fd = (f(&plus) - f(&minus)) / (2.0 * eps);
+            assert!((an - fd).abs() < 1e-8 * (1.0 + fd.abs()), "analytic {an} vs fd {fd}");
+        };
+        for r in 0..4 {
+            for c in 0..3 {
+                let (mut a, mut b) = (m.clone(), m.clone());
+                a.w1[(r, c)] += eps;
+                b.w1[(r, c)] -= eps;
+                check(gw1[(r, c)], a, b);
+            }
+            let (mut a, mut b) = (m.clone(), m.clone());
+            a.b1[r] += eps;
+            b.b1[r] -= eps;
+            check(gb1[r], a, b);
+        }
+        for r in 0..2 {
+            for c in 0..4 {
+                let (mut a, mut b) = (m.clone(), m.clone());
+                a.w2[(r, c)] += eps;
+                b.w2[(r, c)] -= eps;
+                check(gw2[(r, c)], a, b);
+            }
+            let (mut a, mut b) = (m.clone(), m.clone());
+            a.b2[r] += eps;
+            b.b2[r] -= eps;
+            check(gb2[r], a, b);
+        }
+    }
+
+    #[test]
+    fn momentum_update_follows_eq_35() {
+        let mut m = net();
+        let x = SVector::from([0.1, 0.2, -0.3]);
+        let g = SVector::from([0.5, 0.25]);
+        let (eta, alpha) = (0.1, 0.6);
+        let p = m.forward(&x);
+        let (_, _, gw2a, gb2a) = m.backprop(&p, &g);
+        let w2_0 = m.w2;
+        let b2_0 = m.b2;
+        m.train(&p, &g, eta, alpha, 1.0);
+        // first step: Δw = η ∂yᵀ/∂w g (no previous increment)
+        assert!((m.w2 - (w2_0 + gw2a * eta)).norm() < 1e-15);
+        let d1 = gw2a * eta;
+        let p2 = m.forward(&x);
+        let (_, _, gw2b, gb2b) = m.backprop(&p2, &g);
+        let w2_1 = m.w2;
+        m.train(&p2, &g, eta, alpha, 1.0);
+        // second step: Δw(t) = η ∂yᵀ/∂w g + α Δw(t−1)
+        assert!((m.w2 - (w2_1 + gw2b * eta + d1 * alpha)).norm() < 1e-14);
+        // the output-bias multiplier scales η for b2 only
+        let b2_1 = b2_0 + gb2a * eta;
+        let mut m3 = m.clone();
+        let p3 = m3.forward(&x);
+        let (_, _, _, gb2c) = m3.backprop(&p3, &g);
+        let b2_2 = m3.b2;
+        m3.clear_momentum();
+        m3.train(&p3, &g, eta, alpha, 4.0);
+        assert!((m3.b2 - (b2_2 + gb2c * (4.0 * eta))).norm() < 1e-14);
+        let _ = (b2_1, gb2b);
+    }
+
+    #[test]
+    fn divergence_guard_trips_on_large_or_non_finite_weights() {
+        let mut m = net();
+        let n = m.weight_norm();
+        assert!(m.check(n * 1.01).is_ok());
+        assert_eq!(m.check(n * 0.99), Err(LawError::Diverged));
+        m.w1[(0, 0)] = f64::NAN;
+        assert_eq!(m.check(1e300), Err(LawError::Diverged));
+        let mut m = net();
+        m.b2[1] = f64::INFINITY;
+        assert_eq!(m.check(1e300), Err(LawError::Diverged));
+    }
+
+    #[test]
+    fn weights_round_trip_and_size_mismatch_is_refused() {
+        let m = net();
+        let w = m.weights();
+        let mut m2 = Mlp::<3, 4, 2>::new(1, 0.1, m.in_scale);
+        m2.set_weights(&w).unwrap();
+        assert_eq!((m2.w1, m2.b1, m2.w2, m2.b2), (m.w1, m.b1, m.w2, m.b2));
+        let mut m3 = Mlp::<3, 5, 2>::new(1, 0.1, m.in_scale);
+        assert!(m3.set_weights(&w).is_err());
+    }
+
+    #[test]
+    fn initialisation_is_deterministic_in_the_seed() {
+        let s = SVector::from([1.0, 1.0, 1.0]);
+        assert_eq!(Mlp::<3, 4, 2>::new(5, 1.0, s), Mlp::<3, 4, 2>::new(5, 1.0, s));
+        assert_ne!(Mlp::<3, 4, 2>::new(5, 1.0, s).w1, Mlp::<3, 4, 2>::new(6, 1.0, s).w1);
+    }
+}
+
+/// Checks shared by every neural law's parameters; `law` names the table.
+pub(crate) fn validate_training(
+    law: &str,
+    eta: f64,
+    alpha: f64,
+    init_scale: f64,
+    weight_bound: f64,
+) -> Result<(), crate::ConfigError> {
+    let key = |k: &str| format!("laws.{law}.{k}");
+    if !(eta.is_finite() && eta > 0.0) {
+        return Err(crate::ConfigError::new(key("eta"), eta, "learning rate must be finite and > 0"));
+    }
+    if !(alpha.is_finite() && (0.0..1.0).contains(&alpha)) {
+        return Err(crate::ConfigError::new(key("alpha"), alpha, "momentum must be in [0, 1)"));
+    }
+    if !(init_scale.is_finite() && init_scale >= 0.0) {
+        return Err(crate::ConfigError::new(
+            key("init_scale"),
+            init_scale,
+            "initial weight scale must be finite and >= 0",
+        ));
+    }
+    if !(weight_bound.is_finite() && weight_bound > 0.0) {
+        return Err(crate::ConfigError::new(
+            key("weight_bound"),
+            weight_bound,
+            "weight-norm bound must be finite and > 0",
+        ));
+    }
+    Ok(())
+}
+
+/// Checks one input scale factor.
+pub(crate) fn validate_scale(law: &str, name: &str, v: f64) -> Result<(), crate::ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(crate::ConfigError::new(
+            format!("laws.{law}.{name}"),
+            v,
+            "input scale must be finite and > 0",
+        ))
+    }
+}
