@@ -57,6 +57,7 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::ct::EXACT_SPEC,
     crate::ct::NOMINAL_SPEC,
     crate::nn_feedforward::SPEC,
+    crate::nn_feedback::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {

@@ -1,0 +1,229 @@
+//! `nn-feedback`: computed torque at the actual state with the nominal model plus
+//! a feedback network on time-delayed joint values, eqs 32-35.
+//!
+//! T = Ĵ(q)(T' + φ_b) + Ĥ(q, q̇),  φ_b = NN(q(t), q(t−1), q(t−2))  (6-10-2),
+//! delay = one control period. The delay line enters the network through a
+//! fixed invertible linear map D, [q(t), (q(t) − q(t−1))/dt,
+//! (q(t) − 2q(t−1) + q(t−2))/dt²], before the per-input scale factors: the set of
+//! functions the network can represent is exactly that of a 6-10-2 network on the
+//! raw delayed values (its first layer is W1·diag(s)·D), but gradient descent on
+//! raw values would have to build velocity out of differences of 1e-3 relative
+//! size (an input condition number of about 1e6). Training signal and update as
+//! in `nn-feedforward` (eq 30 with the measured q̈, paired one period back).
+
+use arm_model::ArmModel;
+use nalgebra::{SVector, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::ct::t_prime;
+use crate::mlp::{validate_scale, validate_training, Mlp, Pass};
+use crate::nn_feedforward::training_signal;
+use crate::registry::{defaults_of, parse_params, LawSpec};
+use crate::{finite_or_err, ConfigError, ControlInput, Controller, LawContext, LawError};
+
+pub const NAME: &str = "nn-feedback";
+pub const HIDDEN: usize = 10;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NnFeedbackParams {
+    /// Learning rate η of eq 35.
+    pub eta: f64,
+    /// Momentum α of eq 35.
+    pub alpha: f64,
+    /// Multiplier of η for the output biases only (1 = plain eq 35).
+    pub eta_out_bias: f64,
+    /// Spread of the initial hidden-layer weights (uniform ±init_scale/√6).
+    pub init_scale: f64,
+    pub seed: u64,
+    /// Scale of q(t) (1/rad), of the first difference /dt (s/rad) and of the
+    /// second difference /dt² (s²/rad).
+    pub scale_q: f64,
+    pub scale_qd: f64,
+    pub scale_qdd: f64,
+    /// Divergence guard: weight norm above this → `Diverged`.
+    pub weight_bound: f64,
+}
+
+impl Default for NnFeedbackParams {
+    fn default() -> Self {
+        Self {
+            eta: 0.15,
+            alpha: 0.5,
+            eta_out_bias: 1.0,
+            init_scale: 1.0,
+            seed: 1,
+            scale_q: 2.0,
+            scale_qd: 1.0,
+            scale_qdd: 0.5,
+            weight_bound: 1e3,
+        }
+    }
+}
+
+impl NnFeedbackParams {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        validate_training(NAME, self.eta, self.alpha, self.init_scale, self.weight_bound)?;
+        if !(self.eta_out_bias.is_finite() && self.eta_out_bias >= 0.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.eta_out_bias"),
+                self.eta_out_bias,
+                "must be finite and >= 0",
+            ));
+        }
+        validate_scale(NAME, "scale_q", self.scale_q)?;
+        validate_scale(NAME, "scale_qd", self.scale_qd)?;
+        validate_scale(NAME, "scale_qdd", self.scale_qdd)
+    }
+}
+
+pub const SPEC: LawSpec = LawSpec {
+    name: NAME,
+    summary: "computed torque (nominal model, actual state) + online 6-10-2 network on q(t), q(t-1), q(t-2), eqs 32-35",
+    param_docs: &[
+        ("eta", "learning rate η of eq 35"),
+        ("alpha", "momentum α of eq 35, in [0, 1)"),
+        ("eta_out_bias", "multiplier of η for the output-layer biases (1 = plain eq 35)"),
+        ("init_scale", "hidden-layer initial weights uniform in ±init_scale/√6; output layer starts at 0"),
+        ("seed", "seed of the splitmix64 initialisation"),
+        ("scale_q", "input scale of q(t), 1/rad"),
+        ("scale_qd", "input scale of (q(t) − q(t−1))/dt, s/rad"),
+        ("scale_qdd", "input scale of (q(t) − 2q(t−1) + q(t−2))/dt², s²/rad"),
+        ("weight_bound", "divergence guard: weight norm above this → Diverged"),
+    ],
+    defaults: defaults_of::<NnFeedbackParams>,
+    build: |t, ctx| {
+        let p: NnFeedbackParams = parse_params(NAME, t)?;
+        p.validate()?;
+        Ok(Box::new(NnFeedback::new(&p, ctx)))
+    },
+};
+
+pub struct NnFeedback {
+    model: ArmModel,
+    kp: Vector2<f64>,
+    kv: Vector2<f64>,
+    net: Mlp<6, HIDDEN, 2>,
+    last: Pass<6, HIDDEN, 2>,
+    have_last: bool,
+    /// q(t−1), q(t−2).
+    q1: Vector2<f64>,
+    q2: Vector2<f64>,
+    eta: f64,
+    alpha: f64,
+    eta_out_bias: f64,
+    bound: f64,
+}
+
+impl NnFeedback {
+    pub fn new(p: &NnFeedbackParams, ctx: &LawContext) -> Self {
+        let s = SVector::<f64, 6>::from([
+            p.scale_q, p.scale_q, p.scale_qd, p.scale_qd, p.scale_qdd, p.scale_qdd,
+        ]);
+        Self {
+            model: ctx.nominal,
+            kp: ctx.kp,
+            kv: ctx.kv,
+            net: Mlp::new(p.seed, p.init_scale, s),
+            last: Pass::default(),
+            have_last: false,
+            q1: Vector2::zeros(),
+            q2: Vector2::zeros(),
+            eta: p.eta,
+            alpha: p.alpha,
+            eta_out_bias: p.eta_out_bias,
+            bound: p.weight_bound,
+        }
+    }
+
+    /// The network input D·[q(t), q(t−1), q(t−2)].
+    #[inline]
+    fn input(&self, q: &Vector2<f64>, dt: f64) -> SVector<f64, 6> {
+        let d1 = (q - self.q1) / dt;
+        let d2 = (q - self.q1 * 2.0 + self.q2) / (dt * dt);
+        SVector::<f64, 6>::from([q[0], q[1], d1[0], d1[1], d2[0], d2[1]])
+    }
+}
+
+impl Controller for NnFeedback {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+    fn activate(&mut self, i: &ControlInput) {
+        // Seed the delay line as if the arm had been moving at its current
+        // velocity (at rest: q(t−1) = q(t−2) = q(t)): no jump in the inputs.
+        self.q1 = i.q - i.qd * i.dt;
+        self.q2 = i.q - i.qd * (2.0 * i.dt);
+        self.have_last = false;
+        self.net.clear_momentum();
+    }
+    fn update(&mut self, i: &ControlInput) -> Result<Vector2<f64>, LawError> {
+        if self.have_last {
+            let u = training_signal(i, &self.kp, &self.kv);
+            self.net.train(&self.last, &u, self.eta, self.alpha, self.eta_out_bias);
+            self.net.check(self.bound)?;
+        }
+        let x = self.input(&i.q, i.dt);
+        self.q2 = self.q1;
+        self.q1 = i.q;
+        self.last = self.net.forward(&x);
+        self.have_last = true;
+        let tp = t_prime(i, &self.kp, &self.kv);
+        finite_or_err(self.model.inertia(&i.q) * (tp + self.last.y) + self.model.h_vec(&i.q, &i.qd))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::*;
+    use trajectory::TrajectorySpec;
+
+    #[test]
+    fn residual_shrinks_as_the_network_learns() {
+        let (early, late) = early_and_late_residuals(NAME);
+        for j in 0..2 {
+            assert!(late[j] * 100.0 < early[j], "joint {j}: 0-5 s {early:?}, 15-20 s {late:?}");
+        }
+    }
+
+    #[test]
+    fn meets_the_t20_targets_on_the_paper_and_two_untuned_trajectories() {
+        assert_model_based_targets(NAME);
+    }
+
+    #[test]
+    fn seeded_delay_line_gives_a_kick_free_first_input() {
+        let c = ctx();
+        let mut law = NnFeedback::new(&NnFeedbackParams::default(), &c);
+        let i = ControlInput {
+            t: 3.0,
+            dt: c.dt,
+            q: Vector2::new(0.3, -0.2),
+            qd: Vector2::new(0.5, -0.4),
+            ..Default::default()
+        };
+        law.activate(&i);
+        let x = law.input(&i.q, i.dt);
+        assert!((x[2] - 0.5).abs() < 1e-9 && (x[3] + 0.4).abs() < 1e-9, "{x:?}");
+        assert!(x[4].abs() < 1e-6 && x[5].abs() < 1e-6, "{x:?}");
+    }
+
+    #[test]
+    fn too_large_a_learning_rate_trips_the_divergence_guard() {
+        let mut t = toml::Table::new();
+        t.insert("eta".into(), 5.0.into());
+        let r = run_raw(NAME, &t, 5.0, TrajectorySpec::paper());
+        assert!(matches!(r.error, Some((_, LawError::Diverged))), "{:?}", r.error);
+    }
+
+    #[test]
+    fn bad_parameters_are_rejected_with_their_key() {
+        assert_rejected(NAME, "eta", 0.0.into());
+        assert_rejected(NAME, "alpha", (-0.5).into());
+        assert_rejected(NAME, "scale_qdd", (-2.0).into());
+        assert_rejected(NAME, "weight_bound", f64::INFINITY.into());
+        assert_rejected(NAME, "seed", (-3).into());
+        assert_rejected(NAME, "hidden", 12.into());
+    }
+}
