@@ -12,6 +12,7 @@ pub mod closed_loop;
 pub mod ct;
 pub mod mlp;
 pub mod nn_feedback;
+pub mod nn_feedback_error;
 pub mod nn_feedforward;
 pub mod pd;
 mod registry;

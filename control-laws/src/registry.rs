@@ -58,6 +58,7 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::ct::NOMINAL_SPEC,
     crate::nn_feedforward::SPEC,
     crate::nn_feedback::SPEC,
+    crate::nn_feedback_error::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {
