@@ -14,6 +14,7 @@ pub mod mlp;
 pub mod nn_feedback;
 pub mod nn_feedback_error;
 pub mod nn_feedforward;
+pub mod nn_nonmodel;
 pub mod pd;
 mod registry;
 

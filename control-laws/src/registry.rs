@@ -59,6 +59,7 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::nn_feedforward::SPEC,
     crate::nn_feedback::SPEC,
     crate::nn_feedback_error::SPEC,
+    crate::nn_nonmodel::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {

@@ -1,0 +1,358 @@
+//! `nn-nonmodel`: non-model-based neural control (section 3, Fig 3's inputs):
+//! a PD loop plus a network trained by feedback-error learning.
+//!
+//! τ = τ_pd + φ,  τ_pd = J_d (K_p e + K_v ė) [+ G(q)],  φ = diag(c) NN(q, q̇, q̈_d, e, ė)
+//! (10-10-2, tanh hidden). τ_pd is the `pd` law's (diagonal of the true J(0),
+//! true gravity; `gravity = false` drops G for a plain PD). The network is
+//! trained online with the PD's servo torque J_d(K_p e + K_v ė) as its error
+//! signal (Kawato's feedback-error learning): eq 35 with u replaced by that
+//! torque, so the network takes over what the feedback loop has to supply.
+//! Weights can be pretrained offline ([`pretrain`]), saved ([`save_weights`]) and
+//! loaded through `weights_file`.
+
+use std::path::Path;
+
+use arm_model::ArmModel;
+use nalgebra::{Matrix2, SVector, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::mlp::{validate_scale, validate_training, Mlp, MlpWeights, Pass};
+use crate::registry::{defaults_of, parse_params, LawSpec};
+use crate::{finite_or_err, ConfigError, ControlInput, Controller, LawContext, LawError};
+
+pub const NAME: &str = "nn-nonmodel";
+pub const INPUTS: usize = 10;
+pub const HIDDEN: usize = 10;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NnNonmodelParams {
+    /// Learning rate η of eq 35 (with the PD torque as the error signal).
+    pub eta: f64,
+    /// Momentum α of eq 35.
+    pub alpha: f64,
+    /// Multiplier of η for the output biases only.
+    pub eta_out_bias: f64,
+    /// Spread of the initial hidden-layer weights (uniform ±init_scale/√10).
+    pub init_scale: f64,
+    pub seed: u64,
+    /// Input scales of q (1/rad), q̇ (s/rad), q̈_d (s²/rad), e (1/rad), ė (s/rad).
+    pub scale_q: f64,
+    pub scale_qd: f64,
+    pub scale_qdd: f64,
+    pub scale_e: f64,
+    pub scale_ed: f64,
+    /// Output scale c per joint, N·m: φ_j = c_j y_j.
+    pub out_scale: [f64; 2],
+    /// Divergence guard: weight norm above this → `Diverged`.
+    pub weight_bound: f64,
+    /// Add the true gravity G(q) to the PD (the `pd` law's form); false = plain PD.
+    pub gravity: bool,
+    /// Keep learning online (false: the loaded/initial weights stay fixed).
+    pub online: bool,
+    /// Weights to start from (written by [`save_weights`]); empty = seeded init.
+    pub weights_file: String,
+}
+
+impl Default for NnNonmodelParams {
+    fn default() -> Self {
+        Self {
+            eta: 0.002,
+            alpha: 0.5,
+            eta_out_bias: 1.0,
+            init_scale: 1.0,
+            seed: 1,
+            scale_q: 2.0,
+            scale_qd: 1.0,
+            scale_qdd: 0.5,
+            scale_e: 20.0,
+            scale_ed: 5.0,
+            out_scale: [1.0, 1.0],
+            weight_bound: 1e3,
+            gravity: true,
+            online: true,
+            weights_file: String::new(),
+        }
+    }
+}
+
+impl NnNonmodelParams {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        validate_training(NAME, self.eta, self.alpha, self.init_scale, self.weight_bound)?;
+        if !(self.eta_out_bias.is_finite() && self.eta_out_bias >= 0.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.eta_out_bias"),
+                self.eta_out_bias,
+                "must be finite and >= 0",
+            ));
+        }
+        for (k, v) in [
+            ("scale_q", self.scale_q),
+            ("scale_qd", self.scale_qd),
+            ("scale_qdd", self.scale_qdd),
+            ("scale_e", self.scale_e),
+            ("scale_ed", self.scale_ed),
+        ] {
+            validate_scale(NAME, k, v)?;
+        }
+        if !self.out_scale.iter().all(|c| c.is_finite() && *c > 0.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.out_scale"),
+                format!("{:?}", self.out_scale),
+                "output scales must be finite and > 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+pub const SPEC: LawSpec = LawSpec {
+    name: NAME,
+    summary: "PD (+ gravity) plus a 10-10-2 network on (q, q̇, q̈_d, e, ė) trained by feedback-error learning",
+    param_docs: &[
+        ("eta", "learning rate η of eq 35, error signal = PD servo torque"),
+        ("alpha", "momentum α of eq 35, in [0, 1)"),
+        ("eta_out_bias", "multiplier of η for the output-layer biases (1 = plain eq 35)"),
+        ("init_scale", "hidden-layer initial weights uniform in ±init_scale/√10; output layer starts at 0"),
+        ("seed", "seed of the splitmix64 initialisation"),
+        ("scale_q", "input scale of q, 1/rad"),
+        ("scale_qd", "input scale of q̇, s/rad"),
+        ("scale_qdd", "input scale of q̈_d, s²/rad"),
+        ("scale_e", "input scale of e, 1/rad"),
+        ("scale_ed", "input scale of ė, s/rad"),
+        ("out_scale", "output scale per joint, N·m (φ_j = c_j y_j)"),
+        ("weight_bound", "divergence guard: weight norm above this → Diverged"),
+        ("gravity", "add the true G(q) to the PD as the pd law does (false: plain PD)"),
+        ("online", "keep learning online (false: weights fixed)"),
+        ("weights_file", "TOML file of weights written by save_weights (empty: seeded init)"),
+    ],
+    defaults: defaults_of::<NnNonmodelParams>,
+    build: |t, ctx| {
+        let p: NnNonmodelParams = parse_params(NAME, t)?;
+        p.validate()?;
+        Ok(Box::new(NnNonmodel::new(&p, ctx)?))
+    },
+};
+
+pub struct NnNonmodel {
+    model: ArmModel,
+    j_d: Matrix2<f64>,
+    kp: Vector2<f64>,
+    kv: Vector2<f64>,
+    net: Mlp<INPUTS, HIDDEN, 2>,
+    last: Pass<INPUTS, HIDDEN, 2>,
+    out_scale: Vector2<f64>,
+    eta: f64,
+    alpha: f64,
+    eta_out_bias: f64,
+    bound: f64,
+    gravity: bool,
+    online: bool,
+}
+
+impl NnNonmodel {
+    pub fn new(p: &NnNonmodelParams, ctx: &LawContext) -> Result<Self, ConfigError> {
+        let s = SVector::<f64, INPUTS>::from([
+            p.scale_q, p.scale_q, p.scale_qd, p.scale_qd, p.scale_qdd, p.scale_qdd, p.scale_e,
+            p.scale_e, p.scale_ed, p.scale_ed,
+        ]);
+        let mut net = Mlp::new(p.seed, p.init_scale, s);
+        if !p.weights_file.is_empty() {
+            let key = format!("laws.{NAME}.weights_file");
+            let w = load_weights(Path::new(&p.weights_file))
+                .map_err(|e| ConfigError::new(key.clone(), &p.weights_file, e))?;
+            net.set_weights(&w).map_err(|e| ConfigError::new(key, &p.weights_file, e))?;
+        }
+        let j0 = ctx.true_model.inertia(&Vector2::zeros());
+        Ok(Self {
+            model: ctx.true_model,
+            j_d: Matrix2::from_diagonal(&j0.diagonal()),
+            kp: ctx.kp,
+            kv: ctx.kv,
+            net,
+            last: Pass::default(),
+            out_scale: Vector2::from(p.out_scale),
+            eta: p.eta,
+            alpha: p.alpha,
+            eta_out_bias: p.eta_out_bias,
+            bound: p.weight_bound,
+            gravity: p.gravity,
+            online: p.online,
+        })
+    }
+
+    /// The learned weights (allocates: not for the control thread).
+    pub fn weights(&self) -> MlpWeights {
+        self.net.weights()
+    }
+}
+
+impl Controller for NnNonmodel {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+    fn activate(&mut self, _input: &ControlInput) {
+        self.net.clear_momentum();
+    }
+    fn update(&mut self, i: &ControlInput) -> Result<Vector2<f64>, LawError> {
+        let (e, ed) = (i.e(), i.ed());
+        let x = SVector::<f64, INPUTS>::from([
+            i.q[0], i.q[1], i.qd[0], i.qd[1], i.qdd_d[0], i.qdd_d[1], e[0], e[1], ed[0], ed[1],
+        ]);
+        self.last = self.net.forward(&x);
+        let phi = self.out_scale.component_mul(&self.last.y);
+        let servo = self.j_d * (self.kp.component_mul(&e) + self.kv.component_mul(&ed));
+        let mut tau = servo + phi;
+        if self.gravity {
+            tau += self.model.gravity(&i.q);
+        }
+        if self.online {
+            // feedback-error learning: the servo torque is the network's error;
+            // ∂φ/∂y = diag(c), so the output-side signal is c ∘ τ_servo
+            let g = self.out_scale.component_mul(&servo);
+            self.net.train(&self.last, &g, self.eta, self.alpha, self.eta_out_bias);
+            self.net.check(self.bound)?;
+        }
+        finite_or_err(tau)
+    }
+}
+
+/// Writes weights as TOML.
+pub fn save_weights(path: &Path, w: &MlpWeights) -> std::io::Result<()> {
+    let text = toml::to_string(w).map_err(std::io::Error::other)?;
+    std::fs::write(path, text)
+}
+
+/// Reads weights written by [`save_weights`].
+pub fn load_weights(path: &Path) -> Result<MlpWeights, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read: {e}"))?;
+    toml::from_str(&text).map_err(|e| format!("not a weights file: {e}"))
+}
+
+/// Offline pretraining: runs the law (online learning on) on the in-process
+/// runner for `seconds` on `traj` from rest at q = 0 and returns the learned
+/// weights. `params.weights_file` may name a starting point.
+pub fn pretrain(
+    params: &NnNonmodelParams,
+    ctx: &LawContext,
+    traj: &trajectory::TrajectorySpec,
+    seconds: f64,
+) -> Result<MlpWeights, String> {
+    let mut p = params.clone();
+    p.online = true;
+    p.validate().map_err(|e| e.to_string())?;
+    let mut law = NnNonmodel::new(&p, ctx).map_err(|e| e.to_string())?;
+    let ticks = (seconds / ctx.dt).round() as u64;
+    let spec = crate::closed_loop::RunSpec {
+        plant_model: ctx.true_model,
+        q0: Vector2::zeros(),
+        qd0: Vector2::zeros(),
+        dt: ctx.dt,
+        substeps: 10,
+        ticks,
+        residual_from: ticks,
+        trajectory: traj.build().map_err(|e| e.to_string())?,
+        record_series: false,
+    };
+    let r = crate::closed_loop::run(&mut law, &spec);
+    if let Some((k, e)) = r.error {
+        return Err(format!("pretraining failed at tick {k}: {e}"));
+    }
+    Ok(law.weights())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::*;
+    use trajectory::TrajectorySpec;
+
+    fn weights_path(tag: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("nn-nonmodel-{tag}-{}.toml", std::process::id()))
+    }
+
+    #[test]
+    fn residual_shrinks_as_the_network_learns() {
+        let (early, late) = early_and_late_residuals(NAME);
+        for j in 0..2 {
+            // the first 5 s already include most of the learning: a factor 10
+            assert!(late[j] * 10.0 < early[j], "joint {j}: 0-5 s {early:?}, 15-20 s {late:?}");
+        }
+    }
+
+    #[test]
+    fn residuals_are_100x_below_pd_on_the_paper_and_two_untuned_trajectories() {
+        let none = toml::Table::new();
+        for (tn, tr) in three_trajectories() {
+            let pd = run_law_with("pd", &none, 20.0, tr.clone());
+            let r = run_law_with(NAME, &none, 20.0, tr);
+            for j in 0..2 {
+                assert!(
+                    r.residual[j] * 100.0 < pd.residual[j],
+                    "{tn}: residual{} {:e} vs pd {:e}",
+                    j + 1,
+                    r.residual[j],
+                    pd.residual[j]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn pretrain_save_load_round_trip_reproduces_the_weights_and_tracks_better() {
+        let c = ctx();
+        let p = NnNonmodelParams::default();
+        let w = pretrain(&p, &c, &TrajectorySpec::paper(), 20.0).unwrap();
+        let path = weights_path("roundtrip");
+        save_weights(&path, &w).unwrap();
+        assert_eq!(load_weights(&path).unwrap(), w);
+        // the law built from the file starts with exactly those weights
+        let mut t = toml::Table::new();
+        t.insert("weights_file".into(), path.to_string_lossy().into_owned().into());
+        let loaded = NnNonmodel::new(&parse_params(NAME, &t).unwrap(), &c).unwrap();
+        assert_eq!(loaded.weights(), w);
+        // and tracks better from the start than a fresh network
+        let fresh = run_law_with(NAME, &toml::Table::new(), 20.0, TrajectorySpec::paper());
+        let pre = run_law_with(NAME, &t, 20.0, TrajectorySpec::paper());
+        std::fs::remove_file(&path).ok();
+        for j in 0..2 {
+            assert!(pre.i[j] < fresh.i[j], "pretrained {pre:?} vs fresh {fresh:?}");
+        }
+    }
+
+    #[test]
+    fn a_missing_or_mismatched_weights_file_is_a_config_error() {
+        let mut t = toml::Table::new();
+        t.insert("weights_file".into(), "/nonexistent/weights.toml".into());
+        let e = crate::build(NAME, &t, &ctx()).err().expect("accepted a missing file");
+        assert_eq!(e.key, format!("laws.{NAME}.weights_file"));
+        let path = weights_path("mismatch");
+        let small = crate::mlp::Mlp::<3, 4, 2>::new(1, 1.0, SVector::from([1.0; 3])).weights();
+        save_weights(&path, &small).unwrap();
+        t.insert("weights_file".into(), path.to_string_lossy().into_owned().into());
+        let e = crate::build(NAME, &t, &ctx()).err().expect("accepted a 3-4-2 file");
+        std::fs::remove_file(&path).ok();
+        assert_eq!(e.key, format!("laws.{NAME}.weights_file"));
+        assert!(e.reason.contains("10-10-2"), "{e}");
+    }
+
+    #[test]
+    fn too_large_a_learning_rate_trips_the_divergence_guard() {
+        let mut t = toml::Table::new();
+        t.insert("eta".into(), 0.05.into());
+        let r = run_raw(NAME, &t, 5.0, TrajectorySpec::paper());
+        assert!(matches!(r.error, Some((_, LawError::Diverged))), "{:?}", r.error);
+    }
+
+    #[test]
+    fn bad_parameters_are_rejected_with_their_key() {
+        assert_rejected(NAME, "eta", (-1.0).into());
+        assert_rejected(NAME, "alpha", 1.0.into());
+        assert_rejected(NAME, "scale_e", 0.0.into());
+        assert_rejected(NAME, "scale_ed", (-1.0).into());
+        assert_rejected(NAME, "out_scale", toml::Value::Array(vec![1.0.into(), 0.0.into()]));
+        assert_rejected(NAME, "weight_bound", f64::NAN.into());
+        assert_rejected(NAME, "gravity", "yes".into());
+        assert_rejected(NAME, "hidden", 20.into());
+    }
+}
