@@ -135,3 +135,5 @@ pub fn finite_or_err(tau: Vector2<f64>) -> Result<Vector2<f64>, LawError> {
 pub(crate) mod testutil;
 #[cfg(test)]
 mod figures;
+#[cfg(test)]
+mod noalloc;
