@@ -51,3 +51,50 @@ fn figures_table() {
     }
     std::fs::remove_file(&path).ok();
 }
+
+/// Seed robustness and final weight norms (the basis of `weight_bound`).
+#[test]
+#[ignore]
+fn figures_seeds_and_norms() {
+    use crate::closed_loop::{run, RunSpec};
+    use crate::Controller;
+    let c = ctx();
+    for (tn, tr) in three_trajectories() {
+        for law in ["nn-feedforward", "nn-feedback", "nn-feedback-error", "nn-nonmodel"] {
+            let mut line = format!("| {tn} | {law} |");
+            for seed in [1i64, 2, 3] {
+                let mut t = toml::Table::new();
+                t.insert("seed".into(), seed.into());
+                let m = run_raw(law, &t, 20.0, tr.clone()).metrics;
+                line += &format!(" {:.3e} {:.3e} {:.2e} {:.2e} |", m.i()[0], m.i()[1], m.residual()[0], m.residual()[1]);
+            }
+            println!("{line}");
+        }
+        let spec = RunSpec {
+            plant_model: c.true_model,
+            q0: Default::default(),
+            qd0: Default::default(),
+            dt: c.dt,
+            substeps: 10,
+            ticks: 20000,
+            residual_from: 15000,
+            trajectory: tr.build().unwrap(),
+            record_series: false,
+        };
+        let mut a = crate::nn_feedforward::NnFeedforward::new(&Default::default(), &c);
+        let mut b = crate::nn_feedback::NnFeedback::new(&Default::default(), &c);
+        let mut d = crate::nn_feedback_error::NnFeedbackError::new(&Default::default(), &c);
+        let mut e = crate::nn_nonmodel::NnNonmodel::new(&Default::default(), &c).unwrap();
+        run(&mut a as &mut dyn Controller, &spec);
+        run(&mut b as &mut dyn Controller, &spec);
+        run(&mut d as &mut dyn Controller, &spec);
+        run(&mut e as &mut dyn Controller, &spec);
+        println!(
+            "norms {tn}: ff {:.2} fb {:.2} fe {:.2} nonmodel {:.2}",
+            a.net().weight_norm(),
+            b.net().weight_norm(),
+            d.net().weight_norm(),
+            e.net().weight_norm()
+        );
+    }
+}

@@ -143,6 +143,11 @@ impl NnFeedback {
         let d2 = (q - self.q1 * 2.0 + self.q2) / (dt * dt);
         SVector::<f64, 6>::from([q[0], q[1], d1[0], d1[1], d2[0], d2[1]])
     }
+
+    /// The network (for inspection and tests).
+    pub fn net(&self) -> &Mlp<6, HIDDEN, 2> {
+        &self.net
+    }
 }
 
 impl Controller for NnFeedback {

@@ -144,6 +144,11 @@ impl NnFeedbackError {
             phi_a: Vector2::new(y[4], y[5]),
         }
     }
+
+    /// The network (for inspection and tests).
+    pub fn net(&self) -> &Mlp<6, HIDDEN, 6> {
+        &self.net
+    }
 }
 
 impl Controller for NnFeedbackError {

@@ -185,6 +185,11 @@ impl NnNonmodel {
     pub fn weights(&self) -> MlpWeights {
         self.net.weights()
     }
+
+    /// The network (for inspection and tests).
+    pub fn net(&self) -> &Mlp<INPUTS, HIDDEN, 2> {
+        &self.net
+    }
 }
 
 impl Controller for NnNonmodel {
