@@ -14,6 +14,11 @@ pub mod adaptive_indirect;
 pub mod closed_loop;
 pub mod ct;
 pub mod lyapunov;
+pub mod mlp;
+pub mod nn_feedback;
+pub mod nn_feedback_error;
+pub mod nn_feedforward;
+pub mod nn_nonmodel;
 pub mod pd;
 mod registry;
 pub mod slotine_li;
@@ -133,5 +138,9 @@ pub fn finite_or_err(tau: Vector2<f64>) -> Result<Vector2<f64>, LawError> {
 
 #[cfg(test)]
 mod adaptive_report;
+#[cfg(test)]
+mod figures;
+#[cfg(test)]
+mod noalloc;
 #[cfg(test)]
 pub(crate) mod testutil;

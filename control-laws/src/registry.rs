@@ -58,6 +58,10 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::ct::NOMINAL_SPEC,
     crate::adaptive_direct::SPEC,
     crate::adaptive_indirect::SPEC,
+    crate::nn_nonmodel::SPEC,
+    crate::nn_feedforward::SPEC,
+    crate::nn_feedback::SPEC,
+    crate::nn_feedback_error::SPEC,
     crate::slotine_li::SPEC,
 ];
 
