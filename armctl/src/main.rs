@@ -51,6 +51,9 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    // Behave like a Unix tool when piped into `head`: die quietly on SIGPIPE.
+    // SAFETY: restoring the default disposition of a signal before any thread starts.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,

@@ -155,16 +155,23 @@ impl Daemon {
                 missing_setpoints: self.s.missing_setpoints,
             },
         );
-        let _ = self.tx.try_send(Report::Tick(TickRecord {
-            t: input.t,
-            e: e.into(),
-            lateness_ns: lateness,
-            period_ns: period,
-            compute_ns: t1 - t0,
-            state_age_ns: age,
-            deadline_misses: self.s.deadline_misses,
-            law: self.law.name(),
-        }));
+        if self
+            .tx
+            .try_send(Report::Tick(TickRecord {
+                t: input.t,
+                e: e.into(),
+                tau: tau.into(),
+                lateness_ns: lateness,
+                period_ns: period,
+                compute_ns: t1 - t0,
+                state_age_ns: age,
+                deadline_misses: self.s.deadline_misses,
+                law: self.law.name(),
+            }))
+            .is_err()
+        {
+            self.s.dropped_records += 1;
+        }
     }
 }
 

@@ -66,6 +66,9 @@ pub struct Cli {
     /// Write the run summary here (JSON).
     #[arg(long, value_name = "PATH")]
     pub summary_json: Option<PathBuf>,
+    /// Write every tick's t, e1, e2, tau1, tau2 here (CSV, written off the control thread).
+    #[arg(long, value_name = "PATH")]
+    pub series_csv: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -127,9 +130,15 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
     let (tx, rx) = crossbeam_channel::bounded(1 << 15);
     let interval =
         (cli.status_interval > 0.0).then(|| Duration::from_secs_f64(cli.status_interval));
+    let series = match &cli.series_csv {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).map_err(|e| format!("--series-csv {}: {e}", p.display()))?,
+        )),
+        None => None,
+    };
     let reporter = std::thread::Builder::new()
         .name("reporter".into())
-        .spawn(move || reporter::run(rx, interval))
+        .spawn(move || reporter::run(rx, interval, series))
         .map_err(|e| format!("cannot start reporter thread: {e}"))?;
 
     let result = control_loop::run(cli, &cfg, law, tx.clone());

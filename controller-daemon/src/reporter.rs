@@ -14,6 +14,7 @@ use rt_timing::Histogram;
 pub struct TickRecord {
     pub t: f64,
     pub e: [f64; 2],
+    pub tau: [f64; 2],
     pub lateness_ns: i64,
     pub period_ns: i64,
     pub compute_ns: u64,
@@ -33,13 +34,20 @@ pub struct Histograms {
     pub period: Histogram,
     pub compute: Histogram,
     pub state_age: Histogram,
-    /// Records lost because this thread fell behind (not expected).
-    pub dropped: u64,
 }
 
-/// Runs until `Done`; prints a status line every `interval` (None: silent).
-pub fn run(rx: Receiver<Report>, interval: Option<Duration>) -> Histograms {
+/// Runs until `Done`; prints a status line every `interval` (None: silent) and,
+/// with `series`, writes every tick's t, e, τ as CSV (for plots).
+pub fn run(
+    rx: Receiver<Report>,
+    interval: Option<Duration>,
+    mut series: Option<std::io::BufWriter<std::fs::File>>,
+) -> Histograms {
+    use std::io::Write;
     let mut h = Histograms::default();
+    if let Some(w) = series.as_mut() {
+        let _ = writeln!(w, "t,e1,e2,tau1,tau2,law");
+    }
     let mut window_max = [0.0f64; 2];
     let mut last = TickRecord::default();
     let mut last_print = std::time::Instant::now();
@@ -58,9 +66,21 @@ pub fn run(rx: Receiver<Report>, interval: Option<Duration>) -> Histograms {
                     for j in 0..2 {
                         window_max[j] = window_max[j].max(r.e[j].abs());
                     }
+                    if let Some(w) = series.as_mut() {
+                        let _ = writeln!(
+                            w,
+                            "{},{:e},{:e},{:e},{:e},{}",
+                            r.t, r.e[0], r.e[1], r.tau[0], r.tau[1], r.law
+                        );
+                    }
                     last = r;
                 }
-                Ok(Report::Done) | Err(TryRecvError::Disconnected) => return h,
+                Ok(Report::Done) | Err(TryRecvError::Disconnected) => {
+                    if let Some(w) = series.as_mut() {
+                        let _ = w.flush();
+                    }
+                    return h;
+                }
                 Err(TryRecvError::Empty) => break,
             }
         }

@@ -27,6 +27,9 @@ pub struct ControllerSummary {
     pub stale_states: u64,
     /// Messages dropped at the boundary for NaN/Inf or a non-increasing sequence.
     pub rejected_messages: u64,
+    /// Tick records the reporter thread could not take (statistics and series
+    /// miss them; the control itself is unaffected).
+    pub dropped_records: u64,
     pub wake_lateness_ns: Distribution,
     pub period_ns: Distribution,
     pub compute_ns: Distribution,
