@@ -4,7 +4,7 @@
 //! θ̂̇ = +Ω Rᵀ(q, q̇, q̈) J(q, θ̂)⁻¹ B_mᵀ P x,  x = [e, ė]       (eq 13, sign corrected)
 //! A_mᵀ P + P A_m = −Q                                         (eq 14, solved in code)
 //!
-//! Sign (errata point 3, derivation in docs/controllers-adaptive.md): with
+//! Sign (errata point 3, derivation in docs/controllers.md (adaptive laws)): with
 //! e = q_d − q and θ̃ = θ̂ − θ the closed loop is J(q, θ̂)(ë + K_v ė + K_p e) = −R θ̃,
 //! so V = xᵀPx + θ̃ᵀΩ⁻¹θ̃ has V̇ = −xᵀQx only with the **plus** sign above; the
 //! paper prints minus. R uses the measured acceleration `input.qdd` (the paper's

@@ -20,7 +20,7 @@
 //! Discretisation of the filters (exact for the hold each signal has): the
 //! applied torque is a zero-order hold, so T_f uses the exact ZOH step; p and n
 //! are continuous, sampled at the ticks, and use the exact first-order-hold
-//! (piecewise-linear) step. See docs/controllers-adaptive.md.
+//! (piecewise-linear) step. See docs/controllers.md (adaptive laws).
 
 use arm_model::{sgn, ArmModel, Theta};
 use nalgebra::{Cholesky, Matrix2, SMatrix, SymmetricEigen, Vector2};

@@ -1,4 +1,4 @@
-//! The figures of docs/controllers-adaptive.md, printed by
+//! The figures of docs/controllers.md (adaptive laws), printed by
 //! `cargo test -p control-laws --release adaptive_figures -- --nocapture`.
 
 use crate::testutil::*;

@@ -1,5 +1,5 @@
-//! The figures of docs/controllers-neural.md. Not a check: prints the table.
-//! `CARGO_TARGET_DIR=/tmp/target-neural cargo test -p control-laws --release -- --ignored --nocapture figures_table`
+//! The figures of docs/controllers.md (neural laws). Not a check: prints the table.
+//! `cargo test -p control-laws --release -- --ignored --nocapture figures_table`
 use crate::nn_nonmodel::{pretrain, save_weights, NnNonmodelParams};
 use crate::testutil::{ctx, run_raw, three_trajectories};
 use trajectory::TrajectorySpec;
