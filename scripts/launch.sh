@@ -18,6 +18,9 @@ usage: scripts/launch.sh [options] [-- extra controller-daemon options]
   --traj-sine A1,W1,A2,W2   trajectory q1d = A1 sin(W1 t), q2d = A2 sin(W2 t)
   --traj-file PATH      trajectory TOML ([trajectory] table)
   --traj-csv PATH       trajectory CSV playback
+  --swap-at T:LAW       swap to LAW at simulated time T s (repeatable; T:LAW:key=value,...
+                        sets parameters); exact ticks, so lockstep runs stay deterministic
+  --blend-ticks N       blend old and new torque over N ticks at each swap (default 0)
   --summary-json PATH   write the merged JSON summary here
   --out-dir DIR         where the processes' logs and summaries go (default: a temp dir)
   --no-build            do not run `cargo build --release` first
@@ -29,7 +32,7 @@ USAGE
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 controller=""; mode=realtime; rate=""; duration=0; ns="arm-$$"; config=""; summary=""
-traj=(); outdir=""; build=1; extra=()
+traj=(); outdir=""; build=1; extra=(); swaps=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller=$2; shift 2 ;;
@@ -40,6 +43,8 @@ while [ $# -gt 0 ]; do
     --config) config=$2; shift 2 ;;
     --traj-sine|--traj-file|--traj-csv) traj+=("$1" "$2"); shift 2 ;;
     --summary-json) summary=$2; shift 2 ;;
+    --swap-at) swaps+=(--swap-at "$2"); shift 2 ;;
+    --blend-ticks) swaps+=(--blend-ticks "$2"); shift 2 ;;
     --out-dir) outdir=$2; shift 2 ;;
     --no-build) build=0; shift ;;
     -h|--help) usage; exit 0 ;;
@@ -83,7 +88,7 @@ trap on_signal INT TERM
 
 "$bin/trajectory-gen" "${common[@]}" "${traj[@]}" --summary-json "$outdir/trajectory.json" 2>"$outdir/trajectory.log" &
 pids+=($!); tpid=$!
-"$bin/controller-daemon" "${common[@]}" "${ctrl_args[@]}" "${extra[@]}" --summary-json "$outdir/controller.json" 2>"$outdir/controller.log" &
+"$bin/controller-daemon" "${common[@]}" "${ctrl_args[@]}" "${swaps[@]}" "${extra[@]}" --summary-json "$outdir/controller.json" 2>"$outdir/controller.log" &
 pids+=($!); cpid=$!
 "$bin/plant-sim" "${common[@]}" --summary-json "$outdir/plant.json" 2>"$outdir/plant.log" &
 pids+=($!); ppid_=$!

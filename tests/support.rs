@@ -284,3 +284,53 @@ pub fn run_to_end(name: &str, args: &[&str], timeout: Duration) -> (ExitStatus, 
     let _ = std::fs::remove_file(log);
     (s, text)
 }
+
+/// Runs `armctl ARGS` (bounded), returning (exit code, stdout, stderr).
+pub fn armctl(args: &[&str]) -> (i32, String, String) {
+    let mut child = Command::new(bin("armctl"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn armctl");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(Some(_)) = child.try_wait() {
+            break;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("armctl {args:?} did not finish within 20 s");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `armctl status --json` of a namespace.
+pub fn status(ns: &str) -> serde_json::Value {
+    let (code, out, err) = armctl(&["status", "--json", "--namespace", ns, "--timeout", "5"]);
+    assert_eq!(code, 0, "status failed: {out} {err}");
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("status JSON {out}: {e}"))
+}
+
+/// Waits until the daemon of `ns` answers, at most `timeout`.
+pub fn wait_for_daemon(ns: &str, timeout: Duration) {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let (code, _, _) = armctl(&["status", "--json", "--namespace", ns, "--timeout", "1"]);
+        if code == 0 {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "daemon of {ns} did not answer within {timeout:?}"
+        );
+    }
+}

@@ -4,7 +4,125 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use ipc_types::{ControlRequest, RequestKind, REQUEST_RESUME};
 use serde_json::{json, Value};
+
+/// Exit codes: 0 accepted, 1 rejected by the daemon, 2 no daemon answered.
+const REJECTED: u8 = 1;
+const NO_DAEMON: u8 = 2;
+
+fn exit(ok: bool) -> ExitCode {
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(REJECTED)
+    }
+}
+
+/// Why a request got no answer (exit code 2).
+struct NoAnswer(String);
+
+/// Sends one request and waits (bounded) for the reply: (accepted, text, tick).
+fn request(t: &Target, req: ControlRequest) -> Result<(bool, String, u64), String> {
+    match request_inner(t, req) {
+        Ok(r) => Ok(r),
+        Err(NoAnswer(m)) => {
+            eprintln!("armctl: {m}");
+            std::process::exit(NO_DAEMON as i32);
+        }
+    }
+}
+
+fn request_inner(t: &Target, req: ControlRequest) -> Result<(bool, String, u64), NoAnswer> {
+    let fail = |m: String| NoAnswer(m);
+    if !(t.timeout.is_finite() && t.timeout > 0.0) {
+        return Err(fail(format!("--timeout {}: must be > 0", t.timeout)));
+    }
+    let ns = ipc_types::Namespace::new(&t.namespace).map_err(|e| fail(e.to_string()))?;
+    let node = ipc_types::create_node("armctl").map_err(|e| fail(e.to_string()))?;
+    let svc = ipc_types::control_service(&node, &ns).map_err(|e| fail(e.to_string()))?;
+    let client = svc
+        .client_builder()
+        .create()
+        .map_err(|e| fail(format!("cannot create client: {e:?}")))?;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs_f64(t.timeout);
+    // A request sent while no server is connected is never delivered: wait for one.
+    loop {
+        let pending = client
+            .send_copy(req)
+            .map_err(|e| fail(format!("cannot send: {e:?}")))?;
+        if pending.number_of_server_connections() > 0 {
+            loop {
+                match pending.receive() {
+                    Ok(Some(reply)) => {
+                        return Ok((reply.ok == 1, reply.text().to_string(), reply.tick))
+                    }
+                    Ok(None) => {}
+                    Err(e) => return Err(fail(format!("receiving the reply failed: {e:?}"))),
+                }
+                if std::time::Instant::now() >= deadline {
+                    return Err(fail(format!(
+                        "no reply from the controller daemon of namespace {:?} within {} s",
+                        t.namespace, t.timeout
+                    )));
+                }
+                std::thread::sleep(std::time::Duration::from_millis(2));
+            }
+        }
+        if std::time::Instant::now() >= deadline {
+            return Err(fail(format!(
+                "no controller daemon is running in namespace {:?} (waited {} s)",
+                t.namespace, t.timeout
+            )));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// Prints the daemon's one-line answer and maps it to the exit code.
+fn answer(t: &Target, req: ControlRequest) -> Result<ExitCode, String> {
+    let (ok, text, _) = request(t, req)?;
+    if ok {
+        println!("{text}");
+    } else {
+        eprintln!("{text}");
+    }
+    Ok(exit(ok))
+}
+
+fn print_status(text: &str) {
+    let Ok(v) = serde_json::from_str::<Value>(text) else {
+        println!("{text}");
+        return;
+    };
+    let g = |k: &str| v.get(k).cloned().unwrap_or(Value::Null);
+    println!("controller   {}", g("controller"));
+    println!("tick         {}  (t = {} s)", g("tick"), g("t"));
+    println!("safe_state   {}", g("safe_state"));
+    println!("since swap   {} s", g("since_last_swap_s"));
+    println!(
+        "swaps        {}",
+        v.get("swaps")
+            .and_then(Value::as_array)
+            .map(|a| a.len())
+            .unwrap_or(0)
+    );
+    println!("misses       {}", g("deadline_misses"));
+    if let Some(l) = v.get("loop") {
+        for k in [
+            "wake_lateness_ns",
+            "compute_ns",
+            "state_age_ns",
+            "tick_work_ns",
+            "swap_tick_work_ns",
+        ] {
+            println!(
+                "{:<18} p50 {:>8} p99 {:>8} max {:>8} ns",
+                k, l[k]["p50"], l[k]["p99"], l[k]["max"]
+            );
+        }
+    }
+}
 
 #[derive(Debug, Parser)]
 #[command(
@@ -17,13 +135,75 @@ struct Cli {
     cmd: Cmd,
 }
 
+#[derive(Debug, clap::Args)]
+struct Target {
+    /// Namespace of the system to talk to.
+    #[arg(long, default_value = "default", value_name = "NS")]
+    namespace: String,
+    /// Give up when the daemon has not answered within this many seconds.
+    #[arg(long, default_value_t = 2.0, value_name = "S")]
+    timeout: f64,
+}
+
 #[derive(Debug, Subcommand)]
 enum Cmd {
-    /// List the control laws with their parameters and defaults.
+    /// List the control laws with their parameters and defaults (from the
+    /// running daemon with --namespace, else from the scenario).
     List {
         /// Scenario whose [laws.*] values to show (default: canonical).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Ask the daemon of this namespace instead.
+        #[arg(long, value_name = "NS")]
+        namespace: Option<String>,
+    },
+    /// Swap the running law at the next tick boundary.
+    Swap {
+        /// The law to swap to (`armctl list`).
+        law: String,
+        /// Parameter override for the new law (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Restore the learned state this law had when it was last swapped out.
+        #[arg(long)]
+        resume: bool,
+        /// Blend old and new torque over this many ticks (default: the daemon's).
+        #[arg(long, default_value_t = 0)]
+        blend_ticks: u32,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Change parameters of the running law, keeping its learned state.
+    Set {
+        #[arg(value_name = "KEY=VALUE", required = true)]
+        set: Vec<String>,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Show the daemon's status: law, tick, safe state, swaps, loop timing.
+    Status {
+        /// Machine-readable JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Save the running law's learned state (θ̂, Γ, network weights) to a file.
+    SaveState {
+        path: PathBuf,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Swap to the law and learned state saved in a file.
+    LoadState {
+        path: PathBuf,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Leave a latched safe state.
+    Reset {
+        #[command(flatten)]
+        target: Target,
     },
     /// Print CLOCK_MONOTONIC now (+ an offset) in ns: the launcher's shared start instant.
     Clock {
@@ -71,7 +251,64 @@ fn read_json(p: &PathBuf) -> Result<Value, String> {
 
 fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.cmd {
-        Cmd::List { config } => {
+        Cmd::List {
+            namespace: Some(ns),
+            ..
+        } => {
+            let target = Target {
+                namespace: ns,
+                timeout: 2.0,
+            };
+            let (ok, text, _) = request(&target, ControlRequest::new(RequestKind::List, "", ""))?;
+            println!("{text}");
+            Ok(exit(ok))
+        }
+        Cmd::Swap {
+            law,
+            set,
+            resume,
+            blend_ticks,
+            target,
+        } => {
+            let mut r = ControlRequest::new(RequestKind::Swap, &law, &set.join("\n"));
+            if resume {
+                r.flags |= REQUEST_RESUME;
+            }
+            r.blend_ticks = blend_ticks;
+            answer(&target, r)
+        }
+        Cmd::Set { set, target } => answer(
+            &target,
+            ControlRequest::new(RequestKind::Set, "", &set.join("\n")),
+        ),
+        Cmd::Status { json, target } => {
+            let (ok, text, _) = request(&target, ControlRequest::new(RequestKind::Status, "", ""))?;
+            if json || !ok {
+                println!("{text}");
+            } else {
+                print_status(&text);
+            }
+            Ok(exit(ok))
+        }
+        Cmd::SaveState { path, target } => {
+            let abs = std::path::absolute(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+            answer(
+                &target,
+                ControlRequest::new(RequestKind::SaveState, "", &abs.display().to_string()),
+            )
+        }
+        Cmd::LoadState { path, target } => {
+            let abs = std::path::absolute(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+            answer(
+                &target,
+                ControlRequest::new(RequestKind::LoadState, "", &abs.display().to_string()),
+            )
+        }
+        Cmd::Reset { target } => answer(&target, ControlRequest::new(RequestKind::Reset, "", "")),
+        Cmd::List {
+            config,
+            namespace: None,
+        } => {
             let cfg =
                 scenario::ScenarioConfig::load(config.as_deref()).map_err(|e| e.to_string())?;
             for l in control_laws::REGISTRY {

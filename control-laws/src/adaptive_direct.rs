@@ -126,6 +126,20 @@ impl Controller for AdaptiveDirect {
         NAME
     }
 
+    fn write_state(&self, out: &mut [f64]) -> usize {
+        let mut n = 0;
+        crate::state_io::put(out, &mut n, self.theta_hat.as_slice());
+        n
+    }
+    fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
+        let mut th = self.theta_hat;
+        let mut n = 0;
+        crate::state_io::take(v, &mut n, th.as_mut_slice())?;
+        crate::state_io::done(v, n)?;
+        self.theta_hat = th;
+        Ok(())
+    }
+
     /// Keeps θ̂: a fresh law starts from the nominal θ (set in `configure`).
     fn activate(&mut self, _input: &ControlInput) {}
 

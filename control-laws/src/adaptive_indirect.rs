@@ -330,6 +330,24 @@ impl Controller for AdaptiveIndirect {
         NAME
     }
 
+    /// θ̂ and Γ (the filters restart from the measurement on activation).
+    fn write_state(&self, out: &mut [f64]) -> usize {
+        let mut n = 0;
+        crate::state_io::put(out, &mut n, self.ls.theta.as_slice());
+        crate::state_io::put(out, &mut n, self.ls.gamma.as_slice());
+        n
+    }
+    fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
+        let (mut th, mut g) = (self.ls.theta, self.ls.gamma);
+        let mut n = 0;
+        crate::state_io::take(v, &mut n, th.as_mut_slice())?;
+        crate::state_io::take(v, &mut n, g.as_mut_slice())?;
+        crate::state_io::done(v, n)?;
+        self.ls.theta = th;
+        self.ls.gamma = g;
+        Ok(())
+    }
+
     /// Restarts the filters from the current state; keeps θ̂ and Γ.
     fn activate(&mut self, input: &ControlInput) {
         self.filt.reset(&input.q, &input.qd);

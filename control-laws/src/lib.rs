@@ -93,6 +93,9 @@ pub enum LawError {
     Diverged,
     /// The estimated inertia matrix could not be inverted.
     SingularInertia,
+    /// A learned state handed to `read_state` does not fit this law (length,
+    /// or a value that is not finite).
+    IncompatibleState,
 }
 
 impl core::fmt::Display for LawError {
@@ -101,6 +104,7 @@ impl core::fmt::Display for LawError {
             Self::NonFinite => "non-finite output",
             Self::Diverged => "internal state diverged",
             Self::SingularInertia => "estimated inertia is singular",
+            Self::IncompatibleState => "learned state does not fit this law",
         })
     }
 }
@@ -124,6 +128,64 @@ pub trait Controller: Send {
     fn theta_hat(&self) -> Option<Theta> {
         None
     }
+
+    /// Copies the learned state (θ̂ and Γ, network weights) into `out` and returns
+    /// how many numbers it wrote (0: nothing learned). No allocation: the daemon
+    /// calls it on the control thread to carry state across a parameter change
+    /// or to save it. `out` holds at least [`MAX_STATE`] numbers.
+    fn write_state(&self, _out: &mut [f64]) -> usize {
+        0
+    }
+
+    /// Replaces the learned state with numbers written by `write_state` of the
+    /// same law. No allocation. A law with no learned state accepts only `[]`.
+    fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
+        if v.is_empty() {
+            Ok(())
+        } else {
+            Err(LawError::IncompatibleState)
+        }
+    }
+}
+
+/// Most numbers any law's learned state has (the daemon preallocates this).
+pub const MAX_STATE: usize = 4096;
+
+/// Sequential writer/reader of a flat learned-state vector (no allocation).
+pub mod state_io {
+    use crate::LawError;
+
+    /// Appends `src` at `*n`, if it fits.
+    #[inline]
+    pub fn put(out: &mut [f64], n: &mut usize, src: &[f64]) {
+        let end = (*n + src.len()).min(out.len());
+        let k = end - *n;
+        out[*n..end].copy_from_slice(&src[..k]);
+        *n = end;
+    }
+
+    /// Copies the next `dst.len()` numbers from `v` at `*n`; every one must be finite.
+    #[inline]
+    pub fn take(v: &[f64], n: &mut usize, dst: &mut [f64]) -> Result<(), LawError> {
+        let end = *n + dst.len();
+        let src = v.get(*n..end).ok_or(LawError::IncompatibleState)?;
+        if !src.iter().all(|x| x.is_finite()) {
+            return Err(LawError::IncompatibleState);
+        }
+        dst.copy_from_slice(src);
+        *n = end;
+        Ok(())
+    }
+
+    /// `Ok` if all of `v` was consumed.
+    #[inline]
+    pub fn done(v: &[f64], n: usize) -> Result<(), LawError> {
+        if n == v.len() {
+            Ok(())
+        } else {
+            Err(LawError::IncompatibleState)
+        }
+    }
 }
 
 /// `Ok(tau)` if finite, the error otherwise: the check every law ends with.
@@ -142,5 +204,7 @@ mod adaptive_report;
 mod figures;
 #[cfg(test)]
 mod noalloc;
+#[cfg(test)]
+mod state_tests;
 #[cfg(test)]
 pub(crate) mod testutil;

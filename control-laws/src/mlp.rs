@@ -199,6 +199,29 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         }
     }
 
+    /// Appends W1, b1, W2, b2 (nalgebra's column-major order) to `out` at `*n`.
+    /// No allocation: used for the daemon's state hand-over.
+    pub fn write_flat(&self, out: &mut [f64], n: &mut usize) {
+        use crate::state_io::put;
+        put(out, n, self.w1.as_slice());
+        put(out, n, self.b1.as_slice());
+        put(out, n, self.w2.as_slice());
+        put(out, n, self.b2.as_slice());
+    }
+
+    /// Reads what [`Self::write_flat`] wrote; on error nothing is changed.
+    pub fn read_flat(&mut self, v: &[f64], n: &mut usize) -> Result<(), LawError> {
+        use crate::state_io::take;
+        let mut copy = self.clone();
+        take(v, n, copy.w1.as_mut_slice())?;
+        take(v, n, copy.b1.as_mut_slice())?;
+        take(v, n, copy.w2.as_mut_slice())?;
+        take(v, n, copy.b2.as_mut_slice())?;
+        copy.clear_momentum();
+        *self = copy;
+        Ok(())
+    }
+
     /// The weights as plain numbers (allocates: not for the control thread).
     pub fn weights(&self) -> MlpWeights {
         let row_major = |m: &[f64], rows: usize, cols: usize| -> Vec<f64> {

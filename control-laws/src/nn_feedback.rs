@@ -165,6 +165,20 @@ impl Controller for NnFeedback {
     fn name(&self) -> &'static str {
         NAME
     }
+
+    fn write_state(&self, out: &mut [f64]) -> usize {
+        let mut n = 0;
+        self.net.write_flat(out, &mut n);
+        n
+    }
+    fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
+        let mut n = 0;
+        let mut net = self.net.clone();
+        net.read_flat(v, &mut n)?;
+        crate::state_io::done(v, n)?;
+        self.net = net;
+        Ok(())
+    }
     fn activate(&mut self, i: &ControlInput) {
         // Seed the delay line as if the arm had been moving at its current
         // velocity (at rest: q(t−1) = q(t−2) = q(t)): no jump in the inputs.

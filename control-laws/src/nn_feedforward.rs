@@ -182,6 +182,20 @@ impl Controller for NnFeedforward {
     fn name(&self) -> &'static str {
         NAME
     }
+
+    fn write_state(&self, out: &mut [f64]) -> usize {
+        let mut n = 0;
+        self.net.write_flat(out, &mut n);
+        n
+    }
+    fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
+        let mut n = 0;
+        let mut net = self.net.clone();
+        net.read_flat(v, &mut n)?;
+        crate::state_io::done(v, n)?;
+        self.net = net;
+        Ok(())
+    }
     fn activate(&mut self, _input: &ControlInput) {
         // The measured acceleration at the next tick was caused by whatever law
         // ran before: nothing to pair it with. Weights are kept, momentum is not.

@@ -138,6 +138,20 @@ impl Controller for SlotineLi {
         NAME
     }
 
+    fn write_state(&self, out: &mut [f64]) -> usize {
+        let mut n = 0;
+        crate::state_io::put(out, &mut n, self.theta_hat.as_slice());
+        n
+    }
+    fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
+        let mut th = self.theta_hat;
+        let mut n = 0;
+        crate::state_io::take(v, &mut n, th.as_mut_slice())?;
+        crate::state_io::done(v, n)?;
+        self.theta_hat = th;
+        Ok(())
+    }
+
     /// Stateless apart from θ̂, which is kept.
     fn activate(&mut self, _input: &ControlInput) {}
 

@@ -10,9 +10,11 @@ use scenario::cli::Mode;
 use scenario::{ControllerSummary, ScenarioConfig};
 use tracing::info;
 
-use crate::reporter::{Report, TickRecord};
 use crate::setpoints::SetpointRing;
+use crate::supervisor::{LoopCmd, Report, SwapCmd, TickRecord};
 use crate::Cli;
+use crossbeam_channel::Receiver;
+use nalgebra::Vector2;
 
 struct Ports {
     state_sub: Sub<JointState>,
@@ -33,6 +35,17 @@ struct Daemon {
     metrics: Metrics,
     dt: f64,
     tx: Sender<Report>,
+    cmd_rx: Receiver<LoopCmd>,
+    /// A command taken from the channel, waiting for its tick.
+    cmd: Option<LoopCmd>,
+    /// A report the channel had no room for; retried next tick (never dropped
+    /// here, because it may own a law that must not be freed on this thread).
+    unsent: Option<Report>,
+    /// The law being blended out, with the blend's (elapsed, total) ticks, and
+    /// what goes back to the supervisor with it when the blend ends.
+    blend: Option<(Box<dyn Controller>, u32, u32)>,
+    pending_return: Option<crate::supervisor::StateBuf>,
+    prev_tau: Option<Vector2<f64>>,
     tick: u64,
     /// Newest good joint state, and the seq/epoch of the one last used.
     state: Option<JointState>,
@@ -98,8 +111,13 @@ impl Daemon {
             self.law.activate(&input);
             self.active = true;
         }
+        self.retry_unsent();
+        if self.cmd.is_none() {
+            self.cmd = self.cmd_rx.try_recv().ok();
+        }
         let t0 = now_ns();
-        let tau = self.law.update(&input);
+        let swapped = self.run_command(tick, &input);
+        let tau = self.law.update(&input).map(|new| self.blended(new, &input));
         let t1 = now_ns();
         let tau = match tau {
             Ok(t) => t,
@@ -112,6 +130,17 @@ impl Daemon {
             }
         };
         let e = input.e();
+        let step = self.prev_tau.map(|p| (tau - p).abs()).unwrap_or_default();
+        self.prev_tau = Some(tau);
+        if let Some((id, from)) = swapped {
+            self.report(Report::SwapDone {
+                id,
+                tick,
+                from,
+                to: self.law.name(),
+                torque_step: step.into(),
+            });
+        }
         self.metrics.record(tick, &e, &tau);
         if let Some(p) = &self.ports.torque_pub {
             send(
@@ -150,14 +179,23 @@ impl Daemon {
                 tau: tau.into(),
                 controller: self.law_name,
                 safe_state: 0,
-                flags: 0,
+                flags: if swapped.is_some() { TELEMETRY_SWAP } else { 0 },
                 deadline_misses: self.s.deadline_misses,
                 missing_setpoints: self.s.missing_setpoints,
+                work_ns: now_ns().saturating_sub(wake),
+                torque_step: if swapped.is_some() {
+                    step.into()
+                } else {
+                    [0.0; 2]
+                },
             },
         );
         if self
             .tx
             .try_send(Report::Tick(TickRecord {
+                tick,
+                work_ns: now_ns().saturating_sub(wake),
+                swap: swapped.is_some(),
                 t: input.t,
                 e: e.into(),
                 tau: tau.into(),
@@ -173,6 +211,108 @@ impl Daemon {
             self.s.dropped_records += 1;
         }
     }
+
+    /// Executes the pending command if its tick has come. On a swap the new law
+    /// is activated from this tick's measurement (bumpless: it seeds its state
+    /// from it) and runs this tick; the old one goes back to the supervisor, or
+    /// is blended out first. Returns (request id, old law's name) on a swap.
+    #[inline]
+    fn run_command(
+        &mut self,
+        tick: u64,
+        input: &control_laws::ControlInput,
+    ) -> Option<(u64, &'static str)> {
+        match self.cmd.take()? {
+            LoopCmd::SaveState { id, mut buf } => {
+                let n = self.law.write_state(&mut buf[..]);
+                self.report(Report::StateSaved {
+                    id,
+                    tick,
+                    law: self.law.name(),
+                    n,
+                    buf,
+                });
+                None
+            }
+            LoopCmd::Swap(cmd) => {
+                if cmd.at_tick.is_some_and(|t| tick < t)
+                    || self.unsent.is_some()
+                    || self.blend.is_some()
+                {
+                    self.cmd = Some(LoopCmd::Swap(cmd));
+                    return None;
+                }
+                let SwapCmd {
+                    id,
+                    mut law,
+                    transfer,
+                    blend_ticks,
+                    mut buf,
+                    ..
+                } = *cmd;
+                if transfer {
+                    let n = self.law.write_state(&mut buf[..]);
+                    if let Err(error) = law.read_state(&buf[..n]) {
+                        self.report(Report::SwapFailed {
+                            id,
+                            tick,
+                            error,
+                            new: law,
+                        });
+                        return None;
+                    }
+                }
+                law.activate(input);
+                let old = core::mem::replace(&mut self.law, law);
+                let from = old.name();
+                self.law_name = LawName::new(self.law.name());
+                if blend_ticks > 0 {
+                    self.blend = Some((old, 0, blend_ticks));
+                    self.pending_return = Some(buf);
+                } else {
+                    self.report(Report::Returned { old, buf });
+                }
+                Some((id, from))
+            }
+        }
+    }
+
+    /// During a blend: τ = (1 − a) τ_old + a τ_new, a rising linearly to 1.
+    #[inline]
+    fn blended(&mut self, new: Vector2<f64>, input: &control_laws::ControlInput) -> Vector2<f64> {
+        let Some((old, k, n)) = self.blend.as_mut() else {
+            return new;
+        };
+        *k += 1;
+        let a = *k as f64 / *n as f64;
+        let tau = match old.update(input) {
+            Ok(o) if a < 1.0 => o * (1.0 - a) + new * a,
+            _ => new,
+        };
+        if a >= 1.0 {
+            if let (Some((old, _, _)), Some(buf)) = (self.blend.take(), self.pending_return.take())
+            {
+                self.report(Report::Returned { old, buf });
+            }
+        }
+        tau
+    }
+
+    /// Sends a report; if the channel is full it waits in `unsent` (at most one,
+    /// commands are held back while it is there).
+    #[inline]
+    fn report(&mut self, r: Report) {
+        if let Err(crossbeam_channel::TrySendError::Full(r)) = self.tx.try_send(r) {
+            self.unsent = Some(r);
+        }
+    }
+
+    #[inline]
+    fn retry_unsent(&mut self) {
+        if let Some(r) = self.unsent.take() {
+            self.report(r);
+        }
+    }
 }
 
 pub fn run(
@@ -180,6 +320,7 @@ pub fn run(
     cfg: &ScenarioConfig,
     law: Box<dyn Controller>,
     tx: Sender<Report>,
+    cmd_rx: Receiver<LoopCmd>,
 ) -> Result<ControllerSummary, String> {
     let ns = Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?;
     let node = create_node("controller-daemon").map_err(|e| e.to_string())?;
@@ -212,6 +353,12 @@ pub fn run(
         metrics: Metrics::new(cfg.residual_from(ticks.unwrap_or(u64::MAX))),
         dt: cfg.dt(),
         tx,
+        cmd_rx,
+        cmd: None,
+        unsent: None,
+        blend: None,
+        pending_return: None,
+        prev_tau: None,
         tick: 0,
         state: None,
         last_used_seq: None,
@@ -262,12 +409,7 @@ pub fn run(
 
 /// Blocks on `wake`'s listener for at most `timeout_ns` (no spinning).
 fn wait_event(w: &Wake, timeout_ns: u64) {
-    if let Some(l) = &w.listener {
-        let _ = l.timed_wait(
-            |_| {},
-            core::time::Duration::from_nanos(timeout_ns.max(1000)),
-        );
-    }
+    w.wait_until(now_ns() + timeout_ns);
 }
 
 fn lockstep(

@@ -8,8 +8,8 @@
 //! bounded channel polled by a reporter thread.
 
 mod control_loop;
-mod reporter;
 mod setpoints;
+mod supervisor;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -69,6 +69,14 @@ pub struct Cli {
     /// Write every tick's t, e1, e2, tau1, tau2 here (CSV, written off the control thread).
     #[arg(long, value_name = "PATH")]
     pub series_csv: Option<PathBuf>,
+    /// Scheduled swap at simulated time T (s): "T:LAW" or "T:LAW:key=value,key=value".
+    /// Repeatable; applied at exactly that tick, so lockstep runs stay deterministic.
+    #[arg(long = "swap-at", value_name = "T:LAW[:OVERRIDES]")]
+    pub swap_at: Vec<String>,
+    /// Blend the old and new torque linearly over this many ticks at every swap
+    /// (0 = switch at the tick boundary).
+    #[arg(long, default_value_t = 0, value_name = "TICKS")]
+    pub blend_ticks: u32,
 }
 
 fn main() -> ExitCode {
@@ -127,6 +135,48 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         .build_law(&law_name)
         .map_err(|e| format!("--controller {law_name}: {e}"))?;
 
+    // Scheduled swaps are built now, before the loop starts, and queued in order.
+    let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
+    let mut next_id = 0;
+    for item in &cli.swap_at {
+        let (t, rest) = item
+            .split_once(':')
+            .ok_or_else(|| format!("--swap-at {item:?}: want T:LAW[:key=value,...]"))?;
+        let t: f64 = t
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+            .ok_or_else(|| format!("--swap-at {item:?}: {t:?} is not a time >= 0 in seconds"))?;
+        let (name, overrides) = rest.split_once(':').unwrap_or((rest, ""));
+        let mut params = cfg.law_params(name);
+        for kv in overrides
+            .split(',')
+            .map(str::trim)
+            .filter(|x| !x.is_empty())
+        {
+            let (k, v) = kv
+                .split_once('=')
+                .ok_or_else(|| format!("--swap-at {item:?}: override {kv:?} wants key=value"))?;
+            let val: toml::Table = toml::from_str(&format!("v = {}", v.trim()))
+                .map_err(|_| format!("--swap-at {item:?}: {v:?} is not a value"))?;
+            params.insert(k.trim().to_string(), val["v"].clone());
+        }
+        let built = control_laws::build(name, &params, &cfg.law_context())
+            .map_err(|e| format!("--swap-at {item:?}: {e}"))?;
+        let cmd = supervisor::SwapCmd {
+            id: next_id,
+            law: built,
+            at_tick: Some(cfg.ticks_for(t)),
+            transfer: false,
+            blend_ticks: cli.blend_ticks,
+            buf: supervisor::state_buf(),
+        };
+        cmd_tx
+            .try_send(supervisor::LoopCmd::Swap(Box::new(cmd)))
+            .map_err(|_| "too many --swap-at (at most 64)".to_string())?;
+        next_id += 1;
+    }
+
     let (tx, rx) = crossbeam_channel::bounded(1 << 15);
     let interval =
         (cli.status_interval > 0.0).then(|| Duration::from_secs_f64(cli.status_interval));
@@ -136,22 +186,46 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         )),
         None => None,
     };
-    let reporter = std::thread::Builder::new()
-        .name("reporter".into())
-        .spawn(move || reporter::run(rx, interval, series))
-        .map_err(|e| format!("cannot start reporter thread: {e}"))?;
+    let sup = supervisor::Supervisor {
+        cfg: cfg.clone(),
+        rx,
+        cmd_tx,
+        namespace: ipc_types::Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?,
+        status_interval: interval,
+        series,
+        default_blend_ticks: cli.blend_ticks,
+        next_id,
+        law: law_name.clone(),
+    };
+    let supervisor = std::thread::Builder::new()
+        .name("supervisor".into())
+        .spawn(move || sup.run())
+        .map_err(|e| format!("cannot start supervisor thread: {e}"))?;
 
-    let result = control_loop::run(cli, &cfg, law, tx.clone());
-    let _ = tx.try_send(reporter::Report::Done);
+    let result = control_loop::run(cli, &cfg, law, tx.clone(), cmd_rx);
+    let _ = tx.send(supervisor::Report::Done);
     drop(tx);
-    let hist = reporter
+    let stats = supervisor
         .join()
-        .map_err(|_| "reporter thread panicked".to_string())?;
+        .map_err(|_| "supervisor thread panicked".to_string())?;
     let mut s = result?;
-    s.wake_lateness_ns = hist.wake_lateness.summary();
-    s.period_ns = hist.period.summary();
-    s.compute_ns = hist.compute.summary();
-    s.state_age_ns = hist.state_age.summary();
+    s.wake_lateness_ns = stats.wake_lateness.summary();
+    s.period_ns = stats.period.summary();
+    s.compute_ns = stats.compute.summary();
+    s.state_age_ns = stats.state_age.summary();
+    s.tick_work_ns = stats.work.summary();
+    s.swap_tick_work_ns = stats.swap_work.summary();
+    s.swaps = stats
+        .swaps
+        .iter()
+        .map(|w| scenario::SwapEntry {
+            tick: w.tick,
+            from: w.from.clone(),
+            to: w.to.clone(),
+            torque_step: w.torque_step,
+        })
+        .collect();
+    s.rejected_requests = stats.rejected_requests;
     info!(
         "controller-daemon: {} ticks of {}, I1 {:.3e} I2 {:.3e}, {} deadline misses ({})",
         s.ticks, s.controller, s.i1, s.i2, s.deadline_misses, s.exit

@@ -119,4 +119,106 @@ pub struct LoopTelemetry {
     pub flags: u32,
     pub deadline_misses: u64,
     pub missing_setpoints: u64,
+    /// Wake to torque published, ns: the whole work of the tick.
+    pub work_ns: u64,
+    /// On a swap tick (flag [`TELEMETRY_SWAP`]): new torque minus the previous tick's.
+    pub torque_step: [f64; 2],
+}
+
+/// Telemetry flag: a law swap took effect on this tick.
+pub const TELEMETRY_SWAP: u32 = 1;
+
+/// Bytes of free text in a control request (parameter overrides, file paths).
+pub const REQUEST_TEXT: usize = 1024;
+/// Bytes of free text in a control reply (a message, or JSON for status/list).
+pub const REPLY_TEXT: usize = 16384;
+
+/// What an operator asks the daemon's control service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("arm::RequestKind.v1")]
+pub enum RequestKind {
+    /// The laws and their parameters (reply: JSON).
+    List,
+    /// Swap to `law`, with `text` = overrides `key=value` one per line.
+    Swap,
+    /// Change parameters of the running law (`text` = overrides), keeping its
+    /// learned state.
+    Set,
+    /// Status (reply: JSON).
+    Status,
+    /// Save the running law's learned state to the file `text`.
+    SaveState,
+    /// Swap to the law saved in the file `text` (learned state restored).
+    LoadState,
+    /// Leave a latched safe state.
+    Reset,
+}
+
+/// Request flag: swap back in the learned state of the law when it last ran.
+pub const REQUEST_RESUME: u32 = 1;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("arm::ControlRequest.v1")]
+pub struct ControlRequest {
+    pub kind: RequestKind,
+    pub flags: u32,
+    /// Torque blending window for this swap, ticks (0: the daemon's default).
+    pub blend_ticks: u32,
+    pub law: LawName,
+    pub text_len: u32,
+    pub text: [u8; REQUEST_TEXT],
+}
+
+impl ControlRequest {
+    pub fn new(kind: RequestKind, law: &str, text: &str) -> Self {
+        let mut r = Self {
+            kind,
+            flags: 0,
+            blend_ticks: 0,
+            law: LawName::new(law),
+            text_len: 0,
+            text: [0; REQUEST_TEXT],
+        };
+        let n = text.len().min(REQUEST_TEXT);
+        r.text[..n].copy_from_slice(&text.as_bytes()[..n]);
+        r.text_len = n as u32;
+        r
+    }
+    pub fn text(&self) -> &str {
+        let n = (self.text_len as usize).min(REQUEST_TEXT);
+        core::str::from_utf8(&self.text[..n]).unwrap_or("")
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("arm::ControlReply.v1")]
+pub struct ControlReply {
+    /// 1 accepted, 0 rejected.
+    pub ok: u32,
+    pub text_len: u32,
+    /// The tick at which the request took effect (swaps, sets).
+    pub tick: u64,
+    pub text: [u8; REPLY_TEXT],
+}
+
+impl ControlReply {
+    pub fn new(ok: bool, tick: u64, text: &str) -> Self {
+        let mut r = Self {
+            ok: ok as u32,
+            text_len: 0,
+            tick,
+            text: [0; REPLY_TEXT],
+        };
+        let n = text.len().min(REPLY_TEXT);
+        r.text[..n].copy_from_slice(&text.as_bytes()[..n]);
+        r.text_len = n as u32;
+        r
+    }
+    pub fn text(&self) -> &str {
+        let n = (self.text_len as usize).min(REPLY_TEXT);
+        core::str::from_utf8(&self.text[..n]).unwrap_or("")
+    }
 }

@@ -7,7 +7,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::{JointState, LoopTelemetry, Setpoint, TorqueCommand};
+use crate::{ControlReply, ControlRequest, JointState, LoopTelemetry, Setpoint, TorqueCommand};
 
 /// Publisher/subscriber/notifier/listener of the inter-process (`ipc`) flavour.
 pub type Pub<T> = Publisher<ipc::Service, T, ()>;
@@ -107,7 +107,7 @@ pub mod topic {
     pub const SETPOINT: &str = "setpoint";
     pub const TORQUE: &str = "torque";
     pub const TELEMETRY: &str = "telemetry";
-    pub const CONTROLLER_LOCK: &str = "controller_lock";
+    pub const CONTROL: &str = "control";
 }
 
 /// Every service name of a namespace (for cleanup checks and `armctl`).
@@ -120,6 +120,7 @@ pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
     for t in [JOINT_STATE, SETPOINT, TORQUE] {
         v.push((ns.service(&format!("{t}/ev")), MessagingPattern::Event));
     }
+    v.push((ns.service(CONTROL), MessagingPattern::RequestResponse));
     v
 }
 
@@ -245,7 +246,11 @@ pub fn setpoint_service(
     )
 }
 
-/// Torques: latest value only.
+/// Most torque commands a recording subscriber (a test, a logger) may queue;
+/// the plant subscribes with a buffer of 1 and sees only the newest.
+pub const TORQUE_RECORD_BUFFER: usize = 1024;
+
+/// Torques: latest value only for the plant (buffer 1, safe overflow).
 pub fn torque_service(
     node: &IpcNode,
     ns: &Namespace,
@@ -261,7 +266,7 @@ pub fn torque_service(
         node,
         &ns.service(topic::TORQUE),
         Qos {
-            buffer: 1,
+            buffer: TORQUE_RECORD_BUFFER,
             history: 1,
             max_publishers: 2,
             max_subscribers: 8,
@@ -408,4 +413,92 @@ pub fn alive_nodes() -> Vec<(String, u32)> {
         CallbackProgression::Continue
     });
     v
+}
+
+pub type ControlService = iceoryx2::service::port_factory::request_response::PortFactory<
+    ipc::Service,
+    ControlRequest,
+    (),
+    ControlReply,
+    (),
+>;
+
+/// The daemon's control service (request-response): one server (the daemon),
+/// a few operator clients.
+pub fn control_service(node: &IpcNode, ns: &Namespace) -> Result<ControlService, IpcError> {
+    let name = ns.service(topic::CONTROL);
+    node.service_builder(&service_name(&name)?)
+        .request_response::<ControlRequest, ControlReply>()
+        .max_servers(2)
+        .max_clients(16)
+        .max_nodes(64)
+        .max_active_requests_per_client(4)
+        .open_or_create()
+        .map_err(|e| {
+            let detail = format!("{e:?}");
+            if detail.contains("Incompatible") {
+                IpcError::IncompatibleLayout {
+                    service: name.clone(),
+                    ours: format!(
+                        "ControlRequest/ControlReply ({}/{} bytes)",
+                        core::mem::size_of::<ControlRequest>(),
+                        core::mem::size_of::<ControlReply>()
+                    ),
+                }
+            } else {
+                IpcError::Iceoryx {
+                    what: "open service".into(),
+                    service: name.clone(),
+                    detail,
+                }
+            }
+        })
+}
+
+/// CLOCK_MONOTONIC now, ns (the clock every process shares).
+fn mono_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+impl Wake {
+    /// Blocks until this event is notified or until `deadline_ns`
+    /// (CLOCK_MONOTONIC), whichever is first, then consumes the notifications.
+    /// Returns true if notified.
+    ///
+    /// `Listener::timed_wait` is not used for this: it sets `SO_RCVTIMEO` on every
+    /// call (two extra syscalls) and its timeout overshoots by hundreds of µs on
+    /// this kernel, which let a realtime plant slip a third of a period behind
+    /// its deadlines. `ppoll` on the listener's descriptor has ns resolution.
+    pub fn wait_until(&self, deadline_ns: u64) -> bool {
+        use iceoryx2::prelude::FileDescriptorBased;
+        let Some(l) = &self.listener else {
+            return false;
+        };
+        // SAFETY: the descriptor belongs to the listener, which outlives this call.
+        let fd = unsafe { l.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let now = mono_ns();
+        if deadline_ns > now {
+            let left = deadline_ns - now;
+            let ts = libc::timespec {
+                tv_sec: (left / 1_000_000_000) as libc::time_t,
+                tv_nsec: (left % 1_000_000_000) as libc::c_long,
+            };
+            // SAFETY: one valid pollfd, a valid timeout, no signal mask change.
+            unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+        }
+        let mut notified = false;
+        let _ = l.try_wait(|_| notified = true);
+        notified
+    }
 }

@@ -242,9 +242,7 @@ impl Sim {
     }
 
     fn wait_torque_event(&self, timeout_ns: u64) {
-        if let Some(l) = &self.io.torque_ev.listener {
-            let _ = l.timed_wait(|_| {}, core::time::Duration::from_nanos(timeout_ns));
-        }
+        self.io.torque_ev.wait_until(now_ns() + timeout_ns);
     }
 
     fn lockstep(&mut self, ticks: u64, peer_timeout_ns: u64) -> Result<(), String> {
@@ -298,13 +296,12 @@ impl Sim {
             }
             let deadline = start_ns + (self.k + 1) * period_ns;
             // Wait for the answer to state k, blocking on the event until the deadline.
+            // Stop waiting a little before the deadline: the wake-up itself is
+            // late by the timer slack, and the deadline must hold.
+            let wait_end = deadline.saturating_sub(WAIT_MARGIN_NS);
             let mut answered = self.take_torques();
-            while !answered {
-                let now = now_ns();
-                if now >= deadline || shutdown::requested() {
-                    break;
-                }
-                self.wait_torque_event(deadline - now);
+            while !answered && now_ns() < wait_end && !shutdown::requested() {
+                self.io.torque_ev.wait_until(wait_end);
                 answered = self.take_torques();
             }
             if !answered && self.held_state_seq.is_some() {
@@ -322,6 +319,10 @@ impl Sim {
         }
     }
 }
+
+/// Margin before a deadline at which a blocking wait for the torque gives up
+/// (covers the ~50 µs timer slack of SCHED_OTHER).
+const WAIT_MARGIN_NS: u64 = 80_000;
 
 fn trajectory_time(k: u64, dt: f64) -> f64 {
     k as f64 * dt

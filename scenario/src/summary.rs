@@ -34,6 +34,14 @@ pub struct ControllerSummary {
     pub period_ns: Distribution,
     pub compute_ns: Distribution,
     pub state_age_ns: Distribution,
+    /// Wake to torque published, ticks without a swap.
+    pub tick_work_ns: Distribution,
+    /// The same for the ticks on which a swap took effect.
+    pub swap_tick_work_ns: Distribution,
+    /// Every swap of the run, in order.
+    pub swaps: Vec<SwapEntry>,
+    /// Control requests refused (unknown law, bad parameter, busy...).
+    pub rejected_requests: u64,
     /// Final θ̂ for laws that estimate θ.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub theta_hat: Option<Vec<f64>>,
@@ -70,4 +78,14 @@ pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::R
     let tmp = path.with_extension("json.tmp");
     std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n")?;
     std::fs::rename(tmp, path)
+}
+
+/// One swap in a run's summary.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct SwapEntry {
+    pub tick: u64,
+    pub from: String,
+    pub to: String,
+    /// |τ(k) − τ(k−1)| per joint at the swap tick, N·m.
+    pub torque_step: [f64; 2],
 }

@@ -220,7 +220,6 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
                 .map_err(|e| e.to_string())?;
             let st_ev =
                 topic_event(&node, &ns, topic::JOINT_STATE, true).map_err(|e| e.to_string())?;
-            let listener = st_ev.listener.as_ref().expect("listener requested");
             // Wait for the controller to subscribe: setpoints sent before would be lost.
             let t0 = now_ns();
             let mut res = Ok(());
@@ -234,7 +233,7 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
                     );
                     break;
                 }
-                let _ = listener.timed_wait(|_| {}, core::time::Duration::from_millis(10));
+                st_ev.wait_until(now_ns() + 10_000_000);
             }
             if res.is_ok() {
                 g.top_up(lead);
@@ -243,7 +242,7 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
                     if shutdown::requested() {
                         break;
                     }
-                    let _ = listener.timed_wait(|_| {}, core::time::Duration::from_millis(100));
+                    st_ev.wait_until(now_ns() + 100_000_000);
                     let mut newest = None;
                     while let Ok(Some(s)) = st_sub.receive() {
                         newest = Some(*s);

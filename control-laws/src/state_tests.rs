@@ -1,0 +1,67 @@
+//! The learned-state hand-over every law offers to the daemon.
+use crate::closed_loop::control_input;
+use crate::testutil::ctx;
+use crate::{ControlInput, MAX_STATE, REGISTRY};
+use arm_model::{Plant, PlantState};
+use nalgebra::Vector2;
+use trajectory::{tick_time, TrajectorySpec};
+
+/// Runs `law` for `ticks` on the canonical scenario, returning the last input.
+fn drive(law: &mut dyn crate::Controller, ticks: u64) -> ControlInput {
+    let c = ctx();
+    let traj = TrajectorySpec::paper().build().unwrap();
+    let mut plant = Plant::new(c.true_model, Vector2::zeros(), Vector2::zeros(), c.dt, 10);
+    let mut last = ControlInput::default();
+    for k in 0..ticks {
+        let input = control_input(k, c.dt, &plant.state, &traj.sample(tick_time(k, c.dt)));
+        if k == 0 {
+            law.activate(&input);
+        }
+        let tau = law.update(&input).unwrap();
+        plant.step(&tau).unwrap();
+        last = input;
+    }
+    let _: PlantState = plant.state;
+    last
+}
+
+#[test]
+fn learned_state_moves_to_a_fresh_instance_exactly() {
+    let c = ctx();
+    for spec in REGISTRY {
+        let mut a = (spec.build)(&toml::Table::new(), &c).unwrap();
+        let input = drive(a.as_mut(), 1500);
+        let mut buf = vec![0.0; MAX_STATE];
+        let n = a.write_state(&mut buf);
+        let mut b = (spec.build)(&toml::Table::new(), &c).unwrap();
+        b.read_state(&buf[..n])
+            .unwrap_or_else(|e| panic!("{}: {e}", spec.name));
+        let mut buf2 = vec![0.0; MAX_STATE];
+        assert_eq!(b.write_state(&mut buf2), n, "{}", spec.name);
+        assert_eq!(&buf[..n], &buf2[..n], "{}", spec.name);
+        assert_eq!(a.theta_hat(), b.theta_hat(), "{}", spec.name);
+        if n > 0 {
+            // learned laws must have learned something in 1.5 s
+            let fresh = (spec.build)(&toml::Table::new(), &c).unwrap();
+            let mut buf3 = vec![0.0; MAX_STATE];
+            fresh.write_state(&mut buf3);
+            assert_ne!(&buf[..n], &buf3[..n], "{}: state did not change", spec.name);
+            // and a state of the wrong length or with NaN is refused, leaving it as it was
+            assert!(b.read_state(&buf[..n - 1]).is_err(), "{}", spec.name);
+            let mut bad = buf[..n].to_vec();
+            bad[0] = f64::NAN;
+            assert!(b.read_state(&bad).is_err(), "{}", spec.name);
+            let mut buf4 = vec![0.0; MAX_STATE];
+            b.write_state(&mut buf4);
+            assert_eq!(
+                &buf[..n],
+                &buf4[..n],
+                "{}: a refused state changed the law",
+                spec.name
+            );
+        } else {
+            assert!(b.read_state(&[1.0]).is_err(), "{}", spec.name);
+        }
+        let _ = input;
+    }
+}

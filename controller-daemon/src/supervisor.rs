@@ -1,0 +1,607 @@
+//! The daemon's non-real-time side, one thread: it serves the control service
+//! (iceoryx2 request-response), builds and configures laws (parsing,
+//! allocation, loading state all happen here), hands them to the loop through a
+//! bounded channel the loop polls with `try_recv`, takes back the laws swapped
+//! out (so they are dropped here, not on the control thread), keeps the timing
+//! histograms, prints the status line and writes the optional series CSV.
+//!
+//! The loop feeds it over a bounded channel with `try_send`. This thread never
+//! blocks on that channel (it polls it every few ms), so a send from the loop
+//! never has to wake anyone: no syscall on the tick.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use control_laws::{Controller, LawError, MAX_STATE};
+use crossbeam_channel::{Receiver, Sender, TryRecvError};
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::prelude::ipc;
+use ipc_types::*;
+use rt_timing::{Distribution, Histogram};
+use scenario::ScenarioConfig;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+/// A preallocated learned-state buffer that travels to the loop and back.
+pub type StateBuf = Box<[f64; MAX_STATE]>;
+
+pub fn state_buf() -> StateBuf {
+    vec![0.0; MAX_STATE]
+        .into_boxed_slice()
+        .try_into()
+        .expect("MAX_STATE numbers")
+}
+
+/// A new law for the loop, built and configured here.
+pub struct SwapCmd {
+    pub id: u64,
+    pub law: Box<dyn Controller>,
+    /// Take effect at this tick (scheduled swaps); `None`: the next tick.
+    pub at_tick: Option<u64>,
+    /// Carry the running law's learned state into the new one (`set`).
+    pub transfer: bool,
+    /// Blend old and new torque linearly over this many ticks (0: switch at once).
+    pub blend_ticks: u32,
+    pub buf: StateBuf,
+}
+
+pub enum LoopCmd {
+    Swap(Box<SwapCmd>),
+    SaveState { id: u64, buf: StateBuf },
+}
+
+/// What the loop tells this thread each tick.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TickRecord {
+    pub tick: u64,
+    pub t: f64,
+    pub e: [f64; 2],
+    pub tau: [f64; 2],
+    pub lateness_ns: i64,
+    pub period_ns: i64,
+    pub compute_ns: u64,
+    pub state_age_ns: u64,
+    pub work_ns: u64,
+    pub deadline_misses: u64,
+    pub swap: bool,
+    pub law: &'static str,
+}
+
+pub enum Report {
+    Tick(TickRecord),
+    /// A swap took effect at `tick` (the torque step is the new law's first
+    /// torque minus the last one published).
+    SwapDone {
+        id: u64,
+        tick: u64,
+        from: &'static str,
+        to: &'static str,
+        torque_step: [f64; 2],
+    },
+    /// The law swapped out (after its blend, if any), to be dropped here.
+    Returned {
+        old: Box<dyn Controller>,
+        buf: StateBuf,
+    },
+    /// The new law refused the running law's state; it comes back to be dropped here.
+    SwapFailed {
+        id: u64,
+        tick: u64,
+        error: LawError,
+        new: Box<dyn Controller>,
+    },
+    StateSaved {
+        id: u64,
+        tick: u64,
+        law: &'static str,
+        n: usize,
+        buf: StateBuf,
+    },
+    Done,
+}
+
+/// One swap in the run's record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SwapRecord {
+    pub tick: u64,
+    pub from: String,
+    pub to: String,
+    /// |τ(k) − τ(k−1)| per joint at the swap tick, N·m.
+    pub torque_step: [f64; 2],
+}
+
+/// A learned state saved to a file (`armctl save-state`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SavedState {
+    pub law: String,
+    pub tick: u64,
+    pub params: toml::Table,
+    pub state: Vec<f64>,
+}
+
+#[derive(Default)]
+pub struct Stats {
+    pub wake_lateness: Histogram,
+    pub period: Histogram,
+    pub compute: Histogram,
+    pub state_age: Histogram,
+    /// Work of ticks without a swap, and of the ticks on which a swap happened.
+    pub work: Histogram,
+    pub swap_work: Histogram,
+    pub swaps: Vec<SwapRecord>,
+    pub rejected_requests: u64,
+}
+
+struct Pending {
+    req: ActiveRequest<ipc::Service, ControlRequest, (), ControlReply, ()>,
+    kind: RequestKind,
+    path: String,
+}
+
+pub struct Supervisor {
+    pub cfg: ScenarioConfig,
+    pub rx: Receiver<Report>,
+    pub cmd_tx: Sender<LoopCmd>,
+    pub namespace: Namespace,
+    pub status_interval: Option<Duration>,
+    pub series: Option<std::io::BufWriter<std::fs::File>>,
+    pub default_blend_ticks: u32,
+    /// The first `next_id` ids were used by scheduled swaps.
+    pub next_id: u64,
+    /// The law running at start.
+    pub law: String,
+}
+
+impl Supervisor {
+    /// Runs until the loop says `Done`.
+    pub fn run(mut self) -> Stats {
+        let mut st = Stats::default();
+        let mut state = State {
+            law: self.law.clone(),
+            law_params: self.cfg.law_params(&self.law),
+            tick: 0,
+            t: 0.0,
+            last_swap_tick: None,
+            deadline_misses: 0,
+            shelf: HashMap::new(),
+            pending: HashMap::new(),
+            e: [0.0; 2],
+            params_in_flight: None,
+        };
+        // The control service. Without it the daemon still controls; say so once.
+        let server = match create_node("controller-daemon-supervisor")
+            .and_then(|n| control_service(&n, &self.namespace).map(|s| (n, s)))
+        {
+            Ok((node, svc)) => match svc.server_builder().create() {
+                Ok(srv) => Some((node, svc, srv)),
+                Err(e) => {
+                    tracing::warn!("control service unavailable (no swaps from armctl): {e:?}");
+                    None
+                }
+            },
+            Err(e) => {
+                tracing::warn!("control service unavailable (no swaps from armctl): {e}");
+                None
+            }
+        };
+        if let Some(w) = self.series.as_mut() {
+            let _ = writeln!(w, "t,e1,e2,tau1,tau2,law");
+        }
+        let mut window_max = [0.0f64; 2];
+        let mut last_print = Instant::now();
+        loop {
+            std::thread::sleep(Duration::from_millis(5));
+            // Reports from the loop first, so replies name the newest tick.
+            loop {
+                match self.rx.try_recv() {
+                    Ok(Report::Tick(r)) => {
+                        st.wake_lateness.record(r.lateness_ns.max(0) as u64);
+                        if r.period_ns > 0 {
+                            st.period.record(r.period_ns as u64);
+                        }
+                        st.compute.record(r.compute_ns);
+                        st.state_age.record(r.state_age_ns);
+                        if r.swap {
+                            st.swap_work.record(r.work_ns);
+                        } else {
+                            st.work.record(r.work_ns);
+                        }
+                        for j in 0..2 {
+                            window_max[j] = window_max[j].max(r.e[j].abs());
+                        }
+                        if let Some(w) = self.series.as_mut() {
+                            let _ = writeln!(
+                                w,
+                                "{},{:e},{:e},{:e},{:e},{}",
+                                r.t, r.e[0], r.e[1], r.tau[0], r.tau[1], r.law
+                            );
+                        }
+                        state.tick = r.tick;
+                        state.t = r.t;
+                        state.e = r.e;
+                        state.deadline_misses = r.deadline_misses;
+                    }
+                    Ok(Report::Returned { old, mut buf }) => {
+                        // The old law ends here, off the control thread; its
+                        // learned state stays on the shelf for a `--resume`.
+                        let n = old.write_state(&mut buf[..]);
+                        state
+                            .shelf
+                            .insert(old.name().to_string(), buf[..n].to_vec());
+                        drop(old);
+                    }
+                    Ok(Report::SwapDone {
+                        id,
+                        tick,
+                        from,
+                        to,
+                        torque_step,
+                    }) => {
+                        st.swaps.push(SwapRecord {
+                            tick,
+                            from: from.into(),
+                            to: to.into(),
+                            torque_step,
+                        });
+                        state.law = to.to_string();
+                        state.last_swap_tick = Some(tick);
+                        if let Some(params) = state.params_in_flight.take() {
+                            state.law_params = params;
+                        }
+                        if let Some(p) = state.pending.remove(&id) {
+                            let _ = p.req.send_copy(ControlReply::new(
+                                true,
+                                tick,
+                                &format!(
+                                    "accepted at tick {tick}: {from} -> {to}, torque step [{:.3}, {:.3}] N m",
+                                    torque_step[0], torque_step[1]
+                                ),
+                            ));
+                        }
+                    }
+                    Ok(Report::SwapFailed {
+                        id,
+                        tick,
+                        error,
+                        new,
+                    }) => {
+                        drop(new);
+                        st.rejected_requests += 1;
+                        state.params_in_flight = None;
+                        if let Some(p) = state.pending.remove(&id) {
+                            let _ = p.req.send_copy(ControlReply::new(
+                                false,
+                                tick,
+                                &format!(
+                                    "rejected at tick {tick}: {error}; {} keeps running",
+                                    state.law
+                                ),
+                            ));
+                        }
+                    }
+                    Ok(Report::StateSaved {
+                        id,
+                        tick,
+                        law,
+                        n,
+                        buf,
+                    }) => {
+                        if let Some(p) = state.pending.remove(&id) {
+                            let saved = SavedState {
+                                law: law.into(),
+                                tick,
+                                params: state.law_params.clone(),
+                                state: buf[..n].to_vec(),
+                            };
+                            let reply = match serde_json::to_string_pretty(&saved)
+                                .map_err(|e| e.to_string())
+                                .and_then(|t| std::fs::write(&p.path, t + "\n").map_err(|e| format!("{}: {e}", p.path)))
+                            {
+                                Ok(()) => ControlReply::new(true, tick, &format!("saved {n} numbers of {law}'s learned state at tick {tick} to {}", p.path)),
+                                Err(e) => ControlReply::new(false, tick, &format!("cannot save: {e}")),
+                            };
+                            let _ = p.req.send_copy(reply);
+                        }
+                    }
+                    Ok(Report::Done) | Err(TryRecvError::Disconnected) => {
+                        for (_, p) in state.pending.drain() {
+                            let _ = p.req.send_copy(ControlReply::new(
+                                false,
+                                state.tick,
+                                "the daemon is stopping",
+                            ));
+                        }
+                        if let Some(w) = self.series.as_mut() {
+                            let _ = w.flush();
+                        }
+                        return st;
+                    }
+                    Err(TryRecvError::Empty) => break,
+                }
+            }
+            if let Some((_, _, srv)) = &server {
+                while let Ok(Some(req)) = srv.receive() {
+                    let r = *req;
+                    let kind = r.kind;
+                    match self.handle(&r, &mut state, &st) {
+                        Handled::Reply(ok, text) => {
+                            if !ok {
+                                st.rejected_requests += 1;
+                            }
+                            let _ = req.send_copy(ControlReply::new(ok, state.tick, &text));
+                        }
+                        Handled::Deferred(id, path) => {
+                            state.pending.insert(id, Pending { req, kind, path });
+                        }
+                    }
+                }
+            }
+            if let Some(iv) = self.status_interval {
+                if last_print.elapsed() >= iv && st.compute.count() > 0 {
+                    let (w, c) = (st.wake_lateness.summary(), st.compute.summary());
+                    println!(
+                        "t={:7.2}s law={:<18} |e1|max={:.2e} |e2|max={:.2e} wake p50={:.1}us p99={:.1}us compute p50={:.2}us misses={} swaps={}",
+                        state.t,
+                        state.law,
+                        window_max[0],
+                        window_max[1],
+                        w.p50 as f64 / 1e3,
+                        w.p99 as f64 / 1e3,
+                        c.p50 as f64 / 1e3,
+                        state.deadline_misses,
+                        st.swaps.len()
+                    );
+                    window_max = [0.0; 2];
+                    last_print = Instant::now();
+                }
+            }
+        }
+    }
+
+    fn handle(&mut self, r: &ControlRequest, s: &mut State, st: &Stats) -> Handled {
+        let law = r.law.as_str().to_string();
+        match r.kind {
+            RequestKind::List => Handled::Reply(true, list_json(&self.cfg).to_string()),
+            RequestKind::Status => Handled::Reply(true, status_json(s, st, &self.cfg).to_string()),
+            RequestKind::Reset => {
+                Handled::Reply(true, "no safe state is latched; nothing to reset".into())
+            }
+            RequestKind::Swap | RequestKind::Set | RequestKind::LoadState if s.swap_pending() => {
+                Handled::Reply(
+                    false,
+                    "rejected: a swap is already pending; try again when it has taken effect"
+                        .into(),
+                )
+            }
+            RequestKind::Swap => {
+                let resume = r.flags & REQUEST_RESUME != 0;
+                match self.prepare(&law, r.text(), resume, s) {
+                    Ok((built, params)) => self.send_swap(built, params, false, r.blend_ticks, s),
+                    Err(e) => Handled::Reply(false, format!("rejected: {e}")),
+                }
+            }
+            RequestKind::Set => {
+                let current = s.law.clone();
+                match self.prepare(&current, r.text(), false, s) {
+                    Ok((built, params)) => self.send_swap(built, params, true, 0, s),
+                    Err(e) => Handled::Reply(false, format!("rejected: {e}")),
+                }
+            }
+            RequestKind::SaveState => {
+                let path = r.text().to_string();
+                if path.is_empty() {
+                    return Handled::Reply(false, "rejected: save-state needs a file path".into());
+                }
+                let id = self.next_id;
+                match self.cmd_tx.try_send(LoopCmd::SaveState {
+                    id,
+                    buf: state_buf(),
+                }) {
+                    Ok(()) => {
+                        self.next_id += 1;
+                        Handled::Deferred(id, path)
+                    }
+                    Err(_) => Handled::Reply(false, "rejected: the loop is busy; try again".into()),
+                }
+            }
+            RequestKind::LoadState => match self.load(r.text()) {
+                Ok((built, params)) => self.send_swap(built, params, false, r.blend_ticks, s),
+                Err(e) => Handled::Reply(false, format!("rejected: {e}")),
+            },
+        }
+    }
+
+    /// Builds `law` with the scenario's parameters plus `overrides`
+    /// (`key=value` per line or comma-separated), optionally restoring the
+    /// learned state it had when it was last swapped out.
+    fn prepare(
+        &self,
+        law: &str,
+        overrides: &str,
+        resume: bool,
+        s: &State,
+    ) -> Result<(Box<dyn Controller>, toml::Table), String> {
+        let spec = control_laws::find(law).ok_or_else(|| {
+            format!(
+                "unknown law {law:?}; known: {}",
+                scenario::law_names().join(", ")
+            )
+        })?;
+        let mut params = if law == s.law {
+            s.law_params.clone()
+        } else {
+            self.cfg.law_params(law)
+        };
+        let defaults = (spec.defaults)();
+        for item in overrides
+            .split(['\n', ','])
+            .map(str::trim)
+            .filter(|x| !x.is_empty())
+        {
+            let (k, v) = item
+                .split_once('=')
+                .ok_or_else(|| format!("override {item:?}: want key=value"))?;
+            let (k, v) = (k.trim(), v.trim());
+            if !defaults.contains_key(k) {
+                let known: Vec<&String> = defaults.keys().collect();
+                return Err(format!(
+                    "law {law} has no parameter {k:?}; its parameters: {}",
+                    if known.is_empty() {
+                        "none".to_string()
+                    } else {
+                        known
+                            .iter()
+                            .map(|s| s.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    }
+                ));
+            }
+            let value: toml::Table = toml::from_str(&format!("v = {v}"))
+                .map_err(|_| format!("{k} = {v}: not a TOML value"))?;
+            params.insert(k.to_string(), value["v"].clone());
+        }
+        let mut built = control_laws::build(law, &params, &self.cfg.law_context())
+            .map_err(|e| e.to_string())?;
+        if resume {
+            let saved = s.shelf.get(law).ok_or_else(|| {
+                format!("--resume: {law} has not run before in this daemon; nothing to resume")
+            })?;
+            built
+                .read_state(saved)
+                .map_err(|e| format!("--resume {law}: {e}"))?;
+        }
+        Ok((built, params))
+    }
+
+    fn load(&self, path: &str) -> Result<(Box<dyn Controller>, toml::Table), String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("load-state {path}: {e}"))?;
+        let saved: SavedState =
+            serde_json::from_str(&text).map_err(|e| format!("load-state {path}: {e}"))?;
+        let mut built = control_laws::build(&saved.law, &saved.params, &self.cfg.law_context())
+            .map_err(|e| format!("load-state {path}: {e}"))?;
+        built
+            .read_state(&saved.state)
+            .map_err(|e| format!("load-state {path}: {e}"))?;
+        Ok((built, saved.params))
+    }
+
+    fn send_swap(
+        &mut self,
+        law: Box<dyn Controller>,
+        params: toml::Table,
+        transfer: bool,
+        blend: u32,
+        s: &mut State,
+    ) -> Handled {
+        let id = self.next_id;
+        let blend_ticks = if blend > 0 {
+            blend
+        } else {
+            self.default_blend_ticks
+        };
+        let cmd = SwapCmd {
+            id,
+            law,
+            at_tick: None,
+            transfer,
+            blend_ticks,
+            buf: state_buf(),
+        };
+        match self.cmd_tx.try_send(LoopCmd::Swap(Box::new(cmd))) {
+            Ok(()) => {
+                self.next_id += 1;
+                s.params_in_flight = Some(params);
+                Handled::Deferred(id, String::new())
+            }
+            // The rejected law is dropped here, off the control thread.
+            Err(_) => Handled::Reply(
+                false,
+                "rejected: the loop is busy with earlier commands; try again".into(),
+            ),
+        }
+    }
+}
+
+enum Handled {
+    Reply(bool, String),
+    Deferred(u64, String),
+}
+
+struct State {
+    law: String,
+    law_params: toml::Table,
+    tick: u64,
+    t: f64,
+    last_swap_tick: Option<u64>,
+    deadline_misses: u64,
+    shelf: HashMap<String, Vec<f64>>,
+    pending: HashMap<u64, Pending>,
+    e: [f64; 2],
+    /// Parameters of the law in flight to the loop (become `law_params` when it lands).
+    params_in_flight: Option<toml::Table>,
+}
+
+impl State {
+    fn swap_pending(&self) -> bool {
+        self.pending.values().any(|p| {
+            matches!(
+                p.kind,
+                RequestKind::Swap | RequestKind::Set | RequestKind::LoadState
+            )
+        })
+    }
+}
+
+fn dist(d: Distribution) -> serde_json::Value {
+    serde_json::to_value(d).unwrap_or_default()
+}
+
+fn status_json(s: &State, st: &Stats, cfg: &ScenarioConfig) -> serde_json::Value {
+    json!({
+        "controller": s.law,
+        "tick": s.tick,
+        "t": s.t,
+        "since_last_swap_s": s.last_swap_tick.map(|k| (s.tick.saturating_sub(k)) as f64 * cfg.dt()),
+        "safe_state": null,
+        "swap_pending": s.swap_pending(),
+        "e": s.e,
+        "swaps": st.swaps,
+        "deadline_misses": s.deadline_misses,
+        "rejected_requests": st.rejected_requests,
+        "loop": {
+            "wake_lateness_ns": dist(st.wake_lateness.summary()),
+            "period_ns": dist(st.period.summary()),
+            "compute_ns": dist(st.compute.summary()),
+            "state_age_ns": dist(st.state_age.summary()),
+            "tick_work_ns": dist(st.work.summary()),
+            "swap_tick_work_ns": dist(st.swap_work.summary()),
+        }
+    })
+}
+
+fn list_json(cfg: &ScenarioConfig) -> serde_json::Value {
+    let laws: Vec<serde_json::Value> = control_laws::REGISTRY
+        .iter()
+        .map(|l| {
+            let mut params = (l.defaults)();
+            for (k, v) in cfg.law_params(l.name) {
+                params.insert(k, v);
+            }
+            let docs: serde_json::Map<String, serde_json::Value> = l
+                .param_docs
+                .iter()
+                .map(|(k, d)| {
+                    (
+                        (*k).to_string(),
+                        json!({"value": params.get(*k).map(|v| v.to_string()), "doc": d}),
+                    )
+                })
+                .collect();
+            json!({"name": l.name, "summary": l.summary, "params": docs})
+        })
+        .collect();
+    json!({"laws": laws, "gains": {"kp": cfg.gains.kp, "kv": cfg.gains.kv}})
+}

@@ -1,0 +1,338 @@
+//! Hot swap: over the real control service, with the three processes running.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use ipc_types::*;
+use system_tests::*;
+
+const T: Duration = Duration::from_secs(90);
+
+/// Records every torque command and telemetry record of a namespace in a thread.
+struct Recorder {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    handle: Option<std::thread::JoinHandle<(Vec<TorqueCommand>, Vec<LoopTelemetry>)>>,
+}
+
+impl Recorder {
+    fn start(ns: &str) -> Self {
+        let ns = Namespace::new(ns).unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s2 = stop.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let handle = std::thread::spawn(move || {
+            let node = create_node("test-recorder").unwrap();
+            let tq = torque_service(&node, &ns).unwrap();
+            let tq_sub = subscriber(&tq, "torque", TORQUE_RECORD_BUFFER).unwrap();
+            let tm = telemetry_service(&node, &ns).unwrap();
+            let tm_sub = subscriber(&tm, "telemetry", TELEMETRY_BUFFER).unwrap();
+            ready_tx.send(()).unwrap();
+            let (mut torques, mut tele) = (Vec::new(), Vec::new());
+            let drain = |torques: &mut Vec<TorqueCommand>, tele: &mut Vec<LoopTelemetry>| {
+                while let Ok(Some(s)) = tq_sub.receive() {
+                    torques.push(*s);
+                }
+                while let Ok(Some(s)) = tm_sub.receive() {
+                    tele.push(*s);
+                }
+            };
+            while !s2.load(std::sync::atomic::Ordering::Relaxed) {
+                drain(&mut torques, &mut tele);
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            drain(&mut torques, &mut tele);
+            (torques, tele)
+        });
+        ready_rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("recorder started");
+        Recorder {
+            stop,
+            handle: Some(handle),
+        }
+    }
+    fn finish(mut self) -> (Vec<TorqueCommand>, Vec<LoopTelemetry>) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.handle.take().unwrap().join().unwrap()
+    }
+}
+
+fn accepted_tick(out: &str) -> u64 {
+    let rest = out
+        .split("accepted at tick ")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no tick in {out:?}"));
+    rest.split(':').next().unwrap().trim().parse().unwrap()
+}
+
+#[test]
+fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing() {
+    let laws: Vec<&str> = control_laws::REGISTRY.iter().map(|l| l.name).collect();
+    let mut run = Run::new("swap50", "realtime", 14.0, "ct-nominal");
+    run.ctrl_extra = vec![];
+    let mut sys = run.start();
+    let ns = sys.ns.clone();
+    wait_for_daemon(&ns, Duration::from_secs(10));
+    let rec = Recorder::start(&ns);
+    // wait for the loop to run (tick 0 is 0.5 s after start)
+    let t0 = Instant::now();
+    while status(&ns)["tick"].as_u64().unwrap_or(0) < 200 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "daemon does not tick"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut valid: Vec<(u64, String)> = Vec::new();
+    let mut rejected = 0;
+    let start = Instant::now();
+    let mut i = 0usize;
+    // 10 s of requests: valid swaps cycling through every law, and every fourth
+    // request an invalid one (unknown law, bad value, unknown key).
+    while start.elapsed() < Duration::from_secs(10) || valid.len() < 50 {
+        assert!(
+            start.elapsed() < Duration::from_secs(40),
+            "too slow: {} swaps",
+            valid.len()
+        );
+        let invalid = i % 4 == 3;
+        if invalid {
+            let before = status(&ns);
+            let (code, out, err) = match (i / 4) % 3 {
+                0 => armctl(&["swap", "no-such-law", "--namespace", &ns]),
+                1 => armctl(&[
+                    "swap",
+                    "nn-feedforward",
+                    "--set",
+                    "eta=-1",
+                    "--namespace",
+                    &ns,
+                ]),
+                _ => armctl(&[
+                    "swap",
+                    "adaptive-direct",
+                    "--set",
+                    "omegaa=3",
+                    "--namespace",
+                    &ns,
+                ]),
+            };
+            assert_eq!(code, 1, "invalid request not rejected: {out} {err}");
+            assert!(err.contains("rejected"), "{err}");
+            let after = status(&ns);
+            assert_eq!(
+                before["controller"], after["controller"],
+                "a rejected request changed the law"
+            );
+            assert_eq!(
+                before["swaps"], after["swaps"],
+                "a rejected request was recorded as a swap"
+            );
+            rejected += 1;
+        } else {
+            let law = laws[valid.len() % laws.len()];
+            let (code, out, err) = armctl(&["swap", law, "--namespace", &ns]);
+            assert_eq!(code, 0, "swap to {law} refused: {out} {err}");
+            valid.push((accepted_tick(&out), law.to_string()));
+        }
+        i += 1;
+        std::thread::sleep(Duration::from_millis(120));
+    }
+    let final_status = status(&ns);
+    sys.finish(T);
+    let (torques, tele) = rec.finish();
+    assert!(
+        valid.len() >= 50 && rejected >= 12,
+        "{} valid, {rejected} rejected",
+        valid.len()
+    );
+
+    // Every torque command names the law that was active at its tick.
+    let law_at = |tick: u64| -> String {
+        let mut law = "ct-nominal".to_string();
+        for (t, l) in &valid {
+            if *t <= tick {
+                law = l.clone();
+            }
+        }
+        law
+    };
+    let mut checked = 0;
+    for c in &torques {
+        assert_eq!(
+            c.controller.as_str(),
+            law_at(c.seq),
+            "torque of tick {} named the wrong law",
+            c.seq
+        );
+        checked += 1;
+    }
+    assert!(checked > 8000, "recorded only {checked} torque commands");
+
+    // The swap ticks: the recorded telemetry marks each one.
+    let swap_ticks: BTreeMap<u64, &LoopTelemetry> = tele
+        .iter()
+        .filter(|r| r.flags & TELEMETRY_SWAP != 0)
+        .map(|r| (r.tick, r))
+        .collect();
+    for (t, _) in &valid {
+        assert!(
+            swap_ticks.contains_key(t),
+            "swap at tick {t} not marked in telemetry"
+        );
+    }
+    // No deadline missed because of a swap: a swap tick's work (wake to torque
+    // published) fits well inside the period. A VM stall can land on any tick,
+    // so allow a few; the median shows the swap's own cost.
+    let mut works: Vec<u64> = valid
+        .iter()
+        .filter_map(|(t, _)| swap_ticks.get(t).map(|r| r.work_ns))
+        .collect();
+    works.sort();
+    let over = works.iter().filter(|w| **w >= 1_000_000).count();
+    assert!(
+        over * 10 <= works.len(),
+        "{over} of {} swap ticks overran the period: {works:?}",
+        works.len()
+    );
+    assert!(
+        works[works.len() / 2] < 200_000,
+        "median swap tick work {} ns",
+        works[works.len() / 2]
+    );
+
+    // Tracking stays bounded throughout.
+    let max_e = tele
+        .iter()
+        .map(|r| r.e[0].abs().max(r.e[1].abs()))
+        .fold(0.0, f64::max);
+    assert!(max_e < 0.2, "max |e| {max_e} rad");
+    let s = sys.controller_summary();
+    assert_eq!(s["swaps"].as_array().unwrap().len(), valid.len());
+    assert_eq!(final_status["swaps"].as_array().unwrap().len(), valid.len());
+    eprintln!(
+        "swap ticks: median work {} ns, max {} ns; normal ticks p50 {} ns; largest torque step {:?}",
+        works[works.len() / 2],
+        works[works.len() - 1],
+        s["tick_work_ns"]["p50"],
+        s["swaps"].as_array().unwrap().iter().map(|w| w["torque_step"][0].as_f64().unwrap().max(w["torque_step"][1].as_f64().unwrap())).fold(0.0, f64::max)
+    );
+}
+
+#[test]
+fn scheduled_swaps_in_lockstep_give_identical_results_on_every_run() {
+    let mut results = Vec::new();
+    for run_i in 0..2 {
+        let name = format!("sched{run_i}");
+        let mut run = Run::new(&name, "lockstep", 4.0, "ct-nominal");
+        run.ctrl_extra = vec![
+            "--swap-at".into(),
+            "1:adaptive-indirect".into(),
+            "--swap-at".into(),
+            "2.5:nn-feedforward".into(),
+        ];
+        let mut sys = run.start();
+        sys.finish(T);
+        let s = sys.controller_summary();
+        let swaps = s["swaps"].as_array().unwrap().clone();
+        assert_eq!(swaps.len(), 2, "{s}");
+        assert_eq!(swaps[0]["tick"], 1000);
+        assert_eq!(swaps[1]["tick"], 2500);
+        results.push((f(&s, "i1").to_bits(), f(&s, "i2").to_bits(), swaps));
+    }
+    assert_eq!(
+        results[0], results[1],
+        "two lockstep runs with the same schedule differ"
+    );
+}
+
+#[test]
+fn resume_brings_back_learned_state_and_a_plain_swap_starts_fresh() {
+    let mut sys = Run::new("resume", "realtime", 0.0, "adaptive-direct").start();
+    let ns = sys.ns.clone();
+    wait_for_daemon(&ns, Duration::from_secs(10));
+    std::thread::sleep(Duration::from_millis(2000));
+    let dir = Scratch::new("resume-files");
+    let norm = |p: &std::path::Path| -> f64 {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        v["state"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap().powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let save = |name: &str| {
+        let p = dir.path(name);
+        let (code, out, err) = armctl(&["save-state", p.to_str().unwrap(), "--namespace", &ns]);
+        assert_eq!(code, 0, "{out} {err}");
+        p
+    };
+    let learned = norm(&save("learned.json"));
+    assert_eq!(armctl(&["swap", "pd", "--namespace", &ns]).0, 0);
+    let (code, out, err) = armctl(&["swap", "adaptive-direct", "--resume", "--namespace", &ns]);
+    assert_eq!(code, 0, "{out} {err}");
+    let resumed = norm(&save("resumed.json"));
+    assert_eq!(armctl(&["swap", "pd", "--namespace", &ns]).0, 0);
+    assert_eq!(
+        armctl(&["swap", "adaptive-direct", "--namespace", &ns]).0,
+        0
+    );
+    let fresh = norm(&save("fresh.json"));
+    assert!(
+        learned > 0.5,
+        "adaptive-direct learned nothing in 2 s: |θ̂| = {learned}"
+    );
+    assert!(
+        (resumed - learned).abs() < 0.3 * learned,
+        "resume lost the state: {resumed} vs {learned}"
+    );
+    assert!(
+        fresh < 0.5 * learned,
+        "plain swap did not start fresh: {fresh} vs {learned}"
+    );
+    // load-state brings a saved state into a running system
+    let (code, out, err) = armctl(&[
+        "load-state",
+        dir.path("learned.json").to_str().unwrap(),
+        "--namespace",
+        &ns,
+    ]);
+    assert_eq!(code, 0, "{out} {err}");
+    let loaded = norm(&save("loaded.json"));
+    assert!(
+        (loaded - learned).abs() < 0.3 * learned,
+        "load-state: {loaded} vs {learned}"
+    );
+    // set: a parameter change keeps the learned state
+    let (code, out, err) = armctl(&["set", "theta_bound=500", "--namespace", &ns]);
+    assert_eq!(code, 0, "{out} {err}");
+    let after_set = norm(&save("after_set.json"));
+    assert!(
+        (after_set - loaded).abs() < 0.3 * loaded,
+        "set lost the state: {after_set} vs {loaded}"
+    );
+    sys.ctrl.signal(libc::SIGTERM);
+    sys.plant.signal(libc::SIGTERM);
+    sys.traj.signal(libc::SIGTERM);
+    for p in [&mut sys.ctrl, &mut sys.plant, &mut sys.traj] {
+        assert!(
+            p.wait_ok(Duration::from_secs(10)).success(),
+            "{}",
+            p.log_text()
+        );
+    }
+}
+
+#[test]
+fn armctl_without_a_daemon_times_out_with_exit_code_2() {
+    let ns = namespace("nodaemon");
+    let (code, _, err) = armctl(&["status", "--namespace", &ns, "--timeout", "0.3"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("no controller daemon") && err.contains(&ns),
+        "{err}"
+    );
+}
