@@ -25,9 +25,11 @@ pub fn pin_to_cpu(cpu: usize) -> bool {
     ok
 }
 
-/// CPU time (user + system) of this whole process, all threads, ns.
+/// CPU time of this whole process, all threads, ns: from the same per-thread
+/// schedstat source as the child's (so the two add up consistently), falling
+/// back to getrusage(RUSAGE_SELF).
 pub fn self_cpu_ns() -> u64 {
-    rusage_ns(libc::RUSAGE_SELF)
+    schedstat_ns(std::process::id()).unwrap_or_else(|| rusage_ns(libc::RUSAGE_SELF))
 }
 
 fn rusage_ns(who: libc::c_int) -> u64 {
@@ -41,14 +43,30 @@ fn rusage_ns(who: libc::c_int) -> u64 {
     tv(ru.ru_utime) + tv(ru.ru_stime)
 }
 
-/// CPU time of another (still running) process from `/proc/<pid>/stat`, ns
-/// (clock-tick resolution, 10 ms at USER_HZ 100).
+/// CPU time of another (still running) process, ns: the sum over its threads of
+/// `/proc/<pid>/task/<tid>/schedstat` (ns resolution), or else utime + stime of
+/// `/proc/<pid>/stat` (clock ticks, 10 ms at USER_HZ 100: too coarse for short runs).
 pub fn proc_cpu_ns(pid: u32) -> Option<u64> {
+    if let Some(ns) = schedstat_ns(pid) {
+        return Some(ns);
+    }
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     let ticks = crate::row::parse_proc_stat_ticks(&stat)?;
     // SAFETY: sysconf has no preconditions.
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as u64;
     Some(ticks * 1_000_000_000 / hz)
+}
+
+fn schedstat_ns(pid: u32) -> Option<u64> {
+    let mut total = 0u64;
+    let mut any = false;
+    for t in std::fs::read_dir(format!("/proc/{pid}/task")).ok()? {
+        let p = t.ok()?.path().join("schedstat");
+        let s = std::fs::read_to_string(p).ok()?;
+        total += s.split_whitespace().next()?.parse::<u64>().ok()?;
+        any = true;
+    }
+    any.then_some(total)
 }
 
 /// CPU and wall time at the start of a measured window, for this process and
