@@ -57,6 +57,7 @@ kernel=$(uname -r)
 date=$(date -u +%Y-%m-%dT%H:%M:%SZ)
 echo "machine: $cpu, $cores cores, kernel $kernel"
 echo "date:    $date"
+echo "load:    $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min, at start: others' jobs share these cores)"
 echo "command: scripts/bench.sh $([ "$quick" = 1 ] && echo --quick)"
 echo
 
