@@ -21,7 +21,10 @@ use row::Row;
 use sys::{pin_to_cpu, EchoChild};
 
 #[derive(Parser)]
-#[command(name = "bench-floor", about = "Timing floors: ping-pong over each transport, bare timer loops")]
+#[command(
+    name = "bench-floor",
+    about = "Timing floors: ping-pong over each transport, bare timer loops"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -124,7 +127,14 @@ fn main() -> ExitCode {
         Cmd::Iceoryx2Pingpong { mode, ping } => iceoryx2_pingpong(mode, &ping),
         Cmd::UdpPingpong(a) => socket_pingpong(SockKind::Udp, &a),
         Cmd::UdsPingpong(a) => socket_pingpong(SockKind::Uds, &a),
-        Cmd::BareTimer { rate_hz, wait, seconds, hybrid_margin_us, warmup_seconds, tag } => {
+        Cmd::BareTimer {
+            rate_hz,
+            wait,
+            seconds,
+            hybrid_margin_us,
+            warmup_seconds,
+            tag,
+        } => {
             if rate_hz == 0 || seconds <= 0.0 || seconds > 600.0 {
                 Err("--rate-hz must be > 0 and --seconds in (0, 600]".to_string())
             } else {
@@ -138,10 +148,22 @@ fn main() -> ExitCode {
                 .tagged(tag.as_deref()))
             }
         }
-        Cmd::Iceoryx2Echo { mode, run_tag, cpu, max_seconds, parent_pid } => {
+        Cmd::Iceoryx2Echo {
+            mode,
+            run_tag,
+            cpu,
+            max_seconds,
+            parent_pid,
+        } => {
             return echo_exit(iceoryx2_echo(mode, &run_tag, cpu, max_seconds, parent_pid));
         }
-        Cmd::SocketEcho { kind, peer, cpu, max_seconds, parent_pid } => {
+        Cmd::SocketEcho {
+            kind,
+            peer,
+            cpu,
+            max_seconds,
+            parent_pid,
+        } => {
             return echo_exit(socket_echo(kind, &peer, cpu, max_seconds, parent_pid));
         }
     };
@@ -171,7 +193,11 @@ fn check(a: &PingArgs) -> Result<PingConfig, String> {
     if a.n == 0 || a.max_seconds <= 0.0 || a.max_seconds > 600.0 {
         return Err("--n must be > 0 and --max-seconds in (0, 600]".into());
     }
-    Ok(PingConfig { warmup: a.warmup, n: a.n, max_seconds: a.max_seconds })
+    Ok(PingConfig {
+        warmup: a.warmup,
+        n: a.n,
+        max_seconds: a.max_seconds,
+    })
 }
 
 fn to_row(name: &str, r: PingResult, note: String, tag: Option<&str>) -> Row {
@@ -180,7 +206,9 @@ fn to_row(name: &str, r: PingResult, note: String, tag: Option<&str>) -> Row {
     } else {
         note
     };
-    Row::from_histogram(name, &r.hist, r.cpu_pct, r.missed).with_note(note).tagged(tag)
+    Row::from_histogram(name, &r.hist, r.cpu_pct, r.missed)
+        .with_note(note)
+        .tagged(tag)
 }
 
 /// The echo child's own bound: the parent's plus a margin for startup.
@@ -199,16 +227,27 @@ fn crossbeam_pingpong(a: &PingArgs) -> Result<Row, String> {
         .name("echo".into())
         .spawn(move || {
             pin_to_cpu(1);
-            let mut link = transports::ChannelLink { tx: pong_tx, rx: ping_rx };
+            let mut link = transports::ChannelLink {
+                tx: pong_tx,
+                rx: ping_rx,
+            };
             run_echo(&mut link, None, bound);
         })
         .map_err(|e| format!("spawn echo thread: {e}"))?;
     pin_to_cpu(0);
-    let mut link = transports::ChannelLink { tx: ping_tx, rx: pong_rx };
+    let mut link = transports::ChannelLink {
+        tx: ping_tx,
+        rx: pong_rx,
+    };
     let r = run_pinger(&mut link, &cfg, None);
     drop(link); // disconnects: the echo thread ends even on an error path
     let _ = echo.join();
-    Ok(to_row("crossbeam-pingpong", r?, "threads pinned to CPU 0 and CPU 1, spinning try_recv".into(), a.tag.as_deref()))
+    Ok(to_row(
+        "crossbeam-pingpong",
+        r?,
+        "threads pinned to CPU 0 and CPU 1, spinning try_recv".into(),
+        a.tag.as_deref(),
+    ))
 }
 
 fn iceoryx2_pingpong(mode: IoxMode, a: &PingArgs) -> Result<Row, String> {
@@ -249,11 +288,22 @@ fn iceoryx2_pingpong(mode: IoxMode, a: &PingArgs) -> Result<Row, String> {
     Ok(to_row(name, r, note, a.tag.as_deref()))
 }
 
-fn iceoryx2_echo(mode: IoxMode, tag: &str, cpu: usize, max_seconds: f64, parent_pid: u32) -> Result<(), String> {
+fn iceoryx2_echo(
+    mode: IoxMode,
+    tag: &str,
+    cpu: usize,
+    max_seconds: f64,
+    parent_pid: u32,
+) -> Result<(), String> {
     sys::child_die_with_parent(parent_pid);
     pin_to_cpu(cpu);
     let (ping_ns, pong_ns) = transports::iox_namespaces(tag)?;
-    let mut link = transports::IoxLink::open("bench-floor-echo", &pong_ns, &ping_ns, mode == IoxMode::Event)?;
+    let mut link = transports::IoxLink::open(
+        "bench-floor-echo",
+        &pong_ns,
+        &ping_ns,
+        mode == IoxMode::Event,
+    )?;
     run_echo(&mut link, Some(parent_pid), max_seconds);
     Ok(())
 }
@@ -277,7 +327,10 @@ fn socket_pingpong(kind: SockKind, a: &PingArgs) -> Result<Row, String> {
         }
         SockKind::Uds => {
             let tag = sys::unique_tag();
-            (Pending::Uds(transports::UdsPinger::bind(&tag).map_err(io)?), tag)
+            (
+                Pending::Uds(transports::UdsPinger::bind(&tag).map_err(io)?),
+                tag,
+            )
         }
     };
     let mut child = EchoChild::spawn(&[
@@ -306,7 +359,13 @@ fn socket_pingpong(kind: SockKind, a: &PingArgs) -> Result<Row, String> {
     Ok(to_row(name, r, note.into(), a.tag.as_deref()))
 }
 
-fn socket_echo(kind: SockKind, peer: &str, cpu: usize, max_seconds: f64, parent_pid: u32) -> Result<(), String> {
+fn socket_echo(
+    kind: SockKind,
+    peer: &str,
+    cpu: usize,
+    max_seconds: f64,
+    parent_pid: u32,
+) -> Result<(), String> {
     sys::child_die_with_parent(parent_pid);
     pin_to_cpu(cpu);
     let mut link = match kind {

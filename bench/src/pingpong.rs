@@ -102,7 +102,7 @@ fn await_echo<L: Link>(link: &mut L, seq: u64, t0: u64, timeout_ns: u64) -> Wait
             continue; // stale duplicate
         }
         polls = polls.wrapping_add(1);
-        if blocking || polls % 64 == 0 {
+        if blocking || polls & 63 == 0 {
             let waited = now_ns().saturating_sub(t0);
             if waited >= timeout_ns {
                 return Wait::TimedOut;
@@ -204,7 +204,7 @@ pub fn run_echo<L: Link>(link: &mut L, parent_pid: Option<u32>, max_seconds: f64
             }
             None => {
                 idles = idles.wrapping_add(1);
-                if blocking || idles % 1024 == 0 {
+                if blocking || idles & 1023 == 0 {
                     if now_ns() > end {
                         eprintln!("bench-floor echo: time limit reached, exiting");
                         return;

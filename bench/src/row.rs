@@ -24,7 +24,12 @@ pub struct Row {
 }
 
 impl Row {
-    pub fn from_histogram(name: impl Into<String>, h: &Histogram, cpu_pct: f64, missed: u64) -> Self {
+    pub fn from_histogram(
+        name: impl Into<String>,
+        h: &Histogram,
+        cpu_pct: f64,
+        missed: u64,
+    ) -> Self {
         let s = h.summary();
         Self {
             name: name.into(),
@@ -70,8 +75,9 @@ fn round1(x: f64) -> f64 {
 
 /// `1000` → `1khz`, `10000` → `10khz`, `500` → `500hz`, `2500` → `2500hz`.
 pub fn rate_name(rate_hz: u32) -> String {
-    if rate_hz >= 1000 && rate_hz % 1000 == 0 {
-        format!("{}khz", rate_hz / 1000)
+    let (khz, rest) = (rate_hz / 1000, rate_hz % 1000);
+    if khz > 0 && rest == 0 {
+        format!("{khz}khz")
     } else {
         format!("{rate_hz}hz")
     }
@@ -119,8 +125,14 @@ mod tests {
         assert_eq!(rate_name(10000), "10khz");
         assert_eq!(rate_name(500), "500hz");
         assert_eq!(rate_name(2500), "2500hz");
-        assert_eq!(bare_timer_name(1000, WaitMode::Sleep), "bare-timer-1khz-sleep");
-        assert_eq!(bare_timer_name(10000, WaitMode::Hybrid), "bare-timer-10khz-hybrid");
+        assert_eq!(
+            bare_timer_name(1000, WaitMode::Sleep),
+            "bare-timer-1khz-sleep"
+        );
+        assert_eq!(
+            bare_timer_name(10000, WaitMode::Hybrid),
+            "bare-timer-10khz-hybrid"
+        );
     }
 
     #[test]
@@ -151,7 +163,10 @@ mod tests {
     #[test]
     fn row_from_empty_histogram_is_zero_not_a_panic() {
         let r = Row::from_histogram("x", &Histogram::new(), f64::NAN, 2);
-        assert_eq!((r.n, r.p50_ns, r.max_ns, r.cpu_pct, r.missed), (0, 0, 0, 0.0, 2));
+        assert_eq!(
+            (r.n, r.p50_ns, r.max_ns, r.cpu_pct, r.missed),
+            (0, 0, 0, 0.0, 2)
+        );
     }
 
     #[test]

@@ -159,7 +159,13 @@ impl Drop for EchoChild {
 pub fn child_die_with_parent(parent_pid: u32) {
     // SAFETY: prctl(PR_SET_PDEATHSIG) takes a signal number; no memory is passed.
     unsafe {
-        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0);
+        libc::prctl(
+            libc::PR_SET_PDEATHSIG,
+            libc::SIGKILL as libc::c_ulong,
+            0,
+            0,
+            0,
+        );
     }
     if !parent_alive(parent_pid) {
         std::process::exit(3);
@@ -174,5 +180,9 @@ pub fn parent_alive(parent_pid: u32) -> bool {
 
 /// A name no other run (or parallel engineer) uses: pid plus clock.
 pub fn unique_tag() -> String {
-    format!("bench-{}-{}", std::process::id(), now_ns() % 1_000_000_000_000)
+    format!(
+        "bench-{}-{}",
+        std::process::id(),
+        now_ns() % 1_000_000_000_000
+    )
 }

@@ -54,7 +54,10 @@ pub fn run(cfg: &TimerConfig) -> Row {
     let cpu = window.map(|w| w.cpu_pct()).unwrap_or(0.0);
     let mut row = Row::from_histogram(bare_timer_name(cfg.rate_hz, cfg.mode), &hist, cpu, missed);
     if cfg.mode == WaitMode::Hybrid {
-        row = row.with_note(format!("sleep to {} us before the deadline, then spin", cfg.hybrid_margin_ns / 1000));
+        row = row.with_note(format!(
+            "sleep to {} us before the deadline, then spin",
+            cfg.hybrid_margin_ns / 1000
+        ));
     }
     row
 }

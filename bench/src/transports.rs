@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use ipc_types::{
-    publisher, state_service, subscriber, topic, topic_event, IpcNode, JointState, Listen, Namespace, Notif,
-    Pub, Sub,
+    publisher, state_service, subscriber, topic, topic_event, IpcNode, JointState, Listen,
+    Namespace, Notif, Pub, Sub,
 };
 
 use crate::pingpong::{decode, encode, Link, MSG_LEN};
@@ -68,7 +68,12 @@ pub struct IoxLink {
 
 impl IoxLink {
     /// `send_ns` is the direction this side publishes on, `recv_ns` the one it reads.
-    pub fn open(node_name: &str, send_ns: &Namespace, recv_ns: &Namespace, event: bool) -> Result<Self, String> {
+    pub fn open(
+        node_name: &str,
+        send_ns: &Namespace,
+        recv_ns: &Namespace,
+        event: bool,
+    ) -> Result<Self, String> {
         let s = |e: ipc_types::IpcError| e.to_string();
         let node = ipc_types::create_node(node_name).map_err(s)?;
         let out = state_service(&node, send_ns).map_err(s)?;
@@ -82,7 +87,13 @@ impl IoxLink {
         } else {
             (None, None)
         };
-        Ok(Self { publisher, subscriber, notifier, listener, _node: node })
+        Ok(Self {
+            publisher,
+            subscriber,
+            notifier,
+            listener,
+            _node: node,
+        })
     }
 }
 
@@ -216,7 +227,8 @@ impl UdsPinger {
         loop {
             let n = self.0.recv(&mut buf)?;
             if &buf[..n] == HELLO {
-                self.0.connect_addr(&abstract_addr(&format!("{}-c", self.1))?)?;
+                self.0
+                    .connect_addr(&abstract_addr(&format!("{}-c", self.1))?)?;
                 self.0.set_nonblocking(true)?;
                 return Ok(SockLink::Uds(self.0));
             }
