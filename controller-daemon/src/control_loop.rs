@@ -332,8 +332,13 @@ pub fn run(
     let ports = Ports {
         state_sub: subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)
             .map_err(|e| e.to_string())?,
-        state_ev: topic_event(&node, &ns, topic::JOINT_STATE, mode == Mode::Lockstep)
-            .map_err(|e| e.to_string())?,
+        state_ev: topic_event(
+            &node,
+            &ns,
+            topic::JOINT_STATE,
+            mode == Mode::Lockstep || cli.trigger == crate::Trigger::State,
+        )
+        .map_err(|e| e.to_string())?,
         sp_sub: subscriber(&sp_svc, &ns.service(topic::SETPOINT), SETPOINT_BUFFER)
             .map_err(|e| e.to_string())?,
         sp_ev: topic_event(&node, &ns, topic::SETPOINT, true).map_err(|e| e.to_string())?,
@@ -380,12 +385,16 @@ pub fn run(
             .unwrap_or("until stopped".into())
     );
     let peer_timeout = cli.common.peer_timeout_ns();
+    cli.common.rt_options().apply()?;
     let res = match mode {
         Mode::Lockstep => lockstep(&mut d, &tq_svc, &ns, peer_timeout),
         Mode::Realtime => {
             d.ports.torque_pub =
                 Some(publisher(&tq_svc, &ns.service(topic::TORQUE)).map_err(|e| e.to_string())?);
-            realtime(&mut d, cli, cfg, ticks)
+            match cli.trigger {
+                crate::Trigger::Clock => realtime(&mut d, cli, cfg, ticks),
+                crate::Trigger::State => realtime_on_state(&mut d, cli, cfg, ticks),
+            }
         }
     };
     if let Err(e) = res {
@@ -519,6 +528,60 @@ fn realtime(
             k = next + missed;
         } else {
             k = next;
+        }
+    }
+}
+
+/// Realtime, `--trigger state`: one tick per new joint state, as with hardware
+/// that pushes its state every cycle; the plant's schedule sets the rate. With
+/// `--wait spin` the loop busy-polls the state queue (the lowest latency, one
+/// core at 100 %); otherwise it blocks on the state event.
+fn realtime_on_state(
+    d: &mut Daemon,
+    cli: &Cli,
+    cfg: &ScenarioConfig,
+    ticks: Option<u64>,
+) -> Result<(), String> {
+    let period = cfg.period_ns();
+    let start = cli.common.start_ns();
+    let spin = cli.wait == rt_timing::WaitMode::Spin;
+    let last_tick = ticks.map(|n| n + cfg.timing.rate_hz as u64);
+    loop {
+        // Wait for a state newer than the one last used.
+        loop {
+            if shutdown::requested() {
+                return Ok(());
+            }
+            d.drain();
+            let fresh = match (d.state, d.last_used_seq) {
+                (Some(s), Some(u)) => s.seq != u,
+                (Some(_), None) => true,
+                _ => false,
+            };
+            if fresh || d.end_seen {
+                break;
+            }
+            if spin {
+                core::hint::spin_loop();
+            } else {
+                d.ports.state_ev.wait_until(now_ns() + 10_000_000);
+            }
+        }
+        let wake = now_ns();
+        if d.end_seen {
+            return Ok(());
+        }
+        let k = d.state.map(|s| s.seq).unwrap_or(0);
+        if last_tick.is_some_and(|n| k >= n) {
+            return Ok(());
+        }
+        // The state of tick k is due at start + k·period: lateness counts from there.
+        let due = start + k * period;
+        if ticks.is_none_or(|n| k < n) {
+            d.tick(k, wake, due);
+        }
+        if now_ns() > due + period {
+            d.s.deadline_misses += 1;
         }
     }
 }

@@ -54,6 +54,10 @@ pub struct Cli {
     /// (overrides controller.phase_offset).
     #[arg(long, value_name = "FRACTION")]
     pub phase_offset: Option<f64>,
+    /// What starts a tick: the daemon's own clock (absolute deadlines,
+    /// phase-aligned to the plant), or each new joint state.
+    #[arg(long, value_enum, default_value = "clock")]
+    pub trigger: Trigger,
     /// How the loop waits for its deadline: sleep, spin or hybrid.
     #[arg(long, default_value = "sleep", value_name = "MODE")]
     pub wait: rt_timing::WaitMode,
@@ -77,6 +81,13 @@ pub struct Cli {
     /// (0 = switch at the tick boundary).
     #[arg(long, default_value_t = 0, value_name = "TICKS")]
     pub blend_ticks: u32,
+}
+
+/// What starts a tick in realtime mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Trigger {
+    Clock,
+    State,
 }
 
 fn main() -> ExitCode {

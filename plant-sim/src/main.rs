@@ -34,6 +34,11 @@ struct Cli {
     /// RK4 substeps per control period (overrides timing.substeps).
     #[arg(long)]
     substeps: Option<u32>,
+    /// Realtime: how to wait for the torque and the next deadline. sleep: block
+    /// on the torque event, then clock_nanosleep; spin: busy-poll both (one core
+    /// at 100 %, for latency benchmarks).
+    #[arg(long, default_value = "sleep", value_name = "MODE")]
+    wait: rt_timing::WaitMode,
     /// Write the plant's run summary here (JSON).
     #[arg(long, value_name = "PATH")]
     summary_json: Option<PathBuf>,
@@ -102,6 +107,7 @@ struct Sim {
     lateness: Histogram,
     state_stamp: u64,
     timeout_periods: u64,
+    spin: bool,
 }
 
 fn run(cli: &Cli) -> Result<PlantSummary, String> {
@@ -149,6 +155,7 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         lateness: Histogram::new(),
         state_stamp: 0,
         timeout_periods: cfg.plant_sim.command_timeout_periods as u64,
+        spin: false,
     };
     let ticks = cli.common.ticks(&cfg);
     info!(
@@ -160,6 +167,8 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
             .map(|t| format!("{t} ticks"))
             .unwrap_or("until stopped".into())
     );
+    cli.common.rt_options().apply()?;
+    sim.spin = cli.wait == rt_timing::WaitMode::Spin;
     let exit = match cli.common.mode {
         Mode::Lockstep => sim.lockstep(ticks.unwrap_or(u64::MAX), cli.common.peer_timeout_ns()),
         Mode::Realtime => sim.realtime(ticks, cli.common.start_ns(), cfg.period_ns()),
@@ -301,13 +310,21 @@ impl Sim {
             let wait_end = deadline.saturating_sub(WAIT_MARGIN_NS);
             let mut answered = self.take_torques();
             while !answered && now_ns() < wait_end && !shutdown::requested() {
-                self.io.torque_ev.wait_until(wait_end);
+                if self.spin {
+                    core::hint::spin_loop();
+                } else {
+                    self.io.torque_ev.wait_until(wait_end);
+                }
                 answered = self.take_torques();
             }
             if !answered && self.held_state_seq.is_some() {
                 self.s.late_commands += 1;
             }
-            sleep_until(deadline);
+            if self.spin {
+                rt_timing::wait_until(deadline, rt_timing::WaitMode::Spin, 0);
+            } else {
+                sleep_until(deadline);
+            }
             self.lateness.record(now_ns().saturating_sub(deadline));
             let tau = self.torque_for_step();
             self.step(tau)?;

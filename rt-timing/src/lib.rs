@@ -234,3 +234,66 @@ mod tests {
         assert!("fast".parse::<WaitMode>().unwrap_err().contains("\"fast\""));
     }
 }
+
+/// Real-time scheduling options a process can ask for. Each one fails with a
+/// clear message when the system does not permit it; none is silently ignored.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RtOptions {
+    /// SCHED_FIFO priority 1-99.
+    pub rt_priority: Option<u32>,
+    /// Pin this thread to one CPU.
+    pub cpu: Option<usize>,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE): no page faults on the loop.
+    pub lock_memory: bool,
+}
+
+impl RtOptions {
+    /// Applies the options to the calling thread (call it on the loop's thread,
+    /// before the loop).
+    pub fn apply(&self) -> Result<(), String> {
+        if let Some(cpu) = self.cpu {
+            // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
+            unsafe {
+                let n = libc::sysconf(libc::_SC_NPROCESSORS_ONLN);
+                if cpu as libc::c_long >= n {
+                    return Err(format!("--cpu {cpu}: this machine has CPUs 0..{}", n - 1));
+                }
+                let mut set: libc::cpu_set_t = core::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                if libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                    return Err(format!(
+                        "--cpu {cpu}: sched_setaffinity failed: {}",
+                        std::io::Error::last_os_error()
+                    ));
+                }
+            }
+        }
+        if self.lock_memory {
+            // SAFETY: plain syscall with constant flags.
+            if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+                return Err(format!(
+                    "--lock-memory: mlockall failed: {} (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)",
+                    std::io::Error::last_os_error()
+                ));
+            }
+        }
+        if let Some(p) = self.rt_priority {
+            if !(1..=99).contains(&p) {
+                return Err(format!(
+                    "--rt-priority {p}: SCHED_FIFO priorities are 1 to 99"
+                ));
+            }
+            let param = libc::sched_param {
+                sched_priority: p as i32,
+            };
+            // SAFETY: valid sched_param for the calling thread.
+            if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+                return Err(format!(
+                    "--rt-priority {p}: sched_setscheduler(SCHED_FIFO) failed: {} (needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {p})",
+                    std::io::Error::last_os_error()
+                ));
+            }
+        }
+        Ok(())
+    }
+}

@@ -59,6 +59,18 @@ pub struct CommonArgs {
     /// Longest wait for a peer to appear (or, in lockstep, to answer), s.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub peer_timeout: f64,
+
+    /// Run the loop under SCHED_FIFO at this priority (1-99); fails if not permitted.
+    #[arg(long, value_name = "N")]
+    pub rt_priority: Option<u32>,
+
+    /// Pin the loop to this CPU; fails if it does not exist or is not allowed.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
+
+    /// mlockall the process so the loop never page-faults; fails if not permitted.
+    #[arg(long)]
+    pub lock_memory: bool,
 }
 
 impl CommonArgs {
@@ -95,6 +107,14 @@ impl CommonArgs {
             return Err(format!("--peer-timeout {}: must be > 0", self.peer_timeout));
         }
         Ok(())
+    }
+
+    pub fn rt_options(&self) -> rt_timing::RtOptions {
+        rt_timing::RtOptions {
+            rt_priority: self.rt_priority,
+            cpu: self.cpu,
+            lock_memory: self.lock_memory,
+        }
     }
 
     pub fn peer_timeout_ns(&self) -> u64 {

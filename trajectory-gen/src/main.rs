@@ -208,6 +208,7 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
         "trajectory-gen: namespace {ns}, {} mode, lead {lead} ticks, {spec:?}",
         cli.common.mode.as_str()
     );
+    cli.common.rt_options().apply()?;
     let mut summary = TrajectorySummary {
         mode: cli.common.mode.as_str().into(),
         ..Default::default()
