@@ -205,6 +205,21 @@ enum Cmd {
         #[command(flatten)]
         target: Target,
     },
+    /// Print the daemon's rolling timing summary (published once per second).
+    Stats {
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Live view: current law, tracking errors, timing distributions, updating in place.
+    Monitor {
+        /// Stop after this many updates (default: until Ctrl-C).
+        #[arg(long)]
+        count: Option<u64>,
+        #[command(flatten)]
+        target: Target,
+    },
     /// Print CLOCK_MONOTONIC now (+ an offset) in ns: the launcher's shared start instant.
     Clock {
         #[arg(long, default_value_t = 0)]
@@ -305,6 +320,48 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             )
         }
         Cmd::Reset { target } => answer(&target, ControlRequest::new(RequestKind::Reset, "", "")),
+        Cmd::Stats { json, target } => {
+            let mut sub = StatsSub::new(&target)?;
+            let Some(st) = sub.next(&target)? else {
+                eprintln!(
+                    "armctl: no stats from namespace {:?} within {} s (is the daemon running?)",
+                    target.namespace, target.timeout
+                );
+                return Ok(ExitCode::from(NO_DAEMON));
+            };
+            if json {
+                println!("{}", stats_json(&st));
+            } else {
+                print!("{}", stats_text(&st));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Monitor { count, target } => {
+            rt_timing::shutdown::install();
+            let mut sub = StatsSub::new(&target)?;
+            let mut n = 0;
+            while count.is_none_or(|c| n < c) && !rt_timing::shutdown::requested() {
+                match sub.next(&target)? {
+                    Some(st) => {
+                        // clear the screen and redraw in place
+                        print!("\x1b[H\x1b[2J{}", stats_text(&st));
+                        println!(
+                            "(armctl monitor, namespace {}; Ctrl-C to quit)",
+                            target.namespace
+                        );
+                        n += 1;
+                    }
+                    None => {
+                        eprintln!(
+                            "armctl: no stats from namespace {:?} within {} s",
+                            target.namespace, target.timeout
+                        );
+                        return Ok(ExitCode::from(NO_DAEMON));
+                    }
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Cmd::List {
             config,
             namespace: None,
@@ -446,4 +503,117 @@ fn print_human(s: &Value) {
             p.get("zero_torque_steps").cloned().unwrap_or(json!(null))
         );
     }
+}
+
+/// A subscriber to the daemon's rolling stats.
+struct StatsSub {
+    _node: ipc_types::IpcNode,
+    sub: ipc_types::Sub<ipc_types::LoopStats>,
+    last_tick: Option<u64>,
+}
+
+impl StatsSub {
+    fn new(t: &Target) -> Result<Self, String> {
+        let ns = ipc_types::Namespace::new(&t.namespace).map_err(|e| e.to_string())?;
+        let node = ipc_types::create_node("armctl").map_err(|e| e.to_string())?;
+        let f = ipc_types::stats_service(&node, &ns).map_err(|e| e.to_string())?;
+        let sub = ipc_types::subscriber(&f, "stats", 1).map_err(|e| e.to_string())?;
+        Ok(Self {
+            _node: node,
+            sub,
+            last_tick: None,
+        })
+    }
+
+    /// The next summary newer than the last one seen, waiting at most the
+    /// timeout (plus the one-second publishing period).
+    fn next(&mut self, t: &Target) -> Result<Option<ipc_types::LoopStats>, String> {
+        let deadline =
+            std::time::Instant::now() + std::time::Duration::from_secs_f64(t.timeout + 1.0);
+        while std::time::Instant::now() < deadline {
+            if rt_timing::shutdown::requested() {
+                return Ok(None);
+            }
+            let mut newest = None;
+            while let Ok(Some(s)) = self.sub.receive() {
+                newest = Some(*s);
+            }
+            if let Some(s) = newest {
+                if self.last_tick != Some(s.tick) {
+                    self.last_tick = Some(s.tick);
+                    return Ok(Some(s));
+                }
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        Ok(None)
+    }
+}
+
+fn dist_v(d: &ipc_types::DistNs) -> Value {
+    json!({"count": d.count, "p50": d.p50, "p99": d.p99, "p999": d.p999, "max": d.max})
+}
+
+fn stats_json(s: &ipc_types::LoopStats) -> Value {
+    json!({
+        "controller": s.controller.as_str(),
+        "tick": s.tick,
+        "t": s.t,
+        "e": s.e,
+        "max_abs_e": s.max_abs_e,
+        "deadline_misses": s.deadline_misses,
+        "swaps": s.swaps,
+        "safe_state": s.safe_state,
+        "last_second": {
+            "wake_lateness_ns": dist_v(&s.wake_lateness),
+            "period_ns": dist_v(&s.period),
+            "compute_ns": dist_v(&s.compute),
+            "state_age_ns": dist_v(&s.state_age),
+            "tick_work_ns": dist_v(&s.work),
+        }
+    })
+}
+
+fn stats_text(s: &ipc_types::LoopStats) -> String {
+    let mut o = String::new();
+    o += &format!(
+        "law {}   tick {}   t = {:.2} s   swaps {}   deadline misses {}   safe state {}\n",
+        s.controller.as_str(),
+        s.tick,
+        s.t,
+        s.swaps,
+        s.deadline_misses,
+        if s.safe_state == 0 {
+            "none".to_string()
+        } else {
+            s.safe_state.to_string()
+        }
+    );
+    o += &format!(
+        "e1 = {:+.3e} rad (max {:.3e})   e2 = {:+.3e} rad (max {:.3e})   over the last second\n",
+        s.e[0], s.max_abs_e[0], s.e[1], s.max_abs_e[1]
+    );
+    o += &format!(
+        "{:<16} {:>8} {:>10} {:>10} {:>10} {:>10}   (µs, last second)\n",
+        "", "n", "p50", "p99", "p99.9", "max"
+    );
+    for (name, d) in [
+        ("wake lateness", &s.wake_lateness),
+        ("period", &s.period),
+        ("compute", &s.compute),
+        ("state age", &s.state_age),
+        ("tick work", &s.work),
+    ] {
+        let us = |x: u64| format!("{:.2}", x as f64 / 1e3);
+        o += &format!(
+            "{:<16} {:>8} {:>10} {:>10} {:>10} {:>10}\n",
+            name,
+            d.count,
+            us(d.p50),
+            us(d.p99),
+            us(d.p999),
+            us(d.max)
+        );
+    }
+    o
 }

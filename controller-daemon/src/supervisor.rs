@@ -170,22 +170,36 @@ impl Supervisor {
             e: [0.0; 2],
             params_in_flight: None,
         };
-        // The control service. Without it the daemon still controls; say so once.
-        let server = match create_node("controller-daemon-supervisor")
-            .and_then(|n| control_service(&n, &self.namespace).map(|s| (n, s)))
-        {
-            Ok((node, svc)) => match svc.server_builder().create() {
-                Ok(srv) => Some((node, svc, srv)),
+        // The control service and the stats topic. Without them the daemon
+        // still controls; say so once.
+        let node = create_node("controller-daemon-supervisor")
+            .map_err(|e| tracing::warn!("control service unavailable (no swaps from armctl): {e}"))
+            .ok();
+        let server = node
+            .as_ref()
+            .and_then(|n| match control_service(n, &self.namespace) {
+                Ok(svc) => match svc.server_builder().create() {
+                    Ok(srv) => Some((svc, srv)),
+                    Err(e) => {
+                        tracing::warn!("control service unavailable (no swaps from armctl): {e:?}");
+                        None
+                    }
+                },
                 Err(e) => {
-                    tracing::warn!("control service unavailable (no swaps from armctl): {e:?}");
+                    tracing::warn!("control service unavailable (no swaps from armctl): {e}");
                     None
                 }
-            },
-            Err(e) => {
-                tracing::warn!("control service unavailable (no swaps from armctl): {e}");
-                None
-            }
-        };
+            });
+        let stats_pub = node.as_ref().and_then(|n| {
+            stats_service(n, &self.namespace)
+                .and_then(|f| publisher(&f, &self.namespace.service(topic::STATS)).map(|p| (f, p)))
+                .map_err(|e| {
+                    tracing::warn!("stats topic unavailable (no armctl stats/monitor): {e}")
+                })
+                .ok()
+        });
+        let mut win = Window::default();
+        let mut last_stats = Instant::now();
         if let Some(w) = self.series.as_mut() {
             let _ = writeln!(w, "t,e1,e2,tau1,tau2,law");
         }
@@ -203,6 +217,7 @@ impl Supervisor {
                         }
                         st.compute.record(r.compute_ns);
                         st.state_age.record(r.state_age_ns);
+                        win.record(&r);
                         if r.swap {
                             st.swap_work.record(r.work_ns);
                         } else {
@@ -321,7 +336,14 @@ impl Supervisor {
                     Err(TryRecvError::Empty) => break,
                 }
             }
-            if let Some((_, _, srv)) = &server {
+            if last_stats.elapsed() >= Duration::from_secs(1) {
+                if let Some((_, p)) = &stats_pub {
+                    send(p, win.stats(&state, st.swaps.len() as u64));
+                }
+                win = Window::default();
+                last_stats = Instant::now();
+            }
+            if let Some((_, srv)) = &server {
                 while let Ok(Some(req)) = srv.receive() {
                     let r = *req;
                     let kind = r.kind;
@@ -604,4 +626,59 @@ fn list_json(cfg: &ScenarioConfig) -> serde_json::Value {
         })
         .collect();
     json!({"laws": laws, "gains": {"kp": cfg.gains.kp, "kv": cfg.gains.kv}})
+}
+
+/// The last second's distributions, for the rolling summary.
+#[derive(Default)]
+struct Window {
+    wake: Histogram,
+    period: Histogram,
+    compute: Histogram,
+    age: Histogram,
+    work: Histogram,
+    max_abs_e: [f64; 2],
+}
+
+fn dist_ns(d: Distribution) -> DistNs {
+    DistNs {
+        count: d.count,
+        p50: d.p50,
+        p99: d.p99,
+        p999: d.p999,
+        max: d.max,
+    }
+}
+
+impl Window {
+    fn record(&mut self, r: &TickRecord) {
+        self.wake.record(r.lateness_ns.max(0) as u64);
+        if r.period_ns > 0 {
+            self.period.record(r.period_ns as u64);
+        }
+        self.compute.record(r.compute_ns);
+        self.age.record(r.state_age_ns);
+        self.work.record(r.work_ns);
+        for j in 0..2 {
+            self.max_abs_e[j] = self.max_abs_e[j].max(r.e[j].abs());
+        }
+    }
+
+    fn stats(&self, s: &State, swaps: u64) -> LoopStats {
+        LoopStats {
+            tick: s.tick,
+            t: s.t,
+            controller: LawName::new(&s.law),
+            e: s.e,
+            max_abs_e: self.max_abs_e,
+            wake_lateness: dist_ns(self.wake.summary()),
+            period: dist_ns(self.period.summary()),
+            compute: dist_ns(self.compute.summary()),
+            state_age: dist_ns(self.age.summary()),
+            work: dist_ns(self.work.summary()),
+            deadline_misses: s.deadline_misses,
+            swaps,
+            safe_state: 0,
+            _pad: 0,
+        }
+    }
 }

@@ -222,3 +222,39 @@ impl ControlReply {
         core::str::from_utf8(&self.text[..n]).unwrap_or("")
     }
 }
+
+/// Percentiles of one timing distribution, ns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("arm::DistNs.v1")]
+pub struct DistNs {
+    pub count: u64,
+    pub p50: u64,
+    pub p99: u64,
+    pub p999: u64,
+    pub max: u64,
+}
+
+/// The daemon's rolling summary, published once per second (`armctl stats`,
+/// `armctl monitor`). Distributions cover the last second; counters the run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("arm::LoopStats.v1")]
+pub struct LoopStats {
+    pub tick: u64,
+    pub t: f64,
+    pub controller: LawName,
+    pub e: [f64; 2],
+    /// max |e| over the last second.
+    pub max_abs_e: [f64; 2],
+    pub wake_lateness: DistNs,
+    pub period: DistNs,
+    pub compute: DistNs,
+    pub state_age: DistNs,
+    pub work: DistNs,
+    pub deadline_misses: u64,
+    pub swaps: u64,
+    /// 0: running; otherwise a safe-state cause code (see `SafeCause`).
+    pub safe_state: u32,
+    pub _pad: u32,
+}

@@ -7,7 +7,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::{ControlReply, ControlRequest, JointState, LoopTelemetry, Setpoint, TorqueCommand};
+use crate::{
+    ControlReply, ControlRequest, JointState, LoopStats, LoopTelemetry, Setpoint, TorqueCommand,
+};
 
 /// Publisher/subscriber/notifier/listener of the inter-process (`ipc`) flavour.
 pub type Pub<T> = Publisher<ipc::Service, T, ()>;
@@ -108,12 +110,13 @@ pub mod topic {
     pub const TORQUE: &str = "torque";
     pub const TELEMETRY: &str = "telemetry";
     pub const CONTROL: &str = "control";
+    pub const STATS: &str = "stats";
 }
 
 /// Every service name of a namespace (for cleanup checks and `armctl`).
 pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
     use topic::*;
-    let mut v: Vec<(String, MessagingPattern)> = [JOINT_STATE, SETPOINT, TORQUE, TELEMETRY]
+    let mut v: Vec<(String, MessagingPattern)> = [JOINT_STATE, SETPOINT, TORQUE, TELEMETRY, STATS]
         .iter()
         .map(|t| (ns.service(t), MessagingPattern::PublishSubscribe))
         .collect();
@@ -501,4 +504,24 @@ impl Wake {
         let _ = l.try_wait(|_| notified = true);
         notified
     }
+}
+
+/// The daemon's once-per-second rolling summary: latest value only.
+pub fn stats_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, LoopStats, ()>,
+    IpcError,
+> {
+    pubsub::<LoopStats>(
+        node,
+        &ns.service(topic::STATS),
+        Qos {
+            buffer: 1,
+            history: 1,
+            max_publishers: 1,
+            max_subscribers: 8,
+        },
+    )
 }
