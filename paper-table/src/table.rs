@@ -1,0 +1,143 @@
+//! The rows, the paper's Table 1 values, and the printed table.
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+/// One (law, T) row, as written to the JSON file.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub controller: String,
+    #[serde(rename = "T")]
+    pub t: f64,
+    pub i1: f64,
+    pub i2: f64,
+    pub residual_i1: f64,
+    pub residual_i2: f64,
+    pub max_abs_e1: f64,
+    pub max_abs_e2: f64,
+    pub rms_tau1: f64,
+    pub rms_tau2: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub theta_hat: Option<Vec<f64>>,
+    pub ticks: u64,
+    /// "ok" or the daemon's reason ("error: law ... failed at tick ...").
+    pub exit: String,
+}
+
+/// The paper's Table 1 row that a law stands for, as (row name, I1, I2).
+pub fn paper_row(law: &str) -> Option<(&'static str, f64, f64)> {
+    Some(match law {
+        "pd" => ("Classical PD", 4.2e-4, 3.1e-4),
+        "ct-exact" => ("Computed-torque", 1.2e-4, 0.8e-4),
+        "adaptive-direct" => ("Direct adaptive", 1.7e-4, 1.0e-4),
+        "adaptive-indirect" => ("Indirect adaptive", 1.1e-4, 0.7e-4),
+        "nn-nonmodel" => ("Non-model based neural", 2e-4, 1.1e-4),
+        "nn-feedforward" | "nn-feedback" | "nn-feedback-error" => {
+            ("Model based neural", 0.9e-4, 0.5e-4)
+        }
+        _ => return None,
+    })
+}
+
+fn sci(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.2e}")
+    } else {
+        format!("{x}")
+    }
+}
+
+/// What the table needs besides the rows.
+pub struct Context<'a> {
+    pub trajectory: &'a str,
+    pub theta_true: [f64; 5],
+    /// (T, [I1, I2]) of exact computed torque in closed form.
+    pub closed_form: &'a [(f64, [f64; 2])],
+    pub residual_window_s: f64,
+}
+
+/// The printed table: one block per horizon, rows in registry order.
+pub fn render(rows: &[Row], horizons: &[f64], cx: &Context) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "Trajectory: {}", cx.trajectory);
+    for &t in horizons {
+        let block: Vec<&Row> = rows.iter().filter(|r| r.t == t).collect();
+        if block.is_empty() {
+            continue;
+        }
+        let _ = writeln!(
+            out,
+            "\nT = {t} s  (lockstep, three processes; residual = mean-square e over the last {} s; paper = Table 1)",
+            cx.residual_window_s.min(t)
+        );
+        let _ = writeln!(
+            out,
+            "{:<18} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}  {}",
+            "law",
+            "I1",
+            "paper I1",
+            "I2",
+            "paper I2",
+            "res I1",
+            "res I2",
+            "max|e1|",
+            "max|e2|",
+            "rms tau1",
+            "rms tau2",
+            "exit"
+        );
+        for r in &block {
+            let (p1, p2) = match paper_row(&r.controller) {
+                Some((_, a, b)) => (sci(a), sci(b)),
+                None => ("-".into(), "-".into()),
+            };
+            let _ = writeln!(
+                out,
+                "{:<18} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8.2} {:>8.2}  {}",
+                r.controller,
+                sci(r.i1),
+                p1,
+                sci(r.i2),
+                p2,
+                sci(r.residual_i1),
+                sci(r.residual_i2),
+                sci(r.max_abs_e1),
+                sci(r.max_abs_e2),
+                r.rms_tau1,
+                r.rms_tau2,
+                r.exit
+            );
+        }
+        if let Some((_, cf)) = cx.closed_form.iter().find(|(h, _)| *h == t) {
+            let _ = writeln!(
+                out,
+                "closed form, exact computed torque (eq 4 error dynamics from e(0) = 0): I1 = {}, I2 = {}",
+                sci(cf[0]),
+                sci(cf[1])
+            );
+        }
+        let adaptive: Vec<&&Row> = block.iter().filter(|r| r.theta_hat.is_some()).collect();
+        if !adaptive.is_empty() {
+            let _ = writeln!(
+                out,
+                "final θ̂ = [m_p, v1, v2, C1, C2]        true θ = {}",
+                fmt_vec(&cx.theta_true)
+            );
+            for r in adaptive {
+                let _ = writeln!(
+                    out,
+                    "  {:<18} {}",
+                    r.controller,
+                    fmt_vec(r.theta_hat.as_deref().unwrap_or(&[]))
+                );
+            }
+        }
+    }
+    out
+}
+
+pub fn fmt_vec(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|x| format!("{x:.3}")).collect();
+    format!("[{}]", parts.join(", "))
+}
