@@ -38,7 +38,9 @@ fn record(cfg: &ScenarioConfig, law: &str) -> Vec<ControlInput> {
         if k == 0 {
             l.activate(&input);
         }
-        let tau: Vector2<f64> = l.update(&input).unwrap_or_else(|e| panic!("{law} failed at tick {k}: {e}"));
+        let tau: Vector2<f64> = l
+            .update(&input)
+            .unwrap_or_else(|e| panic!("{law} failed at tick {k}: {e}"));
         out.push(input);
         plant.step(&tau).expect("plant step");
     }

@@ -37,7 +37,12 @@ struct Cli {
     #[arg(long, value_delimiter = ',', value_name = "NAMES")]
     controllers: Vec<String>,
     /// Horizons T in simulated seconds, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "5,20", value_name = "S,...")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "5,20",
+        value_name = "S,..."
+    )]
     horizons: Vec<f64>,
     /// Trajectory q1d = A1 sin(W1 t), q2d = A2 sin(W2 t) instead of the scenario's.
     #[arg(long, value_name = "A1,W1,A2,W2")]
@@ -100,14 +105,18 @@ fn main() -> ExitCode {
 
 fn real_main() -> Result<ExitCode> {
     let cli = Cli::parse();
-    let cfg = scenario::ScenarioConfig::load(cli.config.as_deref()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let cfg = scenario::ScenarioConfig::load(cli.config.as_deref())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let known = scenario::law_names();
     let laws: Vec<String> = if cli.controllers.is_empty() {
         known.iter().map(|s| s.to_string()).collect()
     } else {
         for c in &cli.controllers {
             if !known.contains(&c.as_str()) {
-                bail!("--controllers: unknown law {c:?}; known: {}", known.join(", "));
+                bail!(
+                    "--controllers: unknown law {c:?}; known: {}",
+                    known.join(", ")
+                );
             }
         }
         cli.controllers.clone()
@@ -118,15 +127,22 @@ fn real_main() -> Result<ExitCode> {
         }
     }
     let traj_spec = match &cli.traj_sine {
-        Some(s) => trajectory::TrajectorySpec::parse_sine_arg(s).map_err(|e| anyhow::anyhow!("{}", e.0))?,
+        Some(s) => {
+            trajectory::TrajectorySpec::parse_sine_arg(s).map_err(|e| anyhow::anyhow!("{}", e.0))?
+        }
         None => cfg.trajectory.clone(),
     };
     let traj_desc = match (&cli.traj_sine, &cli.config) {
         (Some(s), _) => {
             let v: Vec<&str> = s.split(',').map(str::trim).collect();
-            format!("--traj-sine {s}: q1d = {} sin({} t), q2d = {} sin({} t)", v[0], v[1], v[2], v[3])
+            format!(
+                "--traj-sine {s}: q1d = {} sin({} t), q2d = {} sin({} t)",
+                v[0], v[1], v[2], v[3]
+            )
         }
-        (None, None) => "paper (canonical): q1d = 0.4 sin(0.4π t), q2d = -0.5 sin(0.5π t)".to_string(),
+        (None, None) => {
+            "paper (canonical): q1d = 0.4 sin(0.4π t), q2d = -0.5 sin(0.5π t)".to_string()
+        }
         (None, Some(p)) => format!("the trajectory of {}", p.display()),
     };
     let traj = traj_spec.build().map_err(|e| anyhow::anyhow!("{}", e.0))?;
@@ -156,11 +172,15 @@ fn real_main() -> Result<ExitCode> {
     run::check_binaries(&bin_dir)?;
     let out = cli.out_dir.clone();
     for d in ["runs", "series", "plots"] {
-        std::fs::create_dir_all(out.join(d)).with_context(|| format!("create {}", out.join(d).display()))?;
+        std::fs::create_dir_all(out.join(d))
+            .with_context(|| format!("create {}", out.join(d).display()))?;
     }
     let out = out.canonicalize()?;
     let config = match &cli.config {
-        Some(c) => Some(c.canonicalize().with_context(|| format!("--config {}", c.display()))?),
+        Some(c) => Some(
+            c.canonicalize()
+                .with_context(|| format!("--config {}", c.display()))?,
+        ),
         None => None,
     };
 
@@ -187,14 +207,17 @@ fn real_main() -> Result<ExitCode> {
 
     let pb = ProgressBar::new(specs.len() as u64);
     pb.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30.cyan/blue}] {pos}/{len} runs  {msg}")
-            .unwrap()
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30.cyan/blue}] {pos}/{len} runs  {msg}",
+        )
+        .unwrap()
+        .progress_chars("=> "),
     );
     pb.enable_steady_tick(Duration::from_millis(200));
     let queue = Mutex::new((0..specs.len()).collect::<VecDeque<usize>>());
     let (tx, rx) = mpsc::channel::<Event>();
-    let mut results: Vec<Option<Result<run::RunOutcome>>> = (0..specs.len()).map(|_| None).collect();
+    let mut results: Vec<Option<Result<run::RunOutcome>>> =
+        (0..specs.len()).map(|_| None).collect();
     std::thread::scope(|s| {
         for _ in 0..cli.jobs.max(1) {
             let tx = tx.clone();
@@ -203,7 +226,9 @@ fn real_main() -> Result<ExitCode> {
                 if run::stopped() {
                     break;
                 }
-                let Some(i) = queue.lock().unwrap().pop_front() else { break };
+                let Some(i) = queue.lock().unwrap().pop_front() else {
+                    break;
+                };
                 let _ = tx.send(Event::Started(i));
                 let r = run::run_one(&specs[i]);
                 let _ = tx.send(Event::Finished(i, r));
@@ -236,7 +261,10 @@ fn real_main() -> Result<ExitCode> {
                             o.summary.exit,
                             o.wall.as_secs_f64()
                         )),
-                        Err(e) => say(format!("  {:<18} T={:<4} FAILED: {e:#}", sp.law, sp.horizon)),
+                        Err(e) => say(format!(
+                            "  {:<18} T={:<4} FAILED: {e:#}",
+                            sp.law, sp.horizon
+                        )),
                     }
                     results[i] = Some(r);
                     pb.inc(1);
@@ -246,7 +274,11 @@ fn real_main() -> Result<ExitCode> {
                 .iter()
                 .map(|&j| format!("{} T={}", specs[j].law, specs[j].horizon))
                 .collect();
-            pb.set_message(if names.is_empty() { String::new() } else { format!("running: {}", names.join(", ")) });
+            pb.set_message(if names.is_empty() {
+                String::new()
+            } else {
+                format!("running: {}", names.join(", "))
+            });
         }
     });
     pb.finish_and_clear();
@@ -260,7 +292,9 @@ fn real_main() -> Result<ExitCode> {
     let mut failures = 0;
     for &t in &cli.horizons {
         for law in &laws {
-            let Some(i) = specs.iter().position(|s| &s.law == law && s.horizon == t) else { continue };
+            let Some(i) = specs.iter().position(|s| &s.law == law && s.horizon == t) else {
+                continue;
+            };
             match &results[i] {
                 Some(Ok(o)) => {
                     let s = &o.summary;
@@ -301,7 +335,14 @@ fn real_main() -> Result<ExitCode> {
         rows: &rows,
         trajectory: &traj_desc,
         theta_true,
-        closed_form_ct_exact: closed_form.iter().map(|(t, c)| ClosedForm { t: *t, i1: c[0], i2: c[1] }).collect(),
+        closed_form_ct_exact: closed_form
+            .iter()
+            .map(|(t, c)| ClosedForm {
+                t: *t,
+                i1: c[0],
+                i2: c[1],
+            })
+            .collect(),
     };
     let json_text = serde_json::to_string_pretty(&json)? + "\n";
     std::fs::write(out.join("table.json"), &json_text)?;
@@ -332,7 +373,9 @@ fn draw_plots(out: &Path, rows: &[Row], horizons: &[f64], traj: &str) -> Result<
         let tag = plot::t_tag(t);
         let mut all = vec![];
         for r in &block {
-            let csv = out.join("series").join(format!("{}-{tag}.csv", r.controller));
+            let csv = out
+                .join("series")
+                .join(format!("{}-{tag}.csv", r.controller));
             // ~2000 points per curve is plenty for a 1100 px wide plot
             let n = (t * 1000.0) as usize;
             let s = plot::read_series(&csv, (n / 2000).max(1))?;

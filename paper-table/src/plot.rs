@@ -57,7 +57,10 @@ fn color(i: usize) -> RGBColor {
 }
 
 fn sym_range(v: impl Iterator<Item = f64>) -> f64 {
-    let m = v.fold(0.0f64, |a, x| if x.is_finite() { a.max(x.abs()) } else { a });
+    let m = v.fold(
+        0.0f64,
+        |a, x| if x.is_finite() { a.max(x.abs()) } else { a },
+    );
     if m > 0.0 {
         m * 1.08
     } else {
@@ -112,10 +115,15 @@ pub fn errors_png(
         for (i, (name, s)) in series.iter().enumerate() {
             let c = color(i);
             chart
-                .draw_series(LineSeries::new(s.iter().map(|r| (r.0, get(r))), c.stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    s.iter().map(|r| (r.0, get(r))),
+                    c.stroke_width(1),
+                ))
                 .map_err(|e| anyhow!("{e}"))?
                 .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()
@@ -145,7 +153,10 @@ pub fn bars_png(path: &Path, title: &str, rows: &[&Row]) -> Result<()> {
     let (lo, hi) = if pos.is_empty() {
         (1e-12, 1.0)
     } else {
-        (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil()))
+        (
+            10f64.powf(lo.log10().floor()),
+            10f64.powf(hi.log10().ceil()),
+        )
     };
     let n = rows.len().max(1);
     let names: Vec<String> = rows.iter().map(|r| r.controller.clone()).collect();

@@ -1,0 +1,138 @@
+//! The table tool end to end on one law at T = 1 s: it starts the real three
+//! processes (in a namespace unique to its pid), and the JSON row, the series CSV
+//! and the PNG plots must come out. Run after `cargo build --release --workspace
+//! --bins` (scripts/test.sh does this): the binaries are looked up next to this
+//! test's executable (target/<profile>/deps/..).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps")
+        .to_path_buf()
+}
+
+#[test]
+fn table_tool_runs_one_law_through_the_three_processes_and_writes_json_csv_and_png() {
+    let bins = bin_dir();
+    for b in [
+        "paper-table",
+        "trajectory-gen",
+        "controller-daemon",
+        "plant-sim",
+        "armctl",
+    ] {
+        assert!(
+            bins.join(b).is_file(),
+            "{} missing: run `cargo build --release --workspace --bins` first (scripts/test.sh)",
+            bins.join(b).display()
+        );
+    }
+    let dir = std::env::temp_dir().join(format!("paper-table-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("rows.json");
+    let log = std::fs::File::create(dir.join("paper-table.log")).unwrap();
+    let mut child = Command::new(bins.join("paper-table"))
+        .args([
+            "--controllers",
+            "ct-exact",
+            "--horizons",
+            "1",
+            "--jobs",
+            "1",
+            "--timeout",
+            "60",
+        ])
+        .arg("--bin-dir")
+        .arg(&bins)
+        .arg("--out-dir")
+        .arg(dir.join("out"))
+        .arg("--json")
+        .arg(&json)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .expect("spawn paper-table");
+    // Bounded wait; on timeout SIGTERM (the tool then stops its children and
+    // cleans up its namespace), then kill.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break Some(s);
+        }
+        if Instant::now() >= deadline {
+            // SAFETY: signalling our own child.
+            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            std::thread::sleep(Duration::from_secs(8));
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let text = std::fs::read_to_string(dir.join("paper-table.log")).unwrap_or_default();
+    let status =
+        status.unwrap_or_else(|| panic!("paper-table did not finish in 120 s; output:\n{text}"));
+    assert!(
+        status.success(),
+        "paper-table exited with {status}; output:\n{text}"
+    );
+
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 1, "{v}");
+    let r = &rows[0];
+    assert_eq!(r["controller"], "ct-exact");
+    assert_eq!(r["T"].as_f64(), Some(1.0));
+    for k in [
+        "i1",
+        "i2",
+        "residual_i1",
+        "residual_i2",
+        "max_abs_e1",
+        "max_abs_e2",
+        "rms_tau1",
+        "rms_tau2",
+    ] {
+        let x = r[k].as_f64().unwrap_or(f64::NAN);
+        assert!(x.is_finite() && x > 0.0, "{k} = {x} in {r}");
+    }
+    assert!(r.get("theta_hat").is_none(), "ct-exact has no θ̂: {r}");
+    // exact computed torque in lockstep is the closed form of its error dynamics
+    let cf = &v["closed_form_ct_exact"][0];
+    for k in ["i1", "i2"] {
+        let (got, want) = (r[k].as_f64().unwrap(), cf[k].as_f64().unwrap());
+        assert!(
+            (got / want - 1.0).abs() < 0.05,
+            "{k}: {got} vs closed form {want}"
+        );
+    }
+    assert!(
+        text.contains("ct-exact") && text.contains("paper I1"),
+        "table not printed:\n{text}"
+    );
+
+    let out = dir.join("out");
+    let csv = std::fs::read_to_string(out.join("series/ct-exact-T1.csv")).unwrap();
+    assert!(csv.starts_with("t,e1,e2,tau1,tau2,law"));
+    assert_eq!(
+        csv.lines().count(),
+        1001,
+        "one line per tick plus the header"
+    );
+    for png in ["plots/errors-ct-exact-T1.png", "plots/criterion-T1.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        assert!(
+            bytes.len() > 1000 && bytes.starts_with(b"\x89PNG"),
+            "{png} is not a PNG"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
