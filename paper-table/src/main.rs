@@ -89,7 +89,7 @@ struct ClosedForm {
 
 enum Event {
     Started(usize),
-    Finished(usize, Result<run::RunOutcome>),
+    Finished(usize, Box<Result<run::RunOutcome>>),
 }
 
 fn main() -> ExitCode {
@@ -231,7 +231,7 @@ fn real_main() -> Result<ExitCode> {
                 };
                 let _ = tx.send(Event::Started(i));
                 let r = run::run_one(&specs[i]);
-                let _ = tx.send(Event::Finished(i, r));
+                let _ = tx.send(Event::Finished(i, Box::new(r)));
             });
         }
         drop(tx);
@@ -251,7 +251,7 @@ fn real_main() -> Result<ExitCode> {
                             pb.println(line);
                         }
                     };
-                    match &r {
+                    match r.as_ref() {
                         Ok(o) => say(format!(
                             "  {:<18} T={:<4} I1={:.2e} I2={:.2e}  {} ({:.1} s)",
                             sp.law,
@@ -266,7 +266,7 @@ fn real_main() -> Result<ExitCode> {
                             sp.law, sp.horizon
                         )),
                     }
-                    results[i] = Some(r);
+                    results[i] = Some(*r);
                     pb.inc(1);
                 }
             }

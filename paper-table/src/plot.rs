@@ -23,7 +23,7 @@ pub fn init_font() {
 }
 
 /// t, e1, e2 of a series CSV (`t,e1,e2,tau1,tau2,law`), every `stride`-th row.
-pub fn read_series(path: &Path, stride: usize) -> Result<Vec<(f64, f64, f64)>> {
+pub fn read_series(path: &Path, stride: usize) -> Result<Series> {
     let text = std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
     let mut out = Vec::new();
     for (i, line) in text.lines().skip(1).enumerate() {
@@ -68,12 +68,11 @@ fn sym_range(v: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+/// (t, e1, e2) samples of one run.
+pub type Series = Vec<(f64, f64, f64)>;
+
 /// e1 and e2 over time, one panel each, for one or more laws.
-pub fn errors_png(
-    path: &Path,
-    title: &str,
-    series: &[(String, Vec<(f64, f64, f64)>)],
-) -> Result<()> {
+pub fn errors_png(path: &Path, title: &str, series: &[(String, Series)]) -> Result<()> {
     let root = BitMapBackend::new(path, (1100, 760)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let (top, rest) = root.split_vertically(40);

@@ -186,7 +186,7 @@ pub fn run_one(spec: &RunSpec) -> Result<RunOutcome> {
         spec.series_csv.display().to_string(),
     ];
     let result = (|| -> Result<Option<String>> {
-        let mut kids = vec![
+        let mut kids = [
             spawn(
                 &spec.bin_dir,
                 "trajectory-gen",

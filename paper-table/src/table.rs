@@ -73,7 +73,7 @@ pub fn render(rows: &[Row], horizons: &[f64], cx: &Context) -> String {
         );
         let _ = writeln!(
             out,
-            "{:<18} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}  {}",
+            "{:<18} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}  exit",
             "law",
             "I1",
             "paper I1",
@@ -85,7 +85,6 @@ pub fn render(rows: &[Row], horizons: &[f64], cx: &Context) -> String {
             "max|e2|",
             "rms tau1",
             "rms tau2",
-            "exit"
         );
         for r in &block {
             let (p1, p2) = match paper_row(&r.controller) {
