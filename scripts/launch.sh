@@ -76,6 +76,12 @@ ctrl_args=()
 
 pids=()
 stop_all() {
+  # Controller first: it makes a controlled stop (hold, then a final zero
+  # torque) while the plant still runs; then the plant and the trajectory.
+  if [ -n "${cpid:-}" ] && kill -0 "$cpid" 2>/dev/null; then
+    kill -TERM "$cpid" 2>/dev/null
+    for _ in $(seq 30); do kill -0 "$cpid" 2>/dev/null || break; sleep 0.1; done
+  fi
   for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null; done
 }
 on_signal() {

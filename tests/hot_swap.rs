@@ -68,7 +68,7 @@ fn accepted_tick(out: &str) -> u64 {
 #[test]
 fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing() {
     let laws: Vec<&str> = control_laws::REGISTRY.iter().map(|l| l.name).collect();
-    let mut run = Run::new("swap50", "realtime", 14.0, "ct-nominal");
+    let mut run = Run::new("swap50", "realtime", 14.0, "ct-nominal").relaxed_watchdogs();
     run.ctrl_extra = vec![];
     let mut sys = run.start();
     let ns = sys.ns.clone();
@@ -248,7 +248,9 @@ fn scheduled_swaps_in_lockstep_give_identical_results_on_every_run() {
 
 #[test]
 fn resume_brings_back_learned_state_and_a_plain_swap_starts_fresh() {
-    let mut sys = Run::new("resume", "realtime", 0.0, "adaptive-direct").start();
+    let mut sys = Run::new("resume", "realtime", 0.0, "adaptive-direct")
+        .relaxed_watchdogs()
+        .start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(2000));

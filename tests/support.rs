@@ -167,9 +167,32 @@ pub struct Run<'a> {
     pub ctrl_extra: Vec<String>,
     pub plant_extra: Vec<String>,
     pub traj_extra: Vec<String>,
+    /// Replacements applied to the canonical scenario (written to a file and
+    /// passed as --config to all three).
+    pub config_edits: Vec<(String, String)>,
 }
 
 impl<'a> Run<'a> {
+    /// Realtime tests that are not about the watchdogs relax them: on a shared
+    /// 2-core VM a compile on the other core stalls the plant for more than the
+    /// default 3 periods now and then, and a latched hold would make an
+    /// unrelated test fail. The fault tests use the defaults.
+    pub fn relaxed_watchdogs(mut self) -> Self {
+        self.config_edits.push((
+            "stale_state_periods = 3".into(),
+            "stale_state_periods = 2000".into(),
+        ));
+        self.config_edits.push((
+            "setpoint_timeout_periods = 20".into(),
+            "setpoint_timeout_periods = 2000".into(),
+        ));
+        self.config_edits.push((
+            "command_timeout_periods = 3".into(),
+            "command_timeout_periods = 50".into(),
+        ));
+        self
+    }
+
     pub fn new(test: &'a str, mode: &'a str, duration: f64, controller: &'a str) -> Self {
         Self {
             test,
@@ -180,6 +203,7 @@ impl<'a> Run<'a> {
             ctrl_extra: vec![],
             plant_extra: vec![],
             traj_extra: vec![],
+            config_edits: vec![],
         }
     }
 
@@ -197,6 +221,20 @@ impl<'a> Run<'a> {
             "--start-at-ns".into(),
             start.to_string(),
         ];
+        if !self.config_edits.is_empty() {
+            let mut text = scenario::CANONICAL_TOML.to_string();
+            for (a, b) in &self.config_edits {
+                assert!(
+                    text.contains(a.as_str()),
+                    "config edit: {a:?} not in the canonical scenario"
+                );
+                text = text.replacen(a.as_str(), b, 1);
+            }
+            let path = dir.path("scenario.toml");
+            std::fs::write(&path, text).unwrap();
+            common.push("--config".into());
+            common.push(path.display().to_string());
+        }
         common.extend(self.common);
         let with = |extra: &[String], summary: &Path| {
             let mut v = common.clone();

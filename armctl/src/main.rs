@@ -563,7 +563,7 @@ fn stats_json(s: &ipc_types::LoopStats) -> Value {
         "max_abs_e": s.max_abs_e,
         "deadline_misses": s.deadline_misses,
         "swaps": s.swaps,
-        "safe_state": s.safe_state,
+        "safe_state": ipc_types::SafeCause::from_code(s.safe_state).map(|c| c.as_str()),
         "last_second": {
             "wake_lateness_ns": dist_v(&s.wake_lateness),
             "period_ns": dist_v(&s.period),

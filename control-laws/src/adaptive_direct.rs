@@ -197,6 +197,7 @@ mod tests {
             residual_from: ticks.saturating_sub(2000),
             trajectory: TrajectorySpec::paper().build().unwrap(),
             record_series: false,
+            limiter: None,
         };
         run(&mut law, &spec)
     }

@@ -110,6 +110,8 @@ pub struct RunSpec {
     pub trajectory: Trajectory,
     /// Keep the time series (t, e, τ) for plots.
     pub record_series: bool,
+    /// The torque limiter the daemon applies after the law (None: unlimited).
+    pub limiter: Option<crate::limits::TorqueLimiter>,
 }
 
 /// One row of a recorded time series.
@@ -139,6 +141,7 @@ pub fn run(law: &mut dyn Controller, spec: &RunSpec) -> RunResult {
         0
     });
     let mut error = None;
+    let mut limiter = spec.limiter;
     for k in 0..spec.ticks {
         let sp = spec.trajectory.sample(tick_time(k, spec.dt));
         let input = control_input(k, spec.dt, &plant.state, &sp);
@@ -151,6 +154,10 @@ pub fn run(law: &mut dyn Controller, spec: &RunSpec) -> RunResult {
                 error = Some((k, e));
                 break;
             }
+        };
+        let tau = match limiter.as_mut() {
+            Some(l) => l.apply(tau).0,
+            None => tau,
         };
         metrics.record(k, &input.e(), &tau);
         if spec.record_series {

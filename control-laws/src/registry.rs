@@ -63,6 +63,7 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::nn_feedback::SPEC,
     crate::nn_feedback_error::SPEC,
     crate::slotine_li::SPEC,
+    crate::fault_injector::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {

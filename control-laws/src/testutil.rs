@@ -43,6 +43,7 @@ pub fn run_law_with(name: &str, params: &toml::Table, t: f64, traj: TrajectorySp
         residual_from: ticks.saturating_sub(5000),
         trajectory: traj.build().unwrap(),
         record_series: false,
+        limiter: None,
     };
     let r = run(law.as_mut(), &spec);
     assert!(r.error.is_none(), "{name} failed: {:?}", r.error);
@@ -85,6 +86,7 @@ pub fn run_raw(
         residual_from: ticks.saturating_sub(5000),
         trajectory: traj.build().unwrap(),
         record_series: false,
+        limiter: None,
     };
     run(law.as_mut(), &spec)
 }

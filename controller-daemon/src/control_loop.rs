@@ -10,6 +10,7 @@ use scenario::cli::Mode;
 use scenario::{ControllerSummary, ScenarioConfig};
 use tracing::info;
 
+use crate::safety::{Guard, LawFault, SafeCause};
 use crate::setpoints::SetpointRing;
 use crate::supervisor::{LoopCmd, Report, SwapCmd, TickRecord};
 use crate::Cli;
@@ -50,6 +51,13 @@ struct Daemon {
     /// Newest good joint state, and the seq/epoch of the one last used.
     state: Option<JointState>,
     last_used_seq: Option<u64>,
+    last_used_epoch: u32,
+    guard: Guard,
+    /// Prebuilt law to switch to, within the tick, when the active one fails.
+    fallback: Option<Box<dyn Controller>>,
+    /// Bumpless re-entry after a reset: setpoints are offset by δ(t), fading
+    /// from the measured position to the trajectory over `REENTRY_S`.
+    reentry: Option<(u64, Vector2<f64>)>,
     s: ControllerSummary,
     last_wake: u64,
     end_seen: bool,
@@ -75,7 +83,11 @@ impl Daemon {
                 Some(old) => st.epoch != old.epoch || st.seq > old.seq,
                 None => true,
             };
+            if !finite {
+                self.guard.nonfinite += 1;
+            }
             if finite && newer {
+                self.guard.nonfinite = 0;
                 if st.flags & FLAG_END_OF_RUN != 0 {
                     self.end_seen = true;
                 }
@@ -92,13 +104,20 @@ impl Daemon {
     #[inline]
     fn tick(&mut self, tick: u64, wake: u64, deadline: u64) {
         let Some(st) = self.state else { return };
-        if self.last_used_seq == Some(st.seq) {
+        if self.last_used_seq == Some(st.seq) && self.last_used_epoch == st.epoch {
             self.s.stale_states += 1;
+            self.guard.stale += 1;
+        } else {
+            self.guard.stale = 0;
         }
         self.last_used_seq = Some(st.seq);
+        self.last_used_epoch = st.epoch;
         let (sp, found) = self.ring.take(tick);
-        if !found {
+        if found {
+            self.guard.missing = 0;
+        } else {
             self.s.missing_setpoints += 1;
+            self.guard.missing += 1;
         }
         let Some(sp) = sp else { return };
         let plant_state = arm_model::PlantState {
@@ -106,29 +125,29 @@ impl Daemon {
             qd: st.qd.into(),
             qdd: st.qdd.into(),
         };
-        let input = control_input(tick, self.dt, &plant_state, &sp);
+        let mut input = control_input(tick, self.dt, &plant_state, &sp);
+        self.apply_reentry(tick, &mut input);
         if !self.active {
             self.law.activate(&input);
             self.active = true;
+        }
+        if let Some(cause) = self.guard.check(&input) {
+            self.enter_safe_state(cause, tick, &input);
         }
         self.retry_unsent();
         if self.cmd.is_none() {
             self.cmd = self.cmd_rx.try_recv().ok();
         }
         let t0 = now_ns();
-        let swapped = self.run_command(tick, &input);
-        let tau = self.law.update(&input).map(|new| self.blended(new, &input));
-        let t1 = now_ns();
-        let tau = match tau {
-            Ok(t) => t,
-            // Until the fault-handling layer lands, a failing law stops the run:
-            // the plant's command timeout then applies zero torque.
-            Err(e) => {
-                self.s.exit = format!("error: law {} failed at tick {tick}: {e}", self.law.name());
-                shutdown::request();
-                return;
-            }
+        let swapped = self.run_command(tick, &mut input);
+        let raw = if self.guard.latched.is_some() {
+            self.guard.hold.update(&input).unwrap_or_default()
+        } else {
+            self.run_law(tick, &input, t0)
         };
+        let t1 = now_ns();
+        // Every command passes the limiter, always (a non-finite entry becomes 0).
+        let (tau, _limited) = self.guard.limiter.apply(raw);
         let e = input.e();
         let step = self.prev_tau.map(|p| (tau - p).abs()).unwrap_or_default();
         self.prev_tau = Some(tau);
@@ -178,7 +197,7 @@ impl Daemon {
                 e: e.into(),
                 tau: tau.into(),
                 controller: self.law_name,
-                safe_state: 0,
+                safe_state: self.guard.latched.map_or(0, |c| c as u32),
                 flags: if swapped.is_some() { TELEMETRY_SWAP } else { 0 },
                 deadline_misses: self.s.deadline_misses,
                 missing_setpoints: self.s.missing_setpoints,
@@ -212,6 +231,140 @@ impl Daemon {
         }
     }
 
+    /// The active law's torque. If it fails (error, non-finite, panic, or
+    /// `overrun_limit` overruns in a row) the fallback takes over within this
+    /// tick; if there is none, or it fails too, the daemon holds.
+    #[inline]
+    fn run_law(&mut self, tick: u64, input: &control_laws::ControlInput, t0: u64) -> Vector2<f64> {
+        let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.law.update(input)));
+        let overran = now_ns().saturating_sub(t0) > self.guard.budget_ns;
+        self.guard.overruns = if overran { self.guard.overruns + 1 } else { 0 };
+        if overran {
+            self.s.overruns += 1;
+        }
+        let fault = match out {
+            Ok(Ok(t)) if self.guard.overruns >= self.guard.cfg.overrun_limit => {
+                let _ = t;
+                LawFault::Overran
+            }
+            Ok(Ok(t)) => return self.blended(t, input),
+            Ok(Err(e)) => LawFault::Failed(e),
+            Err(_) => LawFault::Panicked,
+        };
+        self.guard.overruns = 0;
+        match self.fallback.take() {
+            Some(mut fb) => {
+                fb.activate(input);
+                let failed = core::mem::replace(&mut self.law, fb);
+                self.law_name = LawName::new(self.law.name());
+                self.report(Report::Faulted {
+                    tick,
+                    law: failed,
+                    fault,
+                    fallback: self.law.name(),
+                });
+                match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    self.law.update(input)
+                })) {
+                    Ok(Ok(t)) => t,
+                    _ => {
+                        self.enter_safe_state(SafeCause::LawFault, tick, input);
+                        self.guard.hold.update(input).unwrap_or_default()
+                    }
+                }
+            }
+            None => {
+                self.report(Report::FaultNoFallback {
+                    tick,
+                    law: self.law.name(),
+                    fault,
+                });
+                self.enter_safe_state(SafeCause::LawFault, tick, input);
+                self.guard.hold.update(input).unwrap_or_default()
+            }
+        }
+    }
+
+    #[inline]
+    fn enter_safe_state(
+        &mut self,
+        cause: SafeCause,
+        tick: u64,
+        input: &control_laws::ControlInput,
+    ) {
+        if self.guard.latch(cause, input.q) {
+            self.report(Report::SafeState { tick, cause });
+        }
+    }
+
+    /// Controlled stop on SIGINT/SIGTERM (realtime): latch hold for
+    /// `safety.stop_hold_s`, then one final zero-torque command. Returns true when
+    /// the loop should end now.
+    fn stop_step(&mut self, period_ns: u64) -> bool {
+        if !shutdown::requested() {
+            return false;
+        }
+        let left = match self.guard.stopping {
+            Some(l) => l,
+            None => {
+                if let Some(st) = self.state {
+                    if self.guard.latch(SafeCause::Shutdown, st.q.into()) {
+                        self.report(Report::SafeState {
+                            tick: self.tick,
+                            cause: SafeCause::Shutdown,
+                        });
+                    }
+                }
+                (self.guard.cfg.stop_hold_s * 1e9 / period_ns as f64) as u64
+            }
+        };
+        if left == 0 {
+            self.final_zero_torque();
+            return true;
+        }
+        self.guard.stopping = Some(left - 1);
+        false
+    }
+
+    /// The last command of a run: zero torque (IEC 60204-1 category 0 after
+    /// the controlled stop), flagged so the plant knows the commander is gone.
+    fn final_zero_torque(&mut self) {
+        if let Some(p) = &self.ports.torque_pub {
+            send(
+                p,
+                TorqueCommand {
+                    seq: self.tick + 1,
+                    state_seq: self.state.map_or(0, |s| s.seq),
+                    stamp_ns: now_ns(),
+                    tau: [0.0; 2],
+                    controller: self.law_name,
+                    flags: FLAG_FINAL_COMMAND,
+                    _pad: 0,
+                },
+            );
+            let _ = self.ports.torque_ev.notifier.notify();
+        }
+    }
+
+    /// Offsets this tick's setpoint during a bumpless re-entry (after a reset):
+    /// δ(t) = δ0 (1 − s(τ)), s the minimum-jerk blend over `REENTRY_S`.
+    #[inline]
+    fn apply_reentry(&mut self, tick: u64, input: &mut control_laws::ControlInput) {
+        let Some((k0, d0)) = self.reentry else { return };
+        let dur = REENTRY_S;
+        let tau = (tick.saturating_sub(k0)) as f64 * self.dt / dur;
+        if tau >= 1.0 {
+            self.reentry = None;
+            return;
+        }
+        let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+        let sd = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / dur;
+        let sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (dur * dur);
+        input.q_d += d0 * (1.0 - s);
+        input.qd_d -= d0 * sd;
+        input.qdd_d -= d0 * sdd;
+    }
+
     /// Executes the pending command if its tick has come. On a swap the new law
     /// is activated from this tick's measurement (bumpless: it seeds its state
     /// from it) and runs this tick; the old one goes back to the supervisor, or
@@ -220,9 +373,29 @@ impl Daemon {
     fn run_command(
         &mut self,
         tick: u64,
-        input: &control_laws::ControlInput,
+        input: &mut control_laws::ControlInput,
     ) -> Option<(u64, &'static str)> {
         match self.cmd.take()? {
+            LoopCmd::Fallback(fb) => {
+                if let Some(old) = self.fallback.replace(fb) {
+                    self.report(Report::Dropped { law: old });
+                }
+                None
+            }
+            LoopCmd::Reset { id } => {
+                let q_before = input.q_d;
+                let result = self.guard.reset(input);
+                if let Ok(Some(_)) = result {
+                    // Re-enter from where the arm is: offset the trajectory by the
+                    // current error and fade the offset out.
+                    let d0 = input.q - q_before;
+                    self.reentry = Some((tick, d0));
+                    input.q_d = input.q;
+                    self.law.activate(input);
+                }
+                self.report(Report::ResetDone { id, tick, result });
+                None
+            }
             LoopCmd::SaveState { id, mut buf } => {
                 let n = self.law.write_state(&mut buf[..]);
                 self.report(Report::StateSaved {
@@ -315,10 +488,14 @@ impl Daemon {
     }
 }
 
+/// Length of the bumpless re-entry onto the trajectory after a reset, s.
+const REENTRY_S: f64 = 2.0;
+
 pub fn run(
     cli: &Cli,
     cfg: &ScenarioConfig,
     law: Box<dyn Controller>,
+    fallback: Option<Box<dyn Controller>>,
     tx: Sender<Report>,
     cmd_rx: Receiver<LoopCmd>,
 ) -> Result<ControllerSummary, String> {
@@ -367,6 +544,10 @@ pub fn run(
         tick: 0,
         state: None,
         last_used_seq: None,
+        last_used_epoch: 0,
+        guard: Guard::new(cfg),
+        fallback,
+        reentry: None,
         s: ControllerSummary {
             controller: law_name.to_string(),
             mode: mode.as_str().into(),
@@ -508,7 +689,7 @@ fn realtime(
     loop {
         let deadline = start + k * period + offset;
         let wake = wait_until(deadline, cli.wait, margin);
-        if shutdown::requested() {
+        if d.stop_step(period) {
             return Ok(());
         }
         d.drain();
@@ -516,6 +697,7 @@ fn realtime(
             return Ok(());
         }
         if ticks.is_none_or(|n| k < n) {
+            d.tick = k;
             d.tick(k, wake, deadline);
         }
         // Skip periods we can no longer meet rather than bursting to catch up.
@@ -547,31 +729,43 @@ fn realtime_on_state(
     let spin = cli.wait == rt_timing::WaitMode::Spin;
     let last_tick = ticks.map(|n| n + cfg.timing.rate_hz as u64);
     loop {
-        // Wait for a state newer than the one last used.
-        loop {
-            if shutdown::requested() {
-                return Ok(());
-            }
+        // Wait for a state newer than the one last used, at most one period
+        // (plus a margin): a silent plant still gets ticks, so the stale-state
+        // watchdog and the controlled stop keep running.
+        let give_up = now_ns() + period + period / 2;
+        let mut fresh = false;
+        while now_ns() < give_up {
             d.drain();
-            let fresh = match (d.state, d.last_used_seq) {
-                (Some(s), Some(u)) => s.seq != u,
+            fresh = match (d.state, d.last_used_seq) {
+                (Some(s), Some(u)) => s.seq != u || s.epoch != d.last_used_epoch,
                 (Some(_), None) => true,
                 _ => false,
             };
-            if fresh || d.end_seen {
+            if fresh || d.end_seen || shutdown::requested() {
                 break;
             }
             if spin {
                 core::hint::spin_loop();
             } else {
-                d.ports.state_ev.wait_until(now_ns() + 10_000_000);
+                d.ports.state_ev.wait_until(give_up);
             }
         }
         let wake = now_ns();
+        if d.stop_step(period) {
+            return Ok(());
+        }
         if d.end_seen {
             return Ok(());
         }
-        let k = d.state.map(|s| s.seq).unwrap_or(0);
+        if d.state.is_none() {
+            continue;
+        }
+        let k = if fresh {
+            d.state.map(|s| s.seq).unwrap_or(0)
+        } else {
+            d.tick + 1
+        };
+        d.tick = k;
         if last_tick.is_some_and(|n| k >= n) {
             return Ok(());
         }

@@ -8,6 +8,7 @@
 //! bounded channel polled by a reporter thread.
 
 mod control_loop;
+mod safety;
 mod setpoints;
 mod supervisor;
 
@@ -197,6 +198,7 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         )),
         None => None,
     };
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let sup = supervisor::Supervisor {
         cfg: cfg.clone(),
         rx,
@@ -207,13 +209,30 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         default_blend_ticks: cli.blend_ticks,
         next_id,
         law: law_name.clone(),
+        ready: ready_tx,
     };
     let supervisor = std::thread::Builder::new()
         .name("supervisor".into())
         .spawn(move || sup.run())
         .map_err(|e| format!("cannot start supervisor thread: {e}"))?;
+    // Nothing starts half-way: the control service must be ours before the loop runs.
+    match ready_rx.recv_timeout(Duration::from_secs(10)) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            let _ = supervisor.join();
+            return Err(e);
+        }
+        Err(_) => return Err("the supervisor thread did not start within 10 s".into()),
+    }
 
-    let result = control_loop::run(cli, &cfg, law, tx.clone(), cmd_rx);
+    let fallback = match cfg.safety.fallback.as_str() {
+        "hold" => None,
+        name => Some(
+            cfg.build_law(name)
+                .map_err(|e| format!("safety.fallback = {name}: {e}"))?,
+        ),
+    };
+    let result = control_loop::run(cli, &cfg, law, fallback, tx.clone(), cmd_rx);
     let _ = tx.send(supervisor::Report::Done);
     drop(tx);
     let stats = supervisor
@@ -237,6 +256,25 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         })
         .collect();
     s.rejected_requests = stats.rejected_requests;
+    s.safe_state = stats.final_safe_state.map(str::to_string);
+    s.safe_states = stats
+        .safe_states
+        .iter()
+        .map(|(t, c)| scenario::SafeStateEntry {
+            tick: *t,
+            cause: c.to_string(),
+        })
+        .collect();
+    s.alarms = stats
+        .alarms
+        .iter()
+        .map(|a| scenario::AlarmEntry {
+            tick: a.tick,
+            law: a.law.clone(),
+            fault: a.fault.clone(),
+            fallback: a.fallback.clone(),
+        })
+        .collect();
     info!(
         "controller-daemon: {} ticks of {}, I1 {:.3e} I2 {:.3e}, {} deadline misses ({})",
         s.ticks, s.controller, s.i1, s.i2, s.deadline_misses, s.exit

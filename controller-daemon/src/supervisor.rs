@@ -48,7 +48,16 @@ pub struct SwapCmd {
 
 pub enum LoopCmd {
     Swap(Box<SwapCmd>),
-    SaveState { id: u64, buf: StateBuf },
+    SaveState {
+        id: u64,
+        buf: StateBuf,
+    },
+    /// Leave the latched safe state (if its condition has cleared).
+    Reset {
+        id: u64,
+    },
+    /// A fresh fallback law, after the previous one was used.
+    Fallback(Box<dyn Controller>),
 }
 
 /// What the loop tells this thread each tick.
@@ -98,7 +107,43 @@ pub enum Report {
         n: usize,
         buf: StateBuf,
     },
+    /// The loop latched a safe state.
+    SafeState {
+        tick: u64,
+        cause: crate::safety::SafeCause,
+    },
+    /// The active law failed and `fallback` took over in the same tick.
+    Faulted {
+        tick: u64,
+        law: Box<dyn Controller>,
+        fault: crate::safety::LawFault,
+        fallback: &'static str,
+    },
+    /// The active law failed and there was no fallback: the loop holds.
+    FaultNoFallback {
+        tick: u64,
+        law: &'static str,
+        fault: crate::safety::LawFault,
+    },
+    ResetDone {
+        id: u64,
+        tick: u64,
+        result: Result<Option<crate::safety::SafeCause>, crate::safety::SafeCause>,
+    },
+    /// A law the loop no longer needs, to be dropped here.
+    Dropped {
+        law: Box<dyn Controller>,
+    },
     Done,
+}
+
+/// A latched alarm: a law that failed and what replaced it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Alarm {
+    pub tick: u64,
+    pub law: String,
+    pub fault: String,
+    pub fallback: String,
 }
 
 /// One swap in the run's record.
@@ -132,6 +177,11 @@ pub struct Stats {
     pub swap_work: Histogram,
     pub swaps: Vec<SwapRecord>,
     pub rejected_requests: u64,
+    pub alarms: Vec<Alarm>,
+    /// Safe states entered, in order: (tick, cause).
+    pub safe_states: Vec<(u64, &'static str)>,
+    /// The safe state latched at the end (None: running normally).
+    pub final_safe_state: Option<&'static str>,
 }
 
 struct Pending {
@@ -152,6 +202,8 @@ pub struct Supervisor {
     pub next_id: u64,
     /// The law running at start.
     pub law: String,
+    /// Told once the control service is served (or why it cannot be).
+    pub ready: std::sync::mpsc::Sender<Result<(), String>>,
 }
 
 impl Supervisor {
@@ -169,27 +221,45 @@ impl Supervisor {
             pending: HashMap::new(),
             e: [0.0; 2],
             params_in_flight: None,
+            safe: None,
+            safe_code: 0,
+            alarm: None,
         };
         // The control service and the stats topic. Without them the daemon
         // still controls; say so once.
         let node = create_node("controller-daemon-supervisor")
             .map_err(|e| tracing::warn!("control service unavailable (no swaps from armctl): {e}"))
             .ok();
-        let server = node
-            .as_ref()
-            .and_then(|n| match control_service(n, &self.namespace) {
-                Ok(svc) => match svc.server_builder().create() {
-                    Ok(srv) => Some((svc, srv)),
-                    Err(e) => {
-                        tracing::warn!("control service unavailable (no swaps from armctl): {e:?}");
-                        None
-                    }
-                },
+        let server = match node.as_ref().map(|n| control_service(n, &self.namespace)) {
+            Some(Ok(svc)) => match svc.server_builder().create() {
+                Ok(srv) => Some((svc, srv)),
                 Err(e) => {
-                    tracing::warn!("control service unavailable (no swaps from armctl): {e}");
-                    None
+                    let msg = if format!("{e:?}").contains("ExceedsMaxSupportedServers") {
+                        format!(
+                            "another controller-daemon already commands namespace {:?} (one active commander per namespace)",
+                            self.namespace.as_str()
+                        )
+                    } else {
+                        format!("cannot serve the control service: {e:?}")
+                    };
+                    let _ = self.ready.send(Err(msg));
+                    return st;
                 }
-            });
+            },
+            Some(Err(e)) => {
+                let _ = self
+                    .ready
+                    .send(Err(format!("cannot open the control service: {e}")));
+                return st;
+            }
+            None => {
+                let _ = self
+                    .ready
+                    .send(Err("cannot create the supervisor's iceoryx2 node".into()));
+                return st;
+            }
+        };
+        let _ = self.ready.send(Ok(()));
         let stats_pub = node.as_ref().and_then(|n| {
             stats_service(n, &self.namespace)
                 .and_then(|f| publisher(&f, &self.namespace.service(topic::STATS)).map(|p| (f, p)))
@@ -296,6 +366,80 @@ impl Supervisor {
                             ));
                         }
                     }
+                    Ok(Report::SafeState { tick, cause }) => {
+                        tracing::warn!(
+                            "safe state at tick {tick}: hold ({}); `armctl reset` to leave it",
+                            cause.as_str()
+                        );
+                        state.safe = Some(cause.as_str());
+                        state.safe_code = cause as u32;
+                        st.safe_states.push((tick, cause.as_str()));
+                        if cause == crate::safety::SafeCause::StaleState {
+                            // A dead plant leaves its resources; clean them here,
+                            // off the control thread.
+                            let (removed, _) = cleanup_dead_nodes();
+                            if removed > 0 {
+                                tracing::info!("removed the resources of {removed} dead node(s)");
+                            }
+                        }
+                    }
+                    Ok(Report::Faulted {
+                        tick,
+                        law,
+                        fault,
+                        fallback,
+                    }) => {
+                        tracing::error!(
+                            "law {} failed at tick {tick} ({fault}); fallback {fallback} took over",
+                            law.name()
+                        );
+                        st.alarms.push(Alarm {
+                            tick,
+                            law: law.name().into(),
+                            fault: fault.to_string(),
+                            fallback: fallback.into(),
+                        });
+                        state.alarm = Some(format!("{}: {fault}", law.name()));
+                        state.law = fallback.to_string();
+                        drop(law);
+                        // Arm the next fallback.
+                        if self.cfg.safety.fallback != "hold" {
+                            if let Ok(fb) = self.cfg.build_law(&self.cfg.safety.fallback) {
+                                let _ = self.cmd_tx.try_send(LoopCmd::Fallback(fb));
+                            }
+                        }
+                    }
+                    Ok(Report::FaultNoFallback { tick, law, fault }) => {
+                        tracing::error!(
+                            "law {law} failed at tick {tick} ({fault}); no fallback: holding"
+                        );
+                        st.alarms.push(Alarm {
+                            tick,
+                            law: law.into(),
+                            fault: fault.to_string(),
+                            fallback: "hold".into(),
+                        });
+                        state.alarm = Some(format!("{law}: {fault}"));
+                    }
+                    Ok(Report::ResetDone { id, tick, result }) => {
+                        let (ok, text) = match result {
+                            Ok(Some(c)) => {
+                                state.safe = None;
+                                state.safe_code = 0;
+                                tracing::info!("reset at tick {tick}: left hold ({})", c.as_str());
+                                (true, format!("accepted at tick {tick}: left hold ({}); re-entering the trajectory from the measured state", c.as_str()))
+                            }
+                            Ok(None) => (true, format!("accepted at tick {tick}: no safe state was latched")),
+                            Err(c) => (false, format!("rejected at tick {tick}: the cause {} is still present; still holding", c.as_str())),
+                        };
+                        if ok {
+                            state.alarm = None;
+                        }
+                        if let Some(p) = state.pending.remove(&id) {
+                            let _ = p.req.send_copy(ControlReply::new(ok, tick, &text));
+                        }
+                    }
+                    Ok(Report::Dropped { law }) => drop(law),
                     Ok(Report::StateSaved {
                         id,
                         tick,
@@ -321,6 +465,7 @@ impl Supervisor {
                         }
                     }
                     Ok(Report::Done) | Err(TryRecvError::Disconnected) => {
+                        st.final_safe_state = state.safe;
                         for (_, p) in state.pending.drain() {
                             let _ = p.req.send_copy(ControlReply::new(
                                 false,
@@ -388,7 +533,14 @@ impl Supervisor {
             RequestKind::List => Handled::Reply(true, list_json(&self.cfg).to_string()),
             RequestKind::Status => Handled::Reply(true, status_json(s, st, &self.cfg).to_string()),
             RequestKind::Reset => {
-                Handled::Reply(true, "no safe state is latched; nothing to reset".into())
+                let id = self.next_id;
+                match self.cmd_tx.try_send(LoopCmd::Reset { id }) {
+                    Ok(()) => {
+                        self.next_id += 1;
+                        Handled::Deferred(id, String::new())
+                    }
+                    Err(_) => Handled::Reply(false, "rejected: the loop is busy; try again".into()),
+                }
             }
             RequestKind::Swap | RequestKind::Set | RequestKind::LoadState if s.swap_pending() => {
                 Handled::Reply(
@@ -564,6 +716,10 @@ struct State {
     e: [f64; 2],
     /// Parameters of the law in flight to the loop (become `law_params` when it lands).
     params_in_flight: Option<toml::Table>,
+    /// The latched safe state, and the latest alarm.
+    safe: Option<&'static str>,
+    safe_code: u32,
+    alarm: Option<String>,
 }
 
 impl State {
@@ -587,7 +743,9 @@ fn status_json(s: &State, st: &Stats, cfg: &ScenarioConfig) -> serde_json::Value
         "tick": s.tick,
         "t": s.t,
         "since_last_swap_s": s.last_swap_tick.map(|k| (s.tick.saturating_sub(k)) as f64 * cfg.dt()),
-        "safe_state": null,
+        "safe_state": s.safe,
+        "alarm": s.alarm,
+        "alarms": st.alarms,
         "swap_pending": s.swap_pending(),
         "e": s.e,
         "swaps": st.swaps,
@@ -677,7 +835,7 @@ impl Window {
             work: dist_ns(self.work.summary()),
             deadline_misses: s.deadline_misses,
             swaps,
-            safe_state: 0,
+            safe_state: s.safe_code,
             _pad: 0,
         }
     }

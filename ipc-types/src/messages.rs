@@ -40,6 +40,8 @@ impl LawName {
 
 /// Set on the plant's last state of a bounded run: peers finish when they see it.
 pub const FLAG_END_OF_RUN: u32 = 1;
+/// Set on the controller's last torque command (zero torque after a controlled stop).
+pub const FLAG_FINAL_COMMAND: u32 = 2;
 
 /// The plant's joint state after integrating up to `t`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -257,4 +259,50 @@ pub struct LoopStats {
     /// 0: running; otherwise a safe-state cause code (see `SafeCause`).
     pub safe_state: u32,
     pub _pad: u32,
+}
+
+/// Why the daemon is in its **hold** safe state (telemetry code = discriminant).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum SafeCause {
+    /// The joint state stopped advancing (sequence and timestamp).
+    StaleState = 1,
+    /// No setpoint for `setpoint_timeout_periods` ticks.
+    SetpointTimeout = 2,
+    /// A persistent stream of non-finite joint states.
+    NonFiniteInput = 3,
+    /// A joint left its position or velocity limits.
+    JointLimit = 4,
+    /// |e| beyond `tracking_tolerance`: the trajectory is aborted.
+    TrackingError = 5,
+    /// SIGINT/SIGTERM: controlled stop, then a final zero torque.
+    Shutdown = 6,
+    /// The law failed and so did the fallback (or the fallback is `hold`).
+    LawFault = 7,
+}
+
+impl SafeCause {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::StaleState => "stale_state",
+            Self::SetpointTimeout => "setpoint_timeout",
+            Self::NonFiniteInput => "non_finite_input",
+            Self::JointLimit => "joint_limit",
+            Self::TrackingError => "tracking_error",
+            Self::Shutdown => "shutdown",
+            Self::LawFault => "law_fault",
+        }
+    }
+    pub fn from_code(c: u32) -> Option<Self> {
+        Some(match c {
+            1 => Self::StaleState,
+            2 => Self::SetpointTimeout,
+            3 => Self::NonFiniteInput,
+            4 => Self::JointLimit,
+            5 => Self::TrackingError,
+            6 => Self::Shutdown,
+            7 => Self::LawFault,
+            _ => return None,
+        })
+    }
 }

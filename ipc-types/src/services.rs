@@ -426,13 +426,15 @@ pub type ControlService = iceoryx2::service::port_factory::request_response::Por
     (),
 >;
 
-/// The daemon's control service (request-response): one server (the daemon),
-/// a few operator clients.
+/// The daemon's control service (request-response): exactly one server (the
+/// daemon; a second daemon in the namespace cannot become one and refuses to
+/// start), a few operator clients.
 pub fn control_service(node: &IpcNode, ns: &Namespace) -> Result<ControlService, IpcError> {
     let name = ns.service(topic::CONTROL);
     node.service_builder(&service_name(&name)?)
         .request_response::<ControlRequest, ControlReply>()
-        .max_servers(2)
+        // One server: the single active commander of a namespace.
+        .max_servers(1)
         .max_clients(16)
         .max_nodes(64)
         .max_active_requests_per_client(4)

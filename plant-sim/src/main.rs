@@ -307,7 +307,12 @@ impl Sim {
             // Wait for the answer to state k, blocking on the event until the deadline.
             // Stop waiting a little before the deadline: the wake-up itself is
             // late by the timer slack, and the deadline must hold.
-            let wait_end = deadline.saturating_sub(WAIT_MARGIN_NS);
+            let margin = if self.spin {
+                SPIN_MARGIN_NS
+            } else {
+                WAIT_MARGIN_NS.min(period_ns / 10)
+            };
+            let wait_end = deadline.saturating_sub(margin);
             let mut answered = self.take_torques();
             while !answered && now_ns() < wait_end && !shutdown::requested() {
                 if self.spin {
@@ -338,8 +343,10 @@ impl Sim {
 }
 
 /// Margin before a deadline at which a blocking wait for the torque gives up
-/// (covers the ~50 µs timer slack of SCHED_OTHER).
+/// (covers the ~50 µs timer slack of SCHED_OTHER; at most a tenth of a period).
 const WAIT_MARGIN_NS: u64 = 80_000;
+/// Busy-polling has no slack to cover: only the step itself.
+const SPIN_MARGIN_NS: u64 = 2_000;
 
 fn trajectory_time(k: u64, dt: f64) -> f64 {
     k as f64 * dt

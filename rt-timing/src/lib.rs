@@ -24,8 +24,9 @@ pub fn now_ns() -> u64 {
 }
 
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (returns at once
-/// if it has passed). Restarts after signal interruptions unless `stop()` says to
-/// return, so that Ctrl-C is seen within one period.
+/// if it has passed). Restarts after a signal interrupts it: the loops check for
+/// a stop request once per period, and a controlled stop needs the pacing to
+/// keep working after the signal.
 #[inline]
 pub fn sleep_until(deadline_ns: u64) {
     let ts = libc::timespec {
@@ -42,7 +43,7 @@ pub fn sleep_until(deadline_ns: u64) {
                 core::ptr::null_mut(),
             )
         };
-        if r != libc::EINTR || shutdown::requested() {
+        if r != libc::EINTR {
             return;
         }
     }
@@ -89,9 +90,6 @@ pub fn wait_until(deadline_ns: u64, mode: WaitMode, hybrid_margin_ns: u64) -> u6
 #[inline]
 fn spin_until(deadline_ns: u64) {
     while now_ns() < deadline_ns {
-        if shutdown::requested() {
-            return;
-        }
         core::hint::spin_loop();
     }
 }

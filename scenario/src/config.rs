@@ -28,6 +28,8 @@ pub struct ScenarioConfig {
     pub plant_sim: PlantSimCfg,
     #[serde(default)]
     pub trajectory_gen: TrajectoryGenCfg,
+    #[serde(default)]
+    pub safety: SafetyCfg,
     /// `[laws.<name>]` parameter tables.
     #[serde(default)]
     pub laws: toml::Table,
@@ -98,6 +100,58 @@ impl Default for TrajectoryGenCfg {
         Self {
             lead_ticks: 50,
             batch_ticks: 10,
+        }
+    }
+}
+
+/// The controller daemon's watchdogs, limits and safe states.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyCfg {
+    /// No new joint state for this many periods: hold (`stale_state`).
+    pub stale_state_periods: u32,
+    /// No setpoint for this many consecutive ticks: hold (`setpoint_timeout`);
+    /// until then the last reachable setpoint is held.
+    pub setpoint_timeout_periods: u32,
+    /// This many consecutive non-finite joint states: hold (`non_finite_input`).
+    pub nonfinite_limit: u32,
+    /// Torque saturation per joint, N·m.
+    pub tau_max: [f64; 2],
+    /// Torque slew-rate limit per joint, N·m/s.
+    pub slew_max: [f64; 2],
+    /// Joint position limits, rad, and velocity limit, rad/s: outside, hold (`joint_limit`).
+    pub q_min: [f64; 2],
+    pub q_max: [f64; 2],
+    pub qd_max: [f64; 2],
+    /// |e_i| above this, rad: abort the trajectory and hold (`tracking_error`).
+    pub tracking_tolerance: f64,
+    /// Law used when the active one fails (non-finite, diverged, panic,
+    /// overruns): a law name or "hold".
+    pub fallback: String,
+    /// A law's update() longer than this is an overrun, µs.
+    pub compute_budget_us: f64,
+    /// This many consecutive overruns: fallback law.
+    pub overrun_limit: u32,
+    /// On SIGINT/SIGTERM in realtime: hold this long, then a final zero torque, s.
+    pub stop_hold_s: f64,
+}
+
+impl Default for SafetyCfg {
+    fn default() -> Self {
+        Self {
+            stale_state_periods: 3,
+            setpoint_timeout_periods: 20,
+            nonfinite_limit: 5,
+            tau_max: [400.0, 150.0],
+            slew_max: [2e5, 1e5],
+            q_min: [-3.2, -3.2],
+            q_max: [3.2, 3.2],
+            qd_max: [10.0, 10.0],
+            tracking_tolerance: 1.0,
+            fallback: "pd".into(),
+            compute_budget_us: 300.0,
+            overrun_limit: 10,
+            stop_hold_s: 0.2,
         }
     }
 }
@@ -213,6 +267,7 @@ impl ScenarioConfig {
                 tg.batch_ticks, tg.lead_ticks
             ));
         }
+        self.validate_safety()?;
         self.trajectory.build().map_err(|e| e.0)?;
         control_laws::find(&c.law).ok_or_else(|| {
             format!(
@@ -235,6 +290,70 @@ impl ScenarioConfig {
             control_laws::build(name, table, &ctx).map_err(|e| e.to_string())?;
         }
         Ok(())
+    }
+
+    fn validate_safety(&self) -> Result<(), String> {
+        let s = &self.safety;
+        for (k, v) in [
+            ("stale_state_periods", s.stale_state_periods),
+            ("setpoint_timeout_periods", s.setpoint_timeout_periods),
+            ("nonfinite_limit", s.nonfinite_limit),
+            ("overrun_limit", s.overrun_limit),
+        ] {
+            if v == 0 {
+                return Err(format!("safety.{k} = 0: must be >= 1"));
+            }
+        }
+        for (k, v) in [
+            ("tau_max", s.tau_max),
+            ("slew_max", s.slew_max),
+            ("qd_max", s.qd_max),
+        ] {
+            for (j, x) in v.iter().enumerate() {
+                if !(x.is_finite() && *x > 0.0) {
+                    return Err(format!("safety.{k}[{j}] = {x}: must be > 0"));
+                }
+            }
+        }
+        for j in 0..2 {
+            if !(s.q_min[j].is_finite() && s.q_max[j].is_finite() && s.q_min[j] < s.q_max[j]) {
+                return Err(format!(
+                    "safety.q_min[{j}] = {}, q_max[{j}] = {}: need q_min < q_max",
+                    s.q_min[j], s.q_max[j]
+                ));
+            }
+        }
+        for (k, v) in [
+            ("tracking_tolerance", s.tracking_tolerance),
+            ("compute_budget_us", s.compute_budget_us),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("safety.{k} = {v}: must be > 0"));
+            }
+        }
+        if !(s.stop_hold_s.is_finite() && s.stop_hold_s >= 0.0) {
+            return Err(format!(
+                "safety.stop_hold_s = {}: must be >= 0",
+                s.stop_hold_s
+            ));
+        }
+        if s.fallback != "hold" && control_laws::find(&s.fallback).is_none() {
+            return Err(format!(
+                "safety.fallback = {:?}: want \"hold\" or a law: {}",
+                s.fallback,
+                law_names().join(", ")
+            ));
+        }
+        Ok(())
+    }
+
+    /// The limiter every command passes, from `[safety]`.
+    pub fn limiter(&self) -> control_laws::limits::TorqueLimiter {
+        control_laws::limits::TorqueLimiter::new(
+            Vector2::from(self.safety.tau_max),
+            Vector2::from(self.safety.slew_max),
+            self.dt(),
+        )
     }
 
     pub fn dt(&self) -> f64 {
@@ -299,6 +418,7 @@ impl ScenarioConfig {
             residual_from: self.residual_from(ticks),
             trajectory: self.build_trajectory(),
             record_series,
+            limiter: Some(self.limiter()),
         }
     }
 }

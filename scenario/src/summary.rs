@@ -42,6 +42,14 @@ pub struct ControllerSummary {
     pub swaps: Vec<SwapEntry>,
     /// Control requests refused (unknown law, bad parameter, busy...).
     pub rejected_requests: u64,
+    /// The safe state latched at the end of the run (None: running normally).
+    pub safe_state: Option<String>,
+    /// Every safe state entered, in order.
+    pub safe_states: Vec<SafeStateEntry>,
+    /// Laws that failed and what replaced them.
+    pub alarms: Vec<AlarmEntry>,
+    /// Updates that exceeded safety.compute_budget_us.
+    pub overruns: u64,
     /// Final θ̂ for laws that estimate θ.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub theta_hat: Option<Vec<f64>>,
@@ -88,4 +96,18 @@ pub struct SwapEntry {
     pub to: String,
     /// |τ(k) − τ(k−1)| per joint at the swap tick, N·m.
     pub torque_step: [f64; 2],
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct SafeStateEntry {
+    pub tick: u64,
+    pub cause: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct AlarmEntry {
+    pub tick: u64,
+    pub law: String,
+    pub fault: String,
+    pub fallback: String,
 }
