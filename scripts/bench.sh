@@ -14,9 +14,9 @@ usage() {
   cat <<'USAGE'
 usage: scripts/bench.sh [--quick] [--json PATH] [--no-build]
 
-  --quick      small sample counts (whole script ~30 s once built)
-  --json PATH  also write {"machine": {...}, "rows": [...]} to PATH
-  --no-build   use the existing target/release/bench-floor
+  --quick      small sample counts (whole script under a minute once built)
+  --json PATH  also write {"machine": {...}, "rows": [...], "ratios": {...}} to PATH
+  --no-build   use the existing binaries in ${CARGO_TARGET_DIR:-target}/release
   -h, --help   this text
 USAGE
 }
@@ -33,21 +33,40 @@ while [ $# -gt 0 ]; do
   esac
 done
 
+# The floors (bench-floor) and the system rows (the three processes + armctl)
+# need these; cargo honours CARGO_TARGET_DIR, and so does the path below.
 if [ "$build" = 1 ]; then
-  (cd "$root" && cargo build --release -p bench) || { echo "bench.sh: build failed" >&2; exit 1; }
+  (cd "$root" && cargo build --release -p bench -p plant-sim -p trajectory-gen \
+      -p controller-daemon -p armctl) || { echo "bench.sh: build failed" >&2; exit 1; }
 fi
-bin="${CARGO_TARGET_DIR:-$root/target}/release/bench-floor"   # where cargo just built it
-[ -x "$bin" ] || { echo "bench.sh: $bin missing (run without --no-build)" >&2; exit 1; }
+bindir="${CARGO_TARGET_DIR:-$root/target}/release"   # where cargo just built them
+case "$bindir" in /*) ;; *) bindir="$root/$bindir" ;; esac   # a relative CARGO_TARGET_DIR is relative to the workspace
+bin="$bindir/bench-floor"
+for b in bench-floor plant-sim trajectory-gen controller-daemon armctl; do
+  [ -x "$bindir/$b" ] || { echo "bench.sh: $bindir/$b missing (run without --no-build)" >&2; exit 1; }
+done
 
 # ------------------------------------------------------------------ sizes
 if [ "$quick" = 1 ]; then
   N_PP=5000      # busy-polled round trips per ping-pong row
   N_EV=2000      # event-notified round trips (each ~10 us)
   T=0.5          # seconds per timer row (after 0.2 s warm-up)
+  SYS_T=1        # seconds per realtime system row (plus ~0.8 s start-up)
+  LAW_T=1        # seconds per law row
+  LAWS_MAX=3     # only the first laws of `armctl list`
+  LOCK_SIM=5     # simulated seconds per lockstep run
+  LOCK_REP=3     # lockstep runs per row (median reported)
+  LOCK_LAWS=0    # lockstep row per law: no
 else
   N_PP=200000
   N_EV=50000
   T=5
+  SYS_T=5
+  LAW_T=3
+  LAWS_MAX=100
+  LOCK_SIM=20
+  LOCK_REP=3
+  LOCK_LAWS=1
 fi
 
 # ------------------------------------------------------------------ machine header
@@ -58,7 +77,7 @@ date=$(date -u +%Y-%m-%dT%H:%M:%SZ)
 echo "machine: $cpu, $cores cores, kernel $kernel"
 echo "date:    $date"
 echo "load:    $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min, at start: others' jobs share these cores)"
-echo "command: scripts/bench.sh $([ "$quick" = 1 ] && echo --quick)"
+echo "command: scripts/bench.sh $([ "$quick" = 1 ] && echo --quick) (binaries: $bindir)"
 echo
 
 rows_file=$(mktemp "${TMPDIR:-/tmp}/bench-rows.XXXXXX")
@@ -85,16 +104,44 @@ row() {
 floor() { row "$bin" "$@"; }
 
 # ------------------------------------------------------------------ system rows
-# HOOK for the lead: the system rows (end-to-end figures of the real processes:
-# plant-sim / trajectory-gen / controller-daemon) go here. Add one `row CMD ...`
-# per row; CMD must print one JSON line of the shape above on stdout (use
-# "unit" for anything that is not ns). Those rows land in the same table and
-# JSON as the floors. Use $quick (1 under --quick) to keep them short. The
-# floors they are compared against run right before this function and again
-# right after it (the `--tag after` rows), so a machine that changed during the
-# run shows up as a before/after difference instead of being blamed on the system.
+# The real three processes, started by `bench-floor system --row NAME`: it
+# spawns plant-sim, trajectory-gen and controller-daemon from $bindir with a
+# fresh namespace and a shared start instant, waits (bounded), reads their
+# summary JSONs, kills and reaps them on any error, and prints one row. Row
+# names and what they measure: docs/benchmarks.md.
+sys() { row "$bin" system --bin-dir "$bindir" "$@"; }
+
+# Laws, as `armctl list` prints them: the unindented lines start with a law's
+# name (indented lines are its parameters; the last line is the shared gains).
+laws() {
+  "$bindir/armctl" list 2>/dev/null | grep -E '^[a-z][a-z0-9-]* ' | grep -v '^shared ' \
+    | awk '{print $1}' | head -n "$LAWS_MAX"
+}
+
 system_rows() {
-  :   # empty for now
+  # Wake lateness of the daemon's clock-paced loop, interleaved with the bare
+  # timer loop of the same wait mode, so each pair is measured side by side.
+  for m in sleep hybrid spin; do
+    floor bare-timer --rate-hz 1000 --wait "$m" --seconds "$T"
+    sys --row "wake-lateness-1khz-$m" --seconds "$SYS_T"
+  done
+  # End to end: plant publishes state k -> plant holds the torque for k.
+  sys --row e2e-1khz-sleep --seconds "$SYS_T"
+  sys --row e2e-1khz-hybrid --seconds "$SYS_T"
+  sys --row e2e-1khz-spin --seconds "$SYS_T"
+  sys --row e2e-10khz-spin --seconds "$SYS_T"
+  sys --row e2e-100hz-sleep --seconds "$SYS_T"
+  local law
+  for law in $(laws); do
+    sys --row "e2e-1khz-sleep-$law" --seconds "$LAW_T"
+  done
+  # Lockstep throughput, the paper scenario (the compiled-in canonical one).
+  sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP"
+  if [ "$LOCK_LAWS" = 1 ]; then
+    for law in $(laws); do
+      sys --row "lockstep-sim-seconds-per-second-$law" --seconds "$LOCK_SIM" --repeats 1
+    done
+  fi
 }
 
 # ------------------------------------------------------------------ the run, in order
@@ -104,14 +151,12 @@ run_all() {
   floor iceoryx2-pingpong --mode event --n "$N_EV"
   floor udp-pingpong --n "$N_PP"
   floor uds-pingpong --n "$N_PP"
-  floor bare-timer --rate-hz 1000 --wait sleep --seconds "$T"
-  floor bare-timer --rate-hz 1000 --wait hybrid --seconds "$T"
-  floor bare-timer --rate-hz 1000 --wait spin --seconds "$T"
   floor bare-timer --rate-hz 10000 --wait sleep --seconds "$T"
   floor bare-timer --rate-hz 10000 --wait hybrid --seconds "$T"
-  system_rows
+  system_rows   # runs the 1 kHz bare-timer rows, interleaved with the daemon's
   # the floors the system rows are read against, once more after them
   floor bare-timer --rate-hz 1000 --wait sleep --seconds "$T" --tag after
+  floor iceoryx2-pingpong --mode spin --n "$N_PP" --tag after
   floor iceoryx2-pingpong --mode event --n "$N_EV" --tag after
 }
 
@@ -156,6 +201,40 @@ if notes:
     for name, note in notes:
         print(f"  {name}: {note}")
 
+# Ratios system / floor, both measured in this run.
+by = {r["name"]: r for r in rows}
+ratios = {}
+def ratio(key, num, den, field, target, ok):
+    a, b = by.get(num), by.get(den)
+    if not a or not b or not b.get(field):
+        return
+    v = a[field] / b[field]
+    ratios[key] = {"value": round(v, 3), "system_ns": a[field], "floor_ns": b[field],
+                   "target": target, "met": bool(ok(v, a[field], b[field]))}
+ratio("e2e-1khz-spin / iceoryx2-pingpong-spin p50", "e2e-1khz-spin", "iceoryx2-pingpong-spin",
+      "p50_ns", "<= 1.5", lambda v, a, b: v <= 1.5)
+for m in ("sleep", "hybrid", "spin"):
+    w, t = f"wake-lateness-1khz-{m}", f"bare-timer-1khz-{m}"
+    ratio(f"{w} / {t} p50", w, t, "p50_ns", "<= 1.1 or within 2 us",
+          lambda v, a, b: v <= 1.1 or a - b <= 2000)
+    ratio(f"{w} / {t} p99", w, t, "p99_ns", "<= 1.5", lambda v, a, b: v <= 1.5)
+    a, b = by.get(w), by.get(t)
+    if a and b and a["n"] and b["n"]:
+        fa, fb = a["missed"] / a["n"], b["missed"] / b["n"]
+        ratios[f"{w} / {t} missed"] = {"system_frac": round(fa, 5), "floor_frac": round(fb, 5),
+                                      "target": "system <= floor + 0.01",
+                                      "met": fa <= fb + 0.01}
+if ratios:
+    print()
+    print("ratios (system / floor, same run)")
+    kw = max(len(k) for k in ratios)
+    for k, r in ratios.items():
+        if "value" in r:
+            val = f'{r["value"]:.2f}x  ({r["system_ns"] / 1000:.2f} / {r["floor_ns"] / 1000:.2f} us)'
+        else:
+            val = f'{100 * r["system_frac"]:.2f} % vs {100 * r["floor_frac"]:.2f} % of periods'
+        print(f'  {k.ljust(kw)}  {val}  target {r["target"]}: {"met" if r["met"] else "NOT met"}')
+
 if json_path:
     doc = {
         "machine": {
@@ -165,6 +244,7 @@ if json_path:
             "date": os.environ["BENCH_DATE"],
         },
         "rows": rows,
+        "ratios": ratios,
     }
     with open(json_path, "w") as f:
         json.dump(doc, f, indent=2)

@@ -7,6 +7,7 @@
 mod pingpong;
 mod row;
 mod sys;
+mod system;
 mod timer;
 mod transports;
 
@@ -89,6 +90,32 @@ enum Cmd {
         #[arg(long)]
         tag: Option<String>,
     },
+    /// A row of the real system (plant-sim, trajectory-gen, controller-daemon):
+    /// e2e-<rate>-<mode>[-<law>], wake-lateness-<rate>-<mode>,
+    /// lockstep-sim-seconds-per-second[-<law>].
+    System {
+        #[arg(long)]
+        row: String,
+        /// Realtime rows: seconds of the run; lockstep: simulated seconds per run.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Lockstep rows: runs whose median is reported.
+        #[arg(long, default_value_t = 3)]
+        repeats: u32,
+        /// Where plant-sim, trajectory-gen, controller-daemon and armctl are
+        /// (default: next to this binary).
+        #[arg(long)]
+        bin_dir: Option<std::path::PathBuf>,
+        /// CPUs of plant and daemon, "PLANT,DAEMON", "-" = unpinned
+        /// (default: spin e2e 0,1; sleep/hybrid e2e 0,0; others -,-).
+        #[arg(long, allow_hyphen_values = true)]
+        pin: Option<String>,
+        #[arg(long, default_value_t = 80)]
+        hybrid_margin_us: u64,
+        /// Wall time allowed past the expected end before all three are killed.
+        #[arg(long, default_value_t = 20.0)]
+        grace_seconds: f64,
+    },
     /// (internal) echo side of iceoryx2-pingpong.
     #[command(hide = true)]
     Iceoryx2Echo {
@@ -147,6 +174,42 @@ fn main() -> ExitCode {
                 })
                 .tagged(tag.as_deref()))
             }
+        }
+        Cmd::System {
+            row,
+            seconds,
+            repeats,
+            bin_dir,
+            pin,
+            hybrid_margin_us,
+            grace_seconds,
+        } => {
+            let pin = match pin.as_deref().map(system::parse_pin).transpose() {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("bench-floor: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            let cfg = system::SysConfig {
+                row,
+                seconds,
+                repeats,
+                bin_dir: bin_dir.unwrap_or_else(system::default_bin_dir),
+                pin,
+                hybrid_margin_us,
+                grace_seconds,
+            };
+            return match system::run(&cfg) {
+                Ok(line) => {
+                    println!("{line}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("bench-floor system {}: {e}", cfg.row);
+                    ExitCode::FAILURE
+                }
+            };
         }
         Cmd::Iceoryx2Echo {
             mode,

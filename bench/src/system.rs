@@ -1,0 +1,859 @@
+//! System rows: the real three processes (plant-sim, trajectory-gen,
+//! controller-daemon) started side by side, their summary JSONs read back and
+//! turned into one row.
+//!
+//! Row names are the interface (`scripts/bench.sh`, `docs/benchmarks.md`):
+//! - `e2e-<rate>-<mode>[-<law>]`: `--trigger state`; the row's numbers are the
+//!   plant's `e2e_ns` (plant publishes state k → plant receives the torque for k).
+//! - `wake-lateness-<rate>-<mode>`: `--trigger clock`; the daemon's `wake_lateness_ns`.
+//! - `lockstep-sim-seconds-per-second[-<law>]`: lockstep throughput, simulated
+//!   seconds per wall second, the median of `--repeats` runs.
+//!
+//! Every child is killed (SIGKILL) and reaped when the run fails or times out,
+//! and also dies with us (PR_SET_PDEATHSIG); the namespace's iceoryx2
+//! resources are then removed with `armctl cleanup`.
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use rt_timing::{now_ns, WaitMode};
+use serde_json::Value;
+
+use crate::row::Row;
+use crate::sys::proc_cpu_ns;
+
+/// What a row name asks for.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Kind {
+    E2e {
+        rate_hz: u32,
+        mode: WaitMode,
+        law: Option<String>,
+    },
+    Wake {
+        rate_hz: u32,
+        mode: WaitMode,
+    },
+    Lockstep {
+        law: Option<String>,
+    },
+}
+
+pub const LOCKSTEP_ROW: &str = "lockstep-sim-seconds-per-second";
+pub const DEFAULT_LAW: &str = "ct-nominal";
+
+fn parse_rate(s: &str) -> Option<u32> {
+    if let Some(k) = s.strip_suffix("khz") {
+        k.parse::<u32>().ok().map(|k| k * 1000)
+    } else {
+        s.strip_suffix("hz")?.parse().ok()
+    }
+    .filter(|&r| r > 0)
+}
+
+fn parse_mode(s: &str) -> Option<WaitMode> {
+    s.parse().ok()
+}
+
+pub fn mode_name(m: WaitMode) -> &'static str {
+    match m {
+        WaitMode::Sleep => "sleep",
+        WaitMode::Spin => "spin",
+        WaitMode::Hybrid => "hybrid",
+    }
+}
+
+/// `e2e-1khz-spin` → E2e{1000, Spin, None}; `e2e-1khz-sleep-ct-nominal` → law
+/// `ct-nominal` (law names may contain dashes: everything after the mode is the law).
+pub fn parse_row(name: &str) -> Result<Kind, String> {
+    let bad = || {
+        format!(
+            "row {name:?}: want e2e-<rate>-<mode>[-<law>], wake-lateness-<rate>-<mode> \
+             or {LOCKSTEP_ROW}[-<law>]"
+        )
+    };
+    if let Some(rest) = name.strip_prefix(LOCKSTEP_ROW) {
+        return match rest {
+            "" => Ok(Kind::Lockstep { law: None }),
+            r => r
+                .strip_prefix('-')
+                .filter(|l| !l.is_empty())
+                .map(|l| Kind::Lockstep {
+                    law: Some(l.to_string()),
+                })
+                .ok_or_else(bad),
+        };
+    }
+    let (wake, rest) = if let Some(r) = name.strip_prefix("wake-lateness-") {
+        (true, r)
+    } else if let Some(r) = name.strip_prefix("e2e-") {
+        (false, r)
+    } else {
+        return Err(bad());
+    };
+    let mut parts = rest.splitn(3, '-');
+    let rate_hz = parts.next().and_then(parse_rate).ok_or_else(bad)?;
+    let mode = parts.next().and_then(parse_mode).ok_or_else(bad)?;
+    let law = parts.next().map(str::to_string);
+    match (wake, law) {
+        (true, None) => Ok(Kind::Wake { rate_hz, mode }),
+        (true, Some(_)) => Err(bad()),
+        (false, law) => {
+            if law.as_deref() == Some("") {
+                return Err(bad());
+            }
+            Ok(Kind::E2e { rate_hz, mode, law })
+        }
+    }
+}
+
+/// CPU placement of the plant and the daemon (trajectory-gen always sleeps, unpinned).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pin {
+    pub plant: Option<usize>,
+    pub daemon: Option<usize>,
+}
+
+/// `0,1`, `0,0`, `-,-` (`-` = not pinned).
+pub fn parse_pin(s: &str) -> Result<Pin, String> {
+    let one = |x: &str| -> Result<Option<usize>, String> {
+        match x.trim() {
+            "-" | "" => Ok(None),
+            v => v
+                .parse()
+                .map(Some)
+                .map_err(|_| format!("--pin {s:?}: want PLANT,DAEMON CPUs or '-'")),
+        }
+    };
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("--pin {s:?}: want PLANT,DAEMON (e.g. 0,1 or -,-)"))?;
+    Ok(Pin {
+        plant: one(a)?,
+        daemon: one(b)?,
+    })
+}
+
+/// The placement each kind of row uses unless `--pin` says otherwise.
+///
+/// - spin e2e: plant on CPU 0, daemon on CPU 1 (two spinners need two cores).
+/// - sleep/hybrid e2e: both on CPU 0, like the `iceoryx2-pingpong-event` floor:
+///   on this VM a wake across vCPUs costs ~35-40 µs per hop, and unpinned the
+///   result swings between the one-core and the two-core figure.
+/// - wake lateness and lockstep: not pinned, as the bare-timer floor and the
+///   system by default.
+pub fn default_pin(kind: &Kind) -> Pin {
+    match kind {
+        Kind::E2e {
+            mode: WaitMode::Spin,
+            ..
+        } => Pin {
+            plant: Some(0),
+            daemon: Some(1),
+        },
+        Kind::E2e { .. } => Pin {
+            plant: Some(0),
+            daemon: Some(0),
+        },
+        _ => Pin {
+            plant: None,
+            daemon: None,
+        },
+    }
+}
+
+pub struct SysConfig {
+    pub row: String,
+    /// Realtime rows: seconds of the run; lockstep: simulated seconds per repeat.
+    pub seconds: f64,
+    pub repeats: u32,
+    pub bin_dir: PathBuf,
+    pub pin: Option<Pin>,
+    pub hybrid_margin_us: u64,
+    /// Extra wall time allowed past the expected end before everything is killed.
+    pub grace_seconds: f64,
+}
+
+/// Where `bench-floor` lives is where cargo put the other binaries too.
+pub fn default_bin_dir() -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_else(|| PathBuf::from("target/release"))
+}
+
+// ------------------------------------------------------------------ process group
+
+struct Proc {
+    name: &'static str,
+    pid: libc::pid_t,
+    /// Exit status once reaped.
+    status: Option<libc::c_int>,
+    /// CPU time (user + sys) from wait4, ns, once reaped.
+    rusage_ns: u64,
+    exit_ns: u64,
+    log: PathBuf,
+    summary: PathBuf,
+}
+
+/// The three processes of one run. Dropping it kills and reaps whatever still
+/// runs and removes the namespace's iceoryx2 resources.
+struct Group {
+    procs: Vec<Proc>,
+    bin_dir: PathBuf,
+    ns: String,
+    dir: PathBuf,
+    keep_dir: bool,
+}
+
+impl Group {
+    fn new(bin_dir: &Path, ns: String) -> Result<Self, String> {
+        let dir = std::env::temp_dir().join(format!("bench-system-{ns}"));
+        std::fs::create_dir_all(&dir).map_err(|e| format!("mkdir {}: {e}", dir.display()))?;
+        Ok(Self {
+            procs: Vec::new(),
+            bin_dir: bin_dir.to_path_buf(),
+            ns,
+            dir,
+            keep_dir: false,
+        })
+    }
+
+    fn spawn(&mut self, name: &'static str, args: &[String]) -> Result<(), String> {
+        let exe = self.bin_dir.join(name);
+        let log = self.dir.join(format!("{name}.log"));
+        let summary = self.dir.join(format!("{name}.json"));
+        let logf = std::fs::File::create(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+        let mut cmd = Command::new(&exe);
+        cmd.args(args)
+            .arg("--namespace")
+            .arg(&self.ns)
+            .arg("--summary-json")
+            .arg(&summary)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(logf);
+        // SAFETY: prctl is async-signal-safe and touches no memory of the parent.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(
+                    libc::PR_SET_PDEATHSIG,
+                    libc::SIGKILL as libc::c_ulong,
+                    0,
+                    0,
+                    0,
+                );
+                Ok(())
+            });
+        }
+        let child = cmd
+            .spawn()
+            .map_err(|e| format!("spawn {}: {e}", exe.display()))?;
+        // Reaped with wait4 below (for its rusage); std's Child is not waited on.
+        let pid = child.id() as libc::pid_t;
+        drop(child);
+        self.procs.push(Proc {
+            name,
+            pid,
+            status: None,
+            rusage_ns: 0,
+            exit_ns: 0,
+            log,
+            summary,
+        });
+        Ok(())
+    }
+
+    /// Reaps every child that has exited; returns how many still run.
+    fn poll(&mut self) -> usize {
+        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+            let mut st: libc::c_int = 0;
+            // SAFETY: `ru` and `st` are valid, writable; pid is our own child.
+            let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
+            let r = unsafe { libc::wait4(p.pid, &mut st, libc::WNOHANG, &mut ru) };
+            if r == p.pid {
+                let tv =
+                    |t: libc::timeval| t.tv_sec as u64 * 1_000_000_000 + t.tv_usec as u64 * 1000;
+                p.status = Some(st);
+                p.rusage_ns = tv(ru.ru_utime) + tv(ru.ru_stime);
+                p.exit_ns = now_ns();
+            } else if r < 0 {
+                p.status = Some(-1); // not our child any more: nothing to reap
+                p.exit_ns = now_ns();
+            }
+        }
+        self.procs.iter().filter(|p| p.status.is_none()).count()
+    }
+
+    fn signal_all(&self, sig: libc::c_int) {
+        for p in self.procs.iter().filter(|p| p.status.is_none()) {
+            // SAFETY: kill on our own unreaped child's pid.
+            unsafe { libc::kill(p.pid, sig) };
+        }
+    }
+
+    /// SIGTERM, up to `grace` for a clean stop, then SIGKILL; all reaped.
+    fn stop_all(&mut self, grace: Duration) {
+        self.signal_all(libc::SIGTERM);
+        let end = now_ns() + grace.as_nanos() as u64;
+        while self.poll() > 0 && now_ns() < end {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        self.kill_all();
+    }
+
+    fn kill_all(&mut self) {
+        self.signal_all(libc::SIGKILL);
+        while self.poll() > 0 {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Waits until all have exited (or `deadline_ns`), sampling CPU at the given
+    /// instants. A child that fails stops the others; so does the deadline.
+    fn wait(&mut self, deadline_ns: u64, samples: &mut [CpuSample]) -> Result<(), String> {
+        loop {
+            let now = now_ns();
+            for s in samples
+                .iter_mut()
+                .filter(|s| s.cpu.is_none() && now >= s.at_ns)
+            {
+                s.take(self);
+            }
+            let running = self.poll();
+            if let Some(p) = self
+                .procs
+                .iter()
+                .find(|p| p.status.is_some_and(|st| st != 0))
+            {
+                let (name, st, log) = (p.name, p.status.unwrap_or(-1), p.log.clone());
+                self.stop_all(Duration::from_secs(3));
+                self.keep_dir = true;
+                return Err(format!(
+                    "{name} failed (wait status {st}); last lines of {}:\n{}",
+                    log.display(),
+                    tail(&log, 6)
+                ));
+            }
+            if running == 0 {
+                return Ok(());
+            }
+            if now > deadline_ns {
+                let left: Vec<_> = self
+                    .procs
+                    .iter()
+                    .filter(|p| p.status.is_none())
+                    .map(|p| p.name)
+                    .collect();
+                self.stop_all(Duration::from_secs(3));
+                self.keep_dir = true;
+                return Err(format!(
+                    "timed out waiting for {left:?}; logs in {}",
+                    self.dir.display()
+                ));
+            }
+            // Sleep (never spin: we share the two cores with what we measure).
+            let next = samples
+                .iter()
+                .filter(|s| s.cpu.is_none())
+                .map(|s| s.at_ns)
+                .min()
+                .unwrap_or(u64::MAX);
+            let nap = next.saturating_sub(now).clamp(100_000, 20_000_000);
+            std::thread::sleep(Duration::from_nanos(nap));
+        }
+    }
+
+    fn summary(&self, name: &str) -> Result<Value, String> {
+        let p = self
+            .procs
+            .iter()
+            .find(|p| p.name == name)
+            .ok_or_else(|| format!("no process {name}"))?;
+        let s = std::fs::read_to_string(&p.summary)
+            .map_err(|e| format!("{}: {e}", p.summary.display()))?;
+        serde_json::from_str(&s).map_err(|e| format!("{}: {e}", p.summary.display()))
+    }
+}
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        self.kill_all();
+        let _ = Command::new(self.bin_dir.join("armctl"))
+            .args(["cleanup", "--namespace", &self.ns])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+        if !self.keep_dir {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+fn tail(p: &Path, n: usize) -> String {
+    let s = std::fs::read_to_string(p).unwrap_or_default();
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+/// Per-process CPU time (ns) at one instant, read from /proc while they run.
+struct CpuSample {
+    at_ns: u64,
+    wall_ns: u64,
+    cpu: Option<Vec<u64>>,
+}
+
+impl CpuSample {
+    fn at(at_ns: u64) -> Self {
+        Self {
+            at_ns,
+            wall_ns: 0,
+            cpu: None,
+        }
+    }
+    fn take(&mut self, g: &Group) {
+        self.wall_ns = now_ns();
+        self.cpu = Some(
+            g.procs
+                .iter()
+                .map(|p| proc_cpu_ns(p.pid as u32).unwrap_or(0))
+                .collect(),
+        );
+    }
+}
+
+/// (per-process CPU %, in the group's order; sum) over the window between two
+/// samples, or, if one is missing, over each process's lifetime from wait4.
+fn cpu_pcts(g: &Group, a: &CpuSample, b: &CpuSample, spawn_ns: u64) -> (Vec<f64>, f64) {
+    let per: Vec<f64> = match (&a.cpu, &b.cpu) {
+        (Some(x), Some(y)) if b.wall_ns > a.wall_ns => x
+            .iter()
+            .zip(y)
+            .map(|(x, y)| crate::row::cpu_pct(y.saturating_sub(*x), b.wall_ns - a.wall_ns))
+            .collect(),
+        _ => g
+            .procs
+            .iter()
+            .map(|p| crate::row::cpu_pct(p.rusage_ns, p.exit_ns.saturating_sub(spawn_ns)))
+            .collect(),
+    };
+    let sum = per.iter().sum();
+    (per, sum)
+}
+
+fn dist(v: &Value, key: &str) -> Result<[u64; 5], String> {
+    let d = v
+        .get(key)
+        .ok_or_else(|| format!("summary has no {key:?}"))?;
+    let f = |k: &str| d.get(k).and_then(Value::as_u64).unwrap_or(0);
+    Ok([f("count"), f("p50"), f("p99"), f("p999"), f("max")])
+}
+
+fn num(v: &Value, key: &str) -> u64 {
+    v.get(key).and_then(Value::as_u64).unwrap_or(0)
+}
+
+fn row_from(name: &str, d: [u64; 5], cpu_pct: f64, missed: u64) -> Row {
+    Row {
+        name: name.to_string(),
+        n: d[0],
+        p50_ns: d[1],
+        p99_ns: d[2],
+        p999_ns: d[3],
+        max_ns: d[4],
+        cpu_pct: (cpu_pct * 10.0).round() / 10.0,
+        missed,
+        unit: None,
+        note: None,
+    }
+}
+
+fn us(ns: u64) -> String {
+    format!("{:.1} us", ns as f64 / 1000.0)
+}
+
+/// "plant spins on CPU 0, controller-daemon spins on CPU 1, trajectory-gen sleeps unpinned".
+pub fn placement_note(plant_wait: &str, daemon_wait: &str, pin: Pin) -> String {
+    let at = |c: Option<usize>| match c {
+        Some(c) => format!("on CPU {c}"),
+        None => "unpinned".to_string(),
+    };
+    let verb = |w: &str| match w {
+        "spin" => "spins",
+        "hybrid" => "sleeps then spins",
+        "event" => "blocks on the state event",
+        _ => "sleeps",
+    };
+    format!(
+        "plant {} {}, controller-daemon {} {}, trajectory-gen sleeps unpinned",
+        verb(plant_wait),
+        at(pin.plant),
+        verb(daemon_wait),
+        at(pin.daemon)
+    )
+}
+
+// ------------------------------------------------------------------ rows
+
+pub fn run(cfg: &SysConfig) -> Result<String, String> {
+    if !(cfg.seconds > 0.0 && cfg.seconds <= 600.0) {
+        return Err("--seconds must be in (0, 600]".into());
+    }
+    let kind = parse_row(&cfg.row)?;
+    let pin = cfg.pin.unwrap_or_else(|| default_pin(&kind));
+    match &kind {
+        Kind::E2e { rate_hz, mode, law } => {
+            realtime(cfg, *rate_hz, *mode, true, law.as_deref(), pin).map(|r| r.to_json())
+        }
+        Kind::Wake { rate_hz, mode } => {
+            realtime(cfg, *rate_hz, *mode, false, None, pin).map(|r| r.to_json())
+        }
+        Kind::Lockstep { law } => lockstep(cfg, law.as_deref(), pin),
+    }
+}
+
+/// Service names must stay short and unique: a run tag, not the row name.
+fn ns_name(_row: &str) -> String {
+    crate::sys::unique_tag()
+}
+
+fn realtime(
+    cfg: &SysConfig,
+    rate_hz: u32,
+    mode: WaitMode,
+    e2e: bool,
+    law: Option<&str>,
+    pin: Pin,
+) -> Result<Row, String> {
+    let law_s = law.unwrap_or(DEFAULT_LAW);
+    let mut g = Group::new(&cfg.bin_dir, ns_name(&cfg.row))?;
+    let start_at = now_ns() + 800_000_000; // time for the three to start and connect
+    let common = |extra: &[String]| -> Vec<String> {
+        let mut v: Vec<String> = [
+            "--mode",
+            "realtime",
+            "--duration",
+            &format!("{}", cfg.seconds),
+            "--rate-hz",
+            &rate_hz.to_string(),
+            "--start-at-ns",
+            &start_at.to_string(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        v.extend_from_slice(extra);
+        v
+    };
+    let pin_args = |c: Option<usize>| -> Vec<String> {
+        c.map(|c| vec!["--cpu".to_string(), c.to_string()])
+            .unwrap_or_default()
+    };
+    // Plant: spins only in the spin e2e rows (the pair then takes both cores).
+    let plant_wait = if e2e && mode == WaitMode::Spin {
+        "spin"
+    } else {
+        "sleep"
+    };
+    let mut plant = common(&["--wait".into(), plant_wait.into()]);
+    plant.extend(pin_args(pin.plant));
+    let mut daemon = common(&[
+        "--controller".into(),
+        law_s.into(),
+        "--trigger".into(),
+        if e2e { "state" } else { "clock" }.into(),
+        "--wait".into(),
+        mode_name(mode).into(),
+        "--hybrid-margin-us".into(),
+        cfg.hybrid_margin_us.to_string(),
+        "--status-interval".into(),
+        "0".into(),
+    ]);
+    daemon.extend(pin_args(pin.daemon));
+    let traj = common(&[]);
+
+    let spawn_ns = now_ns();
+    g.spawn("trajectory-gen", &traj)?;
+    g.spawn("controller-daemon", &daemon)?;
+    g.spawn("plant-sim", &plant)?;
+
+    let dur = (cfg.seconds * 1e9) as u64;
+    let warm = (dur / 5).min(300_000_000);
+    let tail_cut = (dur / 10).min(200_000_000);
+    let mut samples = [
+        CpuSample::at(start_at + warm),
+        CpuSample::at(start_at + dur - tail_cut),
+    ];
+    let deadline = start_at + dur + (cfg.grace_seconds * 1e9) as u64;
+    g.wait(deadline, &mut samples)?;
+    let (per, sum) = cpu_pcts(&g, &samples[0], &samples[1], spawn_ns);
+    let d = g.summary("controller-daemon")?;
+    let p = g.summary("plant-sim")?;
+
+    // Under --trigger state the daemon blocks on the state event unless it spins.
+    let daemon_wait = if e2e && mode != WaitMode::Spin {
+        "event"
+    } else {
+        mode_name(mode)
+    };
+    let mut note = placement_note(plant_wait, daemon_wait, pin);
+    note.push_str(&format!(
+        "; cpu % traj/daemon/plant {:.1}/{:.1}/{:.1}",
+        per[0], per[1], per[2]
+    ));
+    let compute = dist(&d, "compute_ns")?;
+    let misses = num(&d, "deadline_misses");
+    let ticks = num(&d, "ticks");
+    let row = if e2e {
+        let e = dist(&p, "e2e_ns")?;
+        let age = dist(&d, "state_age_ns")?;
+        let late = num(&p, "late_commands");
+        note.push_str(&format!(
+            "; law {law_s}, compute p50 {}, daemon state_age p50 {}; plant late_commands {late}, \
+             zero_torque_steps {}, steps {}; daemon deadline_misses {misses} of {ticks} ticks",
+            us(compute[1]),
+            us(age[1]),
+            num(&p, "zero_torque_steps"),
+            num(&p, "steps"),
+        ));
+        if mode == WaitMode::Hybrid {
+            note.push_str(
+                "; --trigger state has no deadline to sleep to, so the daemon's hybrid waits like sleep (blocks on the event)",
+            );
+        }
+        row_from(&cfg.row, e, sum, late)
+    } else {
+        let w = dist(&d, "wake_lateness_ns")?;
+        note.push_str(&format!(
+            "; trigger clock, law {law_s}, compute p50 {}, tick_work p50 {}; missed = daemon deadline_misses of {ticks} ticks",
+            us(compute[1]),
+            us(dist(&d, "tick_work_ns")?[1]),
+        ));
+        if mode == WaitMode::Hybrid {
+            note.push_str(&format!(
+                "; sleep to {} us before the deadline, then spin",
+                cfg.hybrid_margin_us
+            ));
+        }
+        row_from(&cfg.row, w, sum, misses)
+    };
+    Ok(row.with_note(note))
+}
+
+/// Median of a non-empty slice (the mean of the middle two for an even count).
+pub fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    if n == 0 {
+        0.0
+    } else if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        (s[n / 2 - 1] + s[n / 2]) / 2.0
+    }
+}
+
+fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String, String> {
+    let law_s = law.unwrap_or(DEFAULT_LAW);
+    let repeats = cfg.repeats.max(1);
+    let mut rates = Vec::new();
+    let mut cpus = Vec::new();
+    let mut ticks = 0;
+    for _ in 0..repeats {
+        let mut g = Group::new(&cfg.bin_dir, ns_name(&cfg.row))?;
+        let common = || -> Vec<String> {
+            vec![
+                "--mode".into(),
+                "lockstep".into(),
+                "--duration".into(),
+                format!("{}", cfg.seconds),
+            ]
+        };
+        let pin_args = |c: Option<usize>| -> Vec<String> {
+            c.map(|c| vec!["--cpu".to_string(), c.to_string()])
+                .unwrap_or_default()
+        };
+        let mut daemon = common();
+        daemon.extend([
+            "--controller".into(),
+            law_s.into(),
+            "--status-interval".into(),
+            "0".into(),
+        ]);
+        daemon.extend(pin_args(pin.daemon));
+        let mut plant = common();
+        plant.extend(pin_args(pin.plant));
+        let t0 = now_ns();
+        g.spawn("trajectory-gen", &common())?;
+        g.spawn("controller-daemon", &daemon)?;
+        g.spawn("plant-sim", &plant)?;
+        // Bound: far slower than realtime would be a fault.
+        let deadline = t0 + ((cfg.seconds + cfg.grace_seconds) * 1e9) as u64;
+        g.wait(deadline, &mut [])?;
+        let wall = g.procs.iter().map(|p| p.exit_ns).max().unwrap_or(t0) - t0;
+        let d = g.summary("controller-daemon")?;
+        let sim = d.get("duration_s").and_then(Value::as_f64).unwrap_or(0.0);
+        ticks = num(&d, "ticks");
+        if sim <= 0.0 || wall == 0 {
+            return Err(format!("lockstep run simulated {sim} s in {wall} ns"));
+        }
+        rates.push(sim / (wall as f64 * 1e-9));
+        let cpu: u64 = g.procs.iter().map(|p| p.rusage_ns).sum();
+        cpus.push(crate::row::cpu_pct(cpu, wall));
+    }
+    let r2 = |x: f64| (x * 100.0).round() / 100.0;
+    let p50 = median(&rates);
+    let max = rates.iter().cloned().fold(f64::MIN, f64::max);
+    let min = rates.iter().cloned().fold(f64::MAX, f64::min);
+    let pinned = |c: Option<usize>| {
+        c.map(|c| format!("on CPU {c}"))
+            .unwrap_or("unpinned".into())
+    };
+    let note = format!(
+        "higher is faster; {} s simulated ({ticks} ticks) per run, {repeats} run(s): {} sim-s/s \
+         (min {:.2}); wall = spawn of the three to the last exit (includes start-up); law {law_s}; \
+         the three hand over by events (no clock): plant {}, controller-daemon {}, trajectory-gen unpinned",
+        cfg.seconds,
+        rates
+            .iter()
+            .map(|r| format!("{r:.2}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        min,
+        pinned(pin.plant),
+        pinned(pin.daemon),
+    );
+    // Values are not ns and a fraction matters, so this row has float values
+    // (p99 = p99.9 = max = the fastest run: the nearest rank of a few samples).
+    let row = FloatRow {
+        name: cfg.row.clone(),
+        n: repeats as u64,
+        p50_ns: r2(p50),
+        p99_ns: r2(max),
+        p999_ns: r2(max),
+        max_ns: r2(max),
+        cpu_pct: (median(&cpus) * 10.0).round() / 10.0,
+        missed: 0,
+        unit: "sim_s_per_s",
+        note,
+    };
+    Ok(serde_json::to_string(&row).expect("a row always serializes"))
+}
+
+/// A [`Row`] whose values are not integral ns (same fields, same order).
+#[derive(serde::Serialize)]
+struct FloatRow {
+    name: String,
+    n: u64,
+    p50_ns: f64,
+    p99_ns: f64,
+    p999_ns: f64,
+    max_ns: f64,
+    cpu_pct: f64,
+    missed: u64,
+    unit: &'static str,
+    note: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::row::rate_name;
+
+    #[test]
+    fn row_names_parse() {
+        assert_eq!(
+            parse_row("e2e-1khz-spin"),
+            Ok(Kind::E2e {
+                rate_hz: 1000,
+                mode: WaitMode::Spin,
+                law: None
+            })
+        );
+        assert_eq!(
+            parse_row("e2e-1khz-sleep-ct-nominal"),
+            Ok(Kind::E2e {
+                rate_hz: 1000,
+                mode: WaitMode::Sleep,
+                law: Some("ct-nominal".into())
+            })
+        );
+        assert_eq!(
+            parse_row("e2e-100hz-sleep"),
+            Ok(Kind::E2e {
+                rate_hz: 100,
+                mode: WaitMode::Sleep,
+                law: None
+            })
+        );
+        assert_eq!(
+            parse_row("wake-lateness-10khz-hybrid"),
+            Ok(Kind::Wake {
+                rate_hz: 10000,
+                mode: WaitMode::Hybrid
+            })
+        );
+        assert_eq!(
+            parse_row("lockstep-sim-seconds-per-second"),
+            Ok(Kind::Lockstep { law: None })
+        );
+        assert_eq!(
+            parse_row("lockstep-sim-seconds-per-second-pd"),
+            Ok(Kind::Lockstep {
+                law: Some("pd".into())
+            })
+        );
+        for bad in [
+            "e2e",
+            "e2e-1khz",
+            "e2e-fast-spin",
+            "e2e-1khz-nap",
+            "e2e-1khz-spin-",
+            "wake-lateness-1khz-spin-pd",
+            "lockstep-sim-seconds-per-second-",
+            "foo",
+        ] {
+            assert!(parse_row(bad).is_err(), "{bad}");
+        }
+        // round trip with the floor's own rate names
+        assert_eq!(parse_rate(&rate_name(10000)), Some(10000));
+        assert_eq!(parse_rate(&rate_name(100)), Some(100));
+    }
+
+    #[test]
+    fn pins_and_placement() {
+        assert_eq!(
+            parse_pin("0,1"),
+            Ok(Pin {
+                plant: Some(0),
+                daemon: Some(1)
+            })
+        );
+        assert_eq!(
+            parse_pin("-,-"),
+            Ok(Pin {
+                plant: None,
+                daemon: None
+            })
+        );
+        assert!(parse_pin("0").is_err());
+        assert!(parse_pin("x,1").is_err());
+        let k = parse_row("e2e-1khz-spin").unwrap();
+        assert_eq!(
+            placement_note("spin", "spin", default_pin(&k)),
+            "plant spins on CPU 0, controller-daemon spins on CPU 1, trajectory-gen sleeps unpinned"
+        );
+        let k = parse_row("wake-lateness-1khz-sleep").unwrap();
+        assert_eq!(default_pin(&k).daemon, None);
+    }
+
+    #[test]
+    fn median_of_few() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0]), 2.5);
+        assert_eq!(median(&[]), 0.0);
+    }
+}
