@@ -183,7 +183,7 @@ def cell(r, key):
     unit = r.get("unit", "ns")
     if unit == "ns":
         return f"{v / 1000:.2f}"
-    return f"{v:g} {unit}"
+    return f"{v:g} {unit}" if key == "p50_ns" else f"{v:g}"   # the unit once per row
 
 head = ["name", "n", "p50", "p99", "p99.9", "max", "cpu %", "missed"]
 body = [[r["name"], str(r["n"]), cell(r, "p50_ns"), cell(r, "p99_ns"), cell(r, "p999_ns"),
