@@ -297,7 +297,14 @@ impl Sim {
         start_ns: u64,
         period_ns: u64,
     ) -> Result<(), String> {
-        sleep_until(start_ns);
+        // A plant (re)started after the shared time origin joins the timeline at
+        // the next tick instead of bursting through the ticks it missed: tick
+        // numbers stay "time since the origin" for every process.
+        let now = now_ns();
+        if now > start_ns {
+            self.k = (now - start_ns) / period_ns + 1;
+        }
+        sleep_until(start_ns + self.k * period_ns);
         self.publish_state(false);
         loop {
             if shutdown::requested() {
