@@ -8,55 +8,6 @@ use system_tests::*;
 
 const T: Duration = Duration::from_secs(90);
 
-/// Records every torque command and telemetry record of a namespace in a thread.
-struct Recorder {
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    handle: Option<std::thread::JoinHandle<(Vec<TorqueCommand>, Vec<LoopTelemetry>)>>,
-}
-
-impl Recorder {
-    fn start(ns: &str) -> Self {
-        let ns = Namespace::new(ns).unwrap();
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let s2 = stop.clone();
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-        let handle = std::thread::spawn(move || {
-            let node = create_node("test-recorder").unwrap();
-            let tq = torque_service(&node, &ns).unwrap();
-            let tq_sub = subscriber(&tq, "torque", TORQUE_RECORD_BUFFER).unwrap();
-            let tm = telemetry_service(&node, &ns).unwrap();
-            let tm_sub = subscriber(&tm, "telemetry", TELEMETRY_BUFFER).unwrap();
-            ready_tx.send(()).unwrap();
-            let (mut torques, mut tele) = (Vec::new(), Vec::new());
-            let drain = |torques: &mut Vec<TorqueCommand>, tele: &mut Vec<LoopTelemetry>| {
-                while let Ok(Some(s)) = tq_sub.receive() {
-                    torques.push(*s);
-                }
-                while let Ok(Some(s)) = tm_sub.receive() {
-                    tele.push(*s);
-                }
-            };
-            while !s2.load(std::sync::atomic::Ordering::Relaxed) {
-                drain(&mut torques, &mut tele);
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            drain(&mut torques, &mut tele);
-            (torques, tele)
-        });
-        ready_rx
-            .recv_timeout(Duration::from_secs(10))
-            .expect("recorder started");
-        Recorder {
-            stop,
-            handle: Some(handle),
-        }
-    }
-    fn finish(mut self) -> (Vec<TorqueCommand>, Vec<LoopTelemetry>) {
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        self.handle.take().unwrap().join().unwrap()
-    }
-}
-
 fn accepted_tick(out: &str) -> u64 {
     let rest = out
         .split("accepted at tick ")

@@ -372,3 +372,57 @@ pub fn wait_for_daemon(ns: &str, timeout: Duration) {
         );
     }
 }
+
+/// Records every torque command and telemetry record of a namespace in a thread.
+pub struct Recorder {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    handle: Option<
+        std::thread::JoinHandle<(Vec<ipc_types::TorqueCommand>, Vec<ipc_types::LoopTelemetry>)>,
+    >,
+}
+
+impl Recorder {
+    pub fn start(ns: &str) -> Self {
+        let ns = ipc_types::Namespace::new(ns).unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s2 = stop.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let handle = std::thread::spawn(move || {
+            let node = ipc_types::create_node("test-recorder").unwrap();
+            let tq = ipc_types::torque_service(&node, &ns).unwrap();
+            let tq_sub =
+                ipc_types::subscriber(&tq, "torque", ipc_types::TORQUE_RECORD_BUFFER).unwrap();
+            let tm = ipc_types::telemetry_service(&node, &ns).unwrap();
+            let tm_sub =
+                ipc_types::subscriber(&tm, "telemetry", ipc_types::TELEMETRY_BUFFER).unwrap();
+            ready_tx.send(()).unwrap();
+            let (mut torques, mut tele) = (Vec::new(), Vec::new());
+            let drain = |torques: &mut Vec<ipc_types::TorqueCommand>,
+                         tele: &mut Vec<ipc_types::LoopTelemetry>| {
+                while let Ok(Some(s)) = tq_sub.receive() {
+                    torques.push(*s);
+                }
+                while let Ok(Some(s)) = tm_sub.receive() {
+                    tele.push(*s);
+                }
+            };
+            while !s2.load(std::sync::atomic::Ordering::Relaxed) {
+                drain(&mut torques, &mut tele);
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            drain(&mut torques, &mut tele);
+            (torques, tele)
+        });
+        ready_rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("recorder started");
+        Recorder {
+            stop,
+            handle: Some(handle),
+        }
+    }
+    pub fn finish(mut self) -> (Vec<ipc_types::TorqueCommand>, Vec<ipc_types::LoopTelemetry>) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.handle.take().unwrap().join().unwrap()
+    }
+}

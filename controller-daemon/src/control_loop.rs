@@ -247,6 +247,9 @@ impl Daemon {
                 let _ = t;
                 LawFault::Overran
             }
+            Ok(Ok(t)) if !(t[0].is_finite() && t[1].is_finite()) => {
+                LawFault::Failed(control_laws::LawError::NonFinite)
+            }
             Ok(Ok(t)) => return self.blended(t, input),
             Ok(Err(e)) => LawFault::Failed(e),
             Err(_) => LawFault::Panicked,

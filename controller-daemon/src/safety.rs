@@ -66,11 +66,13 @@ impl Guard {
     #[inline]
     pub fn check(&self, i: &ControlInput) -> Option<SafeCause> {
         let c = &self.cfg;
-        if self.stale >= c.stale_state_periods {
-            return Some(SafeCause::StaleState);
-        }
+        // Non-finite first: a stream of NaN states also stops fresh states, and
+        // the cause should name the NaNs.
         if self.nonfinite >= c.nonfinite_limit {
             return Some(SafeCause::NonFiniteInput);
+        }
+        if self.stale >= c.stale_state_periods {
+            return Some(SafeCause::StaleState);
         }
         if self.missing >= c.setpoint_timeout_periods {
             return Some(SafeCause::SetpointTimeout);

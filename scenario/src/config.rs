@@ -141,7 +141,7 @@ impl Default for SafetyCfg {
         Self {
             stale_state_periods: 3,
             setpoint_timeout_periods: 20,
-            nonfinite_limit: 5,
+            nonfinite_limit: 3,
             tau_max: [400.0, 150.0],
             slew_max: [2e5, 1e5],
             q_min: [-3.2, -3.2],
