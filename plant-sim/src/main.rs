@@ -6,8 +6,17 @@
 //!   waits (blocking on the torque event, never spinning) until the next
 //!   deadline for the torque answering k, and measures that end-to-end latency.
 //!   A torque that has not arrived is counted late; with no fresh torque for
-//!   `plant_sim.command_timeout_periods` it applies zero torque.
+//!   `plant_sim.command_timeout_periods` it enters its safe state (zero torque,
+//!   or the brake −brake_damping·q̇) until a fresh command stream arrives.
 //! - lockstep: waits for the torque answering state k before stepping.
+//!
+//! Both modes: a torque command that is non-finite, not newer than the last one
+//! of its stream (seq), answers a state that does not exist yet or is older than
+//! the timeout (state_seq), or is stamped in the future never reaches the
+//! integrator; it is dropped and counted. Leaving the joint limits
+//! (`plant_sim.q_min/q_max/qd_max`) latches the safe state for the rest of the
+//! run. State changes are logged once each and listed in the summary; nothing
+//! is logged or allocated per tick.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -19,8 +28,11 @@ use ipc_types::*;
 use nalgebra::Vector2;
 use rt_timing::{now_ns, shutdown, sleep_until, Histogram};
 use scenario::cli::{init_logging, CommonArgs, Mode};
-use scenario::{write_json, PlantSummary};
-use tracing::{error, info};
+use scenario::{PlantSimCfg, PlantSummary};
+use tracing::{error, info, warn};
+
+mod faults;
+use faults::{Faults, Reject, SafeCause};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -51,12 +63,12 @@ fn main() -> ExitCode {
     match run(&cli) {
         Ok(summary) => {
             if let Some(p) = &cli.summary_json {
-                if let Err(e) = write_json(p, &summary) {
+                if let Err(e) = faults::write_summary(p, &summary.0, &summary.1) {
                     error!("cannot write {}: {e}", p.display());
                     return ExitCode::FAILURE;
                 }
             }
-            if summary.exit.starts_with("error") {
+            if summary.0.exit.starts_with("error") {
                 ExitCode::FAILURE
             } else {
                 ExitCode::SUCCESS
@@ -99,9 +111,16 @@ struct Sim {
     /// Torque held (ZOH) and the state it answered.
     held: Vector2<f64>,
     held_state_seq: Option<u64>,
-    /// Tick at which the held torque arrived.
+    /// Tick at which the held torque arrived, and when (CLOCK_MONOTONIC ns).
     held_since: u64,
-    last_cmd_seq: Option<u64>,
+    held_arrival_ns: u64,
+    /// The command stream followed: the publisher's id and its last seq.
+    stream: Option<(u128, u64)>,
+    /// Another publisher's stream proving itself while in the timeout:
+    /// (id, last seq, consecutive good commands).
+    candidate: Option<(u128, u64, u32)>,
+    limits: PlantSimCfg,
+    f: Faults,
     s: PlantSummary,
     e2e: Histogram,
     lateness: Histogram,
@@ -110,7 +129,7 @@ struct Sim {
     spin: bool,
 }
 
-fn run(cli: &Cli) -> Result<PlantSummary, String> {
+fn run(cli: &Cli) -> Result<(PlantSummary, Faults), String> {
     cli.common.validate()?;
     let mut cfg = cli.common.scenario().map_err(|e| e.to_string())?;
     if let Some(n) = cli.substeps {
@@ -118,6 +137,12 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         cfg.validate().map_err(|e| format!("--substeps: {e}"))?;
     }
     let ns = Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?;
+    // A crashed predecessor (SIGKILL) leaves its node and port resources behind;
+    // iceoryx2 would also remove them on node creation, this makes it visible.
+    let (removed, failed) = cleanup_dead_nodes();
+    if removed + failed > 0 {
+        info!("plant-sim: removed the stale resources of {removed} dead iceoryx2 node(s) ({failed} could not be removed)");
+    }
     let node = create_node("plant-sim").map_err(|e| e.to_string())?;
     let state_svc = state_service(&node, &ns).map_err(|e| e.to_string())?;
     let torque_svc = torque_service(&node, &ns).map_err(|e| e.to_string())?;
@@ -146,7 +171,11 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         held: Vector2::zeros(),
         held_state_seq: None,
         held_since: 0,
-        last_cmd_seq: None,
+        held_arrival_ns: 0,
+        stream: None,
+        candidate: None,
+        limits: cfg.plant_sim,
+        f: Faults::new(&cfg.plant_sim, cfg.period_ns()),
         s: PlantSummary {
             mode: cli.common.mode.as_str().into(),
             ..Default::default()
@@ -182,11 +211,19 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
     };
     sim.s.e2e_ns = sim.e2e.summary();
     sim.s.wake_lateness_ns = sim.lateness.summary();
+    sim.s.rejected_messages = sim.f.rejected.total();
     info!(
-        "plant-sim: {} steps, {} late commands, {} zero-torque steps, e2e p50 {} ns ({})",
-        sim.s.steps, sim.s.late_commands, sim.s.zero_torque_steps, sim.s.e2e_ns.p50, sim.s.exit
+        "plant-sim: {} steps, {} late commands, {} zero-torque steps, {} rejected messages, \
+         safe state {}, e2e p50 {} ns ({})",
+        sim.s.steps,
+        sim.s.late_commands,
+        sim.s.zero_torque_steps,
+        sim.s.rejected_messages,
+        sim.f.safe.map(SafeCause::as_str).unwrap_or("none"),
+        sim.s.e2e_ns.p50,
+        sim.s.exit
     );
-    Ok(sim.s)
+    Ok((sim.s, sim.f))
 }
 
 impl Sim {
@@ -208,35 +245,120 @@ impl Sim {
     }
 
     /// Drains the torque queue; returns true if a command answering state `k`
-    /// is now held. Non-finite or out-of-order commands are dropped and counted.
+    /// is now held. Bad commands are dropped and counted (see [`Reject`]).
     fn take_torques(&mut self) -> bool {
+        let now = now_ns();
         while let Ok(Some(sample)) = self.io.torque_sub.receive() {
+            let origin = sample.origin().value();
             let c = *sample;
-            let finite = c.tau.iter().all(|x| x.is_finite());
-            let in_order = self.last_cmd_seq.is_none_or(|s| c.seq > s) && c.state_seq <= self.k;
-            if !(finite && in_order) {
-                self.s.rejected_messages += 1;
-                continue;
-            }
-            self.last_cmd_seq = Some(c.seq);
-            self.held = Vector2::from(c.tau);
-            self.held_state_seq = Some(c.state_seq);
-            self.held_since = self.k;
-            if c.state_seq == self.k {
-                self.e2e.record(now_ns().saturating_sub(self.state_stamp));
+            drop(sample);
+            match self.check(&c, origin, now) {
+                Ok(true) => self.accept(&c, origin, now),
+                Ok(false) => {}
+                Err(r) => self.f.rejected.count(r),
             }
         }
         self.held_state_seq == Some(self.k)
     }
 
-    /// The torque to hold over the next step: the newest command, or zero once
-    /// no fresh one has arrived for the timeout.
+    /// Whether command `c` from publisher `origin` may reach the integrator:
+    /// Ok(true) take it, Ok(false) hold it back (a new stream still proving
+    /// itself), Err(why) drop it.
+    fn check(&mut self, c: &TorqueCommand, origin: u128, now: u64) -> Result<bool, Reject> {
+        if !c.tau.iter().all(|x| x.is_finite()) {
+            return Err(Reject::NonFinite);
+        }
+        if c.stamp_ns > now + FUTURE_STAMP_SLACK_NS {
+            return Err(Reject::FutureStamp);
+        }
+        if c.state_seq > self.k {
+            return Err(Reject::FutureStateSeq);
+        }
+        if c.state_seq + self.timeout_periods < self.k {
+            return Err(Reject::StaleStateSeq);
+        }
+        match self.stream {
+            None => Ok(true),
+            Some((o, last)) if o == origin => {
+                if c.seq > last {
+                    Ok(true)
+                } else {
+                    Err(Reject::SeqNotIncreasing)
+                }
+            }
+            // Another publisher while the followed stream is live: not ours.
+            Some(_) if self.f.safe != Some(SafeCause::CommandTimeout) => Err(Reject::OtherStream),
+            // The followed stream timed out: a new one takes over once it has
+            // sent RESUME_COMMANDS increasing commands in a row.
+            Some(_) => {
+                let n = match self.candidate {
+                    Some((o, last, n)) if o == origin && c.seq > last => n + 1,
+                    Some((o, _, _)) if o == origin => return Err(Reject::SeqNotIncreasing),
+                    _ => 1,
+                };
+                self.candidate = Some((origin, c.seq, n));
+                Ok(n >= RESUME_COMMANDS)
+            }
+        }
+    }
+
+    fn accept(&mut self, c: &TorqueCommand, origin: u128, now: u64) {
+        self.stream = Some((origin, c.seq));
+        self.candidate = None;
+        self.held = Vector2::from(c.tau);
+        self.held_state_seq = Some(c.state_seq);
+        self.held_since = self.k;
+        self.held_arrival_ns = now;
+        if c.state_seq == self.k {
+            self.e2e.record(now_ns().saturating_sub(self.state_stamp));
+        }
+    }
+
+    /// The safe-state torque: zero, or the brake −brake_damping·q̇.
+    fn brake(&mut self) -> Vector2<f64> {
+        self.s.zero_torque_steps += 1;
+        -self.limits.brake_damping * self.plant.state.qd
+    }
+
+    /// The torque to hold over the next step: the newest command, or the safe
+    /// state's once no fresh one has arrived for the timeout (latched until a
+    /// fresh command arrives), or for good after a joint limit.
     fn torque_for_step(&mut self) -> Vector2<f64> {
-        match self.held_state_seq {
-            Some(_) if self.k - self.held_since < self.timeout_periods => self.held,
-            _ => {
-                self.s.zero_torque_steps += 1;
-                Vector2::zeros()
+        let fresh =
+            self.held_state_seq.is_some() && self.k - self.held_since < self.timeout_periods;
+        match self.f.safe {
+            Some(SafeCause::JointLimit) => self.brake(),
+            Some(SafeCause::CommandTimeout) if fresh => {
+                self.f.leave(self.k, SafeCause::CommandTimeout);
+                info!(
+                    "plant-sim: tick {}: a fresh command stream arrived, torque resumed ({} zero-torque steps so far)",
+                    self.k, self.s.zero_torque_steps
+                );
+                self.held
+            }
+            Some(SafeCause::CommandTimeout) => self.brake(),
+            None if fresh => self.held,
+            None => {
+                // Before the first command ever, the first `timeout` ticks are
+                // start-up, not a timeout.
+                if self.held_state_seq.is_some() || self.k >= self.timeout_periods {
+                    let now = now_ns();
+                    let periods = self.k - self.held_since;
+                    self.f.enter(self.k, now, SafeCause::CommandTimeout);
+                    if self.held_state_seq.is_some() {
+                        self.f.detected(
+                            self.k,
+                            periods,
+                            now.saturating_sub(self.held_arrival_ns),
+                            now,
+                        );
+                    }
+                    warn!(
+                        "plant-sim: tick {}: no fresh torque for {} periods: safe state (torque = -{}·qd) until a fresh command stream arrives",
+                        self.k, periods, self.limits.brake_damping
+                    );
+                }
+                self.brake()
             }
         }
     }
@@ -247,7 +369,49 @@ impl Sim {
             .map_err(|e| format!("step {}: {e} under torque {tau:?}", self.k))?;
         self.k += 1;
         self.s.steps += 1;
+        self.check_limits();
         Ok(())
+    }
+
+    /// Joint position and speed limits, after every step: leaving them latches
+    /// the safe state for the rest of the run.
+    fn check_limits(&mut self) {
+        let st = self.plant.state;
+        let l = &self.limits;
+        let mut hit = None;
+        for j in 0..2 {
+            if st.q[j] < l.q_min[j] {
+                hit = Some((j, "q", st.q[j], l.q_min[j]));
+            } else if st.q[j] > l.q_max[j] {
+                hit = Some((j, "q", st.q[j], l.q_max[j]));
+            } else if st.qd[j].abs() > l.qd_max[j] {
+                hit = Some((j, "qd", st.qd[j], l.qd_max[j]));
+            }
+        }
+        let Some((joint, what, value, limit)) = hit else {
+            return;
+        };
+        self.f.limit_violations += 1;
+        if self.f.safe == Some(SafeCause::JointLimit) {
+            return;
+        }
+        if let Some(c) = self.f.safe {
+            self.f.leave(self.k, c);
+        }
+        self.f.enter(self.k, now_ns(), SafeCause::JointLimit);
+        self.f.joint_limit = Some(faults::LimitHit {
+            tick: self.k,
+            joint,
+            quantity: what,
+            value,
+            limit,
+        });
+        warn!(
+            "plant-sim: tick {}: joint {} {what} = {value} beyond its limit {limit}: safe state latched (torque = -{}·qd) for the rest of the run",
+            self.k,
+            joint + 1,
+            self.limits.brake_damping
+        );
     }
 
     fn wait_torque_event(&self, timeout_ns: u64) {
@@ -284,7 +448,11 @@ impl Sim {
                 }
                 self.wait_torque_event(100_000_000);
             }
-            let tau = self.held;
+            let tau = if self.f.safe == Some(SafeCause::JointLimit) {
+                self.brake()
+            } else {
+                self.held
+            };
             self.step(tau)?;
         }
         self.publish_state(true);
@@ -336,6 +504,14 @@ impl Sim {
         }
     }
 }
+
+/// A command stamped later than this after the plant's "now" is from the
+/// future (all processes share CLOCK_MONOTONIC): a forged or corrupted stamp.
+const FUTURE_STAMP_SLACK_NS: u64 = 100_000;
+
+/// Consecutive increasing commands a new publisher must send, after the
+/// followed stream timed out, before the plant follows it.
+const RESUME_COMMANDS: u32 = 2;
 
 /// Margin before a deadline at which a blocking wait for the torque gives up
 /// (covers the ~50 µs timer slack of SCHED_OTHER).

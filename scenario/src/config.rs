@@ -75,13 +75,27 @@ impl Default for ControllerCfg {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantSimCfg {
+    /// No fresh torque for this many periods: the plant enters its safe state.
     pub command_timeout_periods: u32,
+    /// Torque in the safe state: −brake_damping·q̇ per joint, N·m·s/rad
+    /// (0 = pure zero torque).
+    pub brake_damping: f64,
+    /// Joint position limits, rad: leaving [q_min, q_max] latches the safe state.
+    pub q_min: [f64; 2],
+    pub q_max: [f64; 2],
+    /// Joint speed limit, rad/s: |q̇| above it latches the safe state.
+    pub qd_max: [f64; 2],
 }
 
 impl Default for PlantSimCfg {
     fn default() -> Self {
+        let pi = core::f64::consts::PI;
         Self {
             command_timeout_periods: 3,
+            brake_damping: 0.0,
+            q_min: [-pi, -pi],
+            q_max: [pi, pi],
+            qd_max: [10.0, 10.0],
         }
     }
 }
@@ -197,8 +211,33 @@ impl ScenarioConfig {
                 c.phase_offset
             ));
         }
-        if self.plant_sim.command_timeout_periods == 0 {
+        let ps = &self.plant_sim;
+        if ps.command_timeout_periods == 0 {
             return Err("plant_sim.command_timeout_periods = 0: must be >= 1".into());
+        }
+        if !(ps.brake_damping.is_finite() && ps.brake_damping >= 0.0) {
+            return Err(format!(
+                "plant_sim.brake_damping = {}: must be >= 0 (a negative damping would push the arm)",
+                ps.brake_damping
+            ));
+        }
+        for j in 0..2 {
+            let (lo, hi, v) = (ps.q_min[j], ps.q_max[j], ps.qd_max[j]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(format!(
+                    "plant_sim.q_min[{j}] = {lo}, plant_sim.q_max[{j}] = {hi}: must be finite with q_min < q_max"
+                ));
+            }
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("plant_sim.qd_max[{j}] = {v}: must be > 0"));
+            }
+            if !(lo..=hi).contains(&self.initial.q[j]) || self.initial.qd[j].abs() > v {
+                return Err(format!(
+                    "initial.q[{j}] = {}, initial.qd[{j}] = {}: outside the plant's limits \
+                     (plant_sim.q_min/q_max/qd_max)",
+                    self.initial.q[j], self.initial.qd[j]
+                ));
+            }
         }
         let tg = &self.trajectory_gen;
         if tg.lead_ticks == 0 || tg.lead_ticks > MAX_LEAD_TICKS {

@@ -1,0 +1,289 @@
+//! The plant's fault bookkeeping: why commands were dropped, the safe state and
+//! its history, and the summary fields that go with them.
+//!
+//! Every list is allocated once at start with a fixed capacity, so recording an
+//! event on the control path never allocates; events beyond the capacity are
+//! only counted.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use scenario::{write_json, PlantSimCfg, PlantSummary};
+
+/// Why the plant is in its safe state (zero torque or the brake).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SafeCause {
+    /// No fresh torque for `command_timeout_periods`: left when a fresh command
+    /// stream arrives.
+    CommandTimeout,
+    /// A joint left its position or speed limits: latched for the rest of the run.
+    JointLimit,
+}
+
+impl SafeCause {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::CommandTimeout => "command_timeout",
+            Self::JointLimit => "joint_limit",
+        }
+    }
+}
+
+/// Why a torque command was dropped before reaching the integrator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reject {
+    /// NaN or ±Inf in τ.
+    NonFinite,
+    /// `seq` not greater than the last accepted one of its stream (duplicate,
+    /// replay, reordering).
+    SeqNotIncreasing,
+    /// `state_seq` names a state the plant has not published yet.
+    FutureStateSeq,
+    /// `state_seq` older than the command timeout: computed from a stale state.
+    StaleStateSeq,
+    /// `stamp_ns` later than the plant's clock.
+    FutureStamp,
+    /// From a second publisher while the followed stream is live.
+    OtherStream,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Rejected {
+    pub non_finite: u64,
+    pub seq_not_increasing: u64,
+    pub future_state_seq: u64,
+    pub stale_state_seq: u64,
+    pub future_stamp: u64,
+    pub other_stream: u64,
+}
+
+impl Rejected {
+    #[inline]
+    pub fn count(&mut self, r: Reject) {
+        let c = match r {
+            Reject::NonFinite => &mut self.non_finite,
+            Reject::SeqNotIncreasing => &mut self.seq_not_increasing,
+            Reject::FutureStateSeq => &mut self.future_state_seq,
+            Reject::StaleStateSeq => &mut self.stale_state_seq,
+            Reject::FutureStamp => &mut self.future_stamp,
+            Reject::OtherStream => &mut self.other_stream,
+        };
+        *c += 1;
+    }
+    pub fn total(&self) -> u64 {
+        self.non_finite
+            + self.seq_not_increasing
+            + self.future_state_seq
+            + self.stale_state_seq
+            + self.future_stamp
+            + self.other_stream
+    }
+}
+
+/// One entry into the command-timeout safe state.
+#[derive(Debug, Clone, Copy)]
+pub struct Detection {
+    /// The first step run on the safe-state torque.
+    pub tick: u64,
+    /// Periods (plant deadlines) from the tick in which the last command
+    /// arrived to that step: the timeout as the plant counts it.
+    pub periods: u64,
+    /// Wall time from the last command's arrival to the decision, ns.
+    pub since_arrival_ns: u64,
+    /// CLOCK_MONOTONIC time of the decision, ns.
+    pub at_ns: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct SafeEvent {
+    pub tick: u64,
+    pub at_ns: u64,
+    pub cause: SafeCause,
+    pub enter: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct LimitHit {
+    pub tick: u64,
+    /// 0-based joint index.
+    pub joint: usize,
+    /// "q" or "qd".
+    pub quantity: &'static str,
+    pub value: f64,
+    pub limit: f64,
+}
+
+const MAX_EVENTS: usize = 1024;
+
+pub struct Faults {
+    pub safe: Option<SafeCause>,
+    pub rejected: Rejected,
+    pub detections: Vec<Detection>,
+    pub events: Vec<SafeEvent>,
+    /// Events that did not fit in the preallocated lists.
+    pub events_dropped: u64,
+    /// Steps after which a joint was beyond a limit.
+    pub limit_violations: u64,
+    /// The first limit hit (the one that latched the safe state).
+    pub joint_limit: Option<LimitHit>,
+    cfg: PlantSimCfg,
+    period_ns: u64,
+}
+
+impl Faults {
+    pub fn new(cfg: &PlantSimCfg, period_ns: u64) -> Self {
+        Self {
+            safe: None,
+            rejected: Rejected::default(),
+            detections: Vec::with_capacity(MAX_EVENTS),
+            events: Vec::with_capacity(MAX_EVENTS),
+            events_dropped: 0,
+            limit_violations: 0,
+            joint_limit: None,
+            cfg: *cfg,
+            period_ns,
+        }
+    }
+
+    fn push_event(&mut self, e: SafeEvent) {
+        if self.events.len() < self.events.capacity() {
+            self.events.push(e);
+        } else {
+            self.events_dropped += 1;
+        }
+    }
+
+    pub fn enter(&mut self, tick: u64, at_ns: u64, cause: SafeCause) {
+        self.safe = Some(cause);
+        self.push_event(SafeEvent {
+            tick,
+            at_ns,
+            cause,
+            enter: true,
+        });
+    }
+
+    pub fn leave(&mut self, tick: u64, cause: SafeCause) {
+        self.safe = None;
+        self.push_event(SafeEvent {
+            tick,
+            at_ns: rt_timing::now_ns(),
+            cause,
+            enter: false,
+        });
+    }
+
+    pub fn detected(&mut self, tick: u64, periods: u64, since_arrival_ns: u64, at_ns: u64) {
+        if self.detections.len() < self.detections.capacity() {
+            self.detections.push(Detection {
+                tick,
+                periods,
+                since_arrival_ns,
+                at_ns,
+            });
+        } else {
+            self.events_dropped += 1;
+        }
+    }
+
+    /// The fault fields of the summary, as JSON members (without braces).
+    fn json_members(&self) -> String {
+        let mut o = String::new();
+        let num = |x: f64| {
+            if x.is_finite() {
+                format!("{x:?}")
+            } else {
+                "null".to_string()
+            }
+        };
+        let safe = self
+            .safe
+            .map(|c| format!("\"{}\"", c.as_str()))
+            .unwrap_or("null".into());
+        let _ = writeln!(o, "  \"safe_state\": {safe},");
+        let det: Vec<String> = self
+            .detections
+            .iter()
+            .map(|d| {
+                format!(
+                    "{{\"tick\": {}, \"periods\": {}, \"since_arrival_ns\": {}, \"since_arrival_periods\": {}, \"at_ns\": {}}}",
+                    d.tick,
+                    d.periods,
+                    d.since_arrival_ns,
+                    num(d.since_arrival_ns as f64 / self.period_ns as f64),
+                    d.at_ns
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            o,
+            "  \"command_timeout_detections\": [{}],",
+            det.join(", ")
+        );
+        let ev: Vec<String> = self
+            .events
+            .iter()
+            .map(|e| {
+                format!(
+                    "{{\"tick\": {}, \"at_ns\": {}, \"event\": \"{}\", \"cause\": \"{}\"}}",
+                    e.tick,
+                    e.at_ns,
+                    if e.enter { "enter" } else { "leave" },
+                    e.cause.as_str()
+                )
+            })
+            .collect();
+        let _ = writeln!(o, "  \"safe_state_events\": [{}],", ev.join(", "));
+        let _ = writeln!(o, "  \"events_dropped\": {},", self.events_dropped);
+        let _ = writeln!(o, "  \"joint_limit_violations\": {},", self.limit_violations);
+        let jl = match &self.joint_limit {
+            None => "null".to_string(),
+            Some(h) => format!(
+                "{{\"tick\": {}, \"joint\": {}, \"quantity\": \"{}\", \"value\": {}, \"limit\": {}}}",
+                h.tick,
+                h.joint + 1,
+                h.quantity,
+                num(h.value),
+                num(h.limit)
+            ),
+        };
+        let _ = writeln!(o, "  \"joint_limit\": {jl},");
+        let r = &self.rejected;
+        let _ = writeln!(
+            o,
+            "  \"rejected\": {{\"non_finite\": {}, \"seq_not_increasing\": {}, \"future_state_seq\": {}, \"stale_state_seq\": {}, \"future_stamp\": {}, \"other_stream\": {}}},",
+            r.non_finite,
+            r.seq_not_increasing,
+            r.future_state_seq,
+            r.stale_state_seq,
+            r.future_stamp,
+            r.other_stream
+        );
+        let _ = writeln!(
+            o,
+            "  \"command_timeout_periods\": {},",
+            self.cfg.command_timeout_periods
+        );
+        let _ = writeln!(o, "  \"brake_damping\": {},", num(self.cfg.brake_damping));
+        let _ = write!(o, "  \"period_ns\": {}", self.period_ns);
+        o
+    }
+}
+
+/// Writes the plant summary: the shared [`PlantSummary`] fields plus the fault
+/// fields (which only the plant has), atomically.
+pub fn write_summary(path: &Path, s: &PlantSummary, f: &Faults) -> std::io::Result<()> {
+    let base_path = path.with_extension("base.json");
+    write_json(&base_path, s)?;
+    let base = std::fs::read_to_string(&base_path)?;
+    let _ = std::fs::remove_file(&base_path);
+    let body = base.trim_end();
+    let body = body
+        .strip_suffix('}')
+        .ok_or_else(|| std::io::Error::other("summary JSON does not end with '}'"))?
+        .trim_end();
+    let text = format!("{body},\n{}\n}}\n", f.json_members());
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(tmp, path)
+}
