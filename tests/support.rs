@@ -334,3 +334,86 @@ pub fn wait_for_daemon(ns: &str, timeout: Duration) {
         );
     }
 }
+
+// ---- Helpers for the fault-handling tests (plant side). ----
+
+/// Arguments every process of a hand-assembled system takes.
+pub fn common_args(ns: &str, mode: &str, duration: f64, start_ns: Option<u64>) -> Vec<String> {
+    let mut v: Vec<String> = vec![
+        "--namespace".into(),
+        ns.into(),
+        "--mode".into(),
+        mode.into(),
+        "--duration".into(),
+        duration.to_string(),
+    ];
+    if let Some(s) = start_ns {
+        v.push("--start-at-ns".into());
+        v.push(s.to_string());
+    }
+    v
+}
+
+/// `base` followed by `extra`.
+pub fn with_args(base: &[String], extra: &[&str]) -> Vec<String> {
+    let mut v = base.to_vec();
+    v.extend(extra.iter().map(|s| s.to_string()));
+    v
+}
+
+/// Polls `cond` every 20 ms (sleeping) until it holds; panics with `what` after `timeout`.
+pub fn wait_for(what: &str, timeout: Duration, mut cond: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !cond() {
+        assert!(Instant::now() < deadline, "{what}: not within {timeout:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Reads a JSON file (a summary), panicking with the path.
+pub fn read_json(p: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&t).unwrap_or_else(|e| panic!("{}: {e}\n{t}", p.display()))
+}
+
+/// iceoryx2 nodes of our domain owned by one of `pids`: (alive, dead) as (name, pid).
+pub fn nodes_of(pids: &[u32]) -> (Vec<(String, u32)>, Vec<(String, u32)>) {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let (mut alive, mut dead) = (Vec::new(), Vec::new());
+    let cfg = ipc_types::iox_config();
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        let (list, details) = match &state {
+            NodeState::Alive(v) => (&mut alive, v.details()),
+            NodeState::Dead(v) => (&mut dead, v.details()),
+            _ => return CallbackProgression::Continue,
+        };
+        if let Some(d) = details {
+            let pid = d.process_id().value() as u32;
+            if pids.contains(&pid) {
+                list.push((d.name().to_string(), pid));
+            }
+        }
+        CallbackProgression::Continue
+    });
+    (alive, dead)
+}
+
+/// Sends SIGKILL and reaps the process (bounded): it leaves its iceoryx2
+/// resources behind, as a crash does.
+pub fn kill9(p: &mut Proc) {
+    p.signal(libc::SIGKILL);
+    p.wait_ok(Duration::from_secs(10));
+}
+
+/// SIGTERM, then waits (bounded) and asserts exit 0.
+pub fn stop_ok(p: &mut Proc, timeout: Duration) {
+    p.signal(libc::SIGTERM);
+    let s = p.wait_ok(timeout);
+    assert!(s.success(), "{} exited with {s} on SIGTERM; log:\n{}", p.name, p.log_text());
+}
+
+/// How many lines of `text` contain `needle`.
+pub fn count_lines(text: &str, needle: &str) -> usize {
+    text.lines().filter(|l| l.contains(needle)).count()
+}

@@ -118,6 +118,8 @@ const MAX_EVENTS: usize = 1024;
 pub struct Faults {
     pub safe: Option<SafeCause>,
     pub rejected: Rejected,
+    /// Commands taken into the zero-order hold (the only way to the integrator).
+    pub accepted_commands: u64,
     pub detections: Vec<Detection>,
     pub events: Vec<SafeEvent>,
     /// Events that did not fit in the preallocated lists.
@@ -135,6 +137,7 @@ impl Faults {
         Self {
             safe: None,
             rejected: Rejected::default(),
+            accepted_commands: 0,
             detections: Vec::with_capacity(MAX_EVENTS),
             events: Vec::with_capacity(MAX_EVENTS),
             events_dropped: 0,
@@ -248,6 +251,7 @@ impl Faults {
             ),
         };
         let _ = writeln!(o, "  \"joint_limit\": {jl},");
+        let _ = writeln!(o, "  \"accepted_commands\": {},", self.accepted_commands);
         let r = &self.rejected;
         let _ = writeln!(
             o,

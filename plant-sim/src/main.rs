@@ -150,7 +150,10 @@ fn run(cli: &Cli) -> Result<(PlantSummary, Faults), String> {
         state_pub: publisher(&state_svc, &ns.service(topic::JOINT_STATE))
             .map_err(|e| e.to_string())?,
         state_ev: topic_event(&node, &ns, topic::JOINT_STATE, false).map_err(|e| e.to_string())?,
-        torque_sub: subscriber(&torque_svc, &ns.service(topic::TORQUE), 1)
+        // Not latest-value: a second publisher (a broken or rogue peer) must not be
+        // able to overwrite the controller's command in our queue; every command
+        // of a period is checked and the newest good one is held.
+        torque_sub: subscriber(&torque_svc, &ns.service(topic::TORQUE), TORQUE_QUEUE)
             .map_err(|e| e.to_string())?,
         torque_ev: topic_event(&node, &ns, topic::TORQUE, true).map_err(|e| e.to_string())?,
         torque_svc,
@@ -305,6 +308,7 @@ impl Sim {
     fn accept(&mut self, c: &TorqueCommand, origin: u128, now: u64) {
         self.stream = Some((origin, c.seq));
         self.candidate = None;
+        self.f.accepted_commands += 1;
         self.held = Vector2::from(c.tau);
         self.held_state_seq = Some(c.state_seq);
         self.held_since = self.k;
@@ -504,6 +508,9 @@ impl Sim {
         }
     }
 }
+
+/// The plant's torque queue, commands (drained every period).
+const TORQUE_QUEUE: usize = 16;
 
 /// A command stamped later than this after the plant's "now" is from the
 /// future (all processes share CLOCK_MONOTONIC): a forged or corrupted stamp.
