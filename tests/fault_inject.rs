@@ -168,7 +168,9 @@ fn run(cli: &Cli) -> Result<String, String> {
             let st_svc = state_service(&node, &ns).map_err(|e| e.to_string())?;
             let st = subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)
                 .map_err(|e| e.to_string())?;
-            let tau = cli.value.unwrap_or(if cli.fault == Fault::Huge { 1e4 } else { 0.0 });
+            let tau = cli
+                .value
+                .unwrap_or(if cli.fault == Fault::Huge { 1e4 } else { 0.0 });
             let mut newest = cli.state_seq;
             while pace(i) {
                 if !cli.no_follow {

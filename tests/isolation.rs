@@ -14,7 +14,8 @@ fn in_process_i(law: &str, seconds: f64) -> [f64; 2] {
 }
 
 #[test]
-fn two_systems_in_different_namespaces_side_by_side_each_reproduce_their_own_in_process_i1_bit_for_bit() {
+fn two_systems_in_different_namespaces_side_by_side_each_reproduce_their_own_in_process_i1_bit_for_bit(
+) {
     let mut a = Run::new("iso-a", "lockstep", 3.0, "ct-nominal").start();
     let mut b = Run::new("iso-b", "lockstep", 3.0, "pd").start();
     assert_ne!(a.ns, b.ns);
@@ -23,7 +24,14 @@ fn two_systems_in_different_namespaces_side_by_side_each_reproduce_their_own_in_
     for (sys, law) in [(&a, "ct-nominal"), (&b, "pd")] {
         let s = sys.controller_summary();
         let i = in_process_i(law, 3.0);
-        println!("{law} in {}: I1 {} I2 {} (in-process {} {})", sys.ns, f(&s, "i1"), f(&s, "i2"), i[0], i[1]);
+        println!(
+            "{law} in {}: I1 {} I2 {} (in-process {} {})",
+            sys.ns,
+            f(&s, "i1"),
+            f(&s, "i2"),
+            i[0],
+            i[1]
+        );
         assert_eq!(s["ticks"].as_u64().unwrap(), 3000, "{s}");
         assert_eq!(f(&s, "i1").to_bits(), i[0].to_bits(), "{law}: {s}");
         assert_eq!(f(&s, "i2").to_bits(), i[1].to_bits(), "{law}: {s}");

@@ -20,7 +20,10 @@ fn realtime_system(ns: &str, dir: &Scratch, start: u64) -> (Proc, Proc, Proc) {
     );
     let plant = Proc::spawn(
         "plant-sim",
-        &with_args(&c, &["--summary-json", dir.path("plant.json").to_str().unwrap()]),
+        &with_args(
+            &c,
+            &["--summary-json", dir.path("plant.json").to_str().unwrap()],
+        ),
         dir.path("plant.log"),
     );
     (traj, ctrl, plant)
@@ -38,7 +41,10 @@ fn assert_nothing_left(ns: &str, pids: &[u32]) {
     let left = ipc_types::services_left(&ipc_types::Namespace::new(ns).unwrap());
     assert!(left.is_empty(), "services left in {ns}: {left:?}");
     let (alive, dead) = nodes_of(pids);
-    assert!(alive.is_empty() && dead.is_empty(), "nodes left: alive {alive:?}, dead {dead:?}");
+    assert!(
+        alive.is_empty() && dead.is_empty(),
+        "nodes left: alive {alive:?}, dead {dead:?}"
+    );
 }
 
 #[test]
@@ -73,7 +79,7 @@ fn when_controller_is_killed_plant_applies_zero_torque_within_3_periods() {
          {since_kill:.2} periods from the SIGKILL; tick {}",
         d["tick"]
     );
-    assert!(periods <= 3 && periods >= 1, "{d}");
+    assert!((1..=3).contains(&periods), "{d}");
     assert_eq!(p["safe_state"], "command_timeout", "{p}");
     assert!(p["zero_torque_steps"].as_u64().unwrap() >= 200, "{p}");
     assert_eq!(p["exit"], "SIGTERM");
@@ -136,7 +142,10 @@ fn plant_resumes_when_a_new_controller_streams() {
     assert_eq!(ev[1]["event"], "leave", "{ev:?}");
     let gap = ev[1]["tick"].as_u64().unwrap() - ev[0]["tick"].as_u64().unwrap();
     let zero = p["zero_torque_steps"].as_u64().unwrap();
-    assert!(zero >= gap, "{zero} zero-torque steps, safe state for {gap}");
+    assert!(
+        zero >= gap,
+        "{zero} zero-torque steps, safe state for {gap}"
+    );
     println!("safe state for {gap} ticks until the new controller's stream was followed");
     // After resuming, the new controller answers the states again.
     assert!(p["e2e_ns"]["count"].as_u64().unwrap() > 1000, "{p}");
@@ -149,7 +158,12 @@ fn plant_resumes_when_a_new_controller_streams() {
 }
 
 /// A plant alone in realtime, with `fault-inject` as its only torque source.
-fn plant_with_injector(test: &str, fault: &str, extra: &[&str], plant_cfg: Option<&str>) -> (serde_json::Value, String, String) {
+fn plant_with_injector(
+    test: &str,
+    fault: &str,
+    extra: &[&str],
+    plant_cfg: Option<&str>,
+) -> (serde_json::Value, String, String) {
     let ns = namespace(test);
     let dir = Scratch::new(test);
     let mut pa = with_args(
@@ -164,11 +178,25 @@ fn plant_with_injector(test: &str, fault: &str, extra: &[&str], plant_cfg: Optio
     let ia = with_args(
         &[],
         &[
-            "--namespace", &ns, "--topic", "torque", "--fault", fault, "--rate-hz", "1000",
-            "--duration", "1.2", "--delay", "0.4",
+            "--namespace",
+            &ns,
+            "--topic",
+            "torque",
+            "--fault",
+            fault,
+            "--rate-hz",
+            "1000",
+            "--duration",
+            "1.2",
+            "--delay",
+            "0.4",
         ],
     );
-    let mut inj = Proc::spawn("fault-inject", &with_args(&ia, extra), dir.path("inject.log"));
+    let mut inj = Proc::spawn(
+        "fault-inject",
+        &with_args(&ia, extra),
+        dir.path("inject.log"),
+    );
     let si = inj.wait_ok(T);
     assert!(si.success(), "fault-inject: {}", inj.log_text());
     let sp = plant.wait_ok(T);
@@ -188,23 +216,54 @@ fn malformed_torque_streams_never_reach_the_integrator_and_fall_into_zero_torque
         ("nan", &["--value", "50"], "non_finite", 0),
         ("inf", &[], "non_finite", 0),
         ("future-stamp", &["--value", "50"], "future_stamp", 0),
-        ("future-state-seq", &["--value", "50"], "future_state_seq", 0),
+        (
+            "future-state-seq",
+            &["--value", "50"],
+            "future_state_seq",
+            0,
+        ),
         ("duplicate-seq", &["--value", "50"], "seq_not_increasing", 1),
-        ("decreasing-seq", &["--value", "50", "--start-seq", "100000"], "seq_not_increasing", 1),
+        (
+            "decreasing-seq",
+            &["--value", "50", "--start-seq", "100000"],
+            "seq_not_increasing",
+            1,
+        ),
     ];
     for (fault, extra, counter, max_accepted) in cases {
         let (p, _log, inj) = plant_with_injector(&format!("bad-{fault}"), fault, extra, None);
-        println!("{fault}: {} | rejected {} accepted {} zero-torque {} of {} | safe {}",
-            inj.trim(), p["rejected"], p["accepted_commands"], p["zero_torque_steps"], p["steps"], p["safe_state"]);
+        println!(
+            "{fault}: {} | rejected {} accepted {} zero-torque {} of {} | safe {}",
+            inj.trim(),
+            p["rejected"],
+            p["accepted_commands"],
+            p["zero_torque_steps"],
+            p["steps"],
+            p["safe_state"]
+        );
         let r = p["rejected"][counter].as_u64().unwrap();
         assert!(r >= 600, "{fault}: only {r} {counter} rejects: {p}");
-        assert_eq!(p["rejected_messages"].as_u64().unwrap(), p["rejected"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum::<u64>());
+        assert_eq!(
+            p["rejected_messages"].as_u64().unwrap(),
+            p["rejected"]
+                .as_object()
+                .unwrap()
+                .values()
+                .map(|v| v.as_u64().unwrap())
+                .sum::<u64>()
+        );
         let acc = p["accepted_commands"].as_u64().unwrap();
-        assert!(acc <= max_accepted, "{fault}: {acc} commands reached the integrator: {p}");
+        assert!(
+            acc <= max_accepted,
+            "{fault}: {acc} commands reached the integrator: {p}"
+        );
         // All but the held-over periods of an accepted first command ran on zero torque.
         let steps = p["steps"].as_u64().unwrap();
         assert_eq!(steps, 2000, "{p}");
-        assert!(p["zero_torque_steps"].as_u64().unwrap() >= steps - 3 * max_accepted, "{fault}: {p}");
+        assert!(
+            p["zero_torque_steps"].as_u64().unwrap() >= steps - 3 * max_accepted,
+            "{fault}: {p}"
+        );
         assert_eq!(p["safe_state"], "command_timeout", "{fault}: {p}");
         assert_eq!(p["exit"], "completed", "{fault}: {p}");
     }
@@ -220,7 +279,21 @@ fn nan_torques_beside_a_live_controller_are_dropped_and_the_arm_keeps_tracking()
     sleep_until_ns(start + 300_000_000);
     let mut inj = Proc::spawn(
         "fault-inject",
-        &with_args(&[], &["--namespace", &ns, "--topic", "torque", "--fault", "nan", "--value", "80", "--duration", "1.5"]),
+        &with_args(
+            &[],
+            &[
+                "--namespace",
+                &ns,
+                "--topic",
+                "torque",
+                "--fault",
+                "nan",
+                "--value",
+                "80",
+                "--duration",
+                "1.5",
+            ],
+        ),
         dir.path("inject.log"),
     );
     pids.push(inj.pid() as u32);
@@ -229,7 +302,14 @@ fn nan_torques_beside_a_live_controller_are_dropped_and_the_arm_keeps_tracking()
     stop_ok(&mut ctrl, T);
     stop_ok(&mut traj, T);
     let p = read_json(&dir.path("plant.json"));
-    println!("plant: rejected {} accepted {} zero {} safe {} events {}", p["rejected"], p["accepted_commands"], p["zero_torque_steps"], p["safe_state"], p["safe_state_events"]);
+    println!(
+        "plant: rejected {} accepted {} zero {} safe {} events {}",
+        p["rejected"],
+        p["accepted_commands"],
+        p["zero_torque_steps"],
+        p["safe_state"],
+        p["safe_state_events"]
+    );
     assert!(p["rejected"]["non_finite"].as_u64().unwrap() >= 1000, "{p}");
     assert!(p["accepted_commands"].as_u64().unwrap() >= 1000, "{p}");
     assert_eq!(p["safe_state"], serde_json::Value::Null, "{p}");
@@ -241,13 +321,17 @@ const LIMITS_CFG_EXTRA: &str = "brake_damping = 5.0";
 
 #[test]
 fn huge_torque_drives_a_joint_past_its_limit_and_latches_the_brake_once() {
-    let cfg = scenario::CANONICAL_TOML.replace(
-        "brake_damping = 0.0",
-        LIMITS_CFG_EXTRA,
-    );
+    let cfg = scenario::CANONICAL_TOML.replace("brake_damping = 0.0", LIMITS_CFG_EXTRA);
     assert!(cfg.contains(LIMITS_CFG_EXTRA));
     let (p, log, inj) = plant_with_injector("limits", "huge", &["--value", "5000"], Some(&cfg));
-    println!("{} | joint_limit {} violations {} zero {} events {}", inj.trim(), p["joint_limit"], p["joint_limit_violations"], p["zero_torque_steps"], p["safe_state_events"]);
+    println!(
+        "{} | joint_limit {} violations {} zero {} events {}",
+        inj.trim(),
+        p["joint_limit"],
+        p["joint_limit_violations"],
+        p["zero_torque_steps"],
+        p["safe_state_events"]
+    );
     assert_eq!(p["safe_state"], "joint_limit", "{p}");
     let jl = &p["joint_limit"];
     assert_eq!(jl["quantity"], "qd", "{p}");
@@ -261,7 +345,10 @@ fn huge_torque_drives_a_joint_past_its_limit_and_latches_the_brake_once() {
     // well-formed commands kept coming.
     let hit = jl["tick"].as_u64().unwrap();
     let steps = p["steps"].as_u64().unwrap();
-    assert!(p["zero_torque_steps"].as_u64().unwrap() >= steps - hit, "{p}");
+    assert!(
+        p["zero_torque_steps"].as_u64().unwrap() >= steps - hit,
+        "{p}"
+    );
     assert!(p["accepted_commands"].as_u64().unwrap() > 500, "{p}");
     assert_eq!(f(&p, "brake_damping"), 5.0);
 }

@@ -26,12 +26,21 @@ fn assert_refused(bin_name: &str, test: &str, args: &[&str], needles: &[&str]) {
     let out = p.log_text();
     assert!(!st.success(), "{bin_name} {args:?} started anyway:\n{out}");
     for n in needles {
-        assert!(out.contains(n), "{bin_name} {args:?}: output does not name {n:?}:\n{out}");
+        assert!(
+            out.contains(n),
+            "{bin_name} {args:?}: output does not name {n:?}:\n{out}"
+        );
     }
     let left = ipc_types::services_left(&ns_of(&ns));
-    assert!(left.is_empty(), "{bin_name} {args:?}: left services {left:?}");
+    assert!(
+        left.is_empty(),
+        "{bin_name} {args:?}: left services {left:?}"
+    );
     let (alive, dead) = nodes_of(&[pid]);
-    assert!(alive.is_empty() && dead.is_empty(), "{bin_name}: nodes {alive:?} {dead:?}");
+    assert!(
+        alive.is_empty() && dead.is_empty(),
+        "{bin_name}: nodes {alive:?} {dead:?}"
+    );
 }
 
 #[test]
@@ -39,13 +48,48 @@ fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anyt
     let dir = Scratch::new("badcfg-classes");
     // (class, text replaced, replacement, what the message must name)
     let classes: [(&str, &str, &str, &[&str]); 7] = [
-        ("wrong-type", "rate_hz = 1000.0", "rate_hz = \"fast\"", &["rate_hz", "fast"]),
-        ("negative-timeout", "command_timeout_periods = 3", "command_timeout_periods = -3", &["command_timeout_periods", "-3"]),
-        ("zero-timeout", "command_timeout_periods = 3", "command_timeout_periods = 0", &["command_timeout_periods = 0"]),
-        ("negative-gain", "kp = [50.0, 50.0]", "kp = [50.0, -1.0]", &["gains.kp[1] = -1"]),
-        ("zero-gain", "kv = [6.0, 15.0]", "kv = [0.0, 15.0]", &["gains.kv[0] = 0"]),
-        ("negative-brake", "brake_damping = 0.0", "brake_damping = -2.5", &["plant_sim.brake_damping = -2.5"]),
-        ("empty-limits", "qd_max = [10.0, 10.0]", "qd_max = [10.0, 0.0]", &["plant_sim.qd_max[1] = 0"]),
+        (
+            "wrong-type",
+            "rate_hz = 1000.0",
+            "rate_hz = \"fast\"",
+            &["rate_hz", "fast"],
+        ),
+        (
+            "negative-timeout",
+            "command_timeout_periods = 3",
+            "command_timeout_periods = -3",
+            &["command_timeout_periods", "-3"],
+        ),
+        (
+            "zero-timeout",
+            "command_timeout_periods = 3",
+            "command_timeout_periods = 0",
+            &["command_timeout_periods = 0"],
+        ),
+        (
+            "negative-gain",
+            "kp = [50.0, 50.0]",
+            "kp = [50.0, -1.0]",
+            &["gains.kp[1] = -1"],
+        ),
+        (
+            "zero-gain",
+            "kv = [6.0, 15.0]",
+            "kv = [0.0, 15.0]",
+            &["gains.kv[0] = 0"],
+        ),
+        (
+            "negative-brake",
+            "brake_damping = 0.0",
+            "brake_damping = -2.5",
+            &["plant_sim.brake_damping = -2.5"],
+        ),
+        (
+            "empty-limits",
+            "qd_max = [10.0, 10.0]",
+            "qd_max = [10.0, 0.0]",
+            &["plant_sim.qd_max[1] = 0"],
+        ),
     ];
     for (class, from, to, needles) in classes {
         assert!(scenario::CANONICAL_TOML.contains(from), "{from}");
@@ -62,12 +106,22 @@ fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anyt
     // A missing file.
     let missing = dir.path("does-not-exist.toml");
     for b in BINARIES {
-        assert_refused(b, "cfg-missing", &["--config", missing.to_str().unwrap()], &[missing.to_str().unwrap()]);
+        assert_refused(
+            b,
+            "cfg-missing",
+            &["--config", missing.to_str().unwrap()],
+            &[missing.to_str().unwrap()],
+        );
     }
     // Zero and negative timeouts on the command line.
     for v in ["0", "-1"] {
         for b in BINARIES {
-            assert_refused(b, "cfg-peer-timeout", &[&format!("--peer-timeout={v}")], &["--peer-timeout", v]);
+            assert_refused(
+                b,
+                "cfg-peer-timeout",
+                &[&format!("--peer-timeout={v}")],
+                &["--peer-timeout", v],
+            );
         }
     }
 }
@@ -110,7 +164,10 @@ fn plant_refuses_a_joint_state_service_with_an_incompatible_layout() {
     let (st, out) = run_to_end("plant-sim", &["--namespace", &ns, "--duration", "1"], T);
     println!("{out}");
     assert!(!st.success(), "plant-sim accepted a foreign layout:\n{out}");
-    assert!(out.contains("incompatible message layout") && out.contains(&name), "{out}");
+    assert!(
+        out.contains("incompatible message layout") && out.contains(&name),
+        "{out}"
+    );
     drop(svc);
     drop(node);
     let left = ipc_types::services_left(&ns_of(&ns));
@@ -132,7 +189,10 @@ fn after_sigkill_of_all_three_a_new_run_in_the_same_namespace_starts_without_man
     let mut sys = Run::new(test, "realtime", 5.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     std::thread::sleep(Duration::from_millis(1500));
-    let pids: Vec<u32> = [&sys.traj, &sys.ctrl, &sys.plant].iter().map(|p| p.pid() as u32).collect();
+    let pids: Vec<u32> = [&sys.traj, &sys.ctrl, &sys.plant]
+        .iter()
+        .map(|p| p.pid() as u32)
+        .collect();
     kill9(&mut sys.plant);
     kill9(&mut sys.ctrl);
     kill9(&mut sys.traj);
@@ -153,15 +213,25 @@ fn after_sigkill_of_all_three_a_new_run_in_the_same_namespace_starts_without_man
     assert_eq!(f(&s, "i1").to_bits(), i[0].to_bits(), "{s}");
     assert_eq!(f(&s, "i2").to_bits(), i[1].to_bits(), "{s}");
     let plant_log = sys.plant.log_text();
-    println!("{}", plant_log.lines().find(|l| l.contains("stale")).unwrap_or("(another process cleaned first)"));
+    println!(
+        "{}",
+        plant_log
+            .lines()
+            .find(|l| l.contains("stale"))
+            .unwrap_or("(another process cleaned first)")
+    );
     let (alive, dead) = nodes_of(&pids);
-    assert!(alive.is_empty() && dead.is_empty(), "crashed nodes left: {alive:?} {dead:?}");
+    assert!(
+        alive.is_empty() && dead.is_empty(),
+        "crashed nodes left: {alive:?} {dead:?}"
+    );
     let left = ipc_types::services_left(&ns_of(&ns));
     assert!(left.is_empty(), "{left:?}");
 }
 
 #[test]
-fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_works_after_and_leaks_nothing() {
+fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_works_after_and_leaks_nothing(
+) {
     let ns = namespace("storm");
     let dir = Scratch::new("storm");
     let start = rt_timing::now_ns() + 500_000_000;
@@ -169,23 +239,42 @@ fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_work
     let mut traj = Proc::spawn("trajectory-gen", &c, dir.path("traj.log"));
     let mut ctrl = Proc::spawn(
         "controller-daemon",
-        &with_args(&c, &["--status-interval", "0", "--summary-json", dir.path("ctrl.json").to_str().unwrap()]),
+        &with_args(
+            &c,
+            &[
+                "--status-interval",
+                "0",
+                "--summary-json",
+                dir.path("ctrl.json").to_str().unwrap(),
+            ],
+        ),
         dir.path("ctrl.log"),
     );
     let mut killed = Vec::new();
     let plant_args = |d: f64, summary: &str| {
-        with_args(&common_args(&ns, "realtime", d, None), &["--summary-json", summary])
+        with_args(
+            &common_args(&ns, "realtime", d, None),
+            &["--summary-json", summary],
+        )
     };
     for i in 0..10 {
         let summary = dir.path(&format!("plant{i}.json"));
-        let mut p = Proc::spawn("plant-sim", &plant_args(0.0, summary.to_str().unwrap()), dir.path(&format!("plant{i}.log")));
+        let mut p = Proc::spawn(
+            "plant-sim",
+            &plant_args(0.0, summary.to_str().unwrap()),
+            dir.path(&format!("plant{i}.log")),
+        );
         killed.push(p.pid() as u32);
         // tick 0 is 300 ms after its start; let it run a little.
         std::thread::sleep(Duration::from_millis(450 + 37 * i as u64));
         kill9(&mut p);
     }
     let summary = dir.path("plant-final.json");
-    let mut p = Proc::spawn("plant-sim", &plant_args(2.0, summary.to_str().unwrap()), dir.path("plant-final.log"));
+    let mut p = Proc::spawn(
+        "plant-sim",
+        &plant_args(2.0, summary.to_str().unwrap()),
+        dir.path("plant-final.log"),
+    );
     let final_pid = p.pid() as u32;
     let st = p.wait_ok(T);
     assert!(st.success(), "{}", p.log_text());
@@ -201,14 +290,21 @@ fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_work
     // No resource of the ten crashed plants is left: their nodes were removed
     // (by the next plant's start-up), and none is alive.
     let (alive, dead) = nodes_of(&killed);
-    assert!(alive.is_empty() && dead.is_empty(), "crashed plants left nodes: alive {alive:?}, dead {dead:?}");
+    assert!(
+        alive.is_empty() && dead.is_empty(),
+        "crashed plants left nodes: alive {alive:?}, dead {dead:?}"
+    );
     let (alive, dead) = nodes_of(&[final_pid]);
     assert!(alive.is_empty() && dead.is_empty(), "{alive:?} {dead:?}");
     {
         use iceoryx2::prelude::PortFactory;
         let node = ipc_types::create_node("test-probe").unwrap();
         let svc = ipc_types::state_service(&node, &ns_of(&ns)).unwrap();
-        assert_eq!(svc.dynamic_config().number_of_publishers(), 0, "state publishers left");
+        assert_eq!(
+            svc.dynamic_config().number_of_publishers(),
+            0,
+            "state publishers left"
+        );
     }
     // The controller saw the end of the final run and stopped by itself.
     let cs = ctrl.wait_ok(T);

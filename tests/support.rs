@@ -376,8 +376,11 @@ pub fn read_json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&t).unwrap_or_else(|e| panic!("{}: {e}\n{t}", p.display()))
 }
 
-/// iceoryx2 nodes of our domain owned by one of `pids`: (alive, dead) as (name, pid).
-pub fn nodes_of(pids: &[u32]) -> (Vec<(String, u32)>, Vec<(String, u32)>) {
+/// A node as (name, pid).
+pub type NodeOf = (String, u32);
+
+/// iceoryx2 nodes of our domain owned by one of `pids`: (alive, dead).
+pub fn nodes_of(pids: &[u32]) -> (Vec<NodeOf>, Vec<NodeOf>) {
     use iceoryx2::node::NodeView;
     use iceoryx2::prelude::*;
     let (mut alive, mut dead) = (Vec::new(), Vec::new());
@@ -410,7 +413,12 @@ pub fn kill9(p: &mut Proc) {
 pub fn stop_ok(p: &mut Proc, timeout: Duration) {
     p.signal(libc::SIGTERM);
     let s = p.wait_ok(timeout);
-    assert!(s.success(), "{} exited with {s} on SIGTERM; log:\n{}", p.name, p.log_text());
+    assert!(
+        s.success(),
+        "{} exited with {s} on SIGTERM; log:\n{}",
+        p.name,
+        p.log_text()
+    );
 }
 
 /// How many lines of `text` contain `needle`.

@@ -218,11 +218,7 @@ impl Faults {
                 )
             })
             .collect();
-        let _ = writeln!(
-            o,
-            "  \"command_timeout_detections\": [{}],",
-            det.join(", ")
-        );
+        let _ = writeln!(o, "  \"command_timeout_detections\": [{}],", det.join(", "));
         let ev: Vec<String> = self
             .events
             .iter()
@@ -238,7 +234,11 @@ impl Faults {
             .collect();
         let _ = writeln!(o, "  \"safe_state_events\": [{}],", ev.join(", "));
         let _ = writeln!(o, "  \"events_dropped\": {},", self.events_dropped);
-        let _ = writeln!(o, "  \"joint_limit_violations\": {},", self.limit_violations);
+        let _ = writeln!(
+            o,
+            "  \"joint_limit_violations\": {},",
+            self.limit_violations
+        );
         let jl = match &self.joint_limit {
             None => "null".to_string(),
             Some(h) => format!(
