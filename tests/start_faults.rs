@@ -253,7 +253,9 @@ fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_work
     let mut killed = Vec::new();
     let plant_args = |d: f64, summary: &str| {
         with_args(
-            &common_args(&ns, "realtime", d, None),
+            // restarted with the run's time origin, as the launcher would: the
+            // plant joins the timeline at the current tick
+            &common_args(&ns, "realtime", d, Some(start)),
             &["--summary-json", summary],
         )
     };

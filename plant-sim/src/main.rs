@@ -476,6 +476,8 @@ impl Sim {
         if now > start_ns {
             self.k = (now - start_ns) / period_ns + 1;
         }
+        // --duration counts from where this plant joined.
+        let end_tick = ticks.map(|n| self.k + n);
         sleep_until(start_ns + self.k * period_ns);
         self.publish_state(false);
         loop {
@@ -512,7 +514,7 @@ impl Sim {
             self.lateness.record(now_ns().saturating_sub(deadline));
             let tau = self.torque_for_step();
             self.step(tau)?;
-            let end = ticks.is_some_and(|n| self.k >= n);
+            let end = end_tick.is_some_and(|n| self.k >= n);
             self.publish_state(end);
             if end {
                 return Ok(());
