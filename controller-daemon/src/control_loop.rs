@@ -162,18 +162,16 @@ impl Daemon {
         }
         self.metrics.record(tick, &e, &tau);
         if let Some(p) = &self.ports.torque_pub {
-            send(
-                p,
-                TorqueCommand {
-                    seq: tick,
-                    state_seq: st.seq,
-                    stamp_ns: now_ns(),
-                    tau: tau.into(),
-                    controller: self.law_name,
-                    flags: 0,
-                    _pad: 0,
-                },
-            );
+            let cmd = TorqueCommand {
+                seq: tick,
+                state_seq: st.seq,
+                stamp_ns: now_ns(),
+                tau: tau.into(),
+                controller: self.law_name,
+                flags: 0,
+                _pad: 0,
+            };
+            crate::alloc_count::ipc(|| send(p, cmd));
             let _ = self.ports.torque_ev.notifier.notify();
         }
         let lateness = wake as i64 - deadline as i64;
@@ -184,31 +182,29 @@ impl Daemon {
         };
         self.last_wake = wake;
         let age = wake.saturating_sub(st.stamp_ns);
-        send(
-            &self.ports.telemetry_pub,
-            LoopTelemetry {
-                tick,
-                state_seq: st.seq,
-                t: input.t,
-                wake_lateness_ns: lateness,
-                period_ns: period,
-                compute_ns: t1 - t0,
-                state_age_ns: age,
-                e: e.into(),
-                tau: tau.into(),
-                controller: self.law_name,
-                safe_state: self.guard.latched.map_or(0, |c| c as u32),
-                flags: if swapped.is_some() { TELEMETRY_SWAP } else { 0 },
-                deadline_misses: self.s.deadline_misses,
-                missing_setpoints: self.s.missing_setpoints,
-                work_ns: now_ns().saturating_sub(wake),
-                torque_step: if swapped.is_some() {
-                    step.into()
-                } else {
-                    [0.0; 2]
-                },
+        let record = LoopTelemetry {
+            tick,
+            state_seq: st.seq,
+            t: input.t,
+            wake_lateness_ns: lateness,
+            period_ns: period,
+            compute_ns: t1 - t0,
+            state_age_ns: age,
+            e: e.into(),
+            tau: tau.into(),
+            controller: self.law_name,
+            safe_state: self.guard.latched.map_or(0, |c| c as u32),
+            flags: if swapped.is_some() { TELEMETRY_SWAP } else { 0 },
+            deadline_misses: self.s.deadline_misses,
+            missing_setpoints: self.s.missing_setpoints,
+            work_ns: now_ns().saturating_sub(wake),
+            torque_step: if swapped.is_some() {
+                step.into()
+            } else {
+                [0.0; 2]
             },
-        );
+        };
+        crate::alloc_count::ipc(|| send(&self.ports.telemetry_pub, record));
         if self
             .tx
             .try_send(Report::Tick(TickRecord {
@@ -581,6 +577,9 @@ pub fn run(
             }
         }
     };
+    crate::alloc_count::leave_loop();
+    d.s.loop_allocations = crate::alloc_count::loop_allocations();
+    d.s.ipc_publish_allocations = crate::alloc_count::ipc_allocations();
     if let Err(e) = res {
         d.s.exit = format!("error: {e}");
     } else if d.s.exit.is_empty() {
@@ -637,6 +636,7 @@ fn lockstep(
         Some(publisher(tq_svc, &ns.service(topic::TORQUE)).map_err(|e| e.to_string())?);
     let _ = d.ports.torque_ev.notifier.notify();
     let mut last_progress = now_ns();
+    crate::alloc_count::enter_loop();
     loop {
         if shutdown::requested() {
             return Ok(());
@@ -689,6 +689,7 @@ fn realtime(
     // One second of grace after the last tick for the plant's end-of-run state.
     let last_tick = ticks.map(|n| n + cfg.timing.rate_hz as u64);
     let mut k: u64 = 0;
+    crate::alloc_count::enter_loop();
     loop {
         let deadline = start + k * period + offset;
         let wake = wait_until(deadline, cli.wait, margin);
@@ -731,6 +732,7 @@ fn realtime_on_state(
     let start = cli.common.start_ns();
     let spin = cli.wait == rt_timing::WaitMode::Spin;
     let last_tick = ticks.map(|n| n + cfg.timing.rate_hz as u64);
+    crate::alloc_count::enter_loop();
     loop {
         // Wait for a state newer than the one last used, at most one period
         // (plus a margin): a silent plant still gets ticks, so the stale-state

@@ -7,6 +7,7 @@
 //! allocates, locks, logs or blocks: statistics leave the loop through a
 //! bounded channel polled by a reporter thread.
 
+mod alloc_count;
 mod control_loop;
 mod safety;
 mod setpoints;
@@ -83,6 +84,9 @@ pub struct Cli {
     #[arg(long, default_value_t = 0, value_name = "TICKS")]
     pub blend_ticks: u32,
 }
+
+#[global_allocator]
+static ALLOCATOR: alloc_count::Counting = alloc_count::Counting;
 
 /// What starts a tick in realtime mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -50,6 +50,12 @@ pub struct ControllerSummary {
     pub alarms: Vec<AlarmEntry>,
     /// Updates that exceeded safety.compute_budget_us.
     pub overruns: u64,
+    /// Heap allocations made on the control thread while the loop ran
+    /// (counted by the daemon's allocator; 0 is the design).
+    pub loop_allocations: u64,
+    /// Of those, the ones iceoryx2 0.10 makes inside `Publisher::loan_uninit`
+    /// (one small shared-state object per published sample: two per tick).
+    pub ipc_publish_allocations: u64,
     /// Final θ̂ for laws that estimate θ.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub theta_hat: Option<Vec<f64>>,
