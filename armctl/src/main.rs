@@ -483,6 +483,8 @@ fn print_human(s: &Value) {
         "compute_ns",
         "state_age_ns",
         "e2e_ns",
+        "tick_work_ns",
+        "swap_tick_work_ns",
     ] {
         if s.get(k).is_some_and(|v| !v.is_null()) {
             println!(
@@ -495,6 +497,33 @@ fn print_human(s: &Value) {
             );
         }
     }
+    if let Some(sw) = s
+        .get("swaps")
+        .and_then(Value::as_array)
+        .filter(|a| !a.is_empty())
+    {
+        let step = sw
+            .iter()
+            .filter_map(|w| w.get("torque_step").and_then(Value::as_array))
+            .flat_map(|a| a.iter().filter_map(Value::as_f64))
+            .fold(0.0, f64::max);
+        println!("swaps: {} (largest torque step {:.3} N m)", sw.len(), step);
+    }
+    if let Some(ss) = s.get("safe_state").filter(|v| !v.is_null()) {
+        println!("safe state at the end: {ss}");
+    }
+    if let Some(a) = s
+        .get("alarms")
+        .and_then(Value::as_array)
+        .filter(|a| !a.is_empty())
+    {
+        println!("alarms: {}", serde_json::to_string(a).unwrap_or_default());
+    }
+    println!(
+        "allocations on the control loop: {} ours, {} inside iceoryx2 publish",
+        f("loop_allocations"),
+        f("ipc_publish_allocations")
+    );
     if let Some(p) = s.get("plant") {
         println!(
             "plant: {} steps, {} late commands, {} zero-torque steps",
