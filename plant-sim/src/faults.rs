@@ -5,7 +5,6 @@
 //! event on the control path never allocates; events beyond the capacity are
 //! only counted.
 
-use std::fmt::Write as _;
 use std::path::Path;
 
 use scenario::{write_json, PlantSimCfg, PlantSummary};
@@ -189,105 +188,82 @@ impl Faults {
         }
     }
 
-    /// The fault fields of the summary, as JSON members (without braces).
-    fn json_members(&self) -> String {
-        let mut o = String::new();
+    /// The fault fields of the summary (only the plant has them).
+    fn summary_fields(&self) -> serde_json::Map<String, serde_json::Value> {
+        use serde_json::json;
         let num = |x: f64| {
             if x.is_finite() {
-                format!("{x:?}")
+                json!(x)
             } else {
-                "null".to_string()
+                serde_json::Value::Null
             }
         };
-        let safe = self
-            .safe
-            .map(|c| format!("\"{}\"", c.as_str()))
-            .unwrap_or("null".into());
-        let _ = writeln!(o, "  \"safe_state\": {safe},");
-        let det: Vec<String> = self
+        let detections: Vec<_> = self
             .detections
             .iter()
             .map(|d| {
-                format!(
-                    "{{\"tick\": {}, \"periods\": {}, \"since_arrival_ns\": {}, \"since_arrival_periods\": {}, \"at_ns\": {}}}",
-                    d.tick,
-                    d.periods,
-                    d.since_arrival_ns,
-                    num(d.since_arrival_ns as f64 / self.period_ns as f64),
-                    d.at_ns
-                )
+                json!({
+                    "tick": d.tick,
+                    "periods": d.periods,
+                    "since_arrival_ns": d.since_arrival_ns,
+                    "since_arrival_periods": num(d.since_arrival_ns as f64 / self.period_ns as f64),
+                    "at_ns": d.at_ns,
+                })
             })
             .collect();
-        let _ = writeln!(o, "  \"command_timeout_detections\": [{}],", det.join(", "));
-        let ev: Vec<String> = self
+        let events: Vec<_> = self
             .events
             .iter()
             .map(|e| {
-                format!(
-                    "{{\"tick\": {}, \"at_ns\": {}, \"event\": \"{}\", \"cause\": \"{}\"}}",
-                    e.tick,
-                    e.at_ns,
-                    if e.enter { "enter" } else { "leave" },
-                    e.cause.as_str()
-                )
+                json!({
+                    "tick": e.tick,
+                    "at_ns": e.at_ns,
+                    "event": if e.enter { "enter" } else { "leave" },
+                    "cause": e.cause.as_str(),
+                })
             })
             .collect();
-        let _ = writeln!(o, "  \"safe_state_events\": [{}],", ev.join(", "));
-        let _ = writeln!(o, "  \"events_dropped\": {},", self.events_dropped);
-        let _ = writeln!(
-            o,
-            "  \"joint_limit_violations\": {},",
-            self.limit_violations
-        );
-        let jl = match &self.joint_limit {
-            None => "null".to_string(),
-            Some(h) => format!(
-                "{{\"tick\": {}, \"joint\": {}, \"quantity\": \"{}\", \"value\": {}, \"limit\": {}}}",
-                h.tick,
-                h.joint + 1,
-                h.quantity,
-                num(h.value),
-                num(h.limit)
-            ),
-        };
-        let _ = writeln!(o, "  \"joint_limit\": {jl},");
-        let _ = writeln!(o, "  \"accepted_commands\": {},", self.accepted_commands);
+        let joint_limit = self.joint_limit.as_ref().map(|h| {
+            json!({
+                "tick": h.tick,
+                "joint": h.joint + 1,
+                "quantity": h.quantity,
+                "value": num(h.value),
+                "limit": num(h.limit),
+            })
+        });
         let r = &self.rejected;
-        let _ = writeln!(
-            o,
-            "  \"rejected\": {{\"non_finite\": {}, \"seq_not_increasing\": {}, \"future_state_seq\": {}, \"stale_state_seq\": {}, \"future_stamp\": {}, \"other_stream\": {}}},",
-            r.non_finite,
-            r.seq_not_increasing,
-            r.future_state_seq,
-            r.stale_state_seq,
-            r.future_stamp,
-            r.other_stream
-        );
-        let _ = writeln!(
-            o,
-            "  \"command_timeout_periods\": {},",
-            self.cfg.command_timeout_periods
-        );
-        let _ = writeln!(o, "  \"brake_damping\": {},", num(self.cfg.brake_damping));
-        let _ = write!(o, "  \"period_ns\": {}", self.period_ns);
-        o
+        let v = json!({
+            "safe_state": self.safe.map(|c| c.as_str()),
+            "command_timeout_detections": detections,
+            "safe_state_events": events,
+            "events_dropped": self.events_dropped,
+            "joint_limit_violations": self.limit_violations,
+            "joint_limit": joint_limit,
+            "accepted_commands": self.accepted_commands,
+            "rejected": {
+                "non_finite": r.non_finite,
+                "seq_not_increasing": r.seq_not_increasing,
+                "future_state_seq": r.future_state_seq,
+                "stale_state_seq": r.stale_state_seq,
+                "future_stamp": r.future_stamp,
+                "other_stream": r.other_stream,
+            },
+            "command_timeout_periods": self.cfg.command_timeout_periods,
+            "brake_damping": num(self.cfg.brake_damping),
+            "period_ns": self.period_ns,
+        });
+        match v {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        }
     }
 }
 
 /// Writes the plant summary: the shared [`PlantSummary`] fields plus the fault
-/// fields (which only the plant has), atomically.
+/// fields (which only the plant has).
 pub fn write_summary(path: &Path, s: &PlantSummary, f: &Faults) -> std::io::Result<()> {
-    let base_path = path.with_extension("base.json");
-    write_json(&base_path, s)?;
-    let base = std::fs::read_to_string(&base_path)?;
-    let _ = std::fs::remove_file(&base_path);
-    let body = base.trim_end();
-    let body = body
-        .strip_suffix('}')
-        .ok_or_else(|| std::io::Error::other("summary JSON does not end with '}'"))?
-        .trim_end();
-    let text = format!("{body},\n{}\n}}\n", f.json_members());
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(tmp, path)
+    let mut s = s.clone();
+    s.faults = f.summary_fields();
+    write_json(path, &s)
 }

@@ -77,6 +77,9 @@ pub struct PlantSummary {
     pub e2e_ns: Distribution,
     pub wake_lateness_ns: Distribution,
     pub exit: String,
+    /// The plant's fault bookkeeping (safe state, detections, rejected-by-cause).
+    #[serde(flatten)]
+    pub faults: serde_json::Map<String, serde_json::Value>,
 }
 
 /// What the trajectory generator writes at the end of a run.
