@@ -109,7 +109,12 @@ fn real_main() -> Result<ExitCode> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let known = scenario::law_names();
     let laws: Vec<String> = if cli.controllers.is_empty() {
-        known.iter().map(|s| s.to_string()).collect()
+        // every law of the paper and Slotine-Li; not the fault-injection test law
+        known
+            .iter()
+            .filter(|s| **s != control_laws::fault_injector::NAME)
+            .map(|s| s.to_string())
+            .collect()
     } else {
         for c in &cli.controllers {
             if !known.contains(&c.as_str()) {
