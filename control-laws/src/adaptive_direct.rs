@@ -127,17 +127,10 @@ impl Controller for AdaptiveDirect {
     }
 
     fn write_state(&self, out: &mut [f64]) -> usize {
-        let mut n = 0;
-        crate::state_io::put(out, &mut n, self.theta_hat.as_slice());
-        n
+        crate::state_io::write_all(out, self.theta_hat.as_slice())
     }
     fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
-        let mut th = self.theta_hat;
-        let mut n = 0;
-        crate::state_io::take(v, &mut n, th.as_mut_slice())?;
-        crate::state_io::done(v, n)?;
-        self.theta_hat = th;
-        Ok(())
+        crate::state_io::read_all(v, self.theta_hat.as_mut_slice())
     }
 
     /// Keeps θ̂: a fresh law starts from the nominal θ (set in `configure`).

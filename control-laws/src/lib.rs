@@ -180,6 +180,25 @@ pub mod state_io {
         Ok(())
     }
 
+    /// The whole learned state is `src`: writes it, returns the count.
+    #[inline]
+    pub fn write_all(out: &mut [f64], src: &[f64]) -> usize {
+        let mut n = 0;
+        put(out, &mut n, src);
+        n
+    }
+
+    /// The whole learned state is `dst`: `v` must be exactly its length, all
+    /// finite; on error `dst` is left as it was.
+    #[inline]
+    pub fn read_all(v: &[f64], dst: &mut [f64]) -> Result<(), LawError> {
+        if v.len() != dst.len() || !v.iter().all(|x| x.is_finite()) {
+            return Err(LawError::IncompatibleState);
+        }
+        dst.copy_from_slice(v);
+        Ok(())
+    }
+
     /// `Ok` if all of `v` was consumed.
     #[inline]
     pub fn done(v: &[f64], n: usize) -> Result<(), LawError> {

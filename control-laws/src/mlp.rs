@@ -222,6 +222,24 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         Ok(())
     }
 
+    /// The weights as a law's whole learned state (see `Controller::write_state`).
+    pub fn write_state(&self, out: &mut [f64]) -> usize {
+        let mut n = 0;
+        self.write_flat(out, &mut n);
+        n
+    }
+
+    /// Loads a whole learned state written by [`Self::write_state`]; on error
+    /// nothing changes.
+    pub fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
+        let mut n = 0;
+        let mut net = self.clone();
+        net.read_flat(v, &mut n)?;
+        crate::state_io::done(v, n)?;
+        *self = net;
+        Ok(())
+    }
+
     /// The weights as plain numbers (allocates: not for the control thread).
     pub fn weights(&self) -> MlpWeights {
         let row_major = |m: &[f64], rows: usize, cols: usize| -> Vec<f64> {

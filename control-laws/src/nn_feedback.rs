@@ -167,17 +167,10 @@ impl Controller for NnFeedback {
     }
 
     fn write_state(&self, out: &mut [f64]) -> usize {
-        let mut n = 0;
-        self.net.write_flat(out, &mut n);
-        n
+        self.net.write_state(out)
     }
     fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
-        let mut n = 0;
-        let mut net = self.net.clone();
-        net.read_flat(v, &mut n)?;
-        crate::state_io::done(v, n)?;
-        self.net = net;
-        Ok(())
+        self.net.read_state(v)
     }
     fn activate(&mut self, i: &ControlInput) {
         // Seed the delay line as if the arm had been moving at its current

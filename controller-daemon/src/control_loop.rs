@@ -296,6 +296,16 @@ impl Daemon {
         }
     }
 
+    /// True if the newest state has not been used by a tick yet.
+    #[inline]
+    fn has_fresh_state(&self) -> bool {
+        match (self.state, self.last_used_seq) {
+            (Some(s), Some(u)) => s.seq != u || s.epoch != self.last_used_epoch,
+            (Some(_), None) => true,
+            _ => false,
+        }
+    }
+
     /// Controlled stop on SIGINT/SIGTERM (realtime): latch hold for
     /// `safety.stop_hold_s`, then one final zero-torque command. Returns true when
     /// the loop should end now.
@@ -642,11 +652,7 @@ fn lockstep(
             return Ok(());
         }
         d.drain();
-        let fresh = match (d.state, d.last_used_seq) {
-            (Some(s), Some(u)) => s.seq != u,
-            (Some(_), None) => true,
-            _ => false,
-        };
+        let fresh = d.has_fresh_state();
         if d.end_seen {
             return Ok(());
         }
@@ -741,11 +747,7 @@ fn realtime_on_state(
         let mut fresh = false;
         while now_ns() < give_up {
             d.drain();
-            fresh = match (d.state, d.last_used_seq) {
-                (Some(s), Some(u)) => s.seq != u || s.epoch != d.last_used_epoch,
-                (Some(_), None) => true,
-                _ => false,
-            };
+            fresh = d.has_fresh_state();
             if fresh || d.end_seen || shutdown::requested() {
                 break;
             }

@@ -20,8 +20,8 @@ use std::time::Duration;
 use clap::Parser;
 use rt_timing::shutdown;
 use scenario::cli::{init_logging, CommonArgs};
-use scenario::{write_json, ControllerSummary};
-use tracing::{error, info};
+use scenario::ControllerSummary;
+use tracing::info;
 
 fn laws_help() -> String {
     let mut s = String::from("Control laws (--controller NAME):\n");
@@ -99,34 +99,7 @@ fn main() -> ExitCode {
     shutdown::install();
     init_logging();
     let cli = Cli::parse();
-    match run(&cli) {
-        Ok(s) => {
-            if let Some(p) = &cli.summary_json {
-                if let Err(e) = write_json(p, &s) {
-                    error!("cannot write {}: {e}", p.display());
-                    return ExitCode::FAILURE;
-                }
-            }
-            if s.exit.starts_with("error") {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS
-            }
-        }
-        // A stop request during start-up interrupts iceoryx2's service creation:
-        // that is a clean stop, not a failure.
-        Err(_) if shutdown::requested() => {
-            info!(
-                "stopped during start-up ({})",
-                shutdown::signal_name().unwrap_or("signal")
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            error!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    scenario::cli::finish(run(&cli), cli.summary_json.as_deref())
 }
 
 fn run(cli: &Cli) -> Result<ControllerSummary, String> {

@@ -5,9 +5,7 @@
 //! event on the control path never allocates; events beyond the capacity are
 //! only counted.
 
-use std::path::Path;
-
-use scenario::{write_json, PlantSimCfg, PlantSummary};
+use scenario::PlantSimCfg;
 
 /// Why the plant is in its safe state (zero torque or the brake).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -189,7 +187,7 @@ impl Faults {
     }
 
     /// The fault fields of the summary (only the plant has them).
-    fn summary_fields(&self) -> serde_json::Map<String, serde_json::Value> {
+    pub fn summary_fields(&self) -> serde_json::Map<String, serde_json::Value> {
         use serde_json::json;
         let num = |x: f64| {
             if x.is_finite() {
@@ -258,12 +256,4 @@ impl Faults {
             _ => serde_json::Map::new(),
         }
     }
-}
-
-/// Writes the plant summary: the shared [`PlantSummary`] fields plus the fault
-/// fields (which only the plant has).
-pub fn write_summary(path: &Path, s: &PlantSummary, f: &Faults) -> std::io::Result<()> {
-    let mut s = s.clone();
-    s.faults = f.summary_fields();
-    write_json(path, &s)
 }

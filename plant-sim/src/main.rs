@@ -60,34 +60,7 @@ fn main() -> ExitCode {
     shutdown::install();
     init_logging();
     let cli = Cli::parse();
-    match run(&cli) {
-        Ok(summary) => {
-            if let Some(p) = &cli.summary_json {
-                if let Err(e) = faults::write_summary(p, &summary.0, &summary.1) {
-                    error!("cannot write {}: {e}", p.display());
-                    return ExitCode::FAILURE;
-                }
-            }
-            if summary.0.exit.starts_with("error") {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS
-            }
-        }
-        // A stop request during start-up interrupts iceoryx2's service creation:
-        // that is a clean stop, not a failure.
-        Err(_) if shutdown::requested() => {
-            info!(
-                "stopped during start-up ({})",
-                shutdown::signal_name().unwrap_or("signal")
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            error!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    scenario::cli::finish(run(&cli), cli.summary_json.as_deref())
 }
 
 /// The plant's side of the ports.
@@ -129,7 +102,7 @@ struct Sim {
     spin: bool,
 }
 
-fn run(cli: &Cli) -> Result<(PlantSummary, Faults), String> {
+fn run(cli: &Cli) -> Result<PlantSummary, String> {
     cli.common.validate()?;
     let mut cfg = cli.common.scenario().map_err(|e| e.to_string())?;
     if let Some(n) = cli.substeps {
@@ -226,7 +199,8 @@ fn run(cli: &Cli) -> Result<(PlantSummary, Faults), String> {
         sim.s.e2e_ns.p50,
         sim.s.exit
     );
-    Ok((sim.s, sim.f))
+    sim.s.faults = sim.f.summary_fields();
+    Ok(sim.s)
 }
 
 impl Sim {

@@ -143,3 +143,60 @@ pub fn init_logging() {
         .with_target(false)
         .try_init();
 }
+
+/// A run's summary knows how it ended ("completed", "SIGTERM", "error: ...").
+pub trait RunOutcome: serde::Serialize {
+    fn exit(&self) -> &str;
+}
+
+impl RunOutcome for crate::ControllerSummary {
+    fn exit(&self) -> &str {
+        &self.exit
+    }
+}
+impl RunOutcome for crate::PlantSummary {
+    fn exit(&self) -> &str {
+        &self.exit
+    }
+}
+impl RunOutcome for crate::TrajectorySummary {
+    fn exit(&self) -> &str {
+        &self.exit
+    }
+}
+
+/// The end of every process's `main`: writes the summary, maps the outcome to
+/// the exit code. A stop request during start-up interrupts iceoryx2's service
+/// creation: that is a clean stop, not a failure.
+pub fn finish<S: RunOutcome>(
+    result: Result<S, String>,
+    summary_json: Option<&std::path::Path>,
+) -> std::process::ExitCode {
+    use std::process::ExitCode;
+    match result {
+        Ok(s) => {
+            if let Some(p) = summary_json {
+                if let Err(e) = crate::write_json(p, &s) {
+                    tracing::error!("cannot write {}: {e}", p.display());
+                    return ExitCode::FAILURE;
+                }
+            }
+            if s.exit().starts_with("error") {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            }
+        }
+        Err(_) if rt_timing::shutdown::requested() => {
+            tracing::info!(
+                "stopped during start-up ({})",
+                rt_timing::shutdown::signal_name().unwrap_or("signal")
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}

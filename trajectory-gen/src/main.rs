@@ -14,7 +14,7 @@ use iceoryx2::prelude::PortFactory;
 use ipc_types::*;
 use rt_timing::{now_ns, shutdown, sleep_until};
 use scenario::cli::{init_logging, CommonArgs, Mode};
-use scenario::{write_json, TrajectorySummary};
+use scenario::TrajectorySummary;
 use tracing::{error, info};
 use trajectory::{tick_time, Trajectory, TrajectorySpec};
 
@@ -60,34 +60,7 @@ fn main() -> ExitCode {
     shutdown::install();
     init_logging();
     let cli = Cli::parse();
-    match run(&cli) {
-        Ok(s) => {
-            if let Some(p) = &cli.summary_json {
-                if let Err(e) = write_json(p, &s) {
-                    error!("cannot write {}: {e}", p.display());
-                    return ExitCode::FAILURE;
-                }
-            }
-            if s.exit.starts_with("error") {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS
-            }
-        }
-        // A stop request during start-up interrupts iceoryx2's service creation:
-        // that is a clean stop, not a failure.
-        Err(_) if shutdown::requested() => {
-            info!(
-                "stopped during start-up ({})",
-                shutdown::signal_name().unwrap_or("signal")
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            error!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    scenario::cli::finish(run(&cli), cli.summary_json.as_deref())
 }
 
 /// The trajectory from the command line, else from the scenario.
