@@ -136,10 +136,11 @@ system_rows() {
     sys --row "e2e-1khz-sleep-$law" --seconds "$LAW_T"
   done
   # Lockstep throughput, the paper scenario (the compiled-in canonical one).
-  sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP"
+  # plant and daemon on CPU 0 (trajectory-gen then on CPU 1): see docs/benchmarks.md
+  sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP" --pin 0,0
   if [ "$LOCK_LAWS" = 1 ]; then
     for law in $(laws); do
-      sys --row "lockstep-sim-seconds-per-second-$law" --seconds "$LOCK_SIM" --repeats 1
+      sys --row "lockstep-sim-seconds-per-second-$law" --seconds "$LOCK_SIM" --repeats 1 --pin 0,0
     done
   fi
 }

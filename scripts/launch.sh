@@ -23,6 +23,9 @@ usage: scripts/launch.sh [options] [-- extra controller-daemon options]
   --blend-ticks N       blend old and new torque over N ticks at each swap (default 0)
   --summary-json PATH   write the merged JSON summary here
   --out-dir DIR         where the processes' logs and summaries go (default: a temp dir)
+  --no-pin              lockstep: do not pin (by default plant and controller share CPU 0
+                        and trajectory-gen takes CPU 1: twice the throughput on this VM,
+                        where a wake-up on another, halted vCPU costs ~35 us per hop)
   --no-build            do not run `cargo build --release` first
   -h, --help            this text
 
@@ -32,7 +35,7 @@ USAGE
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 controller=""; mode=realtime; rate=""; duration=0; ns="arm-$$"; config=""; summary=""
-traj=(); outdir=""; build=1; extra=(); swaps=()
+traj=(); outdir=""; build=1; extra=(); swaps=(); pin=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller=$2; shift 2 ;;
@@ -47,6 +50,7 @@ while [ $# -gt 0 ]; do
     --blend-ticks) swaps+=(--blend-ticks "$2"); shift 2 ;;
     --out-dir) outdir=$2; shift 2 ;;
     --no-build) build=0; shift ;;
+    --no-pin) pin=0; shift ;;
     -h|--help) usage; exit 0 ;;
     --) shift; extra=("$@"); break ;;
     *) echo "launch.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
@@ -73,6 +77,10 @@ common=(--namespace "$ns" --mode "$mode" --duration "$duration")
 common+=(--start-at-ns "$("$bin/armctl" clock --after-ms 700)")
 ctrl_args=()
 [ -n "$controller" ] && ctrl_args+=(--controller "$controller")
+pair_cpu=(); traj_cpu=()
+if [ "$mode" = lockstep ] && [ "$pin" = 1 ] && [ "$(nproc)" -ge 2 ]; then
+  pair_cpu=(--cpu 0); traj_cpu=(--cpu 1)
+fi
 
 pids=()
 stop_all() {
@@ -92,11 +100,11 @@ on_signal() {
 interrupted=0
 trap on_signal INT TERM
 
-"$bin/trajectory-gen" "${common[@]}" "${traj[@]}" --summary-json "$outdir/trajectory.json" 2>"$outdir/trajectory.log" &
+"$bin/trajectory-gen" "${common[@]}" "${traj_cpu[@]}" "${traj[@]}" --summary-json "$outdir/trajectory.json" 2>"$outdir/trajectory.log" &
 pids+=($!); tpid=$!
-"$bin/controller-daemon" "${common[@]}" "${ctrl_args[@]}" "${swaps[@]}" "${extra[@]}" --summary-json "$outdir/controller.json" 2>"$outdir/controller.log" &
+"$bin/controller-daemon" "${common[@]}" "${pair_cpu[@]}" "${ctrl_args[@]}" "${swaps[@]}" "${extra[@]}" --summary-json "$outdir/controller.json" 2>"$outdir/controller.log" &
 pids+=($!); cpid=$!
-"$bin/plant-sim" "${common[@]}" --summary-json "$outdir/plant.json" 2>"$outdir/plant.log" &
+"$bin/plant-sim" "${common[@]}" "${pair_cpu[@]}" --summary-json "$outdir/plant.json" 2>"$outdir/plant.log" &
 pids+=($!); ppid_=$!
 
 # Wait for all three; if one fails, stop the others. Bounded: after a stop

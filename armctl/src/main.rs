@@ -461,6 +461,12 @@ fn print_human(s: &Value) {
     );
     let g = |k: &str| s.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
     println!("I1 = {:.3e}   I2 = {:.3e}   (eqs 45-46)", g("i1"), g("i2"));
+    if s.get("mode").and_then(Value::as_str) == Some("lockstep") && g("loop_wall_s") > 0.0 {
+        println!(
+            "lockstep throughput: {:.1} simulated s per wall s",
+            g("duration_s") / g("loop_wall_s")
+        );
+    }
     println!(
         "max|e1| = {:.3e} rad   max|e2| = {:.3e} rad",
         g("max_abs_e1"),

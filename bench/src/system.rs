@@ -686,8 +686,17 @@ fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String, Stri
         daemon.extend(pin_args(pin.daemon));
         let mut plant = common();
         plant.extend(pin_args(pin.plant));
+        // Plant and daemon hand over on one CPU (a wake-up on the other, halted
+        // vCPU costs ~35 µs per hop here); the trajectory, woken every tick
+        // too, goes to the other one so it does not take their CPU.
+        let mut traj = common();
+        if let (Some(p), Some(d)) = (pin.plant, pin.daemon) {
+            if p == d {
+                traj.extend(pin_args(Some(1 - p.min(1))));
+            }
+        }
         let t0 = now_ns();
-        g.spawn("trajectory-gen", &common())?;
+        g.spawn("trajectory-gen", &traj)?;
         g.spawn("controller-daemon", &daemon)?;
         g.spawn("plant-sim", &plant)?;
         // Bound: far slower than realtime would be a fault.
@@ -700,7 +709,13 @@ fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String, Stri
         if sim <= 0.0 || wall == 0 {
             return Err(format!("lockstep run simulated {sim} s in {wall} ns"));
         }
-        rates.push(sim / (wall as f64 * 1e-9));
+        // The daemon's own first-to-last tick time, without the processes'
+        // start-up and handshake; the whole wall time only as a fallback.
+        let loop_wall = d
+            .get("loop_wall_s")
+            .and_then(Value::as_f64)
+            .filter(|w| *w > 0.0);
+        rates.push(sim / loop_wall.unwrap_or(wall as f64 * 1e-9));
         let cpu: u64 = g.procs.iter().map(|p| p.rusage_ns).sum();
         cpus.push(crate::row::cpu_pct(cpu, wall));
     }
@@ -714,8 +729,8 @@ fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String, Stri
     };
     let note = format!(
         "higher is faster; {} s simulated ({ticks} ticks) per run, {repeats} run(s): {} sim-s/s \
-         (min {:.2}); wall = spawn of the three to the last exit (includes start-up); law {law_s}; \
-         the three hand over by events (no clock): plant {}, controller-daemon {}, trajectory-gen unpinned",
+         (min {:.2}); wall = the daemon's first to last tick (loop_wall_s, no start-up); law {law_s}; \
+         the three hand over by events (no clock): plant {}, controller-daemon {}, trajectory-gen on the other CPU when both are on one",
         cfg.seconds,
         rates
             .iter()

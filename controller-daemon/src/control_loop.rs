@@ -60,6 +60,7 @@ struct Daemon {
     reentry: Option<(u64, Vector2<f64>)>,
     s: ControllerSummary,
     last_wake: u64,
+    first_wake: u64,
     end_seen: bool,
 }
 
@@ -181,6 +182,9 @@ impl Daemon {
             wake as i64 - self.last_wake as i64
         };
         self.last_wake = wake;
+        if self.first_wake == 0 {
+            self.first_wake = wake;
+        }
         let age = wake.saturating_sub(st.stamp_ns);
         let record = LoopTelemetry {
             tick,
@@ -564,6 +568,7 @@ pub fn run(
             ..Default::default()
         },
         last_wake: 0,
+        first_wake: 0,
         end_seen: false,
     };
     info!(
@@ -589,6 +594,7 @@ pub fn run(
     };
     crate::alloc_count::leave_loop();
     d.s.loop_allocations = crate::alloc_count::loop_allocations();
+    d.s.loop_wall_s = d.last_wake.saturating_sub(d.first_wake) as f64 * 1e-9;
     d.s.ipc_publish_allocations = crate::alloc_count::ipc_allocations();
     if let Err(e) = res {
         d.s.exit = format!("error: {e}");

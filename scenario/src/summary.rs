@@ -19,6 +19,9 @@ pub struct ControllerSummary {
     pub max_abs_e2: f64,
     pub rms_tau1: f64,
     pub rms_tau2: f64,
+    /// Wall time from the first tick's wake to the last one's, s (lockstep
+    /// throughput = duration_s / loop_wall_s).
+    pub loop_wall_s: f64,
     /// Ticks whose work did not finish before the next deadline, plus skipped periods.
     pub deadline_misses: u64,
     /// Ticks for which no setpoint had arrived (the previous one was held).
