@@ -69,11 +69,21 @@ impl Daemon {
     /// Non-finite or out-of-order messages are dropped and counted.
     #[inline]
     fn drain(&mut self) {
+        self.drain_setpoints();
+        self.drain_states();
+    }
+
+    #[inline]
+    fn drain_setpoints(&mut self) {
         while let Ok(Some(s)) = self.ports.sp_sub.receive() {
             if !self.ring.insert(*s) {
                 self.s.rejected_messages += 1;
             }
         }
+    }
+
+    #[inline]
+    fn drain_states(&mut self) {
         while let Ok(Some(sample)) = self.ports.state_sub.receive() {
             let st = *sample;
             let finite = st.t.is_finite()
@@ -526,7 +536,10 @@ pub fn run(
             &node,
             &ns,
             topic::JOINT_STATE,
-            mode == Mode::Lockstep || cli.trigger == crate::Trigger::State,
+            // Listen only when the loop blocks on new states: a busy-polling
+            // loop with a listener would cost the plant a syscall per state.
+            mode == Mode::Lockstep
+                || (cli.trigger == crate::Trigger::State && cli.wait != rt_timing::WaitMode::Spin),
         )
         .map_err(|e| e.to_string())?,
         sp_sub: subscriber(&sp_svc, &ns.service(topic::SETPOINT), SETPOINT_BUFFER)
@@ -752,7 +765,9 @@ fn realtime_on_state(
         let give_up = now_ns() + period + period / 2;
         let mut fresh = false;
         while now_ns() < give_up {
-            d.drain();
+            // Poll only the state queue while waiting: the setpoints are read
+            // once the state is here (they were published ticks ahead).
+            d.drain_states();
             fresh = d.has_fresh_state();
             if fresh || d.end_seen || shutdown::requested() {
                 break;
@@ -764,6 +779,7 @@ fn realtime_on_state(
             }
         }
         let wake = now_ns();
+        d.drain_setpoints();
         if d.stop_step(period) {
             return Ok(());
         }

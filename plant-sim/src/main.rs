@@ -128,7 +128,16 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         // of a period is checked and the newest good one is held.
         torque_sub: subscriber(&torque_svc, &ns.service(topic::TORQUE), TORQUE_QUEUE)
             .map_err(|e| e.to_string())?,
-        torque_ev: topic_event(&node, &ns, topic::TORQUE, true).map_err(|e| e.to_string())?,
+        // A spinning realtime plant polls the torque queue: no listener, so the
+        // controller's notify after each torque finds nobody to wake and makes
+        // no syscall on either side.
+        torque_ev: topic_event(
+            &node,
+            &ns,
+            topic::TORQUE,
+            !(cli.common.mode == Mode::Realtime && cli.wait == rt_timing::WaitMode::Spin),
+        )
+        .map_err(|e| e.to_string())?,
         torque_svc,
     };
     let model = ArmModel::new(cfg.plant);
