@@ -509,7 +509,7 @@ impl Supervisor {
                 if last_print.elapsed() >= iv && st.compute.count() > 0 {
                     let (w, c) = (st.wake_lateness.summary(), st.compute.summary());
                     println!(
-                        "t={:7.2}s law={:<18} |e1|max={:.2e} |e2|max={:.2e} wake p50={:.1}us p99={:.1}us compute p50={:.2}us misses={} swaps={}",
+                        "t={:7.2}s law={:<18} |e1|max={:.2e} |e2|max={:.2e} wake p50={:.1}us p99={:.1}us compute p50={:.2}us misses={} swaps={}{}",
                         state.t,
                         state.law,
                         window_max[0],
@@ -518,7 +518,8 @@ impl Supervisor {
                         w.p99 as f64 / 1e3,
                         c.p50 as f64 / 1e3,
                         state.deadline_misses,
-                        st.swaps.len()
+                        st.swaps.len(),
+                        state.safe.map(|c| format!("  SAFE STATE: hold ({c}); `armctl reset` to leave")).unwrap_or_default()
                     );
                     window_max = [0.0; 2];
                     last_print = Instant::now();
