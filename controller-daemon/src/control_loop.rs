@@ -353,18 +353,16 @@ impl Daemon {
     /// the controlled stop), flagged so the plant knows the commander is gone.
     fn final_zero_torque(&mut self) {
         if let Some(p) = &self.ports.torque_pub {
-            send(
-                p,
-                TorqueCommand {
-                    seq: self.tick + 1,
-                    state_seq: self.state.map_or(0, |s| s.seq),
-                    stamp_ns: now_ns(),
-                    tau: [0.0; 2],
-                    controller: self.law_name,
-                    flags: FLAG_FINAL_COMMAND,
-                    _pad: 0,
-                },
-            );
+            let cmd = TorqueCommand {
+                seq: self.tick + 1,
+                state_seq: self.state.map_or(0, |s| s.seq),
+                stamp_ns: now_ns(),
+                tau: [0.0; 2],
+                controller: self.law_name,
+                flags: FLAG_FINAL_COMMAND,
+                _pad: 0,
+            };
+            crate::alloc_count::ipc(|| send(p, cmd));
             let _ = self.ports.torque_ev.notifier.notify();
         }
     }
