@@ -777,7 +777,6 @@ fn realtime_on_state(
             }
         }
         let wake = now_ns();
-        d.drain_setpoints();
         if d.stop_step(period) {
             return Ok(());
         }
@@ -798,9 +797,15 @@ fn realtime_on_state(
         }
         // The state of tick k is due at start + k·period: lateness counts from there.
         let due = start + k * period;
+        if !d.ring.has(k) {
+            // normally the setpoints are here ticks ahead; read them now only if not
+            d.drain_setpoints();
+        }
         if ticks.is_none_or(|n| k < n) {
             d.tick(k, wake, due);
         }
+        // the setpoints of the coming ticks, read after the torque is out
+        d.drain_setpoints();
         if now_ns() > due + period {
             d.s.deadline_misses += 1;
         }
