@@ -82,6 +82,8 @@ if [ "$mode" = lockstep ] && [ "$pin" = 1 ] && [ "$(nproc)" -ge 2 ]; then
   pair_cpu=(--cpu 0); traj_cpu=(--cpu 1)
 fi
 
+echo "launch.sh: namespace $ns, $mode; operate it with: target/release/armctl status --namespace $ns"
+
 # Each process in its own process group: a Ctrl-C in the terminal then reaches
 # only this script, which stops the controller first (controlled stop while the
 # plant still runs), then the plant and the trajectory.
