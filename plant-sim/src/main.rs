@@ -100,6 +100,8 @@ struct Sim {
     state_stamp: u64,
     timeout_periods: u64,
     spin: bool,
+    /// The last command accepted was the commander's final one.
+    commander_done: bool,
 }
 
 fn run(cli: &Cli) -> Result<PlantSummary, String> {
@@ -170,6 +172,7 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         state_stamp: 0,
         timeout_periods: cfg.plant_sim.command_timeout_periods as u64,
         spin: false,
+        commander_done: false,
     };
     let ticks = cli.common.ticks(&cfg);
     info!(
@@ -296,6 +299,9 @@ impl Sim {
         self.held_state_seq = Some(c.state_seq);
         self.held_since = self.k;
         self.held_arrival_ns = now;
+        // After the commander's final (zero-torque) command, silence is expected:
+        // the missing answers are not late commands.
+        self.commander_done = c.flags & FLAG_FINAL_COMMAND != 0;
         if c.state_seq == self.k {
             self.e2e.record(now_ns().saturating_sub(self.state_stamp));
         }
@@ -486,7 +492,7 @@ impl Sim {
                 }
                 answered = self.take_torques();
             }
-            if !answered && self.held_state_seq.is_some() {
+            if !answered && self.held_state_seq.is_some() && !self.commander_done {
                 self.s.late_commands += 1;
             }
             if self.spin {
