@@ -421,6 +421,19 @@ mod tests {
 }
 
 /// Checks shared by every neural law's parameters; `law` names the table.
+/// `eta_out_bias` (the output-bias learning-rate multiplier) of a network law.
+pub(crate) fn validate_out_bias(law: &str, v: f64) -> Result<(), crate::ConfigError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(crate::ConfigError::new(
+            format!("laws.{law}.eta_out_bias"),
+            v,
+            "must be finite and >= 0",
+        ))
+    }
+}
+
 pub(crate) fn validate_training(
     law: &str,
     eta: f64,

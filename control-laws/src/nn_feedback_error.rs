@@ -67,13 +67,7 @@ impl NnFeedbackErrorParams {
             self.init_scale,
             self.weight_bound,
         )?;
-        if !(self.eta_out_bias.is_finite() && self.eta_out_bias >= 0.0) {
-            return Err(ConfigError::new(
-                format!("laws.{NAME}.eta_out_bias"),
-                self.eta_out_bias,
-                "must be finite and >= 0",
-            ));
-        }
+        crate::mlp::validate_out_bias(NAME, self.eta_out_bias)?;
         validate_scale(NAME, "scale_q", self.scale_q)?;
         validate_scale(NAME, "scale_qd", self.scale_qd)?;
         validate_scale(NAME, "scale_qdd", self.scale_qdd)
