@@ -72,7 +72,9 @@ pub fn ipc_allocations() -> u64 {
 
 /// Runs an iceoryx2 call, counting its allocations apart from ours:
 /// iceoryx2 0.10's `Publisher::loan_uninit` allocates one small shared-state
-/// object per sample (`ChunkMutSharedState`), which our code cannot avoid.
+/// object per sample (`ChunkMutSharedState`), and `send`/`receive` allocate
+/// when a peer connects or goes (connection bookkeeping); our code cannot
+/// avoid either.
 #[inline]
 pub fn ipc<R>(f: impl FnOnce() -> R) -> R {
     IN_IPC.with(|x| x.set(true));

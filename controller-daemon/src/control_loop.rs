@@ -75,8 +75,10 @@ impl Daemon {
 
     #[inline]
     fn drain_setpoints(&mut self) {
-        while let Ok(Some(s)) = self.ports.sp_sub.receive() {
-            if !self.ring.insert(*s) {
+        while let Some(s) =
+            crate::alloc_count::ipc(|| self.ports.sp_sub.receive().ok().flatten().map(|x| *x))
+        {
+            if !self.ring.insert(s) {
                 self.s.rejected_messages += 1;
             }
         }
@@ -84,8 +86,9 @@ impl Daemon {
 
     #[inline]
     fn drain_states(&mut self) {
-        while let Ok(Some(sample)) = self.ports.state_sub.receive() {
-            let st = *sample;
+        while let Some(st) =
+            crate::alloc_count::ipc(|| self.ports.state_sub.receive().ok().flatten().map(|x| *x))
+        {
             let finite = st.t.is_finite()
                 && [st.q, st.qd, st.qdd]
                     .iter()
@@ -183,7 +186,7 @@ impl Daemon {
                 _pad: 0,
             };
             crate::alloc_count::ipc(|| send(p, cmd));
-            let _ = self.ports.torque_ev.notifier.notify();
+            let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
         }
         let lateness = wake as i64 - deadline as i64;
         let period = if self.last_wake == 0 {
@@ -363,7 +366,7 @@ impl Daemon {
                 _pad: 0,
             };
             crate::alloc_count::ipc(|| send(p, cmd));
-            let _ = self.ports.torque_ev.notifier.notify();
+            let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
         }
     }
 
@@ -628,7 +631,7 @@ pub fn run(
 
 /// Blocks on `wake`'s listener for at most `timeout_ns` (no spinning).
 fn wait_event(w: &Wake, timeout_ns: u64) {
-    w.wait_until(now_ns() + timeout_ns);
+    crate::alloc_count::ipc(|| w.wait_until(now_ns() + timeout_ns));
 }
 
 fn lockstep(
@@ -773,7 +776,7 @@ fn realtime_on_state(
             if spin {
                 core::hint::spin_loop();
             } else {
-                d.ports.state_ev.wait_until(give_up);
+                crate::alloc_count::ipc(|| d.ports.state_ev.wait_until(give_up));
             }
         }
         let wake = now_ns();

@@ -56,8 +56,9 @@ pub struct ControllerSummary {
     /// Heap allocations made on the control thread while the loop ran
     /// (counted by the daemon's allocator; 0 is the design).
     pub loop_allocations: u64,
-    /// Of those, the ones iceoryx2 0.10 makes inside `Publisher::loan_uninit`
-    /// (one small shared-state object per published sample: two per tick).
+    /// Allocations iceoryx2 0.10 makes inside our calls on the loop: one small
+    /// shared-state object per published sample (two per tick) in
+    /// `Publisher::loan_uninit`, plus connection bookkeeping when peers come or go.
     pub ipc_publish_allocations: u64,
     /// Final θ̂ for laws that estimate θ.
     #[serde(skip_serializing_if = "Option::is_none")]
