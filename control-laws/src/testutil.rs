@@ -30,22 +30,7 @@ pub fn run_law(name: &str, t: f64) -> Outcome {
 }
 
 pub fn run_law_with(name: &str, params: &toml::Table, t: f64, traj: TrajectorySpec) -> Outcome {
-    let c = ctx();
-    let mut law = crate::build(name, params, &c).unwrap();
-    let ticks = (t / c.dt).round() as u64;
-    let spec = RunSpec {
-        plant_model: c.true_model,
-        q0: Vector2::zeros(),
-        qd0: Vector2::zeros(),
-        dt: c.dt,
-        substeps: 10,
-        ticks,
-        residual_from: ticks.saturating_sub(5000),
-        trajectory: traj.build().unwrap(),
-        record_series: false,
-        limiter: None,
-    };
-    let r = run(law.as_mut(), &spec);
+    let r = run_raw(name, params, t, traj);
     assert!(r.error.is_none(), "{name} failed: {:?}", r.error);
     Outcome {
         i: r.metrics.i(),
