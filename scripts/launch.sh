@@ -4,6 +4,9 @@
 # Ctrl-C/SIGTERM so that all three stop cleanly, leaves no process and no
 # iceoryx2 resource behind, and prints a summary at the end.
 set -u -o pipefail
+# Signals from the first instant: until the processes run there is nothing to
+# stop, so a Ctrl-C here just ends the script (the real handler comes below).
+trap 'echo "launch.sh: stopped before the run started" >&2; exit 0' INT TERM
 
 usage() {
   cat <<'USAGE'
@@ -27,6 +30,8 @@ usage: scripts/launch.sh [options] [-- extra controller-daemon options]
                         and trajectory-gen takes CPU 1: twice the throughput on this VM,
                         where a wake-up on another, halted vCPU costs ~35 us per hop)
   --no-build            do not run `cargo build --release` first
+  --no-probe            realtime: skip the 0.5 s timer probe that warns when this
+                        machine stalls a 1 kHz loop beyond the watchdog grace
   -h, --help            this text
 
 Exit status: 0 if all three processes ended cleanly, non-zero otherwise.
@@ -35,7 +40,7 @@ USAGE
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 controller=""; mode=realtime; rate=""; duration=0; ns="arm-$$"; config=""; summary=""
-traj=(); outdir=""; build=1; extra=(); swaps=(); pin=1
+traj=(); outdir=""; build=1; extra=(); swaps=(); pin=1; probe=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller=$2; shift 2 ;;
@@ -51,6 +56,7 @@ while [ $# -gt 0 ]; do
     --out-dir) outdir=$2; shift 2 ;;
     --no-build) build=0; shift ;;
     --no-pin) pin=0; shift ;;
+    --no-probe) probe=0; shift ;;
     -h|--help) usage; exit 0 ;;
     --) shift; extra=("$@"); break ;;
     *) echo "launch.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
@@ -67,7 +73,13 @@ for b in plant-sim trajectory-gen controller-daemon armctl; do
 done
 
 if [ -z "$outdir" ]; then outdir=$(mktemp -d "${TMPDIR:-/tmp}/arm-run.XXXXXX"); fi
-mkdir -p "$outdir"
+mkdir -p "$outdir" || { echo "launch.sh: --out-dir '$outdir': cannot create it; nothing started" >&2; exit 1; }
+
+# Say what this machine can do before the watchdogs find out (realtime only:
+# lockstep has no clock to miss).
+if [ "$mode" = realtime ] && [ "$probe" = 1 ]; then
+  "$bin/armctl" probe ${config:+--config "$config"} || { echo "launch.sh: the timer probe failed" >&2; exit 1; }
+fi
 
 common=(--namespace "$ns" --mode "$mode" --duration "$duration")
 [ -n "$rate" ] && common+=(--rate-hz "$rate")

@@ -108,6 +108,11 @@ fn print_status(text: &str) {
             .unwrap_or(0)
     );
     println!("misses       {}", g("deadline_misses"));
+    println!("state gaps   {}", gap_text("state", v.get("state_gaps")));
+    println!(
+        "sp. gaps     {}",
+        gap_text("setpoint", v.get("setpoint_gaps"))
+    );
     if let Some(l) = v.get("loop") {
         for k in [
             "wake_lateness_ns",
@@ -220,6 +225,20 @@ enum Cmd {
         #[command(flatten)]
         target: Target,
     },
+    /// Measure this machine's scheduler stalls with a short sleeping 1 kHz loop
+    /// and compare them with the scenario's watchdog grace (the launcher runs it
+    /// before it starts the processes).
+    Probe {
+        /// How long to probe, s.
+        #[arg(long, default_value_t = 0.5, value_name = "S")]
+        seconds: f64,
+        /// The scenario whose watchdog thresholds to compare with (default: canonical).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print the measurement as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Print CLOCK_MONOTONIC now (+ an offset) in ns: the launcher's shared start instant.
     Clock {
         #[arg(long, default_value_t = 0)]
@@ -257,6 +276,55 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `armctl probe`: one line, a warning when the machine stalls past the grace.
+fn probe(seconds: f64, config: Option<&std::path::Path>, json: bool) -> Result<ExitCode, String> {
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
+        return Err(format!("--seconds {seconds}: must be in (0, 3600]"));
+    }
+    let cfg = scenario::ScenarioConfig::load(config).map_err(|e| e.to_string())?;
+    let r = rt_timing::probe::stalls(seconds, cfg.timing.rate_hz as u32);
+    if json {
+        println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let (s, p) = (&cfg.safety, &cfg.plant_sim);
+    let grace = s
+        .state_grace_ms
+        .min(s.setpoint_grace_ms)
+        .min(p.command_grace_ms);
+    let latch = s
+        .state_latch_ms
+        .min(s.setpoint_latch_ms)
+        .min(p.command_latch_ms);
+    let file = config.map_or("the canonical scenario".into(), |c| c.display().to_string());
+    let what = format!(
+        "machine probe: {seconds} s of a sleeping {} Hz loop: longest stall {:.1} ms (p99 {:.2} ms)",
+        r.rate_hz,
+        r.max_ms(),
+        r.p99_ns as f64 * 1e-6
+    );
+    if r.max_ms() > latch {
+        println!(
+            "WARNING {what}, beyond the watchdog latch of {file} ({latch} ms): expect spurious \
+             safe states. Use config/canonical.toml (graded watchdogs for ordinary machines) \
+             or raise the *_latch_ms keys."
+        );
+    } else if r.max_ms() > grace {
+        println!(
+            "note: {what}, beyond the watchdog grace of {file} ({grace} ms, latch {latch} ms): \
+             such gaps are bridged and counted; {}",
+            if latch < 50.0 {
+                "this strict profile is meant for a PREEMPT_RT machine (README, \"Watchdogs\")"
+            } else {
+                "the status line shows them"
+            }
+        );
+    } else {
+        println!("{what}: within the watchdog grace of {file} ({grace} ms)");
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn read_json(p: &PathBuf) -> Result<Value, String> {
@@ -385,6 +453,11 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Cmd::Probe {
+            seconds,
+            config,
+            json,
+        } => probe(seconds, config.as_deref(), json),
         Cmd::Clock { after_ms } => {
             println!("{}", rt_timing::now_ns() + after_ms * 1_000_000);
             Ok(ExitCode::SUCCESS)
@@ -530,14 +603,35 @@ fn print_human(s: &Value) {
         f("loop_allocations"),
         f("ipc_publish_allocations")
     );
+    println!(
+        "input gaps (README, \"Watchdogs\"): {}   {}",
+        gap_text("state", s.get("state_gaps")),
+        gap_text("setpoint", s.get("setpoint_gaps"))
+    );
     if let Some(p) = s.get("plant") {
         println!(
-            "plant: {} steps, {} late commands, {} zero-torque steps",
+            "plant: {} steps, {} late commands, {} zero-torque steps, {}",
             p.get("steps").cloned().unwrap_or(json!(null)),
             p.get("late_commands").cloned().unwrap_or(json!(null)),
-            p.get("zero_torque_steps").cloned().unwrap_or(json!(null))
+            p.get("zero_torque_steps").cloned().unwrap_or(json!(null)),
+            gap_text("command", p.get("command_gaps"))
         );
     }
+}
+
+/// "state: 12 bridged (0 past the grace, longest 4.1 ms), 0 latched".
+fn gap_text(what: &str, g: Option<&Value>) -> String {
+    let Some(g) = g.filter(|g| g.is_object()) else {
+        return format!("{what}: -");
+    };
+    let n = |k: &str| g.get(k).and_then(Value::as_u64).unwrap_or(0);
+    format!(
+        "{what}: {} bridged ({} past the grace, longest {:.1} ms), {} latched",
+        n("bridged"),
+        n("over_grace"),
+        n("max_ns") as f64 * 1e-6,
+        n("latched")
+    )
 }
 
 /// A subscriber to the daemon's rolling stats.
@@ -589,6 +683,10 @@ fn dist_v(d: &ipc_types::DistNs) -> Value {
     json!({"count": d.count, "p50": d.p50, "p99": d.p99, "p999": d.p999, "max": d.max})
 }
 
+fn gaps_v(g: &ipc_types::GapCounts) -> Value {
+    json!({"bridged": g.bridged, "over_grace": g.over_grace, "max_ns": g.max_ns, "latched": g.latched})
+}
+
 fn stats_json(s: &ipc_types::LoopStats) -> Value {
     json!({
         "controller": s.controller.as_str(),
@@ -599,6 +697,8 @@ fn stats_json(s: &ipc_types::LoopStats) -> Value {
         "deadline_misses": s.deadline_misses,
         "swaps": s.swaps,
         "safe_state": ipc_types::SafeCause::from_code(s.safe_state).map(|c| c.as_str()),
+        "state_gaps": gaps_v(&s.state_gaps),
+        "setpoint_gaps": gaps_v(&s.setpoint_gaps),
         "last_second": {
             "wake_lateness_ns": dist_v(&s.wake_lateness),
             "period_ns": dist_v(&s.period),
@@ -618,11 +718,16 @@ fn stats_text(s: &ipc_types::LoopStats) -> String {
         s.t,
         s.swaps,
         s.deadline_misses,
-        if s.safe_state == 0 {
-            "none".to_string()
-        } else {
-            s.safe_state.to_string()
+        match (s.safe_state, ipc_types::SafeCause::from_code(s.safe_state)) {
+            (0, _) => "none".to_string(),
+            (_, Some(c)) => format!("hold ({})", c.as_str()),
+            (code, None) => format!("unknown code {code}"),
         }
+    );
+    o += &format!(
+        "input gaps over the run: {}   {}\n",
+        gap_text("state", Some(&gaps_v(&s.state_gaps))),
+        gap_text("setpoint", Some(&gaps_v(&s.setpoint_gaps)))
     );
     o += &format!(
         "e1 = {:+.3e} rad (max {:.3e})   e2 = {:+.3e} rad (max {:.3e})   over the last second\n",

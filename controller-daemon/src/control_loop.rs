@@ -16,6 +16,7 @@ use crate::supervisor::{LoopCmd, Report, SwapCmd, TickRecord};
 use crate::Cli;
 use crossbeam_channel::Receiver;
 use nalgebra::Vector2;
+use rt_timing::watchdog::Gap;
 
 struct Ports {
     state_sub: Sub<JointState>,
@@ -35,6 +36,7 @@ struct Daemon {
     ring: SetpointRing,
     metrics: Metrics,
     dt: f64,
+    period_ns: u64,
     tx: Sender<Report>,
     cmd_rx: Receiver<LoopCmd>,
     /// A command taken from the channel, waiting for its tick.
@@ -118,20 +120,31 @@ impl Daemon {
     #[inline]
     fn tick(&mut self, tick: u64, wake: u64, deadline: u64) {
         let Some(st) = self.state else { return };
-        if self.last_used_seq == Some(st.seq) && self.last_used_epoch == st.epoch {
-            self.s.stale_states += 1;
-            self.guard.stale += 1;
-        } else {
-            self.guard.stale = 0;
-        }
+        // The graded watchdogs (README, "Watchdogs"): a tick that woke more
+        // than a period late was stalled itself, and does not count towards
+        // the latch.
+        let on_time = wake < deadline + self.period_ns;
+        let mut flags = 0;
+        self.guard.state_gap =
+            if self.last_used_seq == Some(st.seq) && self.last_used_epoch == st.epoch {
+                self.s.stale_states += 1;
+                flags |= TELEMETRY_STATE_BRIDGED;
+                self.guard.state.stale(wake, on_time)
+            } else {
+                self.guard.state.fresh(wake)
+            };
         self.last_used_seq = Some(st.seq);
         self.last_used_epoch = st.epoch;
         let (sp, found) = self.ring.take(tick);
-        if found {
-            self.guard.missing = 0;
+        self.guard.setpoint_gap = if found {
+            self.guard.setpoint.fresh(wake)
         } else {
             self.s.missing_setpoints += 1;
-            self.guard.missing += 1;
+            flags |= TELEMETRY_SETPOINT_BRIDGED;
+            self.guard.setpoint.stale(wake, on_time)
+        };
+        if self.guard.state_gap == Gap::OverGrace || self.guard.setpoint_gap == Gap::OverGrace {
+            flags |= TELEMETRY_OVER_GRACE;
         }
         let Some(sp) = sp else { return };
         let plant_state = arm_model::PlantState {
@@ -201,6 +214,7 @@ impl Daemon {
         let age = wake.saturating_sub(st.stamp_ns);
         let record = LoopTelemetry {
             tick,
+            wake_ns: wake,
             state_seq: st.seq,
             t: input.t,
             wake_lateness_ns: lateness,
@@ -211,7 +225,7 @@ impl Daemon {
             tau: tau.into(),
             controller: self.law_name,
             safe_state: self.guard.latched.map_or(0, |c| c as u32),
-            flags: if swapped.is_some() { TELEMETRY_SWAP } else { 0 },
+            flags: flags | if swapped.is_some() { TELEMETRY_SWAP } else { 0 },
             deadline_misses: self.s.deadline_misses,
             missing_setpoints: self.s.missing_setpoints,
             work_ns: now_ns().saturating_sub(wake),
@@ -237,6 +251,8 @@ impl Daemon {
                 state_age_ns: age,
                 deadline_misses: self.s.deadline_misses,
                 law: self.law.name(),
+                state_gaps: self.guard.state.stats,
+                setpoint_gaps: self.guard.setpoint.stats,
             }))
             .is_err()
         {
@@ -561,6 +577,7 @@ pub fn run(
         ring: SetpointRing::new(),
         metrics: Metrics::new(cfg.residual_from(ticks.unwrap_or(u64::MAX))),
         dt: cfg.dt(),
+        period_ns: cfg.period_ns(),
         tx,
         cmd_rx,
         cmd: None,
@@ -610,6 +627,8 @@ pub fn run(
     d.s.loop_allocations = crate::alloc_count::loop_allocations();
     d.s.loop_wall_s = d.last_wake.saturating_sub(d.first_wake) as f64 * 1e-9;
     d.s.ipc_publish_allocations = crate::alloc_count::ipc_allocations();
+    d.s.state_gaps = d.guard.state.stats;
+    d.s.setpoint_gaps = d.guard.setpoint.stats;
     if let Err(e) = res {
         d.s.exit = format!("error: {e}");
     } else if d.s.exit.is_empty() {

@@ -7,6 +7,7 @@ use control_laws::hold::Hold;
 use control_laws::limits::TorqueLimiter;
 use control_laws::ControlInput;
 use nalgebra::Vector2;
+use rt_timing::watchdog::{Gap, GapWatch};
 use scenario::{SafetyCfg, ScenarioConfig};
 
 pub use ipc_types::SafeCause;
@@ -34,9 +35,12 @@ pub struct Guard {
     pub latched: Option<SafeCause>,
     pub hold: Hold,
     pub limiter: TorqueLimiter,
-    /// Consecutive ticks without a new state / without the tick's setpoint.
-    pub stale: u32,
-    pub missing: u32,
+    /// The graded watchdogs on the joint-state and setpoint streams, and what
+    /// each found on this tick.
+    pub state: GapWatch,
+    pub setpoint: GapWatch,
+    pub state_gap: Gap,
+    pub setpoint_gap: Gap,
     /// Consecutive non-finite joint states (set by the drain).
     pub nonfinite: u32,
     /// Consecutive overruns of the compute budget.
@@ -53,8 +57,10 @@ impl Guard {
             latched: None,
             hold: Hold::new(&cfg.law_context()),
             limiter: cfg.limiter(),
-            stale: 0,
-            missing: 0,
+            state: GapWatch::new(cfg.safety.state_grace_ms, cfg.safety.state_latch_ms),
+            setpoint: GapWatch::new(cfg.safety.setpoint_grace_ms, cfg.safety.setpoint_latch_ms),
+            state_gap: Gap::Fresh,
+            setpoint_gap: Gap::Fresh,
             nonfinite: 0,
             overruns: 0,
             budget_ns: (cfg.safety.compute_budget_us * 1e3) as u64,
@@ -71,10 +77,10 @@ impl Guard {
         if self.nonfinite >= c.nonfinite_limit {
             return Some(SafeCause::NonFiniteInput);
         }
-        if self.stale >= c.stale_state_periods {
+        if self.state_gap == Gap::Latch {
             return Some(SafeCause::StaleState);
         }
-        if self.missing >= c.setpoint_timeout_periods {
+        if self.setpoint_gap == Gap::Latch {
             return Some(SafeCause::SetpointTimeout);
         }
         for j in 0..2 {
@@ -110,19 +116,13 @@ impl Guard {
         if cause == SafeCause::Shutdown {
             return Err(cause);
         }
-        // Counters restart: the condition must trip afresh.
-        let (stale, missing, nonfinite) = (self.stale, self.missing, self.nonfinite);
-        self.stale = 0;
-        self.missing = 0;
-        self.nonfinite = 0;
-        self.overruns = 0;
-        let still = if stale > 0 || nonfinite > 0 {
-            Some(if stale > 0 {
-                SafeCause::StaleState
-            } else {
-                SafeCause::NonFiniteInput
-            })
-        } else if missing > 0 {
+        // An input still missing keeps the hold; otherwise the conditions
+        // must trip afresh.
+        let still = if self.state.in_gap() {
+            Some(SafeCause::StaleState)
+        } else if self.nonfinite > 0 {
+            Some(SafeCause::NonFiniteInput)
+        } else if self.setpoint.in_gap() {
             Some(SafeCause::SetpointTimeout)
         } else {
             match self.check(i) {
@@ -131,9 +131,9 @@ impl Guard {
             }
         };
         if let Some(c) = still {
-            (self.stale, self.missing, self.nonfinite) = (stale, missing, nonfinite);
             return Err(c);
         }
+        self.overruns = 0;
         self.latched = None;
         Ok(Some(cause))
     }

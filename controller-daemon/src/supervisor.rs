@@ -18,6 +18,7 @@ use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::prelude::ipc;
 use ipc_types::*;
+use rt_timing::watchdog::GapStats;
 use rt_timing::{Distribution, Histogram};
 use scenario::ScenarioConfig;
 use serde::{Deserialize, Serialize};
@@ -75,6 +76,9 @@ pub struct TickRecord {
     pub deadline_misses: u64,
     pub swap: bool,
     pub law: &'static str,
+    /// The input streams' gaps so far (README, "Watchdogs").
+    pub state_gaps: rt_timing::watchdog::GapStats,
+    pub setpoint_gaps: rt_timing::watchdog::GapStats,
 }
 
 pub enum Report {
@@ -217,6 +221,8 @@ impl Supervisor {
             t: 0.0,
             last_swap_tick: None,
             deadline_misses: 0,
+            state_gaps: GapStats::default(),
+            setpoint_gaps: GapStats::default(),
             shelf: HashMap::new(),
             pending: HashMap::new(),
             e: [0.0; 2],
@@ -307,6 +313,8 @@ impl Supervisor {
                         state.t = r.t;
                         state.e = r.e;
                         state.deadline_misses = r.deadline_misses;
+                        state.state_gaps = r.state_gaps;
+                        state.setpoint_gaps = r.setpoint_gaps;
                     }
                     Ok(Report::Returned { old, mut buf }) => {
                         // The old law ends here, off the control thread; its
@@ -509,7 +517,7 @@ impl Supervisor {
                 if last_print.elapsed() >= iv && st.compute.count() > 0 {
                     let (w, c) = (st.wake_lateness.summary(), st.compute.summary());
                     println!(
-                        "t={:7.2}s law={:<18} |e1|max={:.2e} |e2|max={:.2e} wake p50={:.1}us p99={:.1}us compute p50={:.2}us misses={} swaps={}{}",
+                        "t={:7.2}s law={:<18} |e1|max={:.2e} |e2|max={:.2e} wake p50={:.1}us p99={:.1}us compute p50={:.2}us misses={} {} swaps={}{}",
                         state.t,
                         state.law,
                         window_max[0],
@@ -518,6 +526,7 @@ impl Supervisor {
                         w.p99 as f64 / 1e3,
                         c.p50 as f64 / 1e3,
                         state.deadline_misses,
+                        gaps_text(&state.state_gaps, &state.setpoint_gaps),
                         st.swaps.len(),
                         state.safe.map(|c| format!("  SAFE STATE: hold ({c}); `armctl reset` to leave")).unwrap_or_default()
                     );
@@ -712,6 +721,8 @@ struct State {
     t: f64,
     last_swap_tick: Option<u64>,
     deadline_misses: u64,
+    state_gaps: GapStats,
+    setpoint_gaps: GapStats,
     shelf: HashMap<String, Vec<f64>>,
     pending: HashMap<u64, Pending>,
     e: [f64; 2],
@@ -751,6 +762,8 @@ fn status_json(s: &State, st: &Stats, cfg: &ScenarioConfig) -> serde_json::Value
         "e": s.e,
         "swaps": st.swaps,
         "deadline_misses": s.deadline_misses,
+        "state_gaps": s.state_gaps,
+        "setpoint_gaps": s.setpoint_gaps,
         "rejected_requests": st.rejected_requests,
         "loop": {
             "wake_lateness_ns": dist(st.wake_lateness.summary()),
@@ -798,6 +811,27 @@ struct Window {
     max_abs_e: [f64; 2],
 }
 
+fn gap_counts(g: GapStats) -> GapCounts {
+    GapCounts {
+        bridged: g.bridged,
+        over_grace: g.over_grace,
+        max_ns: g.max_ns,
+        latched: g.latched,
+    }
+}
+
+/// The status line's watchdog part: gaps bridged (and past the grace) per input.
+fn gaps_text(state: &GapStats, setpoint: &GapStats) -> String {
+    format!(
+        "gaps state={}/{}>grace setpoint={}/{}>grace max={:.1}ms",
+        state.bridged,
+        state.over_grace,
+        setpoint.bridged,
+        setpoint.over_grace,
+        state.max_ns.max(setpoint.max_ns) as f64 * 1e-6
+    )
+}
+
 fn dist_ns(d: Distribution) -> DistNs {
     DistNs {
         count: d.count,
@@ -836,6 +870,8 @@ impl Window {
             work: dist_ns(self.work.summary()),
             deadline_misses: s.deadline_misses,
             swaps,
+            state_gaps: gap_counts(s.state_gaps),
+            setpoint_gaps: gap_counts(s.setpoint_gaps),
             safe_state: s.safe_code,
             _pad: 0,
         }

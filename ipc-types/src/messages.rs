@@ -100,9 +100,12 @@ pub struct TorqueCommand {
 /// One record per controller tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("arm::LoopTelemetry.v1")]
+#[type_name("arm::LoopTelemetry.v2")]
 pub struct LoopTelemetry {
     pub tick: u64,
+    /// CLOCK_MONOTONIC time of this tick's wake, ns (fault tests measure
+    /// detection times against it).
+    pub wake_ns: u64,
     pub state_seq: u64,
     pub t: f64,
     /// Wake time minus the absolute deadline, ns (lockstep: 0).
@@ -129,6 +132,30 @@ pub struct LoopTelemetry {
 
 /// Telemetry flag: a law swap took effect on this tick.
 pub const TELEMETRY_SWAP: u32 = 1;
+/// Telemetry flag: another publisher's input stream took over on this tick.
+pub const TELEMETRY_TAKEOVER: u32 = 2;
+/// Telemetry flag: no fresh joint state this tick; the last one was used (a
+/// bridged gap, README "Watchdogs").
+pub const TELEMETRY_STATE_BRIDGED: u32 = 4;
+/// Telemetry flag: no setpoint for this tick; the last reachable one was held.
+pub const TELEMETRY_SETPOINT_BRIDGED: u32 = 8;
+/// Telemetry flag: the gap bridged on this tick is longer than its grace.
+pub const TELEMETRY_OVER_GRACE: u32 = 16;
+
+/// One input stream's gaps over the run (README, "Watchdogs").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("arm::GapCounts.v1")]
+pub struct GapCounts {
+    /// Gaps bridged (ended before the latch).
+    pub bridged: u64,
+    /// Of those, the ones longer than the grace.
+    pub over_grace: u64,
+    /// The longest gap, ns.
+    pub max_ns: u64,
+    /// Gaps that reached the latch.
+    pub latched: u64,
+}
 
 /// Bytes of free text in a control request (parameter overrides, file paths).
 pub const REQUEST_TEXT: usize = 1024;
@@ -241,7 +268,7 @@ pub struct DistNs {
 /// `armctl monitor`). Distributions cover the last second; counters the run.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("arm::LoopStats.v1")]
+#[type_name("arm::LoopStats.v2")]
 pub struct LoopStats {
     pub tick: u64,
     pub t: f64,
@@ -256,6 +283,9 @@ pub struct LoopStats {
     pub work: DistNs,
     pub deadline_misses: u64,
     pub swaps: u64,
+    /// Gaps in the joint-state and setpoint streams, over the run.
+    pub state_gaps: GapCounts,
+    pub setpoint_gaps: GapCounts,
     /// 0: running; otherwise a safe-state cause code (see `SafeCause`).
     pub safe_state: u32,
     pub _pad: u32,
@@ -265,9 +295,9 @@ pub struct LoopStats {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
 pub enum SafeCause {
-    /// The joint state stopped advancing (sequence and timestamp).
+    /// No new joint state for `safety.state_latch_ms`.
     StaleState = 1,
-    /// No setpoint for `setpoint_timeout_periods` ticks.
+    /// No setpoint for `safety.setpoint_latch_ms`.
     SetpointTimeout = 2,
     /// A persistent stream of non-finite joint states.
     NonFiniteInput = 3,

@@ -10,7 +10,7 @@ use scenario::PlantSimCfg;
 /// Why the plant is in its safe state (zero torque or the brake).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SafeCause {
-    /// No fresh torque for `command_timeout_periods`: left when a fresh command
+    /// No fresh torque for `command_latch_ms`: left when a fresh command
     /// stream arrives.
     CommandTimeout,
     /// A joint left its position or speed limits: latched for the rest of the run.
@@ -52,6 +52,19 @@ pub struct Rejected {
     pub stale_state_seq: u64,
     pub future_stamp: u64,
     pub other_stream: u64,
+}
+
+impl Reject {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::NonFinite => "non_finite",
+            Self::SeqNotIncreasing => "seq_not_increasing",
+            Self::FutureStateSeq => "future_state_seq",
+            Self::StaleStateSeq => "stale_state_seq",
+            Self::FutureStamp => "future_stamp",
+            Self::OtherStream => "other_stream",
+        }
+    }
 }
 
 impl Rejected {
@@ -247,7 +260,8 @@ impl Faults {
                 "future_stamp": r.future_stamp,
                 "other_stream": r.other_stream,
             },
-            "command_timeout_periods": self.cfg.command_timeout_periods,
+            "command_grace_ms": num(self.cfg.command_grace_ms),
+            "command_latch_ms": num(self.cfg.command_latch_ms),
             "brake_damping": num(self.cfg.brake_damping),
             "period_ns": self.period_ns,
         });

@@ -5,8 +5,9 @@
 //! - realtime: runs on its own absolute deadlines; after publishing state k it
 //!   waits (blocking on the torque event, never spinning) until the next
 //!   deadline for the torque answering k, and measures that end-to-end latency.
-//!   A torque that has not arrived is counted late; with no fresh torque for
-//!   `plant_sim.command_timeout_periods` it enters its safe state (zero torque,
+//!   A torque that has not arrived is counted late and the last one is held
+//!   (a bridged gap, counted); with no fresh torque for
+//!   `plant_sim.command_latch_ms` it enters its safe state (zero torque,
 //!   or the brake −brake_damping·q̇) until a fresh command stream arrives.
 //! - lockstep: waits for the torque answering state k before stepping.
 //!
@@ -26,6 +27,7 @@ use clap::Parser;
 use iceoryx2::prelude::PortFactory;
 use ipc_types::*;
 use nalgebra::Vector2;
+use rt_timing::watchdog::{Gap, GapWatch};
 use rt_timing::{now_ns, shutdown, sleep_until, Histogram};
 use scenario::cli::{init_logging, CommonArgs, Mode};
 use scenario::{PlantSimCfg, PlantSummary};
@@ -98,7 +100,15 @@ struct Sim {
     e2e: Histogram,
     lateness: Histogram,
     state_stamp: u64,
-    timeout_periods: u64,
+    /// The graded watchdog on the torque stream, and its latch in periods
+    /// (for the age check of `state_seq`).
+    command_watch: GapWatch,
+    latch_periods: u64,
+    period_ns: u64,
+    started_ns: u64,
+    /// A command was accepted since the last step.
+    got_command: bool,
+    lockstep: bool,
     spin: bool,
     /// The last command accepted was the commander's final one.
     commander_done: bool,
@@ -170,7 +180,16 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         e2e: Histogram::new(),
         lateness: Histogram::new(),
         state_stamp: 0,
-        timeout_periods: cfg.plant_sim.command_timeout_periods as u64,
+        command_watch: GapWatch::new(
+            cfg.plant_sim.command_grace_ms,
+            cfg.plant_sim.command_latch_ms,
+        ),
+        latch_periods: ((cfg.plant_sim.command_latch_ms * 1e6) / cfg.period_ns() as f64).ceil()
+            as u64,
+        period_ns: cfg.period_ns(),
+        started_ns: now_ns(),
+        got_command: false,
+        lockstep: cli.common.mode == Mode::Lockstep,
         spin: false,
         commander_done: false,
     };
@@ -200,11 +219,15 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
     sim.s.e2e_ns = sim.e2e.summary();
     sim.s.wake_lateness_ns = sim.lateness.summary();
     sim.s.rejected_messages = sim.f.rejected.total();
+    sim.s.command_gaps = sim.command_watch.stats;
     info!(
-        "plant-sim: {} steps, {} late commands, {} zero-torque steps, {} rejected messages, \
-         safe state {}, e2e p50 {} ns ({})",
+        "plant-sim: {} steps, {} late commands, command gaps bridged {} ({} past the grace, longest {:.1} ms), \
+         {} zero-torque steps, {} rejected messages, safe state {}, e2e p50 {} ns ({})",
         sim.s.steps,
         sim.s.late_commands,
+        sim.s.command_gaps.bridged,
+        sim.s.command_gaps.over_grace,
+        sim.s.command_gaps.max_ns as f64 * 1e-6,
         sim.s.zero_torque_steps,
         sim.s.rejected_messages,
         sim.f.safe.map(SafeCause::as_str).unwrap_or("none"),
@@ -235,19 +258,38 @@ impl Sim {
 
     /// Drains the torque queue; returns true if a command answering state `k`
     /// is now held. Bad commands are dropped and counted (see [`Reject`]).
-    fn take_torques(&mut self) -> bool {
-        let now = now_ns();
+    ///
+    /// Lockstep: a command of the followed stream (or the first one) that
+    /// answers state `k` and is rejected is an error at once, naming the cause:
+    /// nothing would ever resend it, and waiting would only end in the peer
+    /// timeout.
+    fn take_torques(&mut self) -> Result<bool, String> {
         while let Ok(Some(sample)) = self.io.torque_sub.receive() {
             let origin = sample.origin().value();
             let c = *sample;
             drop(sample);
+            // The clock is read after the sample is in hand: a stall between a
+            // read before the drain and the receive would make a command just
+            // published look as if it came from the future.
+            let now = now_ns();
             match self.check(&c, origin, now) {
                 Ok(true) => self.accept(&c, origin, now),
                 Ok(false) => {}
-                Err(r) => self.f.rejected.count(r),
+                Err(r) => {
+                    self.f.rejected.count(r);
+                    let ours = self.stream.is_none_or(|(o, _)| o == origin);
+                    if self.lockstep && ours && c.state_seq == self.k {
+                        return Err(format!(
+                            "lockstep: the torque answering state {} was rejected ({}); \
+                             nothing would resend it",
+                            self.k,
+                            r.as_str()
+                        ));
+                    }
+                }
             }
         }
-        self.held_state_seq == Some(self.k)
+        Ok(self.held_state_seq == Some(self.k))
     }
 
     /// Whether command `c` from publisher `origin` may reach the integrator:
@@ -263,7 +305,7 @@ impl Sim {
         if c.state_seq > self.k {
             return Err(Reject::FutureStateSeq);
         }
-        if c.state_seq + self.timeout_periods < self.k {
+        if c.state_seq + self.latch_periods < self.k {
             return Err(Reject::StaleStateSeq);
         }
         match self.stream {
@@ -292,6 +334,7 @@ impl Sim {
     }
 
     fn accept(&mut self, c: &TorqueCommand, origin: u128, now: u64) {
+        self.got_command = true;
         self.stream = Some((origin, c.seq));
         self.candidate = None;
         self.f.accepted_commands += 1;
@@ -313,15 +356,25 @@ impl Sim {
         -self.limits.brake_damping * self.plant.state.qd
     }
 
-    /// The torque to hold over the next step: the newest command, or the safe
-    /// state's once no fresh one has arrived for the timeout (latched until a
-    /// fresh command arrives), or for good after a joint limit.
-    fn torque_for_step(&mut self) -> Vector2<f64> {
-        let fresh =
-            self.held_state_seq.is_some() && self.k - self.held_since < self.timeout_periods;
+    /// The torque to hold over the next step: the newest command, also over a
+    /// gap in the stream (bridged and counted), or the safe state's once the
+    /// gap reaches the latch (until a fresh command arrives), or for good
+    /// after a joint limit. `on_time`: this step's wake was not late by a
+    /// period or more (a stall of the plant itself is not the commander's).
+    fn torque_for_step(&mut self, now: u64, on_time: bool) -> Vector2<f64> {
+        let gap = if core::mem::take(&mut self.got_command) {
+            self.command_watch.fresh(now)
+        } else {
+            self.command_watch.stale(now, on_time)
+        };
+        let fresh = gap != Gap::Latch;
+        // Before the first command ever there is no gap to measure: start-up
+        // lasts the latch time, then the plant says it has no commander.
+        let never = self.held_state_seq.is_none()
+            && self.s.steps as f64 * self.period_ns as f64 >= self.command_watch.latch_ns() as f64;
         match self.f.safe {
             Some(SafeCause::JointLimit) => self.brake(),
-            Some(SafeCause::CommandTimeout) if fresh => {
+            Some(SafeCause::CommandTimeout) if fresh && self.held_state_seq.is_some() => {
                 self.f.leave(self.k, SafeCause::CommandTimeout);
                 info!(
                     "plant-sim: tick {}: a fresh command stream arrived, torque resumed ({} zero-torque steps so far)",
@@ -330,27 +383,29 @@ impl Sim {
                 self.held
             }
             Some(SafeCause::CommandTimeout) => self.brake(),
-            None if fresh => self.held,
+            None if fresh && !never => self.held,
             None => {
-                // Before the first command ever, the first `timeout` ticks are
-                // start-up, not a timeout.
-                if self.held_state_seq.is_some() || self.k >= self.timeout_periods {
-                    let now = now_ns();
-                    let periods = self.k - self.held_since;
-                    self.f.enter(self.k, now, SafeCause::CommandTimeout);
-                    if self.held_state_seq.is_some() {
-                        self.f.detected(
-                            self.k,
-                            periods,
-                            now.saturating_sub(self.held_arrival_ns),
-                            now,
-                        );
-                    }
-                    warn!(
-                        "plant-sim: tick {}: no fresh torque for {} periods: safe state (torque = -{}·qd) until a fresh command stream arrives",
-                        self.k, periods, self.limits.brake_damping
-                    );
+                let since = if self.held_state_seq.is_some() {
+                    self.held_arrival_ns
+                } else {
+                    self.started_ns
+                };
+                let periods = self
+                    .k
+                    .saturating_sub(self.held_since.max(self.k - self.s.steps.min(self.k)));
+                self.f.enter(self.k, now, SafeCause::CommandTimeout);
+                if self.held_state_seq.is_some() {
+                    self.f
+                        .detected(self.k, periods, now.saturating_sub(since), now);
                 }
+                warn!(
+                    "plant-sim: tick {}: no fresh torque for {:.1} ms ({periods} periods; latch {} ms): \
+                     safe state (torque = -{}·qd) until a fresh command stream arrives",
+                    self.k,
+                    now.saturating_sub(since) as f64 * 1e-6,
+                    self.command_watch.latch_ns() as f64 * 1e-6,
+                    self.limits.brake_damping
+                );
                 self.brake()
             }
         }
@@ -429,7 +484,7 @@ impl Sim {
         while self.k < ticks {
             self.publish_state(false);
             let since = now_ns();
-            while !self.take_torques() {
+            while !self.take_torques()? {
                 if shutdown::requested() {
                     return Ok(());
                 }
@@ -483,14 +538,14 @@ impl Sim {
                 WAIT_MARGIN_NS.min(period_ns / 10)
             };
             let wait_end = deadline.saturating_sub(margin);
-            let mut answered = self.take_torques();
+            let mut answered = self.take_torques()?;
             while !answered && now_ns() < wait_end && !shutdown::requested() {
                 if self.spin {
                     core::hint::spin_loop();
                 } else {
                     self.io.torque_ev.wait_until(wait_end);
                 }
-                answered = self.take_torques();
+                answered = self.take_torques()?;
             }
             if !answered && self.held_state_seq.is_some() && !self.commander_done {
                 self.s.late_commands += 1;
@@ -500,8 +555,10 @@ impl Sim {
             } else {
                 sleep_until(deadline);
             }
-            self.lateness.record(now_ns().saturating_sub(deadline));
-            let tau = self.torque_for_step();
+            let now = now_ns();
+            let late = now.saturating_sub(deadline);
+            self.lateness.record(late);
+            let tau = self.torque_for_step(now, late < period_ns);
             self.step(tau)?;
             let end = end_tick.is_some_and(|n| self.k >= n);
             self.publish_state(end);

@@ -10,6 +10,8 @@
 //!   recording never allocates.
 
 use serde::{Deserialize, Serialize};
+pub mod probe;
+pub mod watchdog;
 
 /// CLOCK_MONOTONIC now, ns.
 #[inline]

@@ -77,8 +77,12 @@ impl Default for ControllerCfg {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantSimCfg {
-    /// No fresh torque for this many periods: the plant enters its safe state.
-    pub command_timeout_periods: u32,
+    /// A gap in the torque stream shorter than this is bridged without remark
+    /// (the last command is held, the gap counted), ms.
+    pub command_grace_ms: f64,
+    /// No fresh torque for this long (and for at least three of the plant's own
+    /// on-time periods): the plant enters its safe state, ms.
+    pub command_latch_ms: f64,
     /// Torque in the safe state: −brake_damping·q̇ per joint, N·m·s/rad
     /// (0 = pure zero torque).
     pub brake_damping: f64,
@@ -93,7 +97,8 @@ impl Default for PlantSimCfg {
     fn default() -> Self {
         let pi = core::f64::consts::PI;
         Self {
-            command_timeout_periods: 3,
+            command_grace_ms: DEFAULT_GRACE_MS,
+            command_latch_ms: DEFAULT_LATCH_MS,
             brake_damping: 0.0,
             q_min: [-pi, -pi],
             q_max: [pi, pi],
@@ -122,11 +127,17 @@ impl Default for TrajectoryGenCfg {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyCfg {
-    /// No new joint state for this many periods: hold (`stale_state`).
-    pub stale_state_periods: u32,
-    /// No setpoint for this many consecutive ticks: hold (`setpoint_timeout`);
-    /// until then the last reachable setpoint is held.
-    pub setpoint_timeout_periods: u32,
+    /// A gap in the joint-state stream shorter than this is bridged without
+    /// remark (the law runs on the last state, the gap is counted), ms.
+    pub state_grace_ms: f64,
+    /// No new joint state for this long (and for at least three of the
+    /// daemon's own ticks): hold (`stale_state`), latched, ms.
+    pub state_latch_ms: f64,
+    /// As `state_grace_ms`, for the setpoint stream: the last reachable
+    /// setpoint is held meanwhile, ms.
+    pub setpoint_grace_ms: f64,
+    /// No setpoint for this long (and three ticks): hold (`setpoint_timeout`), ms.
+    pub setpoint_latch_ms: f64,
     /// This many consecutive non-finite joint states: hold (`non_finite_input`).
     pub nonfinite_limit: u32,
     /// Torque saturation per joint, N·m.
@@ -153,8 +164,10 @@ pub struct SafetyCfg {
 impl Default for SafetyCfg {
     fn default() -> Self {
         Self {
-            stale_state_periods: 3,
-            setpoint_timeout_periods: 20,
+            state_grace_ms: DEFAULT_GRACE_MS,
+            state_latch_ms: DEFAULT_LATCH_MS,
+            setpoint_grace_ms: DEFAULT_GRACE_MS,
+            setpoint_latch_ms: DEFAULT_LATCH_MS,
             nonfinite_limit: 3,
             tau_max: [400.0, 150.0],
             slew_max: [2e5, 1e5],
@@ -184,6 +197,26 @@ impl core::fmt::Display for ConfigFileError {
 }
 impl std::error::Error for ConfigFileError {}
 
+/// Default watchdog thresholds, ms (derivation: README, "Watchdogs"): above
+/// the stalls a shared, non-real-time 2-vCPU machine inflicts on a healthy
+/// loop, so that only a real fault latches. `config/strict-rt.toml` has the
+/// 3 ms settings for a PREEMPT_RT machine.
+pub const DEFAULT_GRACE_MS: f64 = 20.0;
+pub const DEFAULT_LATCH_MS: f64 = 250.0;
+
+/// A watchdog's two levels: `grace` > 0 and `latch` >= `grace`, both finite.
+fn check_watchdog(key: &str, grace_ms: f64, latch_ms: f64) -> Result<(), String> {
+    if !(grace_ms.is_finite() && grace_ms > 0.0) {
+        return Err(format!("{key}_grace_ms = {grace_ms}: must be > 0"));
+    }
+    if !(latch_ms.is_finite() && latch_ms >= grace_ms && latch_ms <= 60_000.0) {
+        return Err(format!(
+            "{key}_latch_ms = {latch_ms}: must be in [{key}_grace_ms = {grace_ms}, 60000]"
+        ));
+    }
+    Ok(())
+}
+
 /// Largest setpoint lead (must stay below the setpoint buffer of ipc-types).
 pub const MAX_LEAD_TICKS: u32 = 200;
 
@@ -210,7 +243,8 @@ impl ScenarioConfig {
             file: file.to_string(),
             message,
         };
-        let cfg: Self = toml::from_str(text)
+        let text = with_base(text).map_err(fail)?;
+        let cfg: Self = toml::from_str(&text)
             .map_err(|e| fail(e.to_string().trim_end().replace('\n', " | ")))?;
         cfg.validate().map_err(fail)?;
         Ok(cfg)
@@ -266,9 +300,11 @@ impl ScenarioConfig {
             ));
         }
         let ps = &self.plant_sim;
-        if ps.command_timeout_periods == 0 {
-            return Err("plant_sim.command_timeout_periods = 0: must be >= 1".into());
-        }
+        check_watchdog(
+            "plant_sim.command",
+            ps.command_grace_ms,
+            ps.command_latch_ms,
+        )?;
         if !(ps.brake_damping.is_finite() && ps.brake_damping >= 0.0) {
             return Err(format!(
                 "plant_sim.brake_damping = {}: must be >= 0 (a negative damping would push the arm)",
@@ -333,9 +369,9 @@ impl ScenarioConfig {
 
     fn validate_safety(&self) -> Result<(), String> {
         let s = &self.safety;
+        check_watchdog("safety.state", s.state_grace_ms, s.state_latch_ms)?;
+        check_watchdog("safety.setpoint", s.setpoint_grace_ms, s.setpoint_latch_ms)?;
         for (k, v) in [
-            ("stale_state_periods", s.stale_state_periods),
-            ("setpoint_timeout_periods", s.setpoint_timeout_periods),
             ("nonfinite_limit", s.nonfinite_limit),
             ("overrun_limit", s.overrun_limit),
         ] {
@@ -466,6 +502,42 @@ pub fn law_names() -> Vec<&'static str> {
     control_laws::REGISTRY.iter().map(|s| s.name).collect()
 }
 
+/// A scenario may start with `base = "canonical"`: its tables are then laid
+/// over the canonical scenario, key by key, so that a profile such as
+/// `config/strict-rt.toml` states only what it changes.
+fn with_base(text: &str) -> Result<std::borrow::Cow<'_, str>, String> {
+    let mut table: toml::Table = match toml::from_str(text) {
+        Ok(t) => t,
+        // not even TOML: the typed parse reports it with its line
+        Err(_) => return Ok(text.into()),
+    };
+    let Some(base) = table.remove("base") else {
+        return Ok(text.into());
+    };
+    if base.as_str() != Some("canonical") {
+        return Err(format!(
+            "base = {base}: the only base a scenario can name is \"canonical\""
+        ));
+    }
+    let mut merged: toml::Table =
+        toml::from_str(CANONICAL_TOML).map_err(|e| format!("canonical scenario: {e}"))?;
+    overlay(&mut merged, table);
+    toml::to_string(&merged)
+        .map(Into::into)
+        .map_err(|e| e.to_string())
+}
+
+fn overlay(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => overlay(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 /// Resolves a `--config` argument: `None` means the canonical scenario.
 pub fn config_path(arg: &Option<PathBuf>) -> Option<&Path> {
     arg.as_deref()
@@ -489,6 +561,49 @@ mod tests {
     fn with(replace: &str, by: &str) -> Result<ScenarioConfig, ConfigFileError> {
         assert!(CANONICAL_TOML.contains(replace), "{replace}");
         ScenarioConfig::parse("test.toml", &CANONICAL_TOML.replacen(replace, by, 1))
+    }
+
+    #[test]
+    fn a_profile_on_the_canonical_base_changes_only_what_it_names() {
+        let c = ScenarioConfig::parse(
+            "p.toml",
+            "base = \"canonical\"\n[safety]\nstate_latch_ms = 3.0\nstate_grace_ms = 1.0\n",
+        )
+        .unwrap();
+        let canonical = ScenarioConfig::load(None).unwrap();
+        assert_eq!(c.safety.state_latch_ms, 3.0);
+        assert_eq!(c.safety.state_grace_ms, 1.0);
+        assert_eq!(c.safety.tau_max, canonical.safety.tau_max);
+        assert_eq!(c.plant, canonical.plant);
+        // a key the base does not know is still refused, naming it
+        let e = ScenarioConfig::parse("p.toml", "base = \"canonical\"\n[safety]\nlatch = 3.0\n")
+            .unwrap_err();
+        assert!(e.message.contains("latch"), "{e}");
+        let e = ScenarioConfig::parse("p.toml", "base = \"mine.toml\"\n").unwrap_err();
+        assert!(e.message.contains("mine.toml"), "{e}");
+    }
+
+    #[test]
+    fn the_strict_rt_profile_is_the_three_period_watchdog() {
+        let c = ScenarioConfig::load(Some(&repo_file("config/strict-rt.toml"))).unwrap();
+        assert_eq!(c.safety.state_latch_ms, 3.0);
+        assert_eq!(c.plant_sim.command_latch_ms, 3.0);
+        assert_eq!(c.safety.setpoint_latch_ms, 20.0);
+    }
+
+    fn repo_file(p: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+    }
+
+    #[test]
+    fn watchdog_thresholds_are_checked_and_named() {
+        let e = with("state_latch_ms = 250.0", "state_latch_ms = 5.0").unwrap_err();
+        assert!(e.message.contains("safety.state_latch_ms = 5"), "{e}");
+        let e = with("command_grace_ms = 20.0", "command_grace_ms = nan").unwrap_err();
+        assert!(
+            e.message.contains("plant_sim.command_grace_ms = NaN"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -516,12 +631,10 @@ mod tests {
             .unwrap_err()
             .message
             .contains("timing.rate_hz = 0"));
-        assert!(
-            with("command_timeout_periods = 3", "command_timeout_periods = 0")
-                .unwrap_err()
-                .message
-                .contains("command_timeout_periods = 0")
-        );
+        assert!(with("command_latch_ms = 250.0", "command_latch_ms = 0.0")
+            .unwrap_err()
+            .message
+            .contains("plant_sim.command_latch_ms = 0"));
         assert!(with("law = \"ct-nominal\"", "law = \"nope\"")
             .unwrap_err()
             .message

@@ -1,3 +1,4 @@
+use rt_timing::watchdog::GapStats;
 use rt_timing::Distribution;
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +29,10 @@ pub struct ControllerSummary {
     pub missing_setpoints: u64,
     /// Ticks whose newest state was older than the previous tick's.
     pub stale_states: u64,
+    /// Gaps in the joint-state and setpoint streams: bridged (below or past
+    /// the grace) and latched (README, "Watchdogs").
+    pub state_gaps: GapStats,
+    pub setpoint_gaps: GapStats,
     /// Messages dropped at the boundary for NaN/Inf or a non-increasing sequence.
     pub rejected_messages: u64,
     /// Tick records the reporter thread could not take (statistics and series
@@ -76,6 +81,9 @@ pub struct PlantSummary {
     pub late_commands: u64,
     /// Steps run on zero torque because no fresh command arrived within the timeout.
     pub zero_torque_steps: u64,
+    /// Gaps in the torque stream: bridged on the last command, or latched
+    /// into the safe state (README, "Watchdogs").
+    pub command_gaps: GapStats,
     pub rejected_messages: u64,
     /// Plant publish of state k → plant receipt of the torque answering k.
     pub e2e_ns: Distribution,
