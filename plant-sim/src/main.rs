@@ -504,6 +504,23 @@ impl Sim {
             self.step(tau)?;
         }
         self.publish_state(true);
+        // A sample leaves with its publisher: stay until the commander has
+        // taken the end-of-run state and left, or it would wait out its peer
+        // timeout for a state that no longer exists (bounded).
+        let since = now_ns();
+        while self.io.torque_svc.dynamic_config().number_of_publishers() > 0 {
+            if shutdown::requested() {
+                break;
+            }
+            if now_ns() - since > END_LINGER_NS {
+                warn!(
+                    "plant-sim: the controller did not leave within {} s of the end of the run",
+                    END_LINGER_NS / 1_000_000_000
+                );
+                break;
+            }
+            self.wait_torque_event(5_000_000);
+        }
         Ok(())
     }
 
@@ -568,6 +585,10 @@ impl Sim {
         }
     }
 }
+
+/// Lockstep: how long the plant stays after its end-of-run state for the
+/// controller to take it and leave.
+const END_LINGER_NS: u64 = 5_000_000_000;
 
 /// The plant's torque queue, commands (drained every period).
 const TORQUE_QUEUE: usize = 16;

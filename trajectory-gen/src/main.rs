@@ -221,6 +221,22 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
                     while let Ok(Some(s)) = st_sub.receive() {
                         newest = Some(*s);
                     }
+                    // The plant's end-of-run state can be gone before this
+                    // process sees it (a sample leaves with its publisher).
+                    // The controller leaves only after it saw that state, so
+                    // its leaving also ends the run: completed if every
+                    // setpoint of the run went out, an error otherwise.
+                    if newest.is_none() && sp_svc.dynamic_config().number_of_subscribers() == 0 {
+                        if ticks.is_some_and(|n| g.next >= n) {
+                            info!("trajectory-gen: the controller has left after the last setpoint: run over");
+                        } else {
+                            res = Err(format!(
+                                "the controller left before the end of the run (setpoints published up to tick {})",
+                                g.next
+                            ));
+                        }
+                        break;
+                    }
                     match newest {
                         Some(s) => {
                             last_seen = now_ns();
