@@ -20,24 +20,55 @@ fn tick_of(ns: &str) -> u64 {
     status(ns)["tick"].as_u64().unwrap_or(0)
 }
 
-/// Periods from the last tick that used a fresh state to the tick that latched
-/// `cause`, from the recorded telemetry.
-fn detection_periods(tele: &[LoopTelemetry], cause: SafeCause) -> Option<u64> {
-    let latched = tele.iter().position(|r| r.safe_state == cause as u32)?;
-    let mut last_fresh = None;
-    for w in tele[..=latched].windows(2) {
-        if w[1].state_seq != w[0].state_seq {
-            last_fresh = Some(w[1].tick);
-        }
-    }
-    Some(tele[latched].tick - last_fresh?)
+/// Slack on a detection time, past the latch: one daemon period for the
+/// check itself, the rest for the wake-up of a loaded (not stalled) machine.
+const DETECTION_SLACK_NS: u64 = 5_000_000;
+/// A detection must not come earlier than this before the latch (the
+/// watchdog measures its gap from the wake of the last fresh tick; the kill
+/// instant and that wake differ by at most a period).
+const EARLY_NS: u64 = 2_000_000;
+/// A tick period longer than this means the daemon itself was stalled.
+const STALL_NS: i64 = 5_000_000;
+
+const MS: f64 = 1e-6;
+
+/// One latch of `cause`, from recorded telemetry: the first record that
+/// shows it, and the wake of the last tick before it whose input was fresh
+/// (not flagged `bridged_flag`): where the watchdog's gap started.
+struct Latch {
+    tick: u64,
+    wake_ns: u64,
+    last_fresh_ns: u64,
+}
+
+fn latch_in(tele: &[LoopTelemetry], cause: SafeCause, bridged_flag: u32) -> Option<Latch> {
+    let i = tele.iter().position(|r| r.safe_state == cause as u32)?;
+    let fresh = tele[..i]
+        .iter()
+        .rev()
+        .find(|r| r.flags & bridged_flag == 0)?;
+    Some(Latch {
+        tick: tele[i].tick,
+        wake_ns: tele[i].wake_ns,
+        last_fresh_ns: fresh.wake_ns,
+    })
+}
+
+/// Ticks of the daemon itself that came more than [`STALL_NS`] after the
+/// previous one, with their wake in (from, to]: (tick, period ns).
+fn daemon_stalls(tele: &[LoopTelemetry], from: u64, to: u64) -> Vec<(u64, i64)> {
+    tele.iter()
+        .filter(|r| r.wake_ns > from && r.wake_ns <= to && r.period_ns > STALL_NS)
+        .map(|r| (r.tick, r.period_ns))
+        .collect()
 }
 
 #[test]
-fn when_plant_is_killed_controller_holds_within_3_periods() {
-    // A hiccup of the shared VM before the kill can latch stale_state on its
-    // own (that is the watchdog working); such an attempt proves nothing about
-    // the kill, so it is repeated, at most three times.
+fn when_plant_is_killed_controller_holds_once_the_state_latch_has_passed() {
+    let cfg = canonical();
+    let latch = (cfg.safety.state_latch_ms * 1e6) as u64;
+    // A VM stall of the daemon itself can delay its detection; only then (as
+    // the telemetry shows) is an attempt repeated, at most three times.
     for attempt in 0..3 {
         let name = format!("plantkill{attempt}");
         let mut sys = Run::new(&name, "realtime", 0.0, "ct-nominal").start();
@@ -48,45 +79,83 @@ fn when_plant_is_killed_controller_holds_within_3_periods() {
             tick_of(&ns) > 1000
         });
         let before = status(&ns);
+        assert!(
+            before["safe_state"].is_null(),
+            "latched before the kill on the default watchdogs: {before}"
+        );
         let plant_pid = sys.plant.pid() as u32;
-        sys.plant.signal(libc::SIGKILL);
-        sys.plant.wait_ok(Duration::from_secs(5));
-        wait_until("stale_state", Duration::from_secs(5), || {
-            status(&ns)["safe_state"] == "stale_state"
-        });
-        std::thread::sleep(Duration::from_millis(300));
-        let after = status(&ns);
+        let kill_ns = kill9_at(&mut sys.plant);
+        // From here until the node check nothing of the test creates or drops
+        // a node (that would clean the dead plant itself): wait by sleeping.
+        std::thread::sleep(Duration::from_nanos(latch) + Duration::from_millis(300));
+        // The supervisor cleans the dead plant's node when stale_state latches.
+        // Read-only listing; bounded. (Another test's node creation may clean
+        // it first: that can make this pass, never fail.)
+        let deadline = Instant::now() + Duration::from_secs(3);
+        let mut dead_left = nodes_of(&[plant_pid]).1;
+        while !dead_left.is_empty() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+            dead_left = nodes_of(&[plant_pid]).1;
+        }
+        let alive_left = nodes_of(&[plant_pid]).0;
         let (_, tele) = rec.finish();
-        if !before["safe_state"].is_null() {
-            eprintln!(
-                "attempt {attempt}: latched {} before the kill (VM stall); again",
-                before["safe_state"]
+        let after = status(&ns);
+        let l = latch_in(&tele, SafeCause::StaleState, TELEMETRY_STATE_BRIDGED)
+            .unwrap_or_else(|| panic!("no stale_state in the telemetry; status {after}"));
+        let since_kill = l.wake_ns as i64 - kill_ns as i64;
+        let since_fresh = l.wake_ns - l.last_fresh_ns;
+        println!(
+            "attempt {attempt}: plant SIGKILLed; stale_state latched at tick {} {:.2} ms after the kill, \
+             {:.2} ms after the last fresh state (state_latch_ms {}, slack {} ms)",
+            l.tick,
+            since_kill as f64 * MS,
+            since_fresh as f64 * MS,
+            cfg.safety.state_latch_ms,
+            DETECTION_SLACK_NS as f64 * MS
+        );
+        let late = since_kill > (latch + DETECTION_SLACK_NS) as i64;
+        let stalls = daemon_stalls(&tele, kill_ns, l.wake_ns);
+        if late && !stalls.is_empty() && attempt < 2 {
+            println!(
+                "attempt {attempt}: detection late, and the daemon itself was stalled between the kill \
+                 and the detection (tick, period ns): {stalls:?}; again"
             );
             continue;
         }
-        let periods =
-            detection_periods(&tele, SafeCause::StaleState).expect("latched tick in telemetry");
-        eprintln!("plant killed: stale_state latched {periods} periods after the last fresh state");
-        assert!(periods <= 3, "detected after {periods} periods");
-        // held, and the dead plant's node was cleaned off the control thread
-        assert_eq!(after["safe_state"], "stale_state");
-        let dead_plant_left = ipc_types::alive_nodes()
-            .iter()
-            .any(|(_, pid)| *pid == plant_pid);
-        assert!(!dead_plant_left, "killed plant still listed");
+        assert!(
+            !late,
+            "stale_state {:.2} ms after the kill: later than the latch {} ms + {} ms (daemon stalls {stalls:?})",
+            since_kill as f64 * MS,
+            cfg.safety.state_latch_ms,
+            DETECTION_SLACK_NS as f64 * MS
+        );
+        assert!(
+            since_fresh + EARLY_NS >= latch,
+            "stale_state only {:.2} ms after the last fresh state: before the latch {} ms",
+            since_fresh as f64 * MS,
+            cfg.safety.state_latch_ms
+        );
+        // The state was fresh up to the kill (not a stall of the plant before it).
+        assert!(
+            l.last_fresh_ns + EARLY_NS >= kill_ns,
+            "the last fresh state came {:.2} ms before the kill",
+            (kill_ns - l.last_fresh_ns) as f64 * MS
+        );
+        assert_eq!(after["safe_state"], "stale_state", "{after}");
+        assert_eq!(after["state_gaps"]["latched"], 1, "{after}");
+        assert!(alive_left.is_empty(), "killed plant alive: {alive_left:?}");
+        assert!(
+            dead_left.is_empty(),
+            "the dead plant's node was not cleaned: {dead_left:?}"
+        );
         return;
     }
-    panic!("three attempts latched before the kill: the machine is too loaded for this test");
+    unreachable!()
 }
 
 #[test]
 fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks() {
-    let mut run = Run::new("plantrestart", "realtime", 0.0, "ct-nominal");
-    run.config_edits.push((
-        "stale_state_periods = 3".into(),
-        "stale_state_periods = 50".into(),
-    ));
-    let mut sys = run.start();
+    let mut sys = Run::new("plantrestart", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
@@ -99,8 +168,7 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
             .filter(|s| !s.is_empty())
             .map(str::to_string)
             .collect();
-    sys.plant.signal(libc::SIGKILL);
-    sys.plant.wait_ok(Duration::from_secs(5));
+    kill9(&mut sys.plant);
     wait_until("stale_state", Duration::from_secs(5), || {
         status(&ns)["safe_state"] == "stale_state"
     });
@@ -122,9 +190,16 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
     );
     // reset: accepted, then the arm re-enters the trajectory without a jump
     let rec = Recorder::start(&ns);
+    std::thread::sleep(Duration::from_millis(200));
     let (code, out, err) = armctl(&["reset", "--namespace", &ns]);
     assert_eq!(code, 0, "{out} {err}");
     assert!(out.contains("left hold"), "{out}");
+    let reset_tick: u64 = out
+        .split("accepted at tick ")
+        .nth(1)
+        .and_then(|r| r.split(':').next())
+        .and_then(|t| t.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no tick in {out:?}"));
     std::thread::sleep(Duration::from_millis(2500));
     let s = status(&ns);
     let (torques, tele) = rec.finish();
@@ -134,33 +209,131 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
         .map(|r| r.e[0].abs().max(r.e[1].abs()))
         .fold(0.0, f64::max);
     assert!(max_e < 0.3, "re-entry error {max_e}");
+    // Without a jump: the reset tick re-enters from the measured position, so
+    // the tracking error (q_d - q in the telemetry) restarts from zero and
+    // grows smoothly, while the trajectory itself was far away; and the torque
+    // changes at the reset no more than it does per tick while holding.
+    let at = tele
+        .iter()
+        .position(|r| r.tick == reset_tick)
+        .unwrap_or_else(|| panic!("reset tick {reset_tick} not recorded"));
+    assert!(at > 50, "too little recorded before the reset");
+    let norm = |e: [f64; 2]| e[0].abs().max(e[1].abs());
+    let e_before = norm(tele[at - 1].e);
+    let e_at = norm(tele[at].e);
+    let e_after = tele[at..(at + 50).min(tele.len())]
+        .iter()
+        .map(|r| norm(r.e))
+        .fold(0.0, f64::max);
+    let tq_step = |a: &TorqueCommand, b: &TorqueCommand| {
+        (b.tau[0] - a.tau[0]).abs().max((b.tau[1] - a.tau[1]).abs())
+    };
+    let ti = torques
+        .iter()
+        .position(|c| c.seq == reset_tick)
+        .unwrap_or_else(|| panic!("torque of the reset tick {reset_tick} not recorded"));
+    let step_at = tq_step(&torques[ti - 1], &torques[ti]);
+    let hold_steps = torques[ti.saturating_sub(100)..ti]
+        .windows(2)
+        .map(|w| tq_step(&w[0], &w[1]))
+        .fold(0.0, f64::max);
     let max_step = torques
         .windows(2)
-        .map(|w| {
-            (w[1].tau[0] - w[0].tau[0])
-                .abs()
-                .max((w[1].tau[1] - w[0].tau[1]).abs())
-        })
+        .map(|w| tq_step(&w[0], &w[1]))
         .fold(0.0, f64::max);
-    eprintln!("after reset: max |e| {max_e:.3} rad, largest torque step {max_step:.2} N m");
+    println!(
+        "reset at tick {reset_tick}: |e| {e_before:.4} rad on the tick before, {e_at:.2e} on the reset \
+         tick, at most {e_after:.4} over the next 50 ticks; torque step at the reset {step_at:.2} N m \
+         (largest while holding {hold_steps:.2}, over the recording {max_step:.2}); max |e| {max_e:.3} rad"
+    );
+    assert!(
+        e_before > 0.05,
+        "the trajectory was only {e_before} rad away: this reset proves nothing"
+    );
+    assert!(
+        e_at < 1e-9,
+        "the reset tick did not start from the measured position: |e| {e_at}"
+    );
+    assert!(
+        e_after < 0.2 * e_before,
+        "the error jumped after the reset: {e_after} rad (the trajectory was {e_before} rad away)"
+    );
 }
 
 #[test]
 fn when_trajectory_is_killed_controller_holds_the_last_setpoint_then_enters_hold() {
-    let mut sys = Run::new("trajkill", "realtime", 0.0, "ct-nominal").start();
+    // The test plays the plant (constant q = 0), so the telemetry's error
+    // e = q_d - q is the setpoint the law was given, exactly.
+    let cfg = canonical();
+    let latch = (cfg.safety.setpoint_latch_ms * 1e6) as u64;
+    let (mut sys, start) = controller_and_traj("trajkill", &[]);
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
-    assert!(status(&ns)["safe_state"].is_null());
+    let rec = Recorder::start(&ns);
+    let mut plant = FakePlant::new(&ns, start);
+    plant.seq = (rt_timing::now_ns().saturating_sub(start)) / 1_000_000 + 5;
+    for _ in 0..500 {
+        plant.good();
+    }
+    let kill_ns = rt_timing::now_ns();
     sys.traj.signal(libc::SIGKILL);
+    // keep the states coming past the setpoint latch
+    let until = kill_ns + latch + 300_000_000;
+    while rt_timing::now_ns() < until {
+        plant.good();
+    }
     sys.traj.wait_ok(Duration::from_secs(5));
-    wait_until("setpoint_timeout", Duration::from_secs(5), || {
-        let s = status(&ns);
-        s["safe_state"] == "setpoint_timeout" || s["safe_state"] == "stale_state"
-    });
     let s = status(&ns);
-    // stale_state can win if the VM stalls the plant at the same moment
+    let (_, tele) = rec.finish();
     assert_eq!(s["safe_state"], "setpoint_timeout", "{s}");
+    assert_eq!(s["setpoint_gaps"]["latched"], 1, "{s}");
+    let l = latch_in(
+        &tele,
+        SafeCause::SetpointTimeout,
+        TELEMETRY_SETPOINT_BRIDGED,
+    )
+    .expect("setpoint_timeout in the telemetry");
+    let i_latch = tele.iter().position(|r| r.tick == l.tick).unwrap();
+    let i_fresh = tele[..i_latch]
+        .iter()
+        .rposition(|r| r.flags & TELEMETRY_SETPOINT_BRIDGED == 0)
+        .unwrap();
+    let held = &tele[i_fresh + 1..i_latch];
+    let last = tele[i_fresh].e;
+    println!(
+        "trajectory SIGKILLed: last setpoint at tick {}, {} ticks bridged on it, setpoint_timeout at \
+         tick {} {:.2} ms after the last setpoint (setpoint_latch_ms {})",
+        tele[i_fresh].tick,
+        held.len(),
+        l.tick,
+        (l.wake_ns - l.last_fresh_ns) as f64 * MS,
+        cfg.safety.setpoint_latch_ms
+    );
+    // The setpoint moved before (holding it is a visible choice)...
+    let moving = tele[i_fresh.saturating_sub(50)..i_fresh]
+        .windows(2)
+        .filter(|w| w[0].e != w[1].e)
+        .count();
+    assert!(moving > 10, "the setpoint did not move before the kill");
+    // ...and every bridged tick used the last one, unchanged, in no safe state.
+    assert!(held.len() >= 3, "{} bridged ticks", held.len());
+    for r in held {
+        assert_eq!(r.e, last, "tick {} did not hold the last setpoint", r.tick);
+        assert_eq!(
+            r.safe_state, 0,
+            "tick {} latched before the setpoint latch",
+            r.tick
+        );
+    }
+    assert!(
+        l.wake_ns - l.last_fresh_ns + EARLY_NS >= latch,
+        "setpoint_timeout {:.2} ms after the last setpoint: before the latch",
+        (l.wake_ns - l.last_fresh_ns) as f64 * MS
+    );
+    assert!(
+        l.last_fresh_ns + EARLY_NS >= kill_ns,
+        "setpoints stopped before the kill"
+    );
 }
 
 /// The test plays the plant: publishes joint states itself, at 1 kHz.
@@ -204,14 +377,11 @@ impl FakePlant {
 }
 
 fn controller_and_traj(test: &str, extra: &[&str]) -> (System, u64) {
-    // The test is the plant: start the three, then stop the real plant at once.
-    // The test thread is no real-time plant: a stall of it must not latch
-    // stale_state, which is not what these tests are about.
+    // The test is the plant: start the three, then stop the real plant at once
+    // (before its tick 0, so it never published a state). The test thread is
+    // no real-time plant; the default watchdogs (state_latch_ms 250) bridge
+    // its stalls.
     let mut run = Run::new(test, "realtime", 0.0, "ct-nominal");
-    run.config_edits.push((
-        "stale_state_periods = 3".into(),
-        "stale_state_periods = 200".into(),
-    ));
     run.ctrl_extra = extra.iter().map(|s| s.to_string()).collect();
     run.plant_extra = vec!["--peer-timeout".into(), "0.01".into()];
     let mut sys = run.start();
@@ -297,6 +467,10 @@ fn stale_duplicated_and_out_of_order_states_are_ignored_and_counted() {
             plant.send_at(JointState::default(), seq); // duplicate
             plant.send_at(JointState::default(), seq - 3); // out of order
             sent_bad += 2;
+            // Nothing newer for 10 ms, so the daemon (1 ms ticks) takes the
+            // old state before the next good one replaces it in the
+            // one-sample queue (a gap well below the grace).
+            std::thread::sleep(Duration::from_millis(10));
         }
     }
     std::thread::sleep(Duration::from_millis(50));
@@ -314,8 +488,9 @@ fn stale_duplicated_and_out_of_order_states_are_ignored_and_counted() {
     // the last one, the old state.
     let rejected = s["rejected_messages"].as_u64().unwrap();
     let bursts = sent_bad / 2;
+    println!("rejected {rejected} of {sent_bad} bad states ({bursts} bursts)");
     assert!(
-        rejected >= bursts / 2 && rejected <= sent_bad,
+        rejected >= bursts && rejected <= sent_bad,
         "rejected {rejected} of {sent_bad} ({bursts} bursts)"
     );
 }
@@ -419,7 +594,7 @@ fn a_tracking_error_beyond_tolerance_aborts_the_trajectory_and_holds() {
 
 #[test]
 fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
-    let mut run = Run::new("overrun", "realtime", 3.0, "fault-injector").relaxed_watchdogs();
+    let mut run = Run::new("overrun", "realtime", 3.0, "fault-injector");
     // 2 ms of CPU per update after 1 s: every tick overruns its 1 ms period
     run.config_edits.push((
         "[laws]".into(),
@@ -445,9 +620,7 @@ fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
 
 #[test]
 fn sigterm_during_motion_makes_a_controlled_stop_and_a_final_zero_torque() {
-    let mut sys = Run::new("sigterm", "realtime", 0.0, "ct-nominal")
-        .relaxed_watchdogs()
-        .start();
+    let mut sys = Run::new("sigterm", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
@@ -481,9 +654,7 @@ fn sigterm_during_motion_makes_a_controlled_stop_and_a_final_zero_torque() {
 
 #[test]
 fn a_second_controller_in_the_same_namespace_refuses_to_start() {
-    let sys = Run::new("twoctrl", "realtime", 0.0, "ct-nominal")
-        .relaxed_watchdogs()
-        .start();
+    let sys = Run::new("twoctrl", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     let (st, out) = run_to_end(
@@ -501,57 +672,102 @@ fn a_second_controller_in_the_same_namespace_refuses_to_start() {
     drop(sys);
 }
 
+/// Concurrent armctl clients per wave of the swap flood: below the control
+/// service's `max_clients` (16, ipc-types), minus room for a status client.
+/// Past that limit armctl cannot even create its client and exits 2 ("cannot
+/// create client: ExceedsMaxSupportedClients"), which is not the daemon's
+/// answer to a flood.
+const FLOOD_CLIENTS: usize = 12;
+const FLOOD_WAVES: usize = 4;
+
 #[test]
 fn a_swap_flood_is_rejected_or_coalesced_and_the_active_law_keeps_running() {
-    let sys = Run::new("swapflood", "realtime", 0.0, "ct-nominal")
-        .relaxed_watchdogs()
-        .start();
+    let sys = Run::new("swapflood", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_until("300 ticks", Duration::from_secs(20), || tick_of(&ns) > 300);
-    // 40 requests at once from 40 clients
-    let children: Vec<_> = (0..40)
-        .map(|i| {
-            let law = if i % 2 == 0 { "pd" } else { "ct-exact" };
-            std::process::Command::new(bin("armctl"))
-                .args(["swap", law, "--namespace", &ns, "--timeout", "10"])
-                .stdout(std::process::Stdio::piped())
-                .stderr(std::process::Stdio::piped())
-                .spawn()
-                .unwrap()
-        })
-        .collect();
-    let mut accepted = 0;
+    let rec = Recorder::start(&ns);
+    // Waves of simultaneous requests from FLOOD_CLIENTS clients each.
+    let mut accepted: Vec<(u64, String)> = Vec::new();
     let mut rejected = 0;
-    for c in children {
-        let out = c.wait_with_output().unwrap();
-        match out.status.code() {
-            Some(0) => accepted += 1,
-            Some(1) => {
-                let e = String::from_utf8_lossy(&out.stderr);
-                assert!(e.contains("rejected"), "{e}");
-                rejected += 1;
+    for wave in 0..FLOOD_WAVES {
+        let children: Vec<_> = (0..FLOOD_CLIENTS)
+            .map(|i| {
+                let law = if (i + wave) % 2 == 0 { "pd" } else { "ct-exact" };
+                let c = std::process::Command::new(bin("armctl"))
+                    .args(["swap", law, "--namespace", &ns, "--timeout", "10"])
+                    .stdout(std::process::Stdio::piped())
+                    .stderr(std::process::Stdio::piped())
+                    .spawn()
+                    .unwrap();
+                (law, c)
+            })
+            .collect();
+        for (law, c) in children {
+            let out = c.wait_with_output().unwrap();
+            let (so, se) = (
+                String::from_utf8_lossy(&out.stdout).into_owned(),
+                String::from_utf8_lossy(&out.stderr).into_owned(),
+            );
+            match out.status.code() {
+                Some(0) => {
+                    let tick: u64 = so
+                        .split("accepted at tick ")
+                        .nth(1)
+                        .and_then(|r| r.split(':').next())
+                        .and_then(|t| t.trim().parse().ok())
+                        .unwrap_or_else(|| panic!("no tick in {so:?}"));
+                    assert!(so.contains(&format!("-> {law}")), "{so}");
+                    accepted.push((tick, law.to_string()));
+                }
+                Some(1) => {
+                    // coalesced: one pending at a time, the others are told so
+                    assert!(
+                        se.contains("rejected: a swap is already pending")
+                            || se.contains("rejected: the loop is busy"),
+                        "{se}"
+                    );
+                    rejected += 1;
+                }
+                other => panic!("armctl exit {other:?}: {so} {se}"),
             }
-            other => panic!(
-                "armctl exit {other:?}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            ),
         }
     }
-    assert_eq!(accepted + rejected, 40);
-    assert!(accepted >= 1, "no swap accepted");
+    std::thread::sleep(Duration::from_millis(100));
     let s = status(&ns);
-    assert_eq!(s["swaps"].as_array().unwrap().len(), accepted, "{s}");
-    assert!(s["controller"] == "pd" || s["controller"] == "ct-exact");
-    eprintln!("swap flood: {accepted} accepted, {rejected} rejected");
+    let (_, tele) = rec.finish();
+    let n = FLOOD_CLIENTS * FLOOD_WAVES;
+    println!("swap flood: {n} requests in {FLOOD_WAVES} waves of {FLOOD_CLIENTS}: {} accepted, {rejected} rejected", accepted.len());
+    assert_eq!(accepted.len() + rejected, n);
+    assert!(!accepted.is_empty(), "no swap accepted");
+    assert!(rejected > 0, "nothing was coalesced: {} accepted", accepted.len());
+    // One pending at a time: every accepted swap took effect on a tick of its
+    // own, and the telemetry marks exactly those ticks.
+    accepted.sort();
+    assert!(
+        accepted.windows(2).all(|w| w[0].0 < w[1].0),
+        "two swaps on one tick: {accepted:?}"
+    );
+    let marked: Vec<u64> = tele
+        .iter()
+        .filter(|r| r.flags & TELEMETRY_SWAP != 0)
+        .map(|r| r.tick)
+        .collect();
+    let ticks: Vec<u64> = accepted.iter().map(|a| a.0).collect();
+    assert_eq!(marked, ticks, "swap ticks in the telemetry");
+    assert_eq!(s["swaps"].as_array().unwrap().len(), accepted.len(), "{s}");
+    // The last accepted swap's law is the one running, and it kept running.
+    let last = &accepted.last().unwrap().1;
+    assert_eq!(s["controller"], last.as_str(), "{s}");
+    assert!(s["safe_state"].is_null(), "{s}");
+    let end = tele.last().unwrap();
+    assert_eq!(end.controller.as_str(), last.as_str());
     drop(sys);
 }
 
 #[test]
 fn nan_setpoints_are_dropped_at_the_boundary_and_tracking_goes_on() {
-    let mut sys = Run::new("nansetpoint", "realtime", 3.0, "ct-nominal")
-        .relaxed_watchdogs()
-        .start();
+    let mut sys = Run::new("nansetpoint", "realtime", 3.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
@@ -583,4 +799,158 @@ fn nan_setpoints_are_dropped_at_the_boundary_and_tracking_goes_on() {
         f(&s, "max_abs_e1") < 0.1 && f(&s, "max_abs_e2") < 0.15,
         "{s}"
     );
+}
+
+/// Stops the plant (SIGSTOP) for `ms`, then lets it go on (SIGCONT): a
+/// scheduler stall of the plant, for real. Returns the instants of both signals.
+fn stall_plant(sys: &System, ms: u64) -> (u64, u64) {
+    let stop_ns = rt_timing::now_ns();
+    sys.plant.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(ms));
+    let cont_ns = rt_timing::now_ns();
+    sys.plant.signal(libc::SIGCONT);
+    (stop_ns, cont_ns)
+}
+
+const STALL_MS: u64 = 100;
+
+#[test]
+fn a_plant_stall_past_the_grace_but_short_of_the_latch_is_bridged_and_counted_not_latched() {
+    let cfg = canonical();
+    let (grace, latch) = (
+        (cfg.safety.state_grace_ms * 1e6) as u64,
+        (cfg.safety.state_latch_ms * 1e6) as u64,
+    );
+    assert!(
+        grace < STALL_MS * 1_000_000 && STALL_MS * 1_000_000 < latch / 2,
+        "the defaults changed: grace {grace} ns, latch {latch} ns; pick another stall"
+    );
+    for attempt in 0..3 {
+        let mut sys = Run::new(&format!("stall{attempt}"), "realtime", 0.0, "ct-nominal").start();
+        let ns = sys.ns.clone();
+        wait_for_daemon(&ns, Duration::from_secs(10));
+        wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+        let rec = Recorder::start(&ns);
+        let before = status(&ns);
+        assert!(before["safe_state"].is_null(), "{before}");
+        let (stop_ns, cont_ns) = stall_plant(&sys, STALL_MS);
+        let stalled = cont_ns - stop_ns;
+        if stalled + 30_000_000 > latch && attempt < 2 {
+            // the test thread itself overslept: the stall is not the one meant
+            println!(
+                "attempt {attempt}: the plant stayed stopped {:.1} ms, not {STALL_MS}; again",
+                stalled as f64 * MS
+            );
+            continue;
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        let after = status(&ns);
+        let (_, tele) = rec.finish();
+        // Controller first (its summary), then the plant, which by then has the
+        // commander's final command, then the trajectory.
+        for p in [&mut sys.ctrl, &mut sys.plant, &mut sys.traj] {
+            stop_ok(p, Duration::from_secs(10));
+        }
+        let cs = sys.controller_summary();
+        let ps = sys.json("plant.json");
+        let g = &after["state_gaps"];
+        println!(
+            "plant stopped {:.1} ms: controller state gaps before {} after {}; summary {}; plant \
+             command gaps {}, plant safe state {}",
+            stalled as f64 * MS,
+            before["state_gaps"],
+            g,
+            cs["state_gaps"],
+            ps["command_gaps"],
+            ps["safe_state"]
+        );
+        assert!(after["safe_state"].is_null(), "the stall latched: {after}");
+        assert_eq!(g["latched"], 0, "{after}");
+        assert!(
+            g["over_grace"].as_u64().unwrap() > before["state_gaps"]["over_grace"].as_u64().unwrap(),
+            "the stall was not counted as a gap over the grace: {after}"
+        );
+        let max_ns = g["max_ns"].as_u64().unwrap();
+        assert!(
+            max_ns + 2_000_000 >= stalled && max_ns < latch,
+            "longest state gap {max_ns} ns for a stall of {stalled} ns"
+        );
+        // The summary agrees; the telemetry marks the bridged ticks, past the grace.
+        assert_eq!(cs["state_gaps"]["latched"], 0, "{cs}");
+        assert!(cs["state_gaps"]["over_grace"].as_u64().unwrap() >= 1, "{cs}");
+        let window: Vec<&LoopTelemetry> = tele
+            .iter()
+            .filter(|r| r.wake_ns > stop_ns && r.wake_ns < cont_ns)
+            .collect();
+        assert!(
+            window.iter().any(|r| r.flags & TELEMETRY_OVER_GRACE != 0),
+            "no tick of the stall flagged over the grace"
+        );
+        assert!(window.iter().all(|r| r.safe_state == 0));
+        assert!(
+            window.iter().filter(|r| r.flags & TELEMETRY_STATE_BRIDGED != 0).count() > 50,
+            "the daemon did not keep ticking on the last state"
+        );
+        // The plant: whatever gap it saw on its side was bridged, not latched.
+        assert_eq!(ps["command_gaps"]["latched"], 0, "{ps}");
+        assert!(ps["safe_state"].is_null(), "{ps}");
+        return;
+    }
+    unreachable!()
+}
+
+#[test]
+fn the_same_plant_stall_under_the_strict_rt_profile_latches_stale_state() {
+    // About the strict profile itself: config/strict-rt.toml (3 ms latch,
+    // meant for PREEMPT_RT) must latch hold on a stall the defaults bridge.
+    // On this shared VM the strict watchdog may also trip on its own before
+    // the stall; such an attempt proves nothing and is repeated (at most 3).
+    let strict = scenario::ScenarioConfig::load(Some(&strict_rt_config())).unwrap();
+    let latch = (strict.safety.state_latch_ms * 1e6) as u64;
+    assert!(latch < STALL_MS * 1_000_000 / 10, "strict latch {latch} ns");
+    for attempt in 0..3 {
+        let sys = Run::new(&format!("strictstall{attempt}"), "realtime", 0.0, "ct-nominal")
+            .with_config(&strict_rt_config())
+            .start();
+        let ns = sys.ns.clone();
+        wait_for_daemon(&ns, Duration::from_secs(10));
+        wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+        let rec = Recorder::start(&ns);
+        std::thread::sleep(Duration::from_millis(100));
+        let (stop_ns, cont_ns) = stall_plant(&sys, STALL_MS);
+        std::thread::sleep(Duration::from_millis(200));
+        let after = status(&ns);
+        let (_, tele) = rec.finish();
+        let first = tele.iter().find(|r| r.safe_state != 0);
+        if let Some(r) = first {
+            if r.wake_ns < stop_ns {
+                println!(
+                    "attempt {attempt}: the strict watchdog latched {:?} at tick {} before the stall \
+                     (a VM stall of the plant); again",
+                    SafeCause::from_code(r.safe_state),
+                    r.tick
+                );
+                assert!(attempt < 2, "three attempts latched before the stall");
+                continue;
+            }
+        }
+        let l = latch_in(&tele, SafeCause::StaleState, TELEMETRY_STATE_BRIDGED)
+            .unwrap_or_else(|| panic!("the stall did not latch stale_state: {after}"));
+        println!(
+            "strict-rt: plant stopped {:.1} ms; stale_state latched at tick {} {:.2} ms after the stop, \
+             {:.2} ms after the last fresh state (state_latch_ms {}); status {}",
+            (cont_ns - stop_ns) as f64 * MS,
+            l.tick,
+            (l.wake_ns as i64 - stop_ns as i64) as f64 * MS,
+            (l.wake_ns - l.last_fresh_ns) as f64 * MS,
+            strict.safety.state_latch_ms,
+            after["state_gaps"]
+        );
+        assert_eq!(after["safe_state"], "stale_state", "{after}");
+        assert!(l.wake_ns < cont_ns, "latched only after the plant went on");
+        assert!(after["state_gaps"]["latched"].as_u64().unwrap() >= 1, "{after}");
+        drop(sys);
+        return;
+    }
+    unreachable!()
 }

@@ -19,9 +19,10 @@ fn accepted_tick(out: &str) -> u64 {
 #[test]
 fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing() {
     let laws: Vec<&str> = control_laws::REGISTRY.iter().map(|l| l.name).collect();
-    let mut run = Run::new("swap50", "realtime", 14.0, "ct-nominal").relaxed_watchdogs();
-    run.ctrl_extra = vec![];
-    let mut sys = run.start();
+    // The three run until the work is done and are then stopped (SIGTERM, a
+    // controlled stop): a fixed --duration would have to guess how long 50
+    // swaps and their status checks take on a loaded machine.
+    let mut sys = Run::new("swap50", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     let rec = Recorder::start(&ns);
@@ -42,7 +43,7 @@ fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing()
     // request an invalid one (unknown law, bad value, unknown key).
     while start.elapsed() < Duration::from_secs(10) || valid.len() < 50 {
         assert!(
-            start.elapsed() < Duration::from_secs(40),
+            start.elapsed() < Duration::from_secs(120),
             "too slow: {} swaps",
             valid.len()
         );
@@ -90,7 +91,9 @@ fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing()
         std::thread::sleep(Duration::from_millis(120));
     }
     let final_status = status(&ns);
-    sys.finish(T);
+    for p in [&mut sys.ctrl, &mut sys.plant, &mut sys.traj] {
+        stop_ok(p, T);
+    }
     let (torques, tele) = rec.finish();
     assert!(
         valid.len() >= 50 && rejected >= 12,
@@ -206,9 +209,7 @@ fn scheduled_swaps_in_lockstep_give_identical_results_on_every_run() {
 
 #[test]
 fn resume_brings_back_learned_state_and_a_plain_swap_starts_fresh() {
-    let mut sys = Run::new("resume", "realtime", 0.0, "adaptive-direct")
-        .relaxed_watchdogs()
-        .start();
+    let mut sys = Run::new("resume", "realtime", 0.0, "adaptive-direct").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(2000));

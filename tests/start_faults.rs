@@ -46,8 +46,13 @@ fn assert_refused(bin_name: &str, test: &str, args: &[&str], needles: &[&str]) {
 #[test]
 fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anything_starts() {
     let dir = Scratch::new("badcfg-classes");
+    // The watchdog keys as the canonical file has them (their defaults may be tuned).
+    let latch_line = format!(
+        "command_latch_ms = {:?}",
+        canonical().plant_sim.command_latch_ms
+    );
     // (class, text replaced, replacement, what the message must name)
-    let classes: [(&str, &str, &str, &[&str]); 7] = [
+    let classes: [(&str, &str, &str, &[&str]); 8] = [
         (
             "wrong-type",
             "rate_hz = 1000.0",
@@ -56,15 +61,21 @@ fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anyt
         ),
         (
             "negative-timeout",
-            "command_timeout_periods = 3",
-            "command_timeout_periods = -3",
-            &["command_timeout_periods", "-3"],
+            &latch_line,
+            "command_latch_ms = -3.0",
+            &["plant_sim.command_latch_ms = -3"],
         ),
         (
             "zero-timeout",
-            "command_timeout_periods = 3",
-            "command_timeout_periods = 0",
-            &["command_timeout_periods = 0"],
+            &latch_line,
+            "command_latch_ms = 0.0",
+            &["plant_sim.command_latch_ms = 0"],
+        ),
+        (
+            "latch-below-grace",
+            "state_latch_ms = ",
+            "state_latch_ms = 5.0 # ",
+            &["safety.state_latch_ms = 5"],
         ),
         (
             "negative-gain",

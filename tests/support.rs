@@ -85,6 +85,8 @@ impl Proc {
         }
     }
 
+    /// The child's pid, or -1 once it has been reaped (`wait_*`, [`kill9`]):
+    /// capture it before, for node checks after the exit.
     pub fn pid(&self) -> i32 {
         self.child.as_ref().map(|c| c.id() as i32).unwrap_or(-1)
     }
@@ -173,23 +175,11 @@ pub struct Run<'a> {
 }
 
 impl<'a> Run<'a> {
-    /// Realtime tests that are not about the watchdogs relax them: on a shared
-    /// 2-core VM a compile on the other core stalls the plant for more than the
-    /// default 3 periods now and then, and a latched hold would make an
-    /// unrelated test fail. The fault tests use the defaults.
-    pub fn relaxed_watchdogs(mut self) -> Self {
-        self.config_edits.push((
-            "stale_state_periods = 3".into(),
-            "stale_state_periods = 2000".into(),
-        ));
-        self.config_edits.push((
-            "setpoint_timeout_periods = 20".into(),
-            "setpoint_timeout_periods = 2000".into(),
-        ));
-        self.config_edits.push((
-            "command_timeout_periods = 3".into(),
-            "command_timeout_periods = 50".into(),
-        ));
+    /// Passes `--config PATH` to all three (e.g. [`strict_rt_config`]). Not
+    /// together with `config_edits`, which write their own `--config`.
+    pub fn with_config(mut self, path: &Path) -> Self {
+        self.common.push("--config".into());
+        self.common.push(path.display().to_string());
         self
     }
 
@@ -230,6 +220,10 @@ impl<'a> Run<'a> {
                 );
                 text = text.replacen(a.as_str(), b, 1);
             }
+            assert!(
+                !self.common.iter().any(|a| a == "--config"),
+                "config_edits and with_config cannot be combined"
+            );
             let path = dir.path("scenario.toml");
             std::fs::write(&path, text).unwrap();
             common.push("--config".into());
@@ -468,10 +462,45 @@ pub fn read_json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&t).unwrap_or_else(|e| panic!("{}: {e}\n{t}", p.display()))
 }
 
+/// The canonical scenario, as every process loads it without `--config`:
+/// tests read the watchdog thresholds from here instead of hard-coding them.
+pub fn canonical() -> scenario::ScenarioConfig {
+    scenario::ScenarioConfig::load(None).expect("canonical scenario")
+}
+
+/// `config/strict-rt.toml`: the 3-period watchdogs meant for a PREEMPT_RT
+/// machine (only tests about that profile use it).
+pub fn strict_rt_config() -> PathBuf {
+    let p = repo_root().join("config/strict-rt.toml");
+    assert!(p.exists(), "{} missing", p.display());
+    p
+}
+
+/// Asserts that nothing of a run is left: no service of namespace `ns`, no
+/// node (alive or dead) of any of `pids`. Read-only: it lists, and cleans
+/// nothing, so a leftover is seen. Call it before anything that creates or
+/// drops an iceoryx2 node (a [`Recorder`], [`armctl`], a probe node): in
+/// iceoryx2 0.10's default config those clean every dead node of the domain.
+/// Capture `pids` before the processes are reaped ([`Proc::pid`] is -1 after).
+pub fn assert_nothing_left(ns: &str, pids: &[u32]) {
+    assert!(
+        pids.iter().all(|p| *p as i32 > 0),
+        "pids {pids:?}: captured after the process was reaped"
+    );
+    let left = ipc_types::services_left(&ipc_types::Namespace::new(ns).unwrap());
+    let (alive, dead) = nodes_of(pids);
+    assert!(left.is_empty(), "services left in {ns}: {left:?}");
+    assert!(
+        alive.is_empty() && dead.is_empty(),
+        "nodes left of pids {pids:?}: alive {alive:?}, dead {dead:?}"
+    );
+}
+
 /// A node as (name, pid).
 pub type NodeOf = (String, u32);
 
 /// iceoryx2 nodes of our domain owned by one of `pids`: (alive, dead).
+/// Read-only (`Node::list`): it cleans nothing and creates no node.
 pub fn nodes_of(pids: &[u32]) -> (Vec<NodeOf>, Vec<NodeOf>) {
     use iceoryx2::node::NodeView;
     use iceoryx2::prelude::*;
@@ -497,8 +526,20 @@ pub fn nodes_of(pids: &[u32]) -> (Vec<NodeOf>, Vec<NodeOf>) {
 /// Sends SIGKILL and reaps the process (bounded): it leaves its iceoryx2
 /// resources behind, as a crash does.
 pub fn kill9(p: &mut Proc) {
-    p.signal(libc::SIGKILL);
+    kill9_at(p);
+}
+
+/// As [`kill9`]; returns the CLOCK_MONOTONIC instant (as `rt_timing::now_ns`,
+/// comparable with telemetry `wake_ns` and the plant's `at_ns`) read right
+/// before kill(2).
+pub fn kill9_at(p: &mut Proc) -> u64 {
+    let pid = p.pid();
+    assert!(pid > 0, "{} is not running", p.name);
+    let t = rt_timing::now_ns();
+    // SAFETY: signalling our own, not yet reaped, child.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
     p.wait_ok(Duration::from_secs(10));
+    t
 }
 
 /// SIGTERM, then waits (bounded) and asserts exit 0.
@@ -516,4 +557,88 @@ pub fn stop_ok(p: &mut Proc, timeout: Duration) {
 /// How many lines of `text` contain `needle`.
 pub fn count_lines(text: &str, needle: &str) -> usize {
     text.lines().filter(|l| l.contains(needle)).count()
+}
+
+/// Watches a namespace's joint-state stream from a thread: polls the newest
+/// state every millisecond (sleeping) and keeps, per poll, (poll instant,
+/// newest seq seen, whether it was new). The evidence of a stall of the plant
+/// itself: see [`StateWatch::plant_silences`].
+pub struct StateWatch {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    handle: Option<std::thread::JoinHandle<Vec<(u64, u64, bool)>>>,
+}
+
+impl StateWatch {
+    /// Creates its node at once: start it before any kill whose "nothing
+    /// left" check must not be cleaned by a node creation.
+    pub fn start(ns: &str) -> Self {
+        let ns = ipc_types::Namespace::new(ns).unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s2 = stop.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let handle = std::thread::spawn(move || {
+            let node = ipc_types::create_node("test-state-watch").unwrap();
+            let svc = ipc_types::state_service(&node, &ns).unwrap();
+            let sub = ipc_types::subscriber(&svc, "joint_state", 1).unwrap();
+            ready_tx.send(()).unwrap();
+            let mut polls = Vec::with_capacity(64 * 1024);
+            let mut seq = 0;
+            while !s2.load(std::sync::atomic::Ordering::Relaxed) {
+                let mut new = false;
+                while let Ok(Some(s)) = sub.receive() {
+                    seq = s.seq;
+                    new = true;
+                }
+                polls.push((rt_timing::now_ns(), seq, new));
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            polls
+        });
+        ready_rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("state watch started");
+        StateWatch {
+            stop,
+            handle: Some(handle),
+        }
+    }
+
+    pub fn finish(mut self) -> Vec<(u64, u64, bool)> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.handle.take().unwrap().join().unwrap()
+    }
+
+    /// Silences of the plant longer than `min_ns` that overlap [from, to], as
+    /// (from, to) instants: between a poll that saw a new state and a later
+    /// poll that still saw none, the plant published nothing (whatever the
+    /// watching thread's own delays). Sound, not complete: a silence shorter
+    /// than the watcher's poll interval is not seen.
+    pub fn plant_silences(
+        polls: &[(u64, u64, bool)],
+        min_ns: u64,
+        from: u64,
+        to: u64,
+    ) -> Vec<(u64, u64)> {
+        let mut out = Vec::new();
+        let mut last_new: Option<u64> = None;
+        let mut last_empty: Option<u64> = None;
+        let close = |a: Option<u64>, b: Option<u64>, out: &mut Vec<(u64, u64)>| {
+            if let (Some(a), Some(b)) = (a, b) {
+                if b - a > min_ns && b >= from && a <= to {
+                    out.push((a, b));
+                }
+            }
+        };
+        for &(t, _, new) in polls {
+            if new {
+                close(last_new, last_empty, &mut out);
+                last_new = Some(t);
+                last_empty = None;
+            } else {
+                last_empty = Some(t);
+            }
+        }
+        close(last_new, last_empty, &mut out);
+        out
+    }
 }

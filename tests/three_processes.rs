@@ -71,9 +71,7 @@ fn ct_exact_in_lockstep_matches_the_closed_form_within_2_percent() {
 
 #[test]
 fn realtime_run_tracks_the_trajectory_and_reports_loop_timing() {
-    let mut sys = Run::new("realtime", "realtime", 2.0, "ct-nominal")
-        .relaxed_watchdogs()
-        .start();
+    let mut sys = Run::new("realtime", "realtime", 2.0, "ct-nominal").start();
     sys.finish(T);
     let s = sys.controller_summary();
     let ticks = s["ticks"].as_u64().unwrap();
