@@ -6,7 +6,6 @@ use std::time::Duration;
 use system_tests::*;
 
 const T: Duration = Duration::from_secs(60);
-const PERIOD_NS: u64 = 1_000_000;
 
 /// Trajectory, controller and plant of `ns` in realtime until stopped, on a
 /// shared tick 0 (`start`).
@@ -36,64 +35,105 @@ fn sleep_until_ns(t: u64) {
     }
 }
 
-fn assert_nothing_left(ns: &str, pids: &[u32]) {
-    ipc_types::cleanup_dead_nodes();
-    let left = ipc_types::services_left(&ipc_types::Namespace::new(ns).unwrap());
-    assert!(left.is_empty(), "services left in {ns}: {left:?}");
-    let (alive, dead) = nodes_of(pids);
-    assert!(
-        alive.is_empty() && dead.is_empty(),
-        "nodes left: alive {alive:?}, dead {dead:?}"
-    );
-}
+/// Slack on the detection time past the latch, and how early it may come
+/// (see faults_controller.rs); a plant silence longer than STALL_NS is a
+/// stall of the plant itself.
+const DETECTION_SLACK_NS: u64 = 5_000_000;
+const EARLY_NS: u64 = 2_000_000;
+const STALL_NS: u64 = 5_000_000;
 
 #[test]
-fn when_controller_is_killed_plant_applies_zero_torque_within_3_periods() {
-    let ns = namespace("ctrlkill");
-    let dir = Scratch::new("ctrlkill");
-    let start = rt_timing::now_ns() + 500_000_000;
-    let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
-    let pids = [traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
-    // 1.2 s of motion, then the crash.
-    sleep_until_ns(start + 1_200_000_000);
-    let kill_ns = rt_timing::now_ns();
-    kill9(&mut ctrl);
-    wait_for("plant enters its safe state", T, || {
-        plant.log_text().contains("no fresh torque")
-    });
-    std::thread::sleep(Duration::from_millis(300));
-    stop_ok(&mut plant, T);
-    stop_ok(&mut traj, T);
-    let p = read_json(&dir.path("plant.json"));
-    let det = p["command_timeout_detections"].as_array().unwrap();
-    let d = det
-        .iter()
-        .find(|d| d["at_ns"].as_u64().unwrap() >= kill_ns)
-        .unwrap_or_else(|| panic!("no detection after the kill: {p}"));
-    let periods = d["periods"].as_u64().unwrap();
-    let since_arrival = f(d, "since_arrival_periods");
-    let since_kill = (d["at_ns"].as_u64().unwrap() - kill_ns) as f64 / PERIOD_NS as f64;
-    println!(
-        "case 3 detection: {periods} periods without a fresh command (plant deadlines), \
-         {since_arrival:.2} periods of wall time from the last command's arrival, \
-         {since_kill:.2} periods from the SIGKILL; tick {}",
-        d["tick"]
-    );
-    assert!((1..=3).contains(&periods), "{d}");
-    assert_eq!(p["safe_state"], "command_timeout", "{p}");
-    assert!(p["zero_torque_steps"].as_u64().unwrap() >= 200, "{p}");
-    assert_eq!(p["exit"], "SIGTERM");
-    // Entered once for the kill, logged once.
-    let log = plant.log_text();
-    let after_kill: Vec<_> = p["safe_state_events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|e| e["at_ns"].as_u64().unwrap() >= kill_ns)
-        .collect();
-    assert_eq!(after_kill.len(), 1, "{after_kill:?}");
-    assert!(count_lines(&log, "no fresh torque") >= 1, "{log}");
-    assert_nothing_left(&ns, &pids);
+fn when_controller_is_killed_plant_applies_zero_torque_once_the_command_latch_has_passed() {
+    let cfg = canonical();
+    let latch = (cfg.plant_sim.command_latch_ms * 1e6) as u64;
+    // A VM stall of the plant itself can delay its detection; only then (as
+    // its joint-state stream shows) is an attempt repeated, at most three times.
+    for attempt in 0..3 {
+        let test = format!("ctrlkill{attempt}");
+        let ns = namespace(&test);
+        let dir = Scratch::new(&test);
+        let start = rt_timing::now_ns() + 500_000_000;
+        let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
+        let pids = [traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
+        let watch = StateWatch::start(&ns);
+        // 1.2 s of motion, then the crash.
+        sleep_until_ns(start + 1_200_000_000);
+        let kill_ns = kill9_at(&mut ctrl);
+        wait_for("plant enters its safe state", T, || {
+            plant.log_text().contains("no fresh torque")
+        });
+        std::thread::sleep(Duration::from_millis(300));
+        let polls = watch.finish();
+        stop_ok(&mut plant, T);
+        stop_ok(&mut traj, T);
+        // Nothing left, read-only, before this test creates any node again.
+        assert_nothing_left(&ns, &pids);
+        let p = read_json(&dir.path("plant.json"));
+        let det = p["command_timeout_detections"].as_array().unwrap();
+        let d = det
+            .iter()
+            .find(|d| d["at_ns"].as_u64().unwrap() >= kill_ns)
+            .unwrap_or_else(|| panic!("no detection after the kill: {p}"));
+        let at = d["at_ns"].as_u64().unwrap();
+        let since_kill = at - kill_ns;
+        let since_arrival = d["since_arrival_ns"].as_u64().unwrap();
+        println!(
+            "attempt {attempt}: controller SIGKILLed; plant zero torque at tick {} {:.2} ms after the kill, \
+             {:.2} ms after the last command's arrival ({} plant periods; command_latch_ms {}, slack {} ms)",
+            d["tick"],
+            since_kill as f64 * 1e-6,
+            since_arrival as f64 * 1e-6,
+            d["periods"],
+            cfg.plant_sim.command_latch_ms,
+            DETECTION_SLACK_NS as f64 * 1e-6
+        );
+        let late = since_kill > latch + DETECTION_SLACK_NS;
+        let stalls = StateWatch::plant_silences(&polls, STALL_NS, kill_ns, at);
+        if late && !stalls.is_empty() && attempt < 2 {
+            println!(
+                "attempt {attempt}: detection late, and the plant itself published no state for \
+                 {:?} ms between the kill and the detection; again",
+                stalls
+                    .iter()
+                    .map(|(a, b)| (b - a) as f64 * 1e-6)
+                    .collect::<Vec<_>>()
+            );
+            continue;
+        }
+        assert!(
+            !late,
+            "zero torque {:.2} ms after the kill: later than the latch {} ms + {} ms (plant silences {stalls:?})",
+            since_kill as f64 * 1e-6,
+            cfg.plant_sim.command_latch_ms,
+            DETECTION_SLACK_NS as f64 * 1e-6
+        );
+        assert!(
+            since_arrival + EARLY_NS >= latch,
+            "zero torque only {:.2} ms after the last command: before the latch",
+            since_arrival as f64 * 1e-6
+        );
+        assert!(
+            at - since_arrival + EARLY_NS >= kill_ns,
+            "the last command arrived {:.2} ms before the kill",
+            (kill_ns - (at - since_arrival)) as f64 * 1e-6
+        );
+        assert_eq!(p["safe_state"], "command_timeout", "{p}");
+        assert!(p["zero_torque_steps"].as_u64().unwrap() >= 200, "{p}");
+        assert_eq!(p["exit"], "SIGTERM");
+        assert_eq!(p["command_gaps"]["latched"].as_u64().unwrap(), 1, "{p}");
+        // Entered once for the kill, logged once.
+        let log = plant.log_text();
+        let after_kill: Vec<_> = p["safe_state_events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|e| e["at_ns"].as_u64().unwrap() >= kill_ns)
+            .collect();
+        assert_eq!(after_kill.len(), 1, "{after_kill:?}");
+        assert!(count_lines(&log, "no fresh torque") >= 1, "{log}");
+        return;
+    }
+    unreachable!()
 }
 
 #[test]
@@ -104,8 +144,7 @@ fn plant_resumes_when_a_new_controller_streams() {
     let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
     let mut pids = vec![traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
     sleep_until_ns(start + 1_000_000_000);
-    let kill_ns = rt_timing::now_ns();
-    kill9(&mut ctrl);
+    let kill_ns = kill9_at(&mut ctrl);
     wait_for("plant enters its safe state", T, || {
         plant.log_text().contains("no fresh torque")
     });
@@ -134,9 +173,9 @@ fn plant_resumes_when_a_new_controller_streams() {
         .cloned()
         .collect();
     println!("safe-state events after the kill: {ev:?}");
-    // The kill's timeout, then its end when the new controller streamed. (On a
-    // shared VM a stall of 3 periods can add short enter/leave pairs later.)
-    assert!(ev.len() >= 2, "{p}");
+    // The kill's timeout, then its end when the new controller streamed, and
+    // nothing more: the default watchdogs bridge the stalls of a shared VM.
+    assert_eq!(ev.len(), 2, "{p}");
     assert_eq!(ev[0]["event"], "enter", "{ev:?}");
     assert_eq!(ev[0]["cause"], "command_timeout", "{ev:?}");
     assert_eq!(ev[1]["event"], "leave", "{ev:?}");
@@ -157,17 +196,22 @@ fn plant_resumes_when_a_new_controller_streams() {
     assert_nothing_left(&ns, &pids);
 }
 
-/// A plant alone in realtime, with `fault-inject` as its only torque source.
+/// A plant alone in realtime, with `fault-inject` as its only torque source:
+/// the injector sends for 1.2 s from `delay` s after the start, the plant
+/// runs `delay` + 1.6 s. Returns the plant summary, its log, the injector's
+/// output and the plant's steps.
 fn plant_with_injector(
     test: &str,
     fault: &str,
     extra: &[&str],
     plant_cfg: Option<&str>,
-) -> (serde_json::Value, String, String) {
+    delay: f64,
+) -> (serde_json::Value, String, String, u64) {
     let ns = namespace(test);
     let dir = Scratch::new(test);
+    let plant_s = delay + 1.6;
     let mut pa = with_args(
-        &common_args(&ns, "realtime", 2.0, None),
+        &common_args(&ns, "realtime", plant_s, None),
         &["--summary-json", dir.path("plant.json").to_str().unwrap()],
     );
     if let Some(text) = plant_cfg {
@@ -175,6 +219,7 @@ fn plant_with_injector(
         pa = with_args(&pa, &["--config", dir.path("cfg.toml").to_str().unwrap()]);
     }
     let mut plant = Proc::spawn("plant-sim", &pa, dir.path("plant.log"));
+    let delay_s = delay.to_string();
     let ia = with_args(
         &[],
         &[
@@ -189,7 +234,7 @@ fn plant_with_injector(
             "--duration",
             "1.2",
             "--delay",
-            "0.4",
+            &delay_s,
         ],
     );
     let mut inj = Proc::spawn(
@@ -197,41 +242,68 @@ fn plant_with_injector(
         &with_args(&ia, extra),
         dir.path("inject.log"),
     );
+    // Before either is reaped: pid() is -1 after.
+    let pids = [plant.pid() as u32, inj.pid() as u32];
     let si = inj.wait_ok(T);
     assert!(si.success(), "fault-inject: {}", inj.log_text());
     let sp = plant.wait_ok(T);
     let log = plant.log_text();
     assert!(sp.success(), "plant exited {sp}: {log}");
-    let p = read_json(&dir.path("plant.json"));
-    let pids = [plant.pid() as u32, inj.pid() as u32];
     assert_nothing_left(&ns, &pids);
-    (p, log, inj.log_text())
+    let p = read_json(&dir.path("plant.json"));
+    (p, log, inj.log_text(), (plant_s * 1000.0).round() as u64)
+}
+
+/// Periods of the plant's command latch (a first command is held this long).
+fn latch_periods() -> u64 {
+    let c = canonical();
+    (c.plant_sim.command_latch_ms * 1e6 / c.period_ns() as f64).ceil() as u64
 }
 
 #[test]
 fn malformed_torque_streams_never_reach_the_integrator_and_fall_into_zero_torque() {
     // (fault, extra args, the reject counter it must raise, commands that may be
     // accepted: duplicate/decreasing streams are legitimate for their first one)
-    let cases: [(&str, &[&str], &str, u64); 6] = [
-        ("nan", &["--value", "50"], "non_finite", 0),
-        ("inf", &[], "non_finite", 0),
-        ("future-stamp", &["--value", "50"], "future_stamp", 0),
+    // A state_seq older than the command latch: the injector starts after
+    // more than the latch, answering state 1 for ever.
+    let stale_delay = canonical().plant_sim.command_latch_ms * 1e-3 + 0.8;
+    let cases: [(&str, &[&str], &str, u64, f64); 7] = [
+        ("nan", &["--value", "50"], "non_finite", 0, 0.4),
+        ("inf", &[], "non_finite", 0, 0.4),
+        ("future-stamp", &["--value", "50"], "future_stamp", 0, 0.4),
         (
             "future-state-seq",
             &["--value", "50"],
             "future_state_seq",
             0,
+            0.4,
         ),
-        ("duplicate-seq", &["--value", "50"], "seq_not_increasing", 1),
+        (
+            "duplicate-seq",
+            &["--value", "50"],
+            "seq_not_increasing",
+            1,
+            0.4,
+        ),
         (
             "decreasing-seq",
             &["--value", "50", "--start-seq", "100000"],
             "seq_not_increasing",
             1,
+            0.4,
+        ),
+        (
+            "valid",
+            &["--value", "50", "--no-follow", "--state-seq", "1"],
+            "stale_state_seq",
+            0,
+            stale_delay,
         ),
     ];
-    for (fault, extra, counter, max_accepted) in cases {
-        let (p, _log, inj) = plant_with_injector(&format!("bad-{fault}"), fault, extra, None);
+    let latch_p = latch_periods();
+    for (fault, extra, counter, max_accepted, delay) in cases {
+        let (p, _log, inj, steps_run) =
+            plant_with_injector(&format!("bad-{fault}"), fault, extra, None, delay);
         println!(
             "{fault}: {} | rejected {} accepted {} zero-torque {} of {} | safe {}",
             inj.trim(),
@@ -257,13 +329,21 @@ fn malformed_torque_streams_never_reach_the_integrator_and_fall_into_zero_torque
             acc <= max_accepted,
             "{fault}: {acc} commands reached the integrator: {p}"
         );
-        // All but the held-over periods of an accepted first command ran on zero torque.
+        // All but the start-up and the held-over latch of an accepted first
+        // command ran on zero torque (a few steps more for the plant's three
+        // on-time checks).
         let steps = p["steps"].as_u64().unwrap();
-        assert_eq!(steps, 2000, "{p}");
+        assert_eq!(steps, steps_run, "{p}");
         assert!(
-            p["zero_torque_steps"].as_u64().unwrap() >= steps - 3 * max_accepted,
+            p["zero_torque_steps"].as_u64().unwrap() + 5 >= steps - latch_p * (1 + max_accepted),
             "{fault}: {p}"
         );
+        // No other reject counter moved (each defect is caught by its own check).
+        for (k, v) in p["rejected"].as_object().unwrap() {
+            if k != counter {
+                assert_eq!(v.as_u64().unwrap(), 0, "{fault}: {k} also counted: {p}");
+            }
+        }
         assert_eq!(p["safe_state"], "command_timeout", "{fault}: {p}");
         assert_eq!(p["exit"], "completed", "{fault}: {p}");
     }
@@ -317,13 +397,72 @@ fn nan_torques_beside_a_live_controller_are_dropped_and_the_arm_keeps_tracking()
     assert_nothing_left(&ns, &pids);
 }
 
+#[test]
+fn a_second_well_formed_torque_stream_beside_a_live_controller_is_rejected_as_another_stream() {
+    // The injector's commands are valid in every other respect (they answer
+    // the newest state, stamped now): only the publisher is not the followed one.
+    let ns = namespace("otherstream");
+    let dir = Scratch::new("otherstream");
+    let start = rt_timing::now_ns() + 500_000_000;
+    let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
+    let mut pids = vec![traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
+    sleep_until_ns(start + 300_000_000);
+    let mut inj = Proc::spawn(
+        "fault-inject",
+        &with_args(
+            &[],
+            &[
+                "--namespace",
+                &ns,
+                "--topic",
+                "torque",
+                "--fault",
+                "valid",
+                "--value",
+                "80",
+                "--duration",
+                "1.5",
+            ],
+        ),
+        dir.path("inject.log"),
+    );
+    pids.push(inj.pid() as u32);
+    assert!(inj.wait_ok(T).success(), "{}", inj.log_text());
+    let sent: u64 = inj
+        .log_text()
+        .split("sent ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{}", inj.log_text()));
+    stop_ok(&mut plant, T);
+    stop_ok(&mut ctrl, T);
+    stop_ok(&mut traj, T);
+    assert_nothing_left(&ns, &pids);
+    let p = read_json(&dir.path("plant.json"));
+    println!(
+        "plant: injector sent {sent}; rejected {} accepted {} safe {} events {}",
+        p["rejected"], p["accepted_commands"], p["safe_state"], p["safe_state_events"]
+    );
+    let other = p["rejected"]["other_stream"].as_u64().unwrap();
+    // Every injected command the plant saw was dropped as another stream (the
+    // plant's queue may overflow in a stall, so it may not see all of them).
+    assert!(other * 10 >= sent * 9, "{other} of {sent} rejected as other_stream: {p}");
+    assert!(other <= sent, "{p}");
+    assert_eq!(p["rejected_messages"].as_u64().unwrap(), other, "{p}");
+    assert!(p["accepted_commands"].as_u64().unwrap() >= 1000, "{p}");
+    assert_eq!(p["safe_state"], serde_json::Value::Null, "{p}");
+    assert_eq!(p["joint_limit"], serde_json::Value::Null, "{p}");
+}
+
 const LIMITS_CFG_EXTRA: &str = "brake_damping = 5.0";
 
 #[test]
 fn huge_torque_drives_a_joint_past_its_limit_and_latches_the_brake_once() {
     let cfg = scenario::CANONICAL_TOML.replace("brake_damping = 0.0", LIMITS_CFG_EXTRA);
     assert!(cfg.contains(LIMITS_CFG_EXTRA));
-    let (p, log, inj) = plant_with_injector("limits", "huge", &["--value", "5000"], Some(&cfg));
+    let (p, log, inj, _) =
+        plant_with_injector("limits", "huge", &["--value", "5000"], Some(&cfg), 0.4);
     println!(
         "{} | joint_limit {} violations {} zero {} events {}",
         inj.trim(),
