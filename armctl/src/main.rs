@@ -485,11 +485,19 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             }
             print_human(&merged);
             if let Some(o) = out {
-                std::fs::write(&o, serde_json::to_string_pretty(&merged).unwrap() + "\n")
-                    .map_err(|e| format!("{}: {e}", o.display()))?;
+                scenario::write_json(&o, &merged).map_err(|e| format!("{}: {e}", o.display()))?;
                 println!("summary written to {}", o.display());
             }
-            Ok(ExitCode::SUCCESS)
+            // A run that lost output is not a success, whatever else it did.
+            let lost = merged
+                .get("outputs_failed")
+                .and_then(Value::as_array)
+                .is_some_and(|a| !a.is_empty());
+            Ok(if lost {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Cmd::Cleanup { namespace } => {
             let (removed, failed) = ipc_types::cleanup_dead_nodes();
@@ -546,12 +554,23 @@ fn print_human(s: &Value) {
         g("max_abs_e2")
     );
     println!(
-        "deadline misses {}   missing setpoints {}   stale states {}   rejected messages {}",
+        "deadline misses {}   missing setpoints {}   stale states {}   rejected messages {}   dropped records {}",
         f("deadline_misses"),
         f("missing_setpoints"),
         f("stale_states"),
-        f("rejected_messages")
+        f("rejected_messages"),
+        f("dropped_records")
     );
+    if let Some(o) = s
+        .get("outputs_failed")
+        .and_then(Value::as_array)
+        .filter(|a| !a.is_empty())
+    {
+        println!(
+            "OUTPUT LOST: {}",
+            serde_json::to_string(o).unwrap_or_default()
+        );
+    }
     println!(
         "{:<18} {:>9} {:>9} {:>9} {:>9}   (µs)",
         "", "p50", "p99", "p99.9", "max"
@@ -697,6 +716,7 @@ fn stats_json(s: &ipc_types::LoopStats) -> Value {
         "deadline_misses": s.deadline_misses,
         "swaps": s.swaps,
         "safe_state": ipc_types::SafeCause::from_code(s.safe_state).map(|c| c.as_str()),
+        "dropped_records": s.dropped_records,
         "state_gaps": gaps_v(&s.state_gaps),
         "setpoint_gaps": gaps_v(&s.setpoint_gaps),
         "last_second": {
@@ -724,6 +744,12 @@ fn stats_text(s: &ipc_types::LoopStats) -> String {
             (code, None) => format!("unknown code {code}"),
         }
     );
+    if s.dropped_records > 0 {
+        o += &format!(
+            "DROPPED RECORDS {}: ticks the daemon's reporter never got (statistics and series miss them)\n",
+            s.dropped_records
+        );
+    }
     o += &format!(
         "input gaps over the run: {}   {}\n",
         gap_text("state", Some(&gaps_v(&s.state_gaps))),

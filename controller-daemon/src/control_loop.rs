@@ -251,6 +251,7 @@ impl Daemon {
                 state_age_ns: age,
                 deadline_misses: self.s.deadline_misses,
                 law: self.law.name(),
+                dropped_records: self.s.dropped_records,
                 state_gaps: self.guard.state.stats,
                 setpoint_gaps: self.guard.setpoint.stats,
             }))

@@ -170,9 +170,9 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
     let interval =
         (cli.status_interval > 0.0).then(|| Duration::from_secs_f64(cli.status_interval));
     let series = match &cli.series_csv {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).map_err(|e| format!("--series-csv {}: {e}", p.display()))?,
-        )),
+        Some(p) => Some(
+            scenario::output::CheckedWriter::create(p).map_err(|e| format!("--series-csv {e}"))?,
+        ),
         None => None,
     };
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
@@ -233,6 +233,7 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         })
         .collect();
     s.rejected_requests = stats.rejected_requests;
+    s.outputs_failed = stats.outputs_failed.clone();
     s.safe_state = stats.final_safe_state.map(str::to_string);
     s.safe_states = stats
         .safe_states

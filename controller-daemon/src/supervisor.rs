@@ -10,7 +10,6 @@
 //! never has to wake anyone: no syscall on the tick.
 
 use std::collections::HashMap;
-use std::io::Write;
 use std::time::{Duration, Instant};
 
 use control_laws::{Controller, LawError, MAX_STATE};
@@ -76,6 +75,8 @@ pub struct TickRecord {
     pub deadline_misses: u64,
     pub swap: bool,
     pub law: &'static str,
+    /// Records the channel had no room for before this one.
+    pub dropped_records: u64,
     /// The input streams' gaps so far (README, "Watchdogs").
     pub state_gaps: rt_timing::watchdog::GapStats,
     pub setpoint_gaps: rt_timing::watchdog::GapStats,
@@ -186,6 +187,8 @@ pub struct Stats {
     pub safe_states: Vec<(u64, &'static str)>,
     /// The safe state latched at the end (None: running normally).
     pub final_safe_state: Option<&'static str>,
+    /// Outputs that lost data (the series CSV).
+    pub outputs_failed: Vec<scenario::output::OutputFailure>,
 }
 
 struct Pending {
@@ -200,7 +203,7 @@ pub struct Supervisor {
     pub cmd_tx: Sender<LoopCmd>,
     pub namespace: Namespace,
     pub status_interval: Option<Duration>,
-    pub series: Option<std::io::BufWriter<std::fs::File>>,
+    pub series: Option<scenario::output::CheckedWriter>,
     pub default_blend_ticks: u32,
     /// The first `next_id` ids were used by scheduled swaps.
     pub next_id: u64,
@@ -223,6 +226,7 @@ impl Supervisor {
             deadline_misses: 0,
             state_gaps: GapStats::default(),
             setpoint_gaps: GapStats::default(),
+            dropped_records: 0,
             shelf: HashMap::new(),
             pending: HashMap::new(),
             e: [0.0; 2],
@@ -277,7 +281,7 @@ impl Supervisor {
         let mut win = Window::default();
         let mut last_stats = Instant::now();
         if let Some(w) = self.series.as_mut() {
-            let _ = writeln!(w, "t,e1,e2,tau1,tau2,law");
+            w.line(None, format_args!("t,e1,e2,tau1,tau2,law"));
         }
         let mut window_max = [0.0f64; 2];
         let mut last_print = Instant::now();
@@ -303,10 +307,12 @@ impl Supervisor {
                             window_max[j] = window_max[j].max(r.e[j].abs());
                         }
                         if let Some(w) = self.series.as_mut() {
-                            let _ = writeln!(
-                                w,
-                                "{},{:e},{:e},{:e},{:e},{}",
-                                r.t, r.e[0], r.e[1], r.tau[0], r.tau[1], r.law
+                            w.line(
+                                Some(r.tick),
+                                format_args!(
+                                    "{},{:e},{:e},{:e},{:e},{}",
+                                    r.t, r.e[0], r.e[1], r.tau[0], r.tau[1], r.law
+                                ),
                             );
                         }
                         state.tick = r.tick;
@@ -314,6 +320,7 @@ impl Supervisor {
                         state.e = r.e;
                         state.deadline_misses = r.deadline_misses;
                         state.state_gaps = r.state_gaps;
+                        state.dropped_records = r.dropped_records;
                         state.setpoint_gaps = r.setpoint_gaps;
                     }
                     Ok(Report::Returned { old, mut buf }) => {
@@ -481,8 +488,8 @@ impl Supervisor {
                                 "the daemon is stopping",
                             ));
                         }
-                        if let Some(w) = self.series.as_mut() {
-                            let _ = w.flush();
+                        if let Some(w) = self.series.take() {
+                            st.outputs_failed.extend(w.finish(Some(state.tick)));
                         }
                         return st;
                     }
@@ -517,7 +524,7 @@ impl Supervisor {
                 if last_print.elapsed() >= iv && st.compute.count() > 0 {
                     let (w, c) = (st.wake_lateness.summary(), st.compute.summary());
                     println!(
-                        "t={:7.2}s law={:<18} |e1|max={:.2e} |e2|max={:.2e} wake p50={:.1}us p99={:.1}us compute p50={:.2}us misses={} {} swaps={}{}",
+                        "t={:7.2}s law={:<18} |e1|max={:.2e} |e2|max={:.2e} wake p50={:.1}us p99={:.1}us compute p50={:.2}us misses={} {} swaps={}{}{}",
                         state.t,
                         state.law,
                         window_max[0],
@@ -528,6 +535,11 @@ impl Supervisor {
                         state.deadline_misses,
                         gaps_text(&state.state_gaps, &state.setpoint_gaps),
                         st.swaps.len(),
+                        if state.dropped_records > 0 {
+                            format!(" DROPPED RECORDS={} (statistics and series miss them)", state.dropped_records)
+                        } else {
+                            String::new()
+                        },
                         state.safe.map(|c| format!("  SAFE STATE: hold ({c}); `armctl reset` to leave")).unwrap_or_default()
                     );
                     window_max = [0.0; 2];
@@ -723,6 +735,7 @@ struct State {
     deadline_misses: u64,
     state_gaps: GapStats,
     setpoint_gaps: GapStats,
+    dropped_records: u64,
     shelf: HashMap<String, Vec<f64>>,
     pending: HashMap<u64, Pending>,
     e: [f64; 2],
@@ -764,6 +777,7 @@ fn status_json(s: &State, st: &Stats, cfg: &ScenarioConfig) -> serde_json::Value
         "deadline_misses": s.deadline_misses,
         "state_gaps": s.state_gaps,
         "setpoint_gaps": s.setpoint_gaps,
+        "dropped_records": s.dropped_records,
         "rejected_requests": st.rejected_requests,
         "loop": {
             "wake_lateness_ns": dist(st.wake_lateness.summary()),
@@ -872,6 +886,7 @@ impl Window {
             swaps,
             state_gaps: gap_counts(s.state_gaps),
             setpoint_gaps: gap_counts(s.setpoint_gaps),
+            dropped_records: s.dropped_records,
             safe_state: s.safe_code,
             _pad: 0,
         }

@@ -286,6 +286,9 @@ pub struct LoopStats {
     /// Gaps in the joint-state and setpoint streams, over the run.
     pub state_gaps: GapCounts,
     pub setpoint_gaps: GapCounts,
+    /// Tick records the daemon's reporter thread never got (statistics and
+    /// the series CSV miss them), over the run.
+    pub dropped_records: u64,
     /// 0: running; otherwise a safe-state cause code (see `SafeCause`).
     pub safe_state: u32,
     pub _pad: u32,

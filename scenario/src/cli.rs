@@ -147,11 +147,18 @@ pub fn init_logging() {
 /// A run's summary knows how it ended ("completed", "SIGTERM", "error: ...").
 pub trait RunOutcome: serde::Serialize {
     fn exit(&self) -> &str;
+    /// True if some output of the run was lost (the process then fails).
+    fn lost_output(&self) -> bool {
+        false
+    }
 }
 
 impl RunOutcome for crate::ControllerSummary {
     fn exit(&self) -> &str {
         &self.exit
+    }
+    fn lost_output(&self) -> bool {
+        !self.outputs_failed.is_empty()
     }
 }
 impl RunOutcome for crate::PlantSummary {
@@ -181,7 +188,10 @@ pub fn finish<S: RunOutcome>(
                     return ExitCode::FAILURE;
                 }
             }
-            if s.exit().starts_with("error") {
+            if s.lost_output() {
+                tracing::error!("output was lost (outputs_failed in the summary): failing the run");
+                ExitCode::FAILURE
+            } else if s.exit().starts_with("error") {
                 ExitCode::FAILURE
             } else {
                 ExitCode::SUCCESS

@@ -4,6 +4,7 @@
 
 pub mod cli;
 mod config;
+pub mod output;
 mod summary;
 
 pub use config::*;

@@ -38,6 +38,8 @@ pub struct ControllerSummary {
     /// Tick records the reporter thread could not take (statistics and series
     /// miss them; the control itself is unaffected).
     pub dropped_records: u64,
+    /// Outputs that could not be written completely (the run fails when any is).
+    pub outputs_failed: Vec<crate::output::OutputFailure>,
     pub wake_lateness_ns: Distribution,
     pub period_ns: Distribution,
     pub compute_ns: Distribution,
@@ -104,9 +106,10 @@ pub struct TrajectorySummary {
 
 /// Writes `value` as pretty JSON, atomically (temp file + rename).
 pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n")?;
-    std::fs::rename(tmp, path)
+    crate::output::write_file(
+        path,
+        (serde_json::to_string_pretty(value)? + "\n").as_bytes(),
+    )
 }
 
 /// One swap in a run's summary.
