@@ -447,9 +447,16 @@ fn a_second_well_formed_torque_stream_beside_a_live_controller_is_rejected_as_an
     let other = p["rejected"]["other_stream"].as_u64().unwrap();
     // Every injected command the plant saw was dropped as another stream (the
     // plant's queue may overflow in a stall, so it may not see all of them).
-    assert!(other * 10 >= sent * 9, "{other} of {sent} rejected as other_stream: {p}");
-    assert!(other <= sent, "{p}");
-    assert_eq!(p["rejected_messages"].as_u64().unwrap(), other, "{p}");
+    assert!(
+        other * 10 >= sent * 9,
+        "{other} of {sent} rejected as other_stream: {p}"
+    );
+    // Before its first joint state the injector answers state 0: those few
+    // are (rightly) stale_state_seq; nothing else is rejected.
+    let stale = p["rejected"]["stale_state_seq"].as_u64().unwrap();
+    assert!(stale <= 50, "{p}");
+    assert!(other + stale <= sent, "{p}");
+    assert_eq!(p["rejected_messages"].as_u64().unwrap(), other + stale, "{p}");
     assert!(p["accepted_commands"].as_u64().unwrap() >= 1000, "{p}");
     assert_eq!(p["safe_state"], serde_json::Value::Null, "{p}");
     assert_eq!(p["joint_limit"], serde_json::Value::Null, "{p}");
