@@ -456,7 +456,11 @@ fn a_second_well_formed_torque_stream_beside_a_live_controller_is_rejected_as_an
     let stale = p["rejected"]["stale_state_seq"].as_u64().unwrap();
     assert!(stale <= 50, "{p}");
     assert!(other + stale <= sent, "{p}");
-    assert_eq!(p["rejected_messages"].as_u64().unwrap(), other + stale, "{p}");
+    assert_eq!(
+        p["rejected_messages"].as_u64().unwrap(),
+        other + stale,
+        "{p}"
+    );
     assert!(p["accepted_commands"].as_u64().unwrap() >= 1000, "{p}");
     assert_eq!(p["safe_state"], serde_json::Value::Null, "{p}");
     assert_eq!(p["joint_limit"], serde_json::Value::Null, "{p}");
