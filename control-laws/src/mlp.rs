@@ -434,10 +434,22 @@ pub(crate) fn validate_out_bias(law: &str, v: f64) -> Result<(), crate::ConfigEr
     }
 }
 
+/// The largest learning rate with which the output layer's gradient step
+/// (eq 35) can be stable: LMS with momentum α on the normalised hidden signal
+/// (H tanh outputs in (−1, 1) and a bias input of 1, scaled by
+/// `eta_out_bias`) converges only if η (H + eta_out_bias) < 2 (1 + α)
+/// (docs/controllers.md, "Learning-rate bound"). A necessary condition, not a
+/// sufficient one: below it the divergence guard still stands.
+pub(crate) fn eta_bound(hidden: usize, alpha: f64, eta_out_bias: f64) -> f64 {
+    2.0 * (1.0 + alpha) / (hidden as f64 + eta_out_bias)
+}
+
 pub(crate) fn validate_training(
     law: &str,
+    hidden: usize,
     eta: f64,
     alpha: f64,
+    eta_out_bias: f64,
     init_scale: f64,
     weight_bound: f64,
 ) -> Result<(), crate::ConfigError> {
@@ -454,6 +466,19 @@ pub(crate) fn validate_training(
             key("alpha"),
             alpha,
             "momentum must be in [0, 1)",
+        ));
+    }
+    validate_out_bias(law, eta_out_bias)?;
+    let bound = eta_bound(hidden, alpha, eta_out_bias);
+    if eta >= bound {
+        return Err(crate::ConfigError::new(
+            key("eta"),
+            eta,
+            format!(
+                "learning rate must be below {bound:.4} = 2(1 + alpha)/(H + eta_out_bias) with H = {hidden}, \
+                 alpha = {alpha}, eta_out_bias = {eta_out_bias}: beyond it the output layer's update diverges \
+                 (docs/controllers.md, \"Learning-rate bound\")"
+            ),
         ));
     }
     if !(init_scale.is_finite() && init_scale >= 0.0) {

@@ -62,12 +62,13 @@ impl NnFeedbackErrorParams {
     pub fn validate(&self) -> Result<(), ConfigError> {
         validate_training(
             NAME,
+            HIDDEN,
             self.eta,
             self.alpha,
+            self.eta_out_bias,
             self.init_scale,
             self.weight_bound,
         )?;
-        crate::mlp::validate_out_bias(NAME, self.eta_out_bias)?;
         validate_scale(NAME, "scale_q", self.scale_q)?;
         validate_scale(NAME, "scale_qd", self.scale_qd)?;
         validate_scale(NAME, "scale_qdd", self.scale_qdd)
@@ -228,15 +229,29 @@ mod tests {
     }
 
     #[test]
-    fn too_large_a_learning_rate_trips_the_divergence_guard() {
+    fn weights_past_their_bound_trip_the_divergence_guard() {
+        // Learning rates that the bound admits can still diverge (nn-nonmodel
+        // does, below it); the guard is what catches that. Here it is made to
+        // trip with a weight-norm bound below the initial weights.
         let mut t = toml::Table::new();
-        t.insert("eta".into(), 5.0.into());
-        let r = run_raw(NAME, &t, 5.0, TrajectorySpec::paper());
+        t.insert("weight_bound".into(), 1e-3.into());
+        let r = run_raw(NAME, &t, 1.0, TrajectorySpec::paper());
         assert!(
             matches!(r.error, Some((_, LawError::Diverged))),
             "{:?}",
             r.error
         );
+    }
+
+    #[test]
+    fn a_learning_rate_beyond_the_lms_bound_is_refused_naming_the_bound() {
+        let mut t = toml::Table::new();
+        t.insert("eta".into(), 5.0.into());
+        let msg = crate::build(NAME, &t, &ctx())
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(msg.contains("0.3000"), "{msg}");
     }
 
     #[test]

@@ -80,12 +80,13 @@ impl NnNonmodelParams {
     pub fn validate(&self) -> Result<(), ConfigError> {
         validate_training(
             NAME,
+            HIDDEN,
             self.eta,
             self.alpha,
+            self.eta_out_bias,
             self.init_scale,
             self.weight_bound,
         )?;
-        crate::mlp::validate_out_bias(NAME, self.eta_out_bias)?;
         for (k, v) in [
             ("scale_q", self.scale_q),
             ("scale_qd", self.scale_qd),

@@ -204,6 +204,27 @@ impl std::error::Error for ConfigFileError {}
 pub const DEFAULT_GRACE_MS: f64 = 20.0;
 pub const DEFAULT_LATCH_MS: f64 = 250.0;
 
+/// The error dynamics ë = −K_v ė − K_p e under a zero-order hold of period
+/// dt are x_{k+1} = A_d x_k with trace 2 − K_p dt²/2 − K_v dt and determinant
+/// 1 − K_v dt + K_p dt²/2. Jury's test on z² − tr z + det gives the two
+/// conditions below (the third, K_p dt² > 0, always holds).
+pub fn discrete_error_dynamics_stable(kp: f64, kv: f64, dt: f64) -> Result<(), String> {
+    if kv * dt >= 2.0 {
+        return Err(format!(
+            "K_v·dt = {:.4} must be below 2: the sampled loop is unstable",
+            kv * dt
+        ));
+    }
+    if kp * dt >= 2.0 * kv {
+        return Err(format!(
+            "K_p·dt = {:.4} must be below 2·K_v = {:.4}: the sampled loop is unstable",
+            kp * dt,
+            2.0 * kv
+        ));
+    }
+    Ok(())
+}
+
 /// A watchdog's two levels: `grace` > 0 and `latch` >= `grace`, both finite.
 fn check_watchdog(key: &str, grace_ms: f64, latch_ms: f64) -> Result<(), String> {
     if !(grace_ms.is_finite() && grace_ms > 0.0) {
@@ -276,6 +297,17 @@ impl ScenarioConfig {
                         "gains.{name}[{j}] = {v}: must be > 0 (the error dynamics need positive-definite gains)"
                     ));
                 }
+            }
+        }
+        let dt = self.dt();
+        for j in 0..2 {
+            let (kp, kv) = (self.gains.kp[j], self.gains.kv[j]);
+            if let Err(why) = discrete_error_dynamics_stable(kp, kv, dt) {
+                return Err(format!(
+                    "gains.kp[{j}] = {kp}, gains.kv[{j}] = {kv} at timing.rate_hz = {}: {why} \
+                     (docs/controllers.md, \"Gains at the control rate\")",
+                    t.rate_hz
+                ));
             }
         }
         for (name, v) in [
@@ -593,6 +625,34 @@ mod tests {
 
     fn repo_file(p: &str) -> PathBuf {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+    }
+
+    /// The bound against the sampled loop itself: just inside it the error
+    /// decays, just outside it grows.
+    #[test]
+    fn the_gain_bound_is_where_the_sampled_error_dynamics_turn_unstable() {
+        let dt = 1e-3;
+        let grows = |kp: f64, kv: f64| {
+            let (mut e, mut ed) = (0.0f64, 1.0f64);
+            for _ in 0..20_000 {
+                let u = -kv * ed - kp * e; // held over the period (ZOH)
+                e += ed * dt + u * dt * dt / 2.0;
+                ed += u * dt;
+            }
+            e.abs() + ed.abs() > 1.0
+        };
+        for (kp, kv) in [(50.0, 1990.0), (50.0, 2010.0), (3.9e4, 20.0), (4.1e4, 20.0)] {
+            assert_eq!(
+                discrete_error_dynamics_stable(kp, kv, dt).is_err(),
+                grows(kp, kv),
+                "kp {kp} kv {kv}"
+            );
+        }
+        let e = with("kv = [6.0, 15.0]", "kv = [6.0, 2500.0]").unwrap_err();
+        assert!(
+            e.message.contains("gains.kv[1] = 2500") && e.message.contains("below 2"),
+            "{e}"
+        );
     }
 
     #[test]
