@@ -83,6 +83,13 @@ pub struct Cli {
     /// (0 = switch at the tick boundary).
     #[arg(long, default_value_t = 0, value_name = "TICKS")]
     pub blend_ticks: u32,
+    /// Test hook: capacity of the loop's report channel (default 32768).
+    #[arg(long, hide = true, default_value_t = 1 << 15)]
+    pub test_report_capacity: usize,
+    /// Test hook: the supervisor sleeps this long more per round, so that the
+    /// loop's records overflow the channel (dropped records).
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub test_supervisor_stall_ms: u64,
 }
 
 #[global_allocator]
@@ -166,7 +173,7 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         next_id += 1;
     }
 
-    let (tx, rx) = crossbeam_channel::bounded(1 << 15);
+    let (tx, rx) = crossbeam_channel::bounded(cli.test_report_capacity.max(4));
     let interval =
         (cli.status_interval > 0.0).then(|| Duration::from_secs_f64(cli.status_interval));
     let series = match &cli.series_csv {
@@ -184,6 +191,7 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         status_interval: interval,
         series,
         default_blend_ticks: cli.blend_ticks,
+        test_stall: Duration::from_millis(cli.test_supervisor_stall_ms),
         next_id,
         law: law_name.clone(),
         ready: ready_tx,

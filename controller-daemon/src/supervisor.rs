@@ -205,6 +205,8 @@ pub struct Supervisor {
     pub status_interval: Option<Duration>,
     pub series: Option<scenario::output::CheckedWriter>,
     pub default_blend_ticks: u32,
+    /// Test hook (`--test-supervisor-stall-ms`): extra sleep per round.
+    pub test_stall: Duration,
     /// The first `next_id` ids were used by scheduled swaps.
     pub next_id: u64,
     /// The law running at start.
@@ -286,7 +288,7 @@ impl Supervisor {
         let mut window_max = [0.0f64; 2];
         let mut last_print = Instant::now();
         loop {
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::sleep(Duration::from_millis(5) + self.test_stall);
             // Reports from the loop first, so replies name the newest tick.
             loop {
                 match self.rx.try_recv() {

@@ -319,7 +319,10 @@ fn real_main() -> Result<ExitCode> {
                         rms_tau2: s.rms_tau2,
                         theta_hat: s.theta_hat.clone(),
                         ticks: s.ticks,
-                        exit: s.exit.clone(),
+                        exit: table::honest_exit(s).0,
+                        dropped_records: s.dropped_records,
+                        rejected_messages: s.rejected_messages,
+                        clean: table::honest_exit(s).1,
                     });
                 }
                 _ => failures += 1,

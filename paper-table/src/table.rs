@@ -21,8 +21,44 @@ pub struct Row {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub theta_hat: Option<Vec<f64>>,
     pub ticks: u64,
-    /// "ok" or the daemon's reason ("error: law ... failed at tick ...").
+    /// How the run ended, with everything that makes it less than a clean
+    /// completion: a fallback that took over, a safe state, dropped records,
+    /// lost output ("completed; FELL BACK to pd at tick 15; ...").
     pub exit: String,
+    /// Records the daemon's reporter never got (the series misses them).
+    pub dropped_records: u64,
+    /// Input messages dropped at the daemon's boundary.
+    pub rejected_messages: u64,
+    /// True only for a run that completed with no alarm, no safe state, no
+    /// dropped record and no lost output.
+    pub clean: bool,
+}
+
+/// The row's exit text and whether the run was clean (see [`Row::exit`]).
+pub fn honest_exit(s: &scenario::ControllerSummary) -> (String, bool) {
+    let mut notes = Vec::new();
+    for a in &s.alarms {
+        notes.push(format!(
+            "FELL BACK to {} at tick {} ({} {})",
+            a.fallback, a.tick, a.law, a.fault
+        ));
+    }
+    for st in &s.safe_states {
+        notes.push(format!("SAFE STATE {} at tick {}", st.cause, st.tick));
+    }
+    if s.dropped_records > 0 {
+        notes.push(format!("{} DROPPED RECORDS", s.dropped_records));
+    }
+    for o in &s.outputs_failed {
+        notes.push(format!("OUTPUT LOST {}: {}", o.path, o.error));
+    }
+    let clean = s.exit == "completed" && notes.is_empty();
+    let mut text = s.exit.clone();
+    for n in notes {
+        text.push_str("; ");
+        text.push_str(&n);
+    }
+    (text, clean)
 }
 
 /// The paper's Table 1 row that a law stands for, as (row name, I1, I2).
@@ -139,4 +175,29 @@ pub fn render(rows: &[Row], horizons: &[f64], cx: &Context) -> String {
 pub fn fmt_vec(v: &[f64]) -> String {
     let parts: Vec<String> = v.iter().map(|x| format!("{x:.3}")).collect();
     format!("[{}]", parts.join(", "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_row_whose_law_fell_back_or_dropped_records_is_not_clean_and_says_why() {
+        let mut s = scenario::ControllerSummary {
+            exit: "completed".into(),
+            ..Default::default()
+        };
+        assert_eq!(honest_exit(&s), ("completed".to_string(), true));
+        s.alarms.push(scenario::AlarmEntry {
+            tick: 15,
+            law: "adaptive-direct".into(),
+            fault: "estimated inertia is singular".into(),
+            fallback: "pd".into(),
+        });
+        s.dropped_records = 3;
+        let (text, clean) = honest_exit(&s);
+        assert!(!clean);
+        assert!(text.contains("FELL BACK to pd at tick 15"), "{text}");
+        assert!(text.contains("3 DROPPED RECORDS"), "{text}");
+    }
 }
