@@ -919,8 +919,12 @@ fn a_plant_stall_past_the_grace_but_short_of_the_latch_is_bridged_and_counted_no
 fn the_same_plant_stall_under_the_strict_rt_profile_latches_stale_state() {
     // About the strict profile itself: config/strict-rt.toml (3 ms latch,
     // meant for PREEMPT_RT) must latch hold on a stall the defaults bridge.
-    // On this shared VM the strict watchdog may also trip on its own before
-    // the stall; such an attempt proves nothing and is repeated (at most 3).
+    // On this shared VM the strict watchdog also trips on its own now and then
+    // (that is what the profile does there), so a latch is cleared with
+    // `armctl reset` right before the stall, and only a transition from "not
+    // latched" at the stop to stale_state during the stop counts. An attempt
+    // already latched when the plant is stopped proves nothing and is
+    // repeated (at most 3).
     let strict = scenario::ScenarioConfig::load(Some(&strict_rt_config())).unwrap();
     let latch = (strict.safety.state_latch_ms * 1e6) as u64;
     assert!(latch < STALL_MS * 1_000_000 / 10, "strict latch {latch} ns");
@@ -937,42 +941,51 @@ fn the_same_plant_stall_under_the_strict_rt_profile_latches_stale_state() {
         wait_for_daemon(&ns, Duration::from_secs(10));
         wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
         let rec = Recorder::start(&ns);
-        std::thread::sleep(Duration::from_millis(100));
+        let spurious = status(&ns)["state_gaps"]["latched"].clone();
+        let (code, out, err) = armctl(&["reset", "--namespace", &ns]);
         let (stop_ns, cont_ns) = stall_plant(&sys, STALL_MS);
         std::thread::sleep(Duration::from_millis(200));
         let after = status(&ns);
         let (_, tele) = rec.finish();
-        let first = tele.iter().find(|r| r.safe_state != 0);
-        if let Some(r) = first {
-            if r.wake_ns < stop_ns {
-                println!(
-                    "attempt {attempt}: the strict watchdog latched {:?} at tick {} before the stall \
-                     (a VM stall of the plant); again",
-                    SafeCause::from_code(r.safe_state),
-                    r.tick
-                );
-                assert!(attempt < 2, "three attempts latched before the stall");
-                continue;
-            }
+        let at_stop = tele.iter().find(|r| r.wake_ns >= stop_ns);
+        if at_stop.is_none_or(|r| r.safe_state != 0) {
+            println!(
+                "attempt {attempt}: latched {:?} when the plant was stopped (strict watchdog tripped \
+                 by the VM: {spurious} latches before; reset said {code}: {}{}); again",
+                at_stop.map(|r| SafeCause::from_code(r.safe_state)),
+                out.trim(),
+                err.trim()
+            );
+            assert!(
+                attempt < 2,
+                "three attempts were latched when the stall began"
+            );
+            continue;
         }
-        let l = latch_in(&tele, SafeCause::StaleState, TELEMETRY_STATE_BRIDGED)
-            .unwrap_or_else(|| panic!("the stall did not latch stale_state: {after}"));
+        let i0 = tele.iter().position(|r| r.wake_ns >= stop_ns).unwrap();
+        let l = tele[i0..]
+            .iter()
+            .find(|r| r.safe_state != 0)
+            .unwrap_or_else(|| panic!("the stall latched nothing: {after}"));
+        let fresh = tele[..i0]
+            .iter()
+            .rev()
+            .find(|r| r.flags & TELEMETRY_STATE_BRIDGED == 0)
+            .map_or(0, |r| r.wake_ns);
         println!(
-            "strict-rt: plant stopped {:.1} ms; stale_state latched at tick {} {:.2} ms after the stop, \
-             {:.2} ms after the last fresh state (state_latch_ms {}); status {}",
+            "strict-rt: plant stopped {:.1} ms; {:?} latched at tick {} {:.2} ms after the stop, \
+             {:.2} ms after the last fresh state (state_latch_ms {}); status state_gaps {}",
             (cont_ns - stop_ns) as f64 * MS,
+            SafeCause::from_code(l.safe_state),
             l.tick,
             (l.wake_ns as i64 - stop_ns as i64) as f64 * MS,
-            (l.wake_ns - l.last_fresh_ns) as f64 * MS,
+            (l.wake_ns - fresh) as f64 * MS,
             strict.safety.state_latch_ms,
             after["state_gaps"]
         );
-        assert_eq!(after["safe_state"], "stale_state", "{after}");
+        assert_eq!(l.safe_state, SafeCause::StaleState as u32, "{after}");
         assert!(l.wake_ns < cont_ns, "latched only after the plant went on");
-        assert!(
-            after["state_gaps"]["latched"].as_u64().unwrap() >= 1,
-            "{after}"
-        );
+        assert_eq!(after["safe_state"], "stale_state", "{after}");
         drop(sys);
         return;
     }
