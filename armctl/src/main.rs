@@ -717,6 +717,8 @@ fn stats_json(s: &ipc_types::LoopStats) -> Value {
         "swaps": s.swaps,
         "safe_state": ipc_types::SafeCause::from_code(s.safe_state).map(|c| c.as_str()),
         "dropped_records": s.dropped_records,
+        "rejected_messages": s.rejected_messages,
+        "publish_failures": s.publish_failures,
         "state_gaps": gaps_v(&s.state_gaps),
         "setpoint_gaps": gaps_v(&s.setpoint_gaps),
         "last_second": {
@@ -744,6 +746,12 @@ fn stats_text(s: &ipc_types::LoopStats) -> String {
             (code, None) => format!("unknown code {code}"),
         }
     );
+    if s.rejected_messages > 0 || s.publish_failures > 0 {
+        o += &format!(
+            "rejected input messages {}   samples not published {}\n",
+            s.rejected_messages, s.publish_failures
+        );
+    }
     if s.dropped_records > 0 {
         o += &format!(
             "DROPPED RECORDS {}: ticks the daemon's reporter never got (statistics and series miss them)\n",

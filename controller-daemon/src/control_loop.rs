@@ -198,7 +198,9 @@ impl Daemon {
                 flags: 0,
                 _pad: 0,
             };
-            crate::alloc_count::ipc(|| send(p, cmd));
+            if !crate::alloc_count::ipc(|| send(p, cmd)) {
+                self.s.publish_failures += 1;
+            }
             let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
         }
         let lateness = wake as i64 - deadline as i64;
@@ -235,7 +237,9 @@ impl Daemon {
                 [0.0; 2]
             },
         };
-        crate::alloc_count::ipc(|| send(&self.ports.telemetry_pub, record));
+        if !crate::alloc_count::ipc(|| send(&self.ports.telemetry_pub, record)) {
+            self.s.publish_failures += 1;
+        }
         if self
             .tx
             .try_send(Report::Tick(TickRecord {
@@ -252,6 +256,8 @@ impl Daemon {
                 deadline_misses: self.s.deadline_misses,
                 law: self.law.name(),
                 dropped_records: self.s.dropped_records,
+                rejected_messages: self.s.rejected_messages,
+                publish_failures: self.s.publish_failures,
                 state_gaps: self.guard.state.stats,
                 setpoint_gaps: self.guard.setpoint.stats,
             }))

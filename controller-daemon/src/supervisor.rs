@@ -77,6 +77,9 @@ pub struct TickRecord {
     pub law: &'static str,
     /// Records the channel had no room for before this one.
     pub dropped_records: u64,
+    /// Input messages rejected at the boundary, and samples not published, so far.
+    pub rejected_messages: u64,
+    pub publish_failures: u64,
     /// The input streams' gaps so far (README, "Watchdogs").
     pub state_gaps: rt_timing::watchdog::GapStats,
     pub setpoint_gaps: rt_timing::watchdog::GapStats,
@@ -229,6 +232,8 @@ impl Supervisor {
             state_gaps: GapStats::default(),
             setpoint_gaps: GapStats::default(),
             dropped_records: 0,
+            rejected_messages: 0,
+            publish_failures: 0,
             shelf: HashMap::new(),
             pending: HashMap::new(),
             e: [0.0; 2],
@@ -323,6 +328,8 @@ impl Supervisor {
                         state.deadline_misses = r.deadline_misses;
                         state.state_gaps = r.state_gaps;
                         state.dropped_records = r.dropped_records;
+                        state.rejected_messages = r.rejected_messages;
+                        state.publish_failures = r.publish_failures;
                         state.setpoint_gaps = r.setpoint_gaps;
                     }
                     Ok(Report::Returned { old, mut buf }) => {
@@ -537,11 +544,7 @@ impl Supervisor {
                         state.deadline_misses,
                         gaps_text(&state.state_gaps, &state.setpoint_gaps),
                         st.swaps.len(),
-                        if state.dropped_records > 0 {
-                            format!(" DROPPED RECORDS={} (statistics and series miss them)", state.dropped_records)
-                        } else {
-                            String::new()
-                        },
+                        drops_text(&state),
                         state.safe.map(|c| format!("  SAFE STATE: hold ({c}); `armctl reset` to leave")).unwrap_or_default()
                     );
                     window_max = [0.0; 2];
@@ -738,6 +741,8 @@ struct State {
     state_gaps: GapStats,
     setpoint_gaps: GapStats,
     dropped_records: u64,
+    rejected_messages: u64,
+    publish_failures: u64,
     shelf: HashMap<String, Vec<f64>>,
     pending: HashMap<u64, Pending>,
     e: [f64; 2],
@@ -780,6 +785,8 @@ fn status_json(s: &State, st: &Stats, cfg: &ScenarioConfig) -> serde_json::Value
         "state_gaps": s.state_gaps,
         "setpoint_gaps": s.setpoint_gaps,
         "dropped_records": s.dropped_records,
+        "rejected_messages": s.rejected_messages,
+        "publish_failures": s.publish_failures,
         "rejected_requests": st.rejected_requests,
         "loop": {
             "wake_lateness_ns": dist(st.wake_lateness.summary()),
@@ -825,6 +832,25 @@ struct Window {
     age: Histogram,
     work: Histogram,
     max_abs_e: [f64; 2],
+}
+
+/// The status line's losses, each only when non-zero: nothing is lost
+/// without a word.
+fn drops_text(s: &State) -> String {
+    let mut t = String::new();
+    if s.rejected_messages > 0 {
+        t += &format!(" rejected={}", s.rejected_messages);
+    }
+    if s.dropped_records > 0 {
+        t += &format!(
+            " DROPPED RECORDS={} (statistics and series miss them)",
+            s.dropped_records
+        );
+    }
+    if s.publish_failures > 0 {
+        t += &format!(" PUBLISH FAILURES={}", s.publish_failures);
+    }
+    t
 }
 
 fn gap_counts(g: GapStats) -> GapCounts {
@@ -889,6 +915,8 @@ impl Window {
             state_gaps: gap_counts(s.state_gaps),
             setpoint_gaps: gap_counts(s.setpoint_gaps),
             dropped_records: s.dropped_records,
+            rejected_messages: s.rejected_messages,
+            publish_failures: s.publish_failures,
             safe_state: s.safe_code,
             _pad: 0,
         }

@@ -289,6 +289,10 @@ pub struct LoopStats {
     /// Tick records the daemon's reporter thread never got (statistics and
     /// the series CSV miss them), over the run.
     pub dropped_records: u64,
+    /// Input messages rejected at the daemon's boundary, and torque or
+    /// telemetry samples it could not publish, over the run.
+    pub rejected_messages: u64,
+    pub publish_failures: u64,
     /// 0: running; otherwise a safe-state cause code (see `SafeCause`).
     pub safe_state: u32,
     pub _pad: u32,

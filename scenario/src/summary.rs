@@ -38,6 +38,9 @@ pub struct ControllerSummary {
     /// Tick records the reporter thread could not take (statistics and series
     /// miss them; the control itself is unaffected).
     pub dropped_records: u64,
+    /// Torque or telemetry samples the daemon could not publish (iceoryx2
+    /// refused the loan or the send).
+    pub publish_failures: u64,
     /// Outputs that could not be written completely (the run fails when any is).
     pub outputs_failed: Vec<crate::output::OutputFailure>,
     pub wake_lateness_ns: Distribution,
