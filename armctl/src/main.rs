@@ -33,6 +33,23 @@ fn request(t: &Target, req: ControlRequest) -> Result<(bool, String, u64), Strin
     }
 }
 
+/// True if no live server is left on the control service: dead nodes (a
+/// SIGKILLed daemon) are cleaned first, so a dead server does not count.
+fn server_gone(svc: &ipc_types::ControlService) -> bool {
+    use iceoryx2::prelude::PortFactory;
+    let mut dead = false;
+    let _ = svc.nodes(|state| {
+        if matches!(state, iceoryx2::prelude::NodeState::Dead(_)) {
+            dead = true;
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    if dead {
+        ipc_types::cleanup_dead_nodes();
+    }
+    svc.dynamic_config().number_of_servers() == 0
+}
+
 fn request_inner(t: &Target, req: ControlRequest) -> Result<(bool, String, u64), NoAnswer> {
     let fail = |m: String| NoAnswer(m);
     if !(t.timeout.is_finite() && t.timeout > 0.0) {
@@ -52,13 +69,34 @@ fn request_inner(t: &Target, req: ControlRequest) -> Result<(bool, String, u64),
             .send_copy(req)
             .map_err(|e| fail(format!("cannot send: {e:?}")))?;
         if pending.number_of_server_connections() > 0 {
+            let mut last_check = std::time::Instant::now();
             loop {
                 match pending.receive() {
                     Ok(Some(reply)) => {
-                        return Ok((reply.ok == 1, reply.text().to_string(), reply.tick))
+                        return Ok((
+                            reply.ok == 1,
+                            reply
+                                .text()
+                                .map(str::to_string)
+                                .unwrap_or_else(|e| format!("(unreadable reply text: {e})")),
+                            reply.tick,
+                        ))
                     }
                     Ok(None) => {}
                     Err(e) => return Err(fail(format!("receiving the reply failed: {e:?}"))),
+                }
+                // A daemon killed while it holds our request never answers, and
+                // while we wait our client keeps the control service alive (so
+                // `armctl cleanup` reports it left). Notice the death, remove its
+                // resources, and go.
+                if last_check.elapsed() >= std::time::Duration::from_millis(100) {
+                    last_check = std::time::Instant::now();
+                    if server_gone(&svc) {
+                        return Err(fail(format!(
+                            "the controller daemon of namespace {:?} went away before answering (killed?); its resources were removed",
+                            t.namespace
+                        )));
+                    }
                 }
                 if std::time::Instant::now() >= deadline {
                     return Err(fail(format!(

@@ -10,6 +10,7 @@ use scenario::cli::Mode;
 use scenario::{ControllerSummary, ScenarioConfig};
 use tracing::info;
 
+use crate::follow::{Follow, Verdict};
 use crate::safety::{Guard, LawFault, SafeCause};
 use crate::setpoints::SetpointRing;
 use crate::supervisor::{LoopCmd, Report, SwapCmd, TickRecord};
@@ -62,7 +63,18 @@ struct Daemon {
     last_wake: u64,
     first_wake: u64,
     end_seen: bool,
+    /// The one publisher followed per input (see `crate::follow`).
+    state_follow: Follow,
+    sp_follow: Follow,
+    /// Set by the drain when an input was taken over by another publisher;
+    /// the tick ORs it into the telemetry record's flags and clears it.
+    pub takeover_flag: u32,
 }
+
+/// Telemetry flag value for a takeover (to become `ipc_types::TELEMETRY_TAKEOVER`).
+const TELEMETRY_TAKEOVER_FLAG: u32 = 2;
+const INPUT_STATE: &str = "joint_state";
+const INPUT_SETPOINT: &str = "setpoint";
 
 impl Daemon {
     /// Moves everything waiting in the queues into the daemon's own state.
@@ -75,10 +87,45 @@ impl Daemon {
 
     #[inline]
     fn drain_setpoints(&mut self) {
-        while let Some(s) =
-            crate::alloc_count::ipc(|| self.ports.sp_sub.receive().ok().flatten().map(|x| *x))
-        {
-            if !self.ring.insert(s) {
+        // Receive-side clock: how long a stream has been silent is our
+        // measurement, never the sender's claim.
+        let now = now_ns();
+        while let Some((s, origin)) = crate::alloc_count::ipc(|| {
+            self.ports
+                .sp_sub
+                .receive()
+                .ok()
+                .flatten()
+                .map(|x| (*x, x.origin().value()))
+        }) {
+            let finite = s.t.is_finite()
+                && [s.q_d, s.qd_d, s.qdd_d]
+                    .iter()
+                    .all(|v| v.iter().all(|x| x.is_finite()));
+            let verdict = if self.sp_follow.is_followed(origin) || finite {
+                self.sp_follow.judge(origin, s.seq, 0, now)
+            } else {
+                Verdict::Other
+            };
+            let take = match verdict {
+                Verdict::Followed => true,
+                Verdict::TakeOver { from } => {
+                    self.take_over(INPUT_SETPOINT, from, origin);
+                    true
+                }
+                Verdict::Other => {
+                    self.s.rejected_setpoints.other_stream += 1;
+                    self.s.rejected_messages += 1;
+                    false
+                }
+            };
+            if !take {
+                continue;
+            }
+            if self.ring.insert(s) {
+                self.sp_follow.accepted(origin, now);
+            } else {
+                self.s.rejected_setpoints.non_finite += 1;
                 self.s.rejected_messages += 1;
             }
         }
@@ -86,30 +133,74 @@ impl Daemon {
 
     #[inline]
     fn drain_states(&mut self) {
-        while let Some(st) =
-            crate::alloc_count::ipc(|| self.ports.state_sub.receive().ok().flatten().map(|x| *x))
-        {
+        let now = now_ns();
+        while let Some((st, origin)) = crate::alloc_count::ipc(|| {
+            self.ports
+                .state_sub
+                .receive()
+                .ok()
+                .flatten()
+                .map(|x| (*x, x.origin().value()))
+        }) {
             let finite = st.t.is_finite()
                 && [st.q, st.qd, st.qdd]
                     .iter()
                     .all(|v| v.iter().all(|x| x.is_finite()));
-            let newer = match self.state {
-                Some(old) => st.epoch != old.epoch || st.seq > old.seq,
-                None => true,
-            };
+            let followed = self.state_follow.is_followed(origin);
             if !finite {
-                self.guard.nonfinite += 1;
-            }
-            if finite && newer {
-                self.guard.nonfinite = 0;
-                if st.flags & FLAG_END_OF_RUN != 0 {
-                    self.end_seen = true;
+                // Only the followed stream's NaNs count towards the
+                // non-finite watchdog: a rogue must not force hold.
+                if followed {
+                    self.guard.nonfinite += 1;
+                    self.s.rejected_states.non_finite += 1;
+                } else {
+                    self.s.rejected_states.other_stream += 1;
                 }
-                self.state = Some(st);
-            } else {
                 self.s.rejected_messages += 1;
+                continue;
             }
+            match self.state_follow.judge(origin, st.seq, st.epoch, now) {
+                Verdict::Followed => {
+                    // Epoch changes count only within the followed stream.
+                    let newer = match self.state {
+                        Some(old) => st.epoch != old.epoch || st.seq > old.seq,
+                        None => true,
+                    };
+                    if !newer {
+                        self.s.rejected_states.not_newer += 1;
+                        self.s.rejected_messages += 1;
+                        continue;
+                    }
+                }
+                Verdict::TakeOver { from } => self.take_over(INPUT_STATE, from, origin),
+                Verdict::Other => {
+                    self.s.rejected_states.other_stream += 1;
+                    self.s.rejected_messages += 1;
+                    continue;
+                }
+            }
+            self.state_follow.accepted(origin, now);
+            self.guard.nonfinite = 0;
+            // The end-of-run flag, too, counts only from the followed stream.
+            if st.flags & FLAG_END_OF_RUN != 0 {
+                self.end_seen = true;
+            }
+            self.state = Some(st);
         }
+    }
+
+    /// Another publisher now feeds `input`: marked for this tick's telemetry
+    /// and reported to the supervisor (which logs it and lists it in the
+    /// summary), off this thread.
+    #[inline]
+    fn take_over(&mut self, input: &'static str, from: u128, to: u128) {
+        self.takeover_flag = TELEMETRY_TAKEOVER_FLAG;
+        self.report(Report::Takeover {
+            tick: self.tick,
+            input,
+            from,
+            to,
+        });
     }
 
     /// One tick: law update on the newest state and the setpoint for `tick`,
@@ -584,6 +675,9 @@ pub fn run(
         last_wake: 0,
         first_wake: 0,
         end_seen: false,
+        state_follow: Follow::new(crate::follow::state_latch_ns(cfg)),
+        sp_follow: Follow::new(crate::follow::setpoint_latch_ns(cfg)),
+        takeover_flag: 0,
     };
     info!(
         "controller-daemon: namespace {ns}, law {law_name}, {} mode, {} Hz, {}",
@@ -610,6 +704,7 @@ pub fn run(
     d.s.loop_allocations = crate::alloc_count::loop_allocations();
     d.s.loop_wall_s = d.last_wake.saturating_sub(d.first_wake) as f64 * 1e-9;
     d.s.ipc_publish_allocations = crate::alloc_count::ipc_allocations();
+    d.s.rejected = d.s.rejected_states.plus(&d.s.rejected_setpoints);
     if let Err(e) = res {
         d.s.exit = format!("error: {e}");
     } else if d.s.exit.is_empty() {

@@ -9,6 +9,7 @@
 
 mod alloc_count;
 mod control_loop;
+mod follow;
 mod safety;
 mod setpoints;
 mod supervisor;
@@ -233,6 +234,12 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         })
         .collect();
     s.rejected_requests = stats.rejected_requests;
+    s.rejected_requests_by_cause = stats
+        .rejected_requests_by_cause
+        .iter()
+        .map(|(k, v)| (k.to_string(), *v))
+        .collect();
+    s.takeovers = stats.takeovers.clone();
     s.safe_state = stats.final_safe_state.map(str::to_string);
     s.safe_states = stats
         .safe_states

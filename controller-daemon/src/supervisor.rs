@@ -134,6 +134,13 @@ pub enum Report {
     Dropped {
         law: Box<dyn Controller>,
     },
+    /// Another publisher took over `input` (`joint_state`, `setpoint`) at `tick`.
+    Takeover {
+        tick: u64,
+        input: &'static str,
+        from: u128,
+        to: u128,
+    },
     Done,
 }
 
@@ -177,11 +184,28 @@ pub struct Stats {
     pub swap_work: Histogram,
     pub swaps: Vec<SwapRecord>,
     pub rejected_requests: u64,
+    /// The same, by cause (`unknown_kind`, `text_not_utf8`, ..., `refused` for
+    /// a well-formed request the daemon said no to).
+    pub rejected_requests_by_cause: std::collections::BTreeMap<&'static str, u64>,
     pub alarms: Vec<Alarm>,
+    pub takeovers: Vec<scenario::TakeoverEntry>,
     /// Safe states entered, in order: (tick, cause).
     pub safe_states: Vec<(u64, &'static str)>,
     /// The safe state latched at the end (None: running normally).
     pub final_safe_state: Option<&'static str>,
+}
+
+impl Stats {
+    fn count_rejected(&mut self, cause: &'static str) {
+        self.rejected_requests += 1;
+        *self.rejected_requests_by_cause.entry(cause).or_default() += 1;
+    }
+}
+
+/// The longest blend a request may ask for: a minute of ticks (a longer one
+/// would keep a swap pending, and every later swap refused, for that long).
+fn max_blend_ticks(cfg: &ScenarioConfig) -> u32 {
+    (cfg.timing.rate_hz * 60.0).min(u32::MAX as f64) as u32
 }
 
 struct Pending {
@@ -353,7 +377,7 @@ impl Supervisor {
                         new,
                     }) => {
                         drop(new);
-                        st.rejected_requests += 1;
+                        st.count_rejected("refused");
                         state.params_in_flight = None;
                         if let Some(p) = state.pending.remove(&id) {
                             let _ = p.req.send_copy(ControlReply::new(
@@ -464,6 +488,23 @@ impl Supervisor {
                             let _ = p.req.send_copy(reply);
                         }
                     }
+                    Ok(Report::Takeover {
+                        tick,
+                        input,
+                        from,
+                        to,
+                    }) => {
+                        tracing::warn!(
+                            "tick {tick}: input {input} taken over by publisher {to:032x} \
+                             (the followed one, {from:032x}, was silent for its latch time)"
+                        );
+                        st.takeovers.push(scenario::TakeoverEntry {
+                            tick,
+                            input: input.into(),
+                            from: format!("{from:032x}"),
+                            to: format!("{to:032x}"),
+                        });
+                    }
                     Ok(Report::Done) | Err(TryRecvError::Disconnected) => {
                         st.final_safe_state = state.safe;
                         for (_, p) in state.pending.drain() {
@@ -490,12 +531,25 @@ impl Supervisor {
             }
             if let Some((_, srv)) = &server {
                 while let Ok(Some(req)) = srv.receive() {
+                    // A copy of plain integers and bytes: any bit pattern a peer
+                    // wrote is a valid ControlRequest; `decode` judges it.
                     let r = *req;
-                    let kind = r.kind;
-                    match self.handle(&r, &mut state, &st) {
+                    let (kind, law, text) = match self.decode(&r) {
+                        Ok(d) => d,
+                        Err(e) => {
+                            st.count_rejected(e.cause());
+                            let _ = req.send_copy(ControlReply::new(
+                                false,
+                                state.tick,
+                                &format!("rejected: {e}"),
+                            ));
+                            continue;
+                        }
+                    };
+                    match self.handle(kind, &law, &text, &r, &mut state, &st) {
                         Handled::Reply(ok, text) => {
                             if !ok {
-                                st.rejected_requests += 1;
+                                st.count_rejected("refused");
                             }
                             let _ = req.send_copy(ControlReply::new(ok, state.tick, &text));
                         }
@@ -528,9 +582,36 @@ impl Supervisor {
         }
     }
 
-    fn handle(&mut self, r: &ControlRequest, s: &mut State, st: &Stats) -> Handled {
-        let law = r.law.as_str().to_string();
-        match r.kind {
+    /// Checks every field a peer controls before anything acts on it: the
+    /// kind, the flags, the law name, the text and the blend window.
+    fn decode(&self, r: &ControlRequest) -> Result<(RequestKind, String, String), RequestError> {
+        let kind = r.kind()?;
+        if r.flags & !REQUEST_FLAGS != 0 {
+            return Err(RequestError::UnknownFlags(r.flags & !REQUEST_FLAGS));
+        }
+        let law = r.law.parse().map_err(RequestError::LawName)?;
+        let text = r.text().map_err(RequestError::Text)?;
+        let max = max_blend_ticks(&self.cfg);
+        if r.blend_ticks > max {
+            return Err(RequestError::BlendTooLong {
+                got: r.blend_ticks,
+                max,
+            });
+        }
+        Ok((kind, law.to_string(), text.to_string()))
+    }
+
+    fn handle(
+        &mut self,
+        kind: RequestKind,
+        law: &str,
+        text: &str,
+        r: &ControlRequest,
+        s: &mut State,
+        st: &Stats,
+    ) -> Handled {
+        let law = law.to_string();
+        match kind {
             RequestKind::List => Handled::Reply(true, list_json(&self.cfg).to_string()),
             RequestKind::Status => Handled::Reply(true, status_json(s, st, &self.cfg).to_string()),
             RequestKind::Reset => {
@@ -552,20 +633,20 @@ impl Supervisor {
             }
             RequestKind::Swap => {
                 let resume = r.flags & REQUEST_RESUME != 0;
-                match self.prepare(&law, r.text(), resume, s) {
+                match self.prepare(&law, text, resume, s) {
                     Ok((built, params)) => self.send_swap(built, params, false, r.blend_ticks, s),
                     Err(e) => Handled::Reply(false, format!("rejected: {e}")),
                 }
             }
             RequestKind::Set => {
                 let current = s.law.clone();
-                match self.prepare(&current, r.text(), false, s) {
+                match self.prepare(&current, text, false, s) {
                     Ok((built, params)) => self.send_swap(built, params, true, 0, s),
                     Err(e) => Handled::Reply(false, format!("rejected: {e}")),
                 }
             }
             RequestKind::SaveState => {
-                let path = r.text().to_string();
+                let path = text.to_string();
                 if path.is_empty() {
                     return Handled::Reply(false, "rejected: save-state needs a file path".into());
                 }
@@ -581,7 +662,7 @@ impl Supervisor {
                     Err(_) => Handled::Reply(false, "rejected: the loop is busy; try again".into()),
                 }
             }
-            RequestKind::LoadState => match self.load(r.text()) {
+            RequestKind::LoadState => match self.load(text) {
                 Ok((built, params)) => self.send_swap(built, params, false, r.blend_ticks, s),
                 Err(e) => Handled::Reply(false, format!("rejected: {e}")),
             },
@@ -752,6 +833,8 @@ fn status_json(s: &State, st: &Stats, cfg: &ScenarioConfig) -> serde_json::Value
         "swaps": st.swaps,
         "deadline_misses": s.deadline_misses,
         "rejected_requests": st.rejected_requests,
+        "rejected_requests_by_cause": st.rejected_requests_by_cause,
+        "takeovers": st.takeovers,
         "loop": {
             "wake_lateness_ns": dist(st.wake_lateness.summary()),
             "period_ns": dist(st.period.summary()),

@@ -9,9 +9,11 @@
 //! Every service is built by one function here, so that whichever process
 //! creates it first fixes the same settings (iceoryx2 lets the creator decide).
 
+pub mod bits;
 pub mod messages;
 pub mod services;
 
+pub use bits::AnyBitPattern;
 pub use messages::*;
 pub use services::*;
 

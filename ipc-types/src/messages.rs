@@ -27,14 +27,33 @@ impl LawName {
         bytes[..n].copy_from_slice(&s.as_bytes()[..n]);
         Self { bytes }
     }
-    /// The name, or `"<invalid>"` if a peer sent bytes that are not UTF-8.
-    pub fn as_str(&self) -> &str {
+    /// The name if it is printable ASCII followed by NUL padding only (a
+    /// full 32-byte name has no padding), else why not.
+    pub fn parse(&self) -> Result<&str, TextError> {
         let n = self
             .bytes
             .iter()
             .position(|&b| b == 0)
             .unwrap_or(LAW_NAME_LEN);
-        core::str::from_utf8(&self.bytes[..n]).unwrap_or("<invalid>")
+        if let Some(at) = self.bytes[..n].iter().position(|b| !b.is_ascii_graphic()) {
+            return Err(TextError::LawNameNotAscii {
+                at,
+                byte: self.bytes[at],
+            });
+        }
+        if let Some(i) = self.bytes[n..].iter().position(|&b| b != 0) {
+            return Err(TextError::LawNameBadPadding {
+                at: n + i,
+                byte: self.bytes[n + i],
+            });
+        }
+        // Printable ASCII is UTF-8.
+        Ok(core::str::from_utf8(&self.bytes[..n]).unwrap_or_default())
+    }
+    /// The name for display, or `"<invalid>"` if a peer sent bytes that are not
+    /// a valid name (see [`LawName::parse`] for the reason).
+    pub fn as_str(&self) -> &str {
+        self.parse().unwrap_or("<invalid>")
     }
 }
 
@@ -136,35 +155,137 @@ pub const REQUEST_TEXT: usize = 1024;
 pub const REPLY_TEXT: usize = 16384;
 
 /// What an operator asks the daemon's control service.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[repr(C)]
-#[type_name("arm::RequestKind.v1")]
+///
+/// A Rust-side type only: on the bus the kind is the plain `u32`
+/// [`ControlRequest::kind`], because a foreign peer (another language's
+/// bindings, a broken client) can put any value there, and an out-of-range
+/// discriminant in a Rust enum is undefined behaviour. Decode it with
+/// [`ControlRequest::kind`]/[`RequestKind::try_from`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
 pub enum RequestKind {
     /// The laws and their parameters (reply: JSON).
-    List,
+    List = 0,
     /// Swap to `law`, with `text` = overrides `key=value` one per line.
-    Swap,
+    Swap = 1,
     /// Change parameters of the running law (`text` = overrides), keeping its
     /// learned state.
-    Set,
+    Set = 2,
     /// Status (reply: JSON).
-    Status,
+    Status = 3,
     /// Save the running law's learned state to the file `text`.
-    SaveState,
+    SaveState = 4,
     /// Swap to the law saved in the file `text` (learned state restored).
-    LoadState,
+    LoadState = 5,
     /// Leave a latched safe state.
-    Reset,
+    Reset = 6,
+}
+
+impl RequestKind {
+    pub const ALL: [RequestKind; 7] = [
+        Self::List,
+        Self::Swap,
+        Self::Set,
+        Self::Status,
+        Self::SaveState,
+        Self::LoadState,
+        Self::Reset,
+    ];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::List => "list",
+            Self::Swap => "swap",
+            Self::Set => "set",
+            Self::Status => "status",
+            Self::SaveState => "save-state",
+            Self::LoadState => "load-state",
+            Self::Reset => "reset",
+        }
+    }
+}
+
+impl TryFrom<u32> for RequestKind {
+    type Error = RequestError;
+    fn try_from(v: u32) -> Result<Self, RequestError> {
+        Self::ALL
+            .iter()
+            .copied()
+            .find(|k| *k as u32 == v)
+            .ok_or(RequestError::UnknownKind(v))
+    }
+}
+
+/// Why the bytes of a text field are not acceptable. Text is validated, never
+/// silently replaced: an override list that is not UTF-8 must not turn into
+/// "no overrides".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum TextError {
+    #[error("text_len {len} is beyond the {max}-byte text field")]
+    TooLong { len: u32, max: usize },
+    #[error("text is not valid UTF-8 (first bad byte at offset {at})")]
+    InvalidUtf8 { at: usize },
+    #[error("law name byte {at} is 0x{byte:02x}: a law name is printable ASCII")]
+    LawNameNotAscii { at: usize, byte: u8 },
+    #[error("law name has byte 0x{byte:02x} at {at} after its NUL terminator: the padding must be all NUL")]
+    LawNameBadPadding { at: usize, byte: u8 },
+}
+
+/// Why a control request is refused before it is looked at further.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum RequestError {
+    #[error("unknown request kind {0} (known: 0 list, 1 swap, 2 set, 3 status, 4 save-state, 5 load-state, 6 reset)")]
+    UnknownKind(u32),
+    #[error("unknown request flag bits 0x{0:x} (known: 0x1 resume)")]
+    UnknownFlags(u32),
+    #[error("law name: {0}")]
+    LawName(TextError),
+    #[error("text: {0}")]
+    Text(TextError),
+    #[error("blend_ticks {got} is beyond the limit {max}")]
+    BlendTooLong { got: u32, max: u32 },
+}
+
+impl RequestError {
+    /// A short stable name per cause, for counting rejections.
+    pub fn cause(&self) -> &'static str {
+        match self {
+            Self::UnknownKind(_) => "unknown_kind",
+            Self::UnknownFlags(_) => "unknown_flags",
+            Self::LawName(_) => "bad_law_name",
+            Self::Text(TextError::TooLong { .. }) => "text_too_long",
+            Self::Text(_) => "text_not_utf8",
+            Self::BlendTooLong { .. } => "blend_too_long",
+        }
+    }
+}
+
+/// Validates a length-prefixed UTF-8 text field.
+fn checked_text(bytes: &[u8], len: u32) -> Result<&str, TextError> {
+    let n = len as usize;
+    if n > bytes.len() {
+        return Err(TextError::TooLong {
+            len,
+            max: bytes.len(),
+        });
+    }
+    core::str::from_utf8(&bytes[..n]).map_err(|e| TextError::InvalidUtf8 {
+        at: e.valid_up_to(),
+    })
 }
 
 /// Request flag: swap back in the learned state of the law when it last ran.
 pub const REQUEST_RESUME: u32 = 1;
+/// Every request flag bit the daemon knows; any other bit is refused.
+pub const REQUEST_FLAGS: u32 = REQUEST_RESUME;
 
+/// A control request as it crosses the bus: only plain integers and bytes, so
+/// every bit pattern a peer can send is a valid value (see [`crate::bits`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("arm::ControlRequest.v1")]
+#[type_name("arm::ControlRequest.v2")]
 pub struct ControlRequest {
-    pub kind: RequestKind,
+    /// A [`RequestKind`] discriminant (any other value is refused by name).
+    pub kind: u32,
     pub flags: u32,
     /// Torque blending window for this swap, ticks (0: the daemon's default).
     pub blend_ticks: u32,
@@ -176,7 +297,7 @@ pub struct ControlRequest {
 impl ControlRequest {
     pub fn new(kind: RequestKind, law: &str, text: &str) -> Self {
         let mut r = Self {
-            kind,
+            kind: kind as u32,
             flags: 0,
             blend_ticks: 0,
             law: LawName::new(law),
@@ -188,15 +309,19 @@ impl ControlRequest {
         r.text_len = n as u32;
         r
     }
-    pub fn text(&self) -> &str {
-        let n = (self.text_len as usize).min(REQUEST_TEXT);
-        core::str::from_utf8(&self.text[..n]).unwrap_or("")
+    /// The decoded kind, or the unknown value.
+    pub fn kind(&self) -> Result<RequestKind, RequestError> {
+        RequestKind::try_from(self.kind)
+    }
+    /// The text, or why its bytes are refused (beyond the buffer, not UTF-8).
+    pub fn text(&self) -> Result<&str, TextError> {
+        checked_text(&self.text, self.text_len)
     }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("arm::ControlReply.v1")]
+#[type_name("arm::ControlReply.v2")]
 pub struct ControlReply {
     /// 1 accepted, 0 rejected.
     pub ok: u32,
@@ -214,14 +339,18 @@ impl ControlReply {
             tick,
             text: [0; REPLY_TEXT],
         };
-        let n = text.len().min(REPLY_TEXT);
+        // Cut at a char boundary, so the reply text stays valid UTF-8.
+        let mut n = text.len().min(REPLY_TEXT);
+        while !text.is_char_boundary(n) {
+            n -= 1;
+        }
         r.text[..n].copy_from_slice(&text.as_bytes()[..n]);
         r.text_len = n as u32;
         r
     }
-    pub fn text(&self) -> &str {
-        let n = (self.text_len as usize).min(REPLY_TEXT);
-        core::str::from_utf8(&self.text[..n]).unwrap_or("")
+    /// The text, or why its bytes are refused.
+    pub fn text(&self) -> Result<&str, TextError> {
+        checked_text(&self.text, self.text_len)
     }
 }
 

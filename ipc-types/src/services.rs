@@ -34,6 +34,13 @@ pub enum IpcError {
     /// A peer created the service with a different message layout (another
     /// `ipc-types` version): refuse rather than misread its bytes.
     IncompatibleLayout { service: String, ours: String },
+    /// Another live process already holds this role in the namespace (a
+    /// second plant, trajectory generator or controller).
+    AlreadyRunning {
+        role: String,
+        namespace: String,
+        pids: Vec<u32>,
+    },
     /// Anything else iceoryx2 refused, with its own error text.
     Iceoryx {
         what: String,
@@ -52,6 +59,18 @@ impl fmt::Display for IpcError {
                  a peer was built from another ipc-types version: rebuild all processes from one tree",
                 crate::LAYOUT_VERSION
             ),
+            Self::AlreadyRunning { role, namespace, pids } => {
+                let who = if pids.is_empty() {
+                    "another process".to_string()
+                } else {
+                    let p: Vec<String> = pids.iter().map(|p| p.to_string()).collect();
+                    format!("the live process with pid {}", p.join(", "))
+                };
+                write!(
+                    f,
+                    "another {role} already runs in namespace {namespace:?} ({who}); one {role} per namespace: refusing to start"
+                )
+            }
             Self::Iceoryx { what, service, detail } => write!(f, "{what} {service:?}: {detail}"),
         }
     }
@@ -124,7 +143,88 @@ pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
         v.push((ns.service(&format!("{t}/ev")), MessagingPattern::Event));
     }
     v.push((ns.service(CONTROL), MessagingPattern::RequestResponse));
+    for role in [ROLE_PLANT, ROLE_TRAJECTORY] {
+        v.push((
+            instance_service_name(ns, role),
+            MessagingPattern::RequestResponse,
+        ));
+    }
     v
+}
+
+/// Roles of which a namespace has exactly one live process.
+pub const ROLE_PLANT: &str = "plant-sim";
+pub const ROLE_TRAJECTORY: &str = "trajectory-gen";
+
+fn instance_service_name(ns: &Namespace, role: &str) -> String {
+    ns.service(&format!("instance/{role}"))
+}
+
+/// Proof that this process is the one `role` of its namespace; the claim ends
+/// when it is dropped (or the process dies: iceoryx2's dead-node cleanup,
+/// which runs when the next claimant opens the service, removes the server).
+pub struct InstanceClaim {
+    _svc: iceoryx2::service::port_factory::request_response::PortFactory<
+        ipc::Service,
+        u64,
+        (),
+        u64,
+        (),
+    >,
+    _server: iceoryx2::port::server::Server<ipc::Service, u64, (), u64, ()>,
+}
+
+/// Claims the single `role` of namespace `ns`, the way the controller daemon
+/// owns its namespace: a request-response service that admits one server.
+/// When a live process already holds it, the error names the namespace and
+/// that process's pid.
+pub fn claim_single_instance(
+    node: &IpcNode,
+    ns: &Namespace,
+    role: &str,
+) -> Result<InstanceClaim, IpcError> {
+    let name = instance_service_name(ns, role);
+    let svc = node
+        .service_builder(&service_name(&name)?)
+        .request_response::<u64, u64>()
+        .max_servers(1)
+        .max_clients(1)
+        .max_nodes(64)
+        .open_or_create()
+        .map_err(|e| err("open service", &name, e))?;
+    match svc.server_builder().create() {
+        Ok(server) => Ok(InstanceClaim {
+            _svc: svc,
+            _server: server,
+        }),
+        Err(e) if format!("{e:?}").contains("ExceedsMaxSupportedServers") => {
+            Err(IpcError::AlreadyRunning {
+                role: role.to_string(),
+                namespace: ns.as_str().to_string(),
+                pids: live_pids_of(&svc, node),
+            })
+        }
+        Err(e) => Err(err("create server on", &name, e)),
+    }
+}
+
+/// Pids of the live nodes attached to a service, other than `ours`.
+fn live_pids_of(svc: &impl PortFactory<Service = ipc::Service>, ours: &IpcNode) -> Vec<u32> {
+    use iceoryx2::node::NodeView;
+    let mut pids = Vec::new();
+    let _ = svc.nodes(|state| {
+        if let NodeState::Alive(v) = &state {
+            if v.id() != ours.id() {
+                if let Some(d) = v.details() {
+                    pids.push(d.process_id().value() as u32);
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    pids.sort_unstable();
+    pids.dedup();
+    pids
 }
 
 /// Node with our config and our own signal handling (the processes install a

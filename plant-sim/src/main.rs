@@ -119,6 +119,9 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         info!("plant-sim: removed the stale resources of {removed} dead iceoryx2 node(s) ({failed} could not be removed)");
     }
     let node = create_node("plant-sim").map_err(|e| e.to_string())?;
+    // One plant per namespace: a second one would feed the controller a second
+    // joint-state stream (and could end the run with its end-of-run flag).
+    let _claim = claim_single_instance(&node, &ns, ROLE_PLANT).map_err(|e| e.to_string())?;
     let state_svc = state_service(&node, &ns).map_err(|e| e.to_string())?;
     let torque_svc = torque_service(&node, &ns).map_err(|e| e.to_string())?;
     let io = Io {

@@ -30,6 +30,19 @@ pub struct ControllerSummary {
     pub stale_states: u64,
     /// Messages dropped at the boundary for NaN/Inf or a non-increasing sequence.
     pub rejected_messages: u64,
+    /// The same by cause, both inputs together (`rejected.other_stream`: from a
+    /// publisher that is not the one followed).
+    pub rejected: RejectCounts,
+    /// The same per input.
+    pub rejected_states: RejectCounts,
+    pub rejected_setpoints: RejectCounts,
+    /// Every takeover of an input by another publisher (after the followed one
+    /// timed out and the new one proved itself).
+    pub takeovers: Vec<TakeoverEntry>,
+    /// Control requests refused, by cause (`unknown_kind`, `text_not_utf8`,
+    /// `text_too_long`, `bad_law_name`, `unknown_flags`, `blend_too_long`,
+    /// `refused`).
+    pub rejected_requests_by_cause: std::collections::BTreeMap<String, u64>,
     /// Tick records the reporter thread could not take (statistics and series
     /// miss them; the control itself is unaffected).
     pub dropped_records: u64,
@@ -123,4 +136,38 @@ pub struct AlarmEntry {
     pub law: String,
     pub fault: String,
     pub fallback: String,
+}
+
+/// Input messages the daemon dropped, by cause.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct RejectCounts {
+    pub non_finite: u64,
+    /// seq not above the last accepted one of the same epoch (joint states).
+    pub not_newer: u64,
+    /// From a publisher other than the followed one.
+    pub other_stream: u64,
+}
+
+impl RejectCounts {
+    pub fn total(&self) -> u64 {
+        self.non_finite + self.not_newer + self.other_stream
+    }
+    pub fn plus(&self, o: &Self) -> Self {
+        Self {
+            non_finite: self.non_finite + o.non_finite,
+            not_newer: self.not_newer + o.not_newer,
+            other_stream: self.other_stream + o.other_stream,
+        }
+    }
+}
+
+/// A new publisher took over an input of the daemon.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TakeoverEntry {
+    pub tick: u64,
+    /// `joint_state` or `setpoint`.
+    pub input: String,
+    /// iceoryx2 publisher ids (hex) of the old and the new stream.
+    pub from: String,
+    pub to: String,
 }

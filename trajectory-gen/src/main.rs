@@ -164,6 +164,8 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
     let traj = spec.build().map_err(|e| e.0)?;
     let ns = Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?;
     let node = create_node("trajectory-gen").map_err(|e| e.to_string())?;
+    // One trajectory per namespace: a second one would be a second setpoint stream.
+    let _claim = claim_single_instance(&node, &ns, ROLE_TRAJECTORY).map_err(|e| e.to_string())?;
     let sp_svc = setpoint_service(&node, &ns).map_err(|e| e.to_string())?;
     let publisher = publisher(&sp_svc, &ns.service(topic::SETPOINT)).map_err(|e| e.to_string())?;
     let ev = topic_event(&node, &ns, topic::SETPOINT, false).map_err(|e| e.to_string())?;
