@@ -339,7 +339,10 @@ fn gen_torque(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<TorqueCommand>
     bytes_of(&tc)
 }
 
-const LAWS: [&str; 4] = ["nn-feedforward", "pd", "ct-exact", "no-such-law"];
+/// Law names the structured requests carry: plausible, but none is a law, so
+/// a fuzzed swap never changes what controls the arm (the test asserts the
+/// tracking bound of the running law).
+const LAWS: [&str; 4] = ["nn-feedforwardx", "PD", "ct_exact", "no-such-law"];
 
 fn gen_request(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<ControlRequest>()] {
     let mut req = match c {
@@ -372,12 +375,14 @@ fn gen_request(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<ControlReques
             };
             q.flags = r.boundary_u32();
             q.blend_ticks = r.boundary_u32();
+            // Never a valid text: with a real law name a boundary swap must
+            // still be refused (for its flags, blend, or text), never run.
             q.text_len = match r.below(5) {
                 0 => u32::MAX,
                 1 => REQUEST_TEXT as u32 + 1,
                 2 => REQUEST_TEXT as u32,
                 3 => 1_000_000_000,
-                _ => 0,
+                _ => 4,
             };
             // Invalid UTF-8 overrides in place: must be refused, not read as none.
             q.text[..4].copy_from_slice(&[0xff, b'e', b't', b'a']);
