@@ -251,6 +251,10 @@ fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(name).map_err(|e| err("service name", name, e))
 }
 
+// Every message that goes through these builders must be valid for any bit
+// pattern (`T: AnyBitPattern`, see `crate::bits`): a new message type that is
+// not checked by `any_bit_pattern!` cannot be published or subscribed to.
+
 /// Settings of a latest-value or buffered pub-sub service.
 struct Qos {
     buffer: usize,
@@ -259,7 +263,7 @@ struct Qos {
     max_subscribers: usize,
 }
 
-fn pubsub<T: ZeroCopySend + fmt::Debug + 'static>(
+fn pubsub<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
     node: &IpcNode,
     name: &str,
     qos: Qos,
@@ -435,7 +439,7 @@ pub fn topic_event(
 }
 
 /// Creates a publisher, naming the service on failure.
-pub fn publisher<T: ZeroCopySend + fmt::Debug + 'static>(
+pub fn publisher<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
     f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
     name: &str,
 ) -> Result<Pub<T>, IpcError> {
@@ -445,7 +449,7 @@ pub fn publisher<T: ZeroCopySend + fmt::Debug + 'static>(
 }
 
 /// Creates a subscriber with the given queue length.
-pub fn subscriber<T: ZeroCopySend + fmt::Debug + 'static>(
+pub fn subscriber<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
     f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
     name: &str,
     buffer: usize,
@@ -458,7 +462,7 @@ pub fn subscriber<T: ZeroCopySend + fmt::Debug + 'static>(
 
 /// Sends one value by copy into a loaned sample (no allocation).
 #[inline]
-pub fn send<T: ZeroCopySend + fmt::Debug + 'static>(p: &Pub<T>, value: T) -> bool {
+pub fn send<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(p: &Pub<T>, value: T) -> bool {
     match p.loan_uninit() {
         Ok(s) => s.write_payload(value).send().is_ok(),
         Err(_) => false,
