@@ -408,15 +408,14 @@ struct Counts {
     by_class: BTreeMap<&'static str, u64>,
 }
 
-fn pubsub_fuzz<Raw: ZeroCopySend + core::fmt::Debug + Copy + 'static, const N: usize>(
+fn pubsub_fuzz<Raw: ZeroCopySend + core::fmt::Debug + Copy + 'static>(
     node: &IpcNode,
     ns: &Namespace,
     topic_name: &str,
     count: u64,
     rng: &mut Rng,
     period_ns: u64,
-    make: impl Fn([u8; N]) -> Raw,
-    gen: impl Fn(&mut Rng, Class) -> [u8; N],
+    gen: impl Fn(&mut Rng, Class) -> Raw,
 ) -> Result<Counts, Fail> {
     let name = ns.service(topic_name);
     let svc = node
@@ -434,7 +433,7 @@ fn pubsub_fuzz<Raw: ZeroCopySend + core::fmt::Debug + Copy + 'static, const N: u
         }
         sleep_until(t0 + i * period_ns);
         let class = Class::of(i);
-        let raw = make(gen(rng, class));
+        let raw = gen(rng, class);
         match publisher.loan_uninit() {
             Ok(s) => {
                 if s.write_payload(raw).send().is_ok() {
@@ -580,8 +579,10 @@ fn fuzz(
                             count,
                             &mut rng,
                             period,
-                            |bytes| RawState { _align: [], bytes },
-                            gen_state,
+                            |r, c| RawState {
+                                _align: [],
+                                bytes: gen_state(r, c),
+                            },
                         )?;
                         pubsub_json(&c)
                     }
@@ -593,8 +594,10 @@ fn fuzz(
                             count,
                             &mut rng,
                             period,
-                            |bytes| RawSetpoint { _align: [], bytes },
-                            gen_setpoint,
+                            |r, c| RawSetpoint {
+                                _align: [],
+                                bytes: gen_setpoint(r, c),
+                            },
                         )?;
                         pubsub_json(&c)
                     }
@@ -606,8 +609,10 @@ fn fuzz(
                             count,
                             &mut rng,
                             period,
-                            |bytes| RawTorque { _align: [], bytes },
-                            gen_torque,
+                            |r, c| RawTorque {
+                                _align: [],
+                                bytes: gen_torque(r, c),
+                            },
                         )?;
                         pubsub_json(&c)
                     }

@@ -68,6 +68,9 @@ struct Daemon {
     sp_follow: Follow,
     /// Set by the drain when an input was taken over by another publisher;
     /// the tick ORs it into the telemetry record's flags and clears it.
+    // Read by tick() once TELEMETRY_TAKEOVER is in LoopTelemetry's flags
+    // (the other half of this change); until then only written.
+    #[allow(dead_code)]
     pub takeover_flag: u32,
 }
 

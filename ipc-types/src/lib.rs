@@ -2,7 +2,7 @@
 //! controller daemon and `armctl`.
 //!
 //! Every message is `#[repr(C)]` and [`ZeroCopySend`], with a stable
-//! `#[type_name]` that carries [`LAYOUT_VERSION`]: iceoryx2 compares name, size and
+//! versioned `#[type_name]` (see [`LAYOUT_VERSION`]): iceoryx2 compares name, size and
 //! alignment when a service is opened, so a peer built from another layout is
 //! refused ([`IpcError::IncompatibleLayout`]) instead of reading garbage.
 //!
@@ -17,5 +17,7 @@ pub use bits::AnyBitPattern;
 pub use messages::*;
 pub use services::*;
 
-/// Bump when any message layout changes; it is part of every type name.
-pub const LAYOUT_VERSION: u32 = 1;
+/// Bump when any message layout (or the meaning of its bytes) changes; each
+/// type name carries its own `.vN`, bumped with it (v2: the control request's
+/// kind became a plain u32, `arm::ControlRequest.v2`/`arm::ControlReply.v2`).
+pub const LAYOUT_VERSION: u32 = 2;
