@@ -44,16 +44,21 @@ pub struct Follow {
     /// The followed publisher and when (receive-side clock) we last accepted
     /// one of its samples.
     followed: Option<(u128, u64)>,
-    /// A publisher proving itself: (origin, epoch, last seq, samples in a row).
-    candidate: Option<(u128, u32, u64, u32)>,
+    /// Publishers proving themselves: (origin, epoch, last seq, samples in a
+    /// row). Several slots, so that one interleaving garbage (a fuzzer, a
+    /// rogue) cannot keep a restarted plant from ever proving itself.
+    candidates: [Option<(u128, u32, u64, u32)>; CANDIDATES],
 }
+
+/// Publishers tracked at once while proving themselves.
+const CANDIDATES: usize = 4;
 
 impl Follow {
     pub fn new(latch_ns: u64) -> Self {
         Self {
             latch_ns,
             followed: None,
-            candidate: None,
+            candidates: [None; CANDIDATES],
         }
     }
 
@@ -76,14 +81,28 @@ impl Follow {
         if now_ns.saturating_sub(last_ns) < self.latch_ns {
             // The followed stream is live: nothing else steers the law, and
             // nothing proves itself meanwhile.
-            self.candidate = None;
+            self.candidates = [None; CANDIDATES];
             return Verdict::Other;
         }
-        let n = match self.candidate {
+        let slot = match self
+            .candidates
+            .iter()
+            .position(|c| c.is_some_and(|(o, ..)| o == origin))
+        {
+            Some(i) => i,
+            // A new one takes a free slot, else the one with the least proof.
+            None => self
+                .candidates
+                .iter()
+                .enumerate()
+                .min_by_key(|(_, c)| c.map_or(0, |(.., n)| n + 1))
+                .map_or(0, |(i, _)| i),
+        };
+        let n = match self.candidates[slot] {
             Some((o, e, last, n)) if o == origin && e == epoch && seq > last => n + 1,
             _ => 1,
         };
-        self.candidate = Some((origin, epoch, seq, n));
+        self.candidates[slot] = Some((origin, epoch, seq, n));
         if n >= PROVE_SAMPLES {
             Verdict::TakeOver { from: followed }
         } else {
@@ -94,8 +113,10 @@ impl Follow {
     /// A sample of `origin` was accepted at `now_ns`.
     #[inline]
     pub fn accepted(&mut self, origin: u128, now_ns: u64) {
+        if self.followed.is_some_and(|(o, _)| o != origin) {
+            self.candidates = [None; CANDIDATES];
+        }
         self.followed = Some((origin, now_ns));
-        self.candidate = None;
     }
 }
 
@@ -136,11 +157,29 @@ mod tests {
     }
 
     #[test]
-    fn interleaved_candidates_never_prove_themselves() {
+    fn a_stream_interleaved_with_garbage_still_proves_itself_but_garbage_never_does() {
         let mut f = Follow::new(MS);
         f.accepted(1, 0);
-        for i in 0..50 {
-            assert_eq!(f.judge(2 + (i % 2) as u128, i, 0, 10 * MS), Verdict::Other);
+        // a fuzzer (origin 9, random seq) between each sample of a new plant (2)
+        let garbage = [7u64, 3, 99, 1, 50, 2];
+        let mut verdicts = Vec::new();
+        for (i, g) in garbage.iter().enumerate() {
+            assert_eq!(f.judge(9, *g, i as u32, 10 * MS), Verdict::Other);
+            verdicts.push(f.judge(2, 100 + i as u64, 5, 10 * MS));
+        }
+        assert_eq!(
+            verdicts[..3],
+            [
+                Verdict::Other,
+                Verdict::Other,
+                Verdict::TakeOver { from: 1 }
+            ]
+        );
+        // a publisher whose seq never increases never takes over
+        let mut f = Follow::new(MS);
+        f.accepted(1, 0);
+        for _ in 0..50 {
+            assert_eq!(f.judge(3, 5, 0, 10 * MS), Verdict::Other);
         }
     }
 }
