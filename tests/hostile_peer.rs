@@ -150,7 +150,7 @@ fn fuzzing_every_service_with_raw_bytes_leaves_all_three_alive_tracking_and_ever
     // the few it could accept are no-ops: status, list, reset, set with none).
     assert_eq!(sent["Control"]["no_reply"], 0, "{sent}");
     assert!(sent["Control"]["reasons"]["unknown request kind"].as_u64() > Some(0));
-    assert!(sent["Control"]["reasons"]["text: text is"].as_u64() > Some(0));
+    assert!(sent["Control"]["reasons"]["text not UTF-8"].as_u64() > Some(0));
     let s = status(&ns);
     let (_, tele) = rec.finish();
     assert!(s["safe_state"].is_null(), "a safe state latched: {s}");

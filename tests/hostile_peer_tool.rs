@@ -363,8 +363,17 @@ fn gen_request(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<ControlReques
             } else {
                 r.fill(&mut q.law.bytes);
             }
-            r.fill(&mut q.text);
-            q.text_len = r.below(REQUEST_TEXT as u64 + 1) as u32;
+            if r.below(2) == 0 {
+                r.fill(&mut q.text);
+                q.text_len = r.below(REQUEST_TEXT as u64 + 1) as u32;
+            } else {
+                // Printable ASCII garbage: valid text, so the request gets past
+                // decoding to the law lookup and the override parser.
+                q.text_len = r.below(65) as u32;
+                for b in &mut q.text[..q.text_len as usize] {
+                    *b = b' ' + r.below(95) as u8;
+                }
+            }
             q
         }
         Class::Boundary => {
@@ -475,11 +484,27 @@ struct ControlCounts {
 
 fn reason_of(text: &str) -> String {
     let t = text.trim_start_matches("rejected: ");
-    let words: Vec<&str> = t.split_whitespace().take(3).collect();
-    words
-        .join(" ")
-        .trim_end_matches(|c: char| !c.is_ascii_alphabetic())
-        .to_string()
+    const KNOWN: [(&str, &str); 12] = [
+        ("unknown request kind", "unknown request kind"),
+        ("unknown request flag", "unknown request flags"),
+        ("law name", "bad law name"),
+        ("text: text_len", "text_len beyond the buffer"),
+        ("text: text is not valid UTF-8", "text not UTF-8"),
+        ("blend_ticks", "blend too long"),
+        ("unknown law", "unknown law"),
+        ("override", "override not key=value"),
+        ("load-state", "load-state failed"),
+        ("--resume", "nothing to resume"),
+        ("a swap is already pending", "swap pending"),
+        ("the loop is busy", "loop busy"),
+    ];
+    if let Some((_, r)) = KNOWN.iter().find(|(p, _)| t.starts_with(p)) {
+        return r.to_string();
+    }
+    if t.starts_with("law ") && t.contains(" has no parameter") {
+        return "no such parameter".into();
+    }
+    t.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
 }
 
 fn control_fuzz(
