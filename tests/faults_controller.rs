@@ -622,6 +622,10 @@ fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
 fn sigterm_during_motion_makes_a_controlled_stop_and_a_final_zero_torque() {
     let mut sys = Run::new("sigterm", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
+    let pids: Vec<u32> = [&sys.traj, &sys.ctrl, &sys.plant]
+        .iter()
+        .map(|p| p.pid() as u32)
+        .collect();
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     let rec = Recorder::start(&ns);
@@ -649,7 +653,8 @@ fn sigterm_during_motion_makes_a_controlled_stop_and_a_final_zero_torque() {
         p.signal(libc::SIGTERM);
         assert!(p.wait_ok(Duration::from_secs(5)).success());
     }
-    assert!(ipc_types::services_left(&Namespace::new(&ns).unwrap()).is_empty());
+    // read-only: no service of the namespace, no node of the three
+    assert_nothing_left(&ns, &pids);
 }
 
 #[test]
