@@ -295,6 +295,98 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     }
 }
 
+
+/// Checks shared by every neural law's parameters; `law` names the table.
+/// `eta_out_bias` (the output-bias learning-rate multiplier) of a network law.
+pub(crate) fn validate_out_bias(law: &str, v: f64) -> Result<(), crate::ConfigError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(crate::ConfigError::new(
+            format!("laws.{law}.eta_out_bias"),
+            v,
+            "must be finite and >= 0",
+        ))
+    }
+}
+
+/// The largest learning rate with which the output layer's gradient step
+/// (eq 35) can be stable: LMS with momentum α on the normalised hidden signal
+/// (H tanh outputs in (−1, 1) and a bias input of 1, scaled by
+/// `eta_out_bias`) converges only if η (H + eta_out_bias) < 2 (1 + α)
+/// (docs/controllers.md, "Learning-rate bound"). A necessary condition, not a
+/// sufficient one: below it the divergence guard still stands.
+pub(crate) fn eta_bound(hidden: usize, alpha: f64, eta_out_bias: f64) -> f64 {
+    2.0 * (1.0 + alpha) / (hidden as f64 + eta_out_bias)
+}
+
+pub(crate) fn validate_training(
+    law: &str,
+    hidden: usize,
+    eta: f64,
+    alpha: f64,
+    eta_out_bias: f64,
+    init_scale: f64,
+    weight_bound: f64,
+) -> Result<(), crate::ConfigError> {
+    let key = |k: &str| format!("laws.{law}.{k}");
+    if !(eta.is_finite() && eta > 0.0) {
+        return Err(crate::ConfigError::new(
+            key("eta"),
+            eta,
+            "learning rate must be finite and > 0",
+        ));
+    }
+    if !(alpha.is_finite() && (0.0..1.0).contains(&alpha)) {
+        return Err(crate::ConfigError::new(
+            key("alpha"),
+            alpha,
+            "momentum must be in [0, 1)",
+        ));
+    }
+    validate_out_bias(law, eta_out_bias)?;
+    let bound = eta_bound(hidden, alpha, eta_out_bias);
+    if eta >= bound {
+        return Err(crate::ConfigError::new(
+            key("eta"),
+            eta,
+            format!(
+                "learning rate must be below {bound:.4} = 2(1 + alpha)/(H + eta_out_bias) with H = {hidden}, \
+                 alpha = {alpha}, eta_out_bias = {eta_out_bias}: beyond it the output layer's update diverges \
+                 (docs/controllers.md, \"Learning-rate bound\")"
+            ),
+        ));
+    }
+    if !(init_scale.is_finite() && init_scale >= 0.0) {
+        return Err(crate::ConfigError::new(
+            key("init_scale"),
+            init_scale,
+            "initial weight scale must be finite and >= 0",
+        ));
+    }
+    if !(weight_bound.is_finite() && weight_bound > 0.0) {
+        return Err(crate::ConfigError::new(
+            key("weight_bound"),
+            weight_bound,
+            "weight-norm bound must be finite and > 0",
+        ));
+    }
+    Ok(())
+}
+
+/// Checks one input scale factor.
+pub(crate) fn validate_scale(law: &str, name: &str, v: f64) -> Result<(), crate::ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(crate::ConfigError::new(
+            format!("laws.{law}.{name}"),
+            v,
+            "input scale must be finite and > 0",
+        ))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -417,96 +509,5 @@ mod tests {
             Mlp::<3, 4, 2>::new(5, 1.0, s).w1,
             Mlp::<3, 4, 2>::new(6, 1.0, s).w1
         );
-    }
-}
-
-/// Checks shared by every neural law's parameters; `law` names the table.
-/// `eta_out_bias` (the output-bias learning-rate multiplier) of a network law.
-pub(crate) fn validate_out_bias(law: &str, v: f64) -> Result<(), crate::ConfigError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(crate::ConfigError::new(
-            format!("laws.{law}.eta_out_bias"),
-            v,
-            "must be finite and >= 0",
-        ))
-    }
-}
-
-/// The largest learning rate with which the output layer's gradient step
-/// (eq 35) can be stable: LMS with momentum α on the normalised hidden signal
-/// (H tanh outputs in (−1, 1) and a bias input of 1, scaled by
-/// `eta_out_bias`) converges only if η (H + eta_out_bias) < 2 (1 + α)
-/// (docs/controllers.md, "Learning-rate bound"). A necessary condition, not a
-/// sufficient one: below it the divergence guard still stands.
-pub(crate) fn eta_bound(hidden: usize, alpha: f64, eta_out_bias: f64) -> f64 {
-    2.0 * (1.0 + alpha) / (hidden as f64 + eta_out_bias)
-}
-
-pub(crate) fn validate_training(
-    law: &str,
-    hidden: usize,
-    eta: f64,
-    alpha: f64,
-    eta_out_bias: f64,
-    init_scale: f64,
-    weight_bound: f64,
-) -> Result<(), crate::ConfigError> {
-    let key = |k: &str| format!("laws.{law}.{k}");
-    if !(eta.is_finite() && eta > 0.0) {
-        return Err(crate::ConfigError::new(
-            key("eta"),
-            eta,
-            "learning rate must be finite and > 0",
-        ));
-    }
-    if !(alpha.is_finite() && (0.0..1.0).contains(&alpha)) {
-        return Err(crate::ConfigError::new(
-            key("alpha"),
-            alpha,
-            "momentum must be in [0, 1)",
-        ));
-    }
-    validate_out_bias(law, eta_out_bias)?;
-    let bound = eta_bound(hidden, alpha, eta_out_bias);
-    if eta >= bound {
-        return Err(crate::ConfigError::new(
-            key("eta"),
-            eta,
-            format!(
-                "learning rate must be below {bound:.4} = 2(1 + alpha)/(H + eta_out_bias) with H = {hidden}, \
-                 alpha = {alpha}, eta_out_bias = {eta_out_bias}: beyond it the output layer's update diverges \
-                 (docs/controllers.md, \"Learning-rate bound\")"
-            ),
-        ));
-    }
-    if !(init_scale.is_finite() && init_scale >= 0.0) {
-        return Err(crate::ConfigError::new(
-            key("init_scale"),
-            init_scale,
-            "initial weight scale must be finite and >= 0",
-        ));
-    }
-    if !(weight_bound.is_finite() && weight_bound > 0.0) {
-        return Err(crate::ConfigError::new(
-            key("weight_bound"),
-            weight_bound,
-            "weight-norm bound must be finite and > 0",
-        ));
-    }
-    Ok(())
-}
-
-/// Checks one input scale factor.
-pub(crate) fn validate_scale(law: &str, name: &str, v: f64) -> Result<(), crate::ConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(crate::ConfigError::new(
-            format!("laws.{law}.{name}"),
-            v,
-            "input scale must be finite and > 0",
-        ))
     }
 }

@@ -48,8 +48,11 @@ pub struct LawSpec {
     /// The parameter table with every default filled in.
     pub defaults: fn() -> toml::Table,
     /// Builds the law from its `[laws.<name>]` table. Runs off the control thread.
-    pub build: fn(&toml::Table, &LawContext) -> Result<Box<dyn Controller>, ConfigError>,
+    pub build: BuildFn,
 }
+
+/// Builds a law from its parameter table and context (off the control thread).
+pub type BuildFn = fn(&toml::Table, &LawContext) -> Result<Box<dyn Controller>, ConfigError>;
 
 /// Every law, in the order of the paper's Table 1 (then the additions).
 pub static REGISTRY: &[LawSpec] = &[

@@ -334,8 +334,8 @@ impl Supervisor {
                         } else {
                             st.work.record(r.work_ns);
                         }
-                        for j in 0..2 {
-                            window_max[j] = window_max[j].max(r.e[j].abs());
+                        for (m, e) in window_max.iter_mut().zip(r.e) {
+                            *m = m.max(e.abs());
                         }
                         if let Some(w) = self.series.as_mut() {
                             w.line(

@@ -312,6 +312,9 @@ fn differentiate(t: &[f64], s: &mut [Setpoint]) {
 }
 
 /// A ready-to-sample trajectory.
+// Built once per run and sampled every tick: the inline table avoids a
+// pointer chase on the hot path, and its size costs nothing here.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Trajectory {
     Sines(Sines),
