@@ -295,7 +295,6 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     }
 }
 
-
 /// Checks shared by every neural law's parameters; `law` names the table.
 /// `eta_out_bias` (the output-bias learning-rate multiplier) of a network law.
 pub(crate) fn validate_out_bias(law: &str, v: f64) -> Result<(), crate::ConfigError> {
