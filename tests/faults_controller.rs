@@ -250,9 +250,16 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
         e_before > 0.05,
         "the trajectory was only {e_before} rad away: this reset proves nothing"
     );
+    // The reset tick starts from the hold's reference (the held position, at
+    // rest): the error there is only the hold's sag, and ct-nominal asks for
+    // the hold's own torque, so the command does not step.
     assert!(
-        e_at < 1e-9,
-        "the reset tick did not start from the measured position: |e| {e_at}"
+        e_at < 0.05,
+        "the reset tick did not start from the held position: |e| {e_at}"
+    );
+    assert!(
+        step_at < 1.0,
+        "the torque jumped by {step_at} N m at the reset (holding: {hold_steps} N m per tick)"
     );
     assert!(
         e_after < 0.25 * e_before,

@@ -60,7 +60,7 @@ struct Daemon {
     fallback: Option<Box<dyn Controller>>,
     /// Bumpless re-entry after a reset: setpoints are offset by δ(t), fading
     /// from the measured position to the trajectory over `REENTRY_S`.
-    reentry: Option<(u64, Vector2<f64>)>,
+    reentry: Option<Reentry>,
     s: ControllerSummary,
     last_wake: u64,
     first_wake: u64,
@@ -482,12 +482,16 @@ impl Daemon {
     }
 
     /// Offsets this tick's setpoint during a bumpless re-entry (after a reset):
-    /// δ(t) = δ0 (1 − s(τ)), s the minimum-jerk blend over `REENTRY_S`.
+    /// δ(t) = p(t) (1 − s(τ)) with p(t) = δ0 + v0 t + a0 t²/2 and s the
+    /// minimum-jerk blend over `REENTRY_S`. Since s, ṡ and s̈ are 0 at τ = 0,
+    /// the offset setpoint starts at the hold's reference (held position, zero
+    /// velocity and acceleration): no step in any term of the law at the reset.
     #[inline]
     fn apply_reentry(&mut self, tick: u64, input: &mut control_laws::ControlInput) {
-        let Some((k0, d0)) = self.reentry else { return };
+        let Some(r) = self.reentry else { return };
         let dur = REENTRY_S;
-        let tau = (tick.saturating_sub(k0)) as f64 * self.dt / dur;
+        let t = (tick.saturating_sub(r.tick)) as f64 * self.dt;
+        let tau = t / dur;
         if tau >= 1.0 {
             self.reentry = None;
             return;
@@ -495,9 +499,11 @@ impl Daemon {
         let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
         let sd = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / dur;
         let sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (dur * dur);
-        input.q_d += d0 * (1.0 - s);
-        input.qd_d -= d0 * sd;
-        input.qdd_d -= d0 * sdd;
+        let p = r.d0 + r.v0 * t + r.a0 * (t * t / 2.0);
+        let pd = r.v0 + r.a0 * t;
+        input.q_d += p * (1.0 - s);
+        input.qd_d += pd * (1.0 - s) - p * sd;
+        input.qdd_d += r.a0 * (1.0 - s) - pd * (2.0 * sd) - p * sdd;
     }
 
     /// Executes the pending command if its tick has come. On a swap the new law
@@ -518,14 +524,19 @@ impl Daemon {
                 None
             }
             LoopCmd::Reset { id } => {
-                let q_before = input.q_d;
                 let result = self.guard.reset(input);
                 if let Ok(Some(_)) = result {
-                    // Re-enter from where the arm is: offset the trajectory by the
-                    // current error and fade the offset out.
-                    let d0 = input.q - q_before;
-                    self.reentry = Some((tick, d0));
-                    input.q_d = input.q;
+                    // Re-enter from what the hold was commanding: the setpoint
+                    // starts at the held position at rest (so a computed-torque
+                    // law asks for exactly the hold's torque on this tick, sag
+                    // and all), then the offset to the trajectory fades out.
+                    self.reentry = Some(Reentry {
+                        tick,
+                        d0: self.guard.hold.target - input.q_d,
+                        v0: -input.qd_d,
+                        a0: -input.qdd_d,
+                    });
+                    self.apply_reentry(tick, input);
                     self.law.activate(input);
                 }
                 self.report(Report::ResetDone { id, tick, result });
@@ -621,6 +632,16 @@ impl Daemon {
             self.report(r);
         }
     }
+}
+
+/// A bumpless re-entry in progress: from `tick`, the setpoint is offset from
+/// the trajectory to the hold's reference (held position, at rest), faded out.
+#[derive(Debug, Clone, Copy)]
+struct Reentry {
+    tick: u64,
+    d0: Vector2<f64>,
+    v0: Vector2<f64>,
+    a0: Vector2<f64>,
 }
 
 /// Length of the bumpless re-entry onto the trajectory after a reset, s.
