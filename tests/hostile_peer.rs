@@ -257,3 +257,27 @@ fn after_sigkill_of_the_daemon_during_a_request_cleanup_finds_nothing_and_a_new_
     let (code, out, err) = armctl(&["cleanup", "--namespace", &ns]);
     assert_eq!(code, 0, "{out} {err}");
 }
+
+#[test]
+fn when_every_client_slot_is_taken_armctl_says_busy_and_works_once_one_frees() {
+    let sys = Run::new("hpbusy", "realtime", 0.0, "ct-nominal").start();
+    let ns = sys.ns.clone();
+    wait_for_daemon(&ns, Duration::from_secs(10));
+    // A peer holding every client slot of the control service.
+    let node = ipc_types::create_node("slot-hog").unwrap();
+    let svc = ipc_types::control_service(&node, &ipc_types::Namespace::new(&ns).unwrap()).unwrap();
+    let mut held = Vec::new();
+    while let Ok(c) = svc.client_builder().create() {
+        held.push(c);
+        assert!(held.len() <= 64, "no client limit");
+    }
+    assert!(!held.is_empty());
+    let (code, out, err) = armctl(&["status", "--namespace", &ns, "--timeout", "0.5"]);
+    assert_eq!(code, 1, "busy is a refusal, not 'no daemon': {out} {err}");
+    assert!(out.contains("busy") || err.contains("busy"), "{out} {err}");
+    held.pop();
+    let (code, out, err) = armctl(&["status", "--namespace", &ns, "--timeout", "5"]);
+    assert_eq!(code, 0, "{out} {err}");
+    drop(held);
+    drop(sys);
+}

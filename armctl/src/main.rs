@@ -58,11 +58,33 @@ fn request_inner(t: &Target, req: ControlRequest) -> Result<(bool, String, u64),
     let ns = ipc_types::Namespace::new(&t.namespace).map_err(|e| fail(e.to_string()))?;
     let node = ipc_types::create_node("armctl").map_err(|e| fail(e.to_string()))?;
     let svc = ipc_types::control_service(&node, &ns).map_err(|e| fail(e.to_string()))?;
-    let client = svc
-        .client_builder()
-        .create()
-        .map_err(|e| fail(format!("cannot create client: {e:?}")))?;
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs_f64(t.timeout);
+    // Every client slot taken (other operators' requests in flight): wait for
+    // one within the timeout, then say the service is busy. That is a refusal
+    // (exit 1), not "no daemon answered" (exit 2).
+    let client = loop {
+        use iceoryx2::service::port_factory::client::ClientCreateError;
+        match svc.client_builder().create() {
+            Ok(c) => break c,
+            Err(ClientCreateError::ExceedsMaxSupportedClients)
+                if std::time::Instant::now() < deadline =>
+            {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            Err(ClientCreateError::ExceedsMaxSupportedClients) => {
+                return Ok((
+                    false,
+                    format!(
+                        "the control service of namespace {:?} is busy: every client slot stayed \
+                         taken for --timeout {} s; try again",
+                        t.namespace, t.timeout
+                    ),
+                    0,
+                ));
+            }
+            Err(e) => return Err(fail(format!("cannot create client: {e:?}"))),
+        }
+    };
     // A request sent while no server is connected is never delivered: wait for one.
     loop {
         let pending = client
