@@ -8,18 +8,6 @@ use system_tests::*;
 
 const T: Duration = Duration::from_secs(90);
 
-fn wait_until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let deadline = Instant::now() + timeout;
-    while !f() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn tick_of(ns: &str) -> u64 {
-    status(ns)["tick"].as_u64().unwrap_or(0)
-}
-
 /// Slack on a detection time, past the latch: one daemon period for the
 /// check itself, the rest for the wake-up of a loaded (not stalled) machine.
 const DETECTION_SLACK_NS: u64 = 5_000_000;
@@ -75,7 +63,7 @@ fn when_plant_is_killed_controller_holds_once_the_state_latch_has_passed() {
         let ns = sys.ns.clone();
         wait_for_daemon(&ns, Duration::from_secs(10));
         let rec = Recorder::start(&ns);
-        wait_until("1000 ticks", Duration::from_secs(20), || {
+        wait_for("1000 ticks", Duration::from_secs(20), || {
             tick_of(&ns) > 1000
         });
         let before = status(&ns);
@@ -158,7 +146,7 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
     let mut sys = Run::new("plantrestart", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+    wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     // Restart the plant with the same arguments (the same time origin).
     let plant_args: Vec<String> =
         std::fs::read_to_string(format!("/proc/{}/cmdline", sys.plant.pid()))
@@ -169,7 +157,7 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
             .map(str::to_string)
             .collect();
     kill9(&mut sys.plant);
-    wait_until("stale_state", Duration::from_secs(5), || {
+    wait_for("stale_state", Duration::from_secs(5), || {
         status(&ns)["safe_state"] == "stale_state"
     });
     let log = sys.dir.path("plant2.log");
@@ -634,7 +622,7 @@ fn sigterm_during_motion_makes_a_controlled_stop_and_a_final_zero_torque() {
         .map(|p| p.pid() as u32)
         .collect();
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+    wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     let rec = Recorder::start(&ns);
     std::thread::sleep(Duration::from_millis(100));
     sys.ctrl.signal(libc::SIGTERM);
@@ -697,7 +685,7 @@ fn a_swap_flood_is_rejected_or_coalesced_and_the_active_law_keeps_running() {
     let sys = Run::new("swapflood", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_until("300 ticks", Duration::from_secs(20), || tick_of(&ns) > 300);
+    wait_for("300 ticks", Duration::from_secs(20), || tick_of(&ns) > 300);
     let rec = Recorder::start(&ns);
     // Waves of simultaneous requests from FLOOD_CLIENTS clients each.
     let mut accepted: Vec<(u64, String)> = Vec::new();
@@ -790,7 +778,7 @@ fn nan_setpoints_are_dropped_at_the_boundary_and_tracking_goes_on() {
     let mut sys = Run::new("nansetpoint", "realtime", 3.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+    wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     let from = (tick_of(&ns) + 5).to_string();
     let (st, out) = run_to_end(
         "fault-inject",
@@ -849,7 +837,7 @@ fn a_plant_stall_past_the_grace_but_short_of_the_latch_is_bridged_and_counted_no
         let mut sys = Run::new(&format!("stall{attempt}"), "realtime", 0.0, "ct-nominal").start();
         let ns = sys.ns.clone();
         wait_for_daemon(&ns, Duration::from_secs(10));
-        wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+        wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
         let rec = Recorder::start(&ns);
         let before = status(&ns);
         assert!(before["safe_state"].is_null(), "{before}");
@@ -951,7 +939,7 @@ fn the_same_plant_stall_under_the_strict_rt_profile_latches_stale_state() {
         .start();
         let ns = sys.ns.clone();
         wait_for_daemon(&ns, Duration::from_secs(10));
-        wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+        wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
         let rec = Recorder::start(&ns);
         let spurious = status(&ns)["state_gaps"]["latched"].clone();
         let (code, out, err) = armctl(&["reset", "--namespace", &ns]);

@@ -7,10 +7,6 @@ use system_tests::*;
 
 const T: Duration = Duration::from_secs(90);
 
-fn tick_of(ns: &str) -> u64 {
-    status(ns)["tick"].as_u64().unwrap_or(0)
-}
-
 /// `hostile-peer request` against `ns`: (exit ok, output).
 fn raw_request(ns: &str, args: &[&str]) -> (bool, String) {
     let mut a = vec!["request", "--namespace", ns];

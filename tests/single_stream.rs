@@ -1,24 +1,12 @@
 //! One plant, one trajectory, one followed stream per input: a second
 //! publisher never steers the law.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use ipc_types::*;
 use system_tests::*;
 
 const T: Duration = Duration::from_secs(90);
-
-fn wait_until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let deadline = Instant::now() + timeout;
-    while !f() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn tick_of(ns: &str) -> u64 {
-    status(ns)["tick"].as_u64().unwrap_or(0)
-}
 
 fn alive(p: &mut Proc) -> bool {
     p.child
@@ -31,7 +19,7 @@ fn a_second_plant_and_a_second_trajectory_are_refused_naming_the_namespace_and_t
     let mut sys = Run::new("twoplants", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_until("200 ticks", Duration::from_secs(20), || tick_of(&ns) > 200);
+    wait_for("200 ticks", Duration::from_secs(20), || tick_of(&ns) > 200);
     // The reported case: a second plant with --duration 1 ended the real run.
     for (bin, live) in [
         ("plant-sim", sys.plant.pid()),
@@ -66,7 +54,7 @@ fn a_rogue_publisher_beside_the_live_plant_and_trajectory_never_steers_the_law_a
     let mut sys = Run::new("rogue", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+    wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     let rec = Recorder::start(&ns);
     let n = Namespace::new(&ns).unwrap();
     let node = create_node("rogue").unwrap();
@@ -158,7 +146,7 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
     let mut sys = Run::new("takeover", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_until("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
+    wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     let plant_args: Vec<String> =
         std::fs::read_to_string(format!("/proc/{}/cmdline", sys.plant.pid()))
             .unwrap()
@@ -170,7 +158,7 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
     let rec = Recorder::start(&ns);
     std::thread::sleep(Duration::from_millis(200));
     kill9(&mut sys.plant);
-    wait_until("stale_state", Duration::from_secs(5), || {
+    wait_for("stale_state", Duration::from_secs(5), || {
         status(&ns)["safe_state"] == "stale_state"
     });
     sys.plant = Proc::spawn("plant-sim", &plant_args, sys.dir.path("plant2.log"));

@@ -345,6 +345,11 @@ pub fn armctl(args: &[&str]) -> (i32, String, String) {
     )
 }
 
+/// The daemon's current tick (0 if it does not say).
+pub fn tick_of(ns: &str) -> u64 {
+    status(ns)["tick"].as_u64().unwrap_or(0)
+}
+
 /// `armctl status --json` of a namespace.
 pub fn status(ns: &str) -> serde_json::Value {
     let (code, out, err) = armctl(&["status", "--json", "--namespace", ns, "--timeout", "5"]);
