@@ -566,10 +566,23 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             }
             if let Some(ns) = namespace {
                 let ns = ipc_types::Namespace::new(&ns).map_err(|e| e.to_string())?;
-                let left = ipc_types::services_left(&ns);
+                // An observer still attached (an `armctl stats` or `monitor`
+                // started just before the system stopped) keeps a service alive
+                // until it notices and exits, within its --timeout (2 s by
+                // default): give such live users a bounded moment, cleaning any
+                // that die meanwhile, before calling what is left a leak.
+                let deadline = std::time::Instant::now() + CLEANUP_GRACE;
+                let mut left = ipc_types::services_left(&ns);
+                while !left.is_empty() && std::time::Instant::now() < deadline {
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                    ipc_types::cleanup_dead_nodes();
+                    left = ipc_types::services_left(&ns);
+                }
                 if !left.is_empty() {
                     eprintln!(
-                        "armctl cleanup: services still present: {}",
+                        "armctl cleanup: services still present {} s after the stop: {} \
+                         (held by a process that is still running, or leaked)",
+                        CLEANUP_GRACE.as_secs(),
                         left.join(", ")
                     );
                     return Ok(ExitCode::FAILURE);
@@ -579,6 +592,10 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
         }
     }
 }
+
+/// How long `armctl cleanup --namespace` waits for live users of the
+/// namespace's services (observers finishing) to leave.
+const CLEANUP_GRACE: std::time::Duration = std::time::Duration::from_secs(5);
 
 fn us(v: &Value, key: &str, q: &str) -> String {
     v.get(key)
@@ -723,6 +740,15 @@ struct StatsSub {
 impl StatsSub {
     fn new(t: &Target) -> Result<Self, String> {
         let ns = ipc_types::Namespace::new(&t.namespace).map_err(|e| e.to_string())?;
+        // Only a daemon creates its stats topic: an observer that created it
+        // would keep a stopped system's service alive, and wait for nothing.
+        let name = ns.service(ipc_types::topic::STATS);
+        if !ipc_types::services_left(&ns).contains(&name) {
+            return Err(format!(
+                "no controller daemon is running in namespace {:?} (no {name} service)",
+                t.namespace
+            ));
+        }
         let node = ipc_types::create_node("armctl").map_err(|e| e.to_string())?;
         let f = ipc_types::stats_service(&node, &ns).map_err(|e| e.to_string())?;
         let sub = ipc_types::subscriber(&f, "stats", 1).map_err(|e| e.to_string())?;
