@@ -52,6 +52,16 @@ for _ in $(seq 100); do
 done
 [ ${#pid[@]} -ge 3 ] || { echo "soak: the three processes did not start; see $out/launch.log" >&2; kill -TERM $launcher; wait $launcher; exit 1; }
 rss() { awk '/^VmRSS/ {print $2}' "/proc/$1/status" 2>/dev/null || echo 0; }
+# One row per process per second: t, process, RssAnon, RssFile, RssShmem (kB),
+# so that growth can be told apart from the shared-memory pages that come and
+# go with the observers (rss.csv in the output folder; plot it by process).
+echo "t_s,process,rss_anon_kb,rss_file_kb,rss_shmem_kb" >"$out/rss.csv"
+sample() {
+  for c in "${!pid[@]}"; do
+    awk -v t="$1" -v c="$c" '/^RssAnon/ {a=$2} /^RssFile/ {f=$2} /^RssShmem/ {s=$2}
+      END { if (a != "") printf "%s,%s,%s,%s,%s\n", t, c, a, f, s }' "/proc/${pid[$c]}/status" 2>/dev/null >>"$out/rss.csv"
+  done
+}
 declare -A rss0=() rss1=() rss2=()
 sleep 5
 for c in "${!pid[@]}"; do rss0[$c]=$(rss "${pid[$c]}"); done
@@ -66,6 +76,7 @@ while kill -0 $launcher 2>/dev/null && [ $t -lt $((secs + 30)) ]; do
     k=$((k + 1))
   fi
   sleep 1; t=$((SECONDS - t0 + 5))
+  sample "$t"
   if [ $first_minute_done = 0 ] && [ $t -ge 60 ]; then
     for c in "${!pid[@]}"; do rss1[$c]=$(rss "${pid[$c]}"); done
     first_minute_done=1
@@ -91,14 +102,34 @@ print(f"soak: {minutes} min realtime, default config, observer attaching every s
 print(f"launcher exit status {lrc}")
 if lrc != "0": ok = False
 rows = {}
+series = {}
+for line in open(f"{out}/rss.csv").read().split("\n")[1:]:
+    if not line: continue
+    t, c, a, f, sh = line.split(",")
+    series.setdefault(c, []).append((int(t), int(a), int(f), int(sh)))
+def med(v):
+    v = sorted(v); return v[len(v) // 2] if v else 0
+print("RSS (kB): total at 5 s / 1 min / end; growth after the first minute as the median of the")
+print("last 30 s minus the median of 60-90 s, in all and of the process's own heap (RssAnon):")
 for item in filter(None, rs.split(";")):
     name, vals = item.split("=")
     r0, r1, r2 = (int(x) for x in vals.split(","))
-    grow = r2 - r1
-    rows[name] = {"rss_kb_start": r0, "rss_kb_1min": r1, "rss_kb_end": r2, "growth_after_1min_kb": grow}
-    flag = "" if grow <= 256 else "   ** more than 256 kB **"
-    if grow > 256: ok = False
-    print(f"  {name:<18} RSS {r0} kB at 5 s, {r1} kB at 1 min, {r2} kB at the end: {grow:+d} kB after the first minute{flag}")
+    sr = series.get(name, [])
+    tmax = max((x[0] for x in sr), default=0)
+    early = [x for x in sr if 60 <= x[0] < 90]
+    late = [x for x in sr if x[0] > tmax - 30]
+    tot = lambda x: x[1] + x[2] + x[3]
+    g_total = med([tot(x) for x in late]) - med([tot(x) for x in early])
+    g_anon = med([x[1] for x in late]) - med([x[1] for x in early])
+    swing = (max((tot(x) for x in sr if x[0] >= 60), default=0) - min((tot(x) for x in sr if x[0] >= 60), default=0))
+    rows[name] = {"rss_kb_start": r0, "rss_kb_1min": r1, "rss_kb_end": r2,
+                  "growth_after_1min_kb": g_total, "anon_growth_after_1min_kb": g_anon,
+                  "swing_after_1min_kb": swing}
+    bad = g_total > 256 or g_anon > 256
+    if bad: ok = False
+    flag = "   ** more than 256 kB **" if bad else ""
+    print(f"  {name:<18} {r0} / {r1} / {r2}: growth {g_total:+d} kB, heap {g_anon:+d} kB (swing after 1 min {swing} kB){flag}")
+print(f"per-second RSS by kind: {out}/rss.csv")
 print(f"/dev/shm: {len(before)} entries before, {len(after)} after; added {added or 'none'}, removed {removed or 'none'}")
 if added: ok = False
 try:

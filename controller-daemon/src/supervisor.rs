@@ -550,7 +550,7 @@ impl Supervisor {
                 if let Some((_, p)) = &stats_pub {
                     send(p, win.stats(&state, st.swaps.len() as u64));
                 }
-                win = Window::default();
+                win.reset();
                 last_stats = Instant::now();
             }
             if let Some((_, srv)) = &server {
@@ -968,6 +968,22 @@ fn dist_ns(d: Distribution) -> DistNs {
 }
 
 impl Window {
+    /// Starts the next second in the same buffers: allocating five histograms
+    /// a second made the daemon's RSS swing by ~0.9 MB as the allocator handed
+    /// the pages back and took them again (seen in scripts/soak.sh).
+    fn reset(&mut self) {
+        for h in [
+            &mut self.wake,
+            &mut self.period,
+            &mut self.compute,
+            &mut self.age,
+            &mut self.work,
+        ] {
+            h.reset();
+        }
+        self.max_abs_e = [0.0; 2];
+    }
+
     fn record(&mut self, r: &TickRecord) {
         self.wake.record(r.lateness_ns.max(0) as u64);
         if r.period_ns > 0 {
