@@ -7,6 +7,9 @@ set -u -o pipefail
 # Signals from the first instant: until the processes run there is nothing to
 # stop, so a Ctrl-C here just ends the script (the real handler comes below).
 trap 'echo "launch.sh: stopped before the run started" >&2; exit 0' INT TERM
+# A reader of our output that goes away (`| tee`, ended by the same Ctrl-C)
+# must not kill the launcher half-way through stopping the processes.
+trap '' PIPE
 
 usage() {
   cat <<'USAGE'

@@ -209,3 +209,70 @@ fn sigint_to_the_launcher_at_any_moment_leaves_nothing_behind() {
         );
     }
 }
+
+/// A user's `scripts/launch.sh | tee log` ended by Ctrl-C: the reader dies
+/// with the launcher's signal. Neither the launcher nor the daemon may die of
+/// the broken pipe half-way through the stop (they did: the launcher was
+/// killed by SIGPIPE in its handler and left all three processes running).
+#[test]
+fn sigint_to_the_launcher_whose_output_reader_died_still_stops_everything() {
+    let ns = namespace("sigpipe");
+    let dir = Scratch::new("sigpipe");
+    let mut child = std::process::Command::new("bash")
+        .args([
+            "-c",
+            // stdout and stderr into the one pipe, as `2>&1 | tee` does
+            &format!(
+                "exec scripts/launch.sh --no-build --namespace {ns} --out-dir {} 2>&1",
+                dir.0.display()
+            ),
+        ])
+        .current_dir(repo_root())
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Read the first lines (the system is up once the namespace is named),
+    // then close the pipe, as a dead `tee` does.
+    {
+        use std::io::BufRead;
+        let out = child.stdout.take().unwrap();
+        let mut lines = std::io::BufReader::new(out).lines();
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        while std::time::Instant::now() < deadline {
+            match lines.next() {
+                Some(Ok(l)) if l.starts_with("t=") => break,
+                Some(Ok(_)) => {}
+                _ => break,
+            }
+        }
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut launcher = Proc {
+        name: "launch.sh".into(),
+        child: Some(child),
+        log: dir.path("none.log"),
+    };
+    launcher.signal(libc::SIGINT);
+    launcher.wait_ok(Duration::from_secs(20));
+    let left = our_processes(&ns);
+    if !left.is_empty() {
+        // the test's own mess: stop the orphans before failing
+        for e in std::fs::read_dir("/proc").unwrap().flatten() {
+            let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+            if String::from_utf8_lossy(&cmd).contains(&ns) {
+                if let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() {
+                    // SAFETY: signalling a process this test started (its namespace).
+                    unsafe { libc::kill(pid, libc::SIGTERM) };
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_secs(3));
+    }
+    assert!(left.is_empty(), "processes left: {left:?}");
+    let s = read_json(&dir.path("controller.json"));
+    assert_eq!(s["exit"], "SIGTERM", "{s}");
+    let services = ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap());
+    assert!(services.is_empty(), "services left: {services:?}");
+}

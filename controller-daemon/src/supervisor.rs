@@ -415,10 +415,14 @@ impl Supervisor {
                         }
                     }
                     Ok(Report::SafeState { tick, cause }) => {
-                        tracing::warn!(
-                            "safe state at tick {tick}: hold ({}); `armctl reset` to leave it",
-                            cause.as_str()
-                        );
+                        if cause == crate::safety::SafeCause::Shutdown {
+                            tracing::info!("tick {tick}: stopping: hold, then a final zero torque");
+                        } else {
+                            tracing::warn!(
+                                "safe state at tick {tick}: hold ({}); `armctl reset` to leave it",
+                                cause.as_str()
+                            );
+                        }
                         state.safe = Some(cause.as_str());
                         state.safe_code = cause as u32;
                         st.safe_states.push((tick, cause.as_str()));
@@ -586,7 +590,11 @@ impl Supervisor {
             if let Some(iv) = self.status_interval {
                 if last_print.elapsed() >= iv && st.compute.count() > 0 {
                     let (w, c) = (st.wake_lateness.summary(), st.compute.summary());
-                    println!(
+                    // Not println!: a reader that went away (a `| tee` ended by
+                    // the same Ctrl-C) must not panic this thread mid-stop.
+                    use std::io::Write as _;
+                    let written = writeln!(
+                        std::io::stdout().lock(),
                         "t={:7.2}s law={:<18} |e1|max={:.2e} |e2|max={:.2e} wake p50={:.1}us p99={:.1}us compute p50={:.2}us misses={} {} swaps={}{}{}",
                         state.t,
                         state.law,
@@ -601,6 +609,10 @@ impl Supervisor {
                         drops_text(&state),
                         state.safe.map(|c| format!("  SAFE STATE: hold ({c}); `armctl reset` to leave")).unwrap_or_default()
                     );
+                    if let Err(e) = written {
+                        tracing::warn!("status line: stdout is gone ({e}); no more status lines");
+                        self.status_interval = None;
+                    }
                     window_max = [0.0; 2];
                     last_print = Instant::now();
                 }
