@@ -148,14 +148,7 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     // Restart the plant with the same arguments (the same time origin).
-    let plant_args: Vec<String> =
-        std::fs::read_to_string(format!("/proc/{}/cmdline", sys.plant.pid()))
-            .unwrap()
-            .split('\0')
-            .skip(1)
-            .filter(|s| !s.is_empty())
-            .map(str::to_string)
-            .collect();
+    let plant_args = args_of(sys.plant.pid());
     kill9(&mut sys.plant);
     wait_for("stale_state", Duration::from_secs(5), || {
         status(&ns)["safe_state"] == "stale_state"

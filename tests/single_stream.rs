@@ -147,14 +147,7 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
-    let plant_args: Vec<String> =
-        std::fs::read_to_string(format!("/proc/{}/cmdline", sys.plant.pid()))
-            .unwrap()
-            .split('\0')
-            .skip(1)
-            .filter(|s| !s.is_empty())
-            .map(str::to_string)
-            .collect();
+    let plant_args = args_of(sys.plant.pid());
     let rec = Recorder::start(&ns);
     std::thread::sleep(Duration::from_millis(200));
     kill9(&mut sys.plant);

@@ -345,6 +345,17 @@ pub fn armctl(args: &[&str]) -> (i32, String, String) {
     )
 }
 
+/// The arguments a running process was started with (to restart it alike).
+pub fn args_of(pid: i32) -> Vec<String> {
+    std::fs::read_to_string(format!("/proc/{pid}/cmdline"))
+        .unwrap_or_else(|e| panic!("/proc/{pid}/cmdline: {e}"))
+        .split('\0')
+        .skip(1)
+        .filter(|s| !s.is_empty())
+        .map(str::to_string)
+        .collect()
+}
+
 /// The daemon's current tick (0 if it does not say).
 pub fn tick_of(ns: &str) -> u64 {
     status(ns)["tick"].as_u64().unwrap_or(0)
