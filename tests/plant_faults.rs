@@ -349,10 +349,12 @@ fn malformed_torque_streams_never_reach_the_integrator_and_fall_into_zero_torque
     }
 }
 
-#[test]
-fn nan_torques_beside_a_live_controller_are_dropped_and_the_arm_keeps_tracking() {
-    let ns = namespace("nanlive");
-    let dir = Scratch::new("nanlive");
+/// A realtime system with a torque injector (`fault`) beside its live
+/// controller for 1.5 s; everything stopped and checked left clean. Returns
+/// the plant's summary and the injector's log.
+fn torque_injector_beside_a_live_system(test: &str, fault: &str) -> (serde_json::Value, String) {
+    let ns = namespace(test);
+    let dir = Scratch::new(test);
     let start = rt_timing::now_ns() + 500_000_000;
     let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
     let mut pids = vec![traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
@@ -367,7 +369,7 @@ fn nan_torques_beside_a_live_controller_are_dropped_and_the_arm_keeps_tracking()
                 "--topic",
                 "torque",
                 "--fault",
-                "nan",
+                fault,
                 "--value",
                 "80",
                 "--duration",
@@ -381,7 +383,13 @@ fn nan_torques_beside_a_live_controller_are_dropped_and_the_arm_keeps_tracking()
     stop_ok(&mut plant, T);
     stop_ok(&mut ctrl, T);
     stop_ok(&mut traj, T);
-    let p = read_json(&dir.path("plant.json"));
+    assert_nothing_left(&ns, &pids);
+    (read_json(&dir.path("plant.json")), inj.log_text())
+}
+
+#[test]
+fn nan_torques_beside_a_live_controller_are_dropped_and_the_arm_keeps_tracking() {
+    let (p, _) = torque_injector_beside_a_live_system("nanlive", "nan");
     println!(
         "plant: rejected {} accepted {} zero {} safe {} events {}",
         p["rejected"],
@@ -394,52 +402,19 @@ fn nan_torques_beside_a_live_controller_are_dropped_and_the_arm_keeps_tracking()
     assert!(p["accepted_commands"].as_u64().unwrap() >= 1000, "{p}");
     assert_eq!(p["safe_state"], serde_json::Value::Null, "{p}");
     assert_eq!(p["joint_limit"], serde_json::Value::Null, "{p}");
-    assert_nothing_left(&ns, &pids);
 }
 
 #[test]
 fn a_second_well_formed_torque_stream_beside_a_live_controller_is_rejected_as_another_stream() {
     // The injector's commands are valid in every other respect (they answer
     // the newest state, stamped now): only the publisher is not the followed one.
-    let ns = namespace("otherstream");
-    let dir = Scratch::new("otherstream");
-    let start = rt_timing::now_ns() + 500_000_000;
-    let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
-    let mut pids = vec![traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
-    sleep_until_ns(start + 300_000_000);
-    let mut inj = Proc::spawn(
-        "fault-inject",
-        &with_args(
-            &[],
-            &[
-                "--namespace",
-                &ns,
-                "--topic",
-                "torque",
-                "--fault",
-                "valid",
-                "--value",
-                "80",
-                "--duration",
-                "1.5",
-            ],
-        ),
-        dir.path("inject.log"),
-    );
-    pids.push(inj.pid() as u32);
-    assert!(inj.wait_ok(T).success(), "{}", inj.log_text());
-    let sent: u64 = inj
-        .log_text()
+    let (p, inj_log) = torque_injector_beside_a_live_system("otherstream", "valid");
+    let sent: u64 = inj_log
         .split("sent ")
         .nth(1)
         .and_then(|r| r.split(' ').next())
         .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("{}", inj.log_text()));
-    stop_ok(&mut plant, T);
-    stop_ok(&mut ctrl, T);
-    stop_ok(&mut traj, T);
-    assert_nothing_left(&ns, &pids);
-    let p = read_json(&dir.path("plant.json"));
+        .unwrap_or_else(|| panic!("{inj_log}"));
     println!(
         "plant: injector sent {sent}; rejected {} accepted {} safe {} events {}",
         p["rejected"], p["accepted_commands"], p["safe_state"], p["safe_state_events"]
