@@ -201,7 +201,6 @@ impl Controller for NnFeedbackError {
 mod tests {
     use super::*;
     use crate::testutil::*;
-    use trajectory::TrajectorySpec;
 
     #[test]
     fn residual_shrinks_as_the_network_learns() {
@@ -230,28 +229,14 @@ mod tests {
 
     #[test]
     fn weights_past_their_bound_trip_the_divergence_guard() {
-        // Learning rates that the bound admits can still diverge (nn-nonmodel
-        // does, below it); the guard is what catches that. Here it is made to
-        // trip with a weight-norm bound below the initial weights.
-        let mut t = toml::Table::new();
-        t.insert("weight_bound".into(), 1e-3.into());
-        let r = run_raw(NAME, &t, 1.0, TrajectorySpec::paper());
-        assert!(
-            matches!(r.error, Some((_, LawError::Diverged))),
-            "{:?}",
-            r.error
-        );
+        // Learning rates the bound admits can still diverge (nn-nonmodel does,
+        // below it); the guard catches that.
+        assert_weight_guard_trips(NAME);
     }
 
     #[test]
     fn a_learning_rate_beyond_the_lms_bound_is_refused_naming_the_bound() {
-        let mut t = toml::Table::new();
-        t.insert("eta".into(), 5.0.into());
-        let msg = crate::build(NAME, &t, &ctx())
-            .err()
-            .expect("refused")
-            .to_string();
-        assert!(msg.contains("0.3000"), "{msg}");
+        assert_eta_refused(NAME, 5.0, "0.3000");
     }
 
     #[test]

@@ -247,16 +247,9 @@ mod tests {
 
     #[test]
     fn a_learning_rate_beyond_the_lms_bound_is_refused_naming_the_bound() {
+        // H = 10, alpha = 0.5, eta_out_bias = 1: 2 * 1.5 / 11
         for eta in [1e308, 0.3] {
-            let mut t = toml::Table::new();
-            t.insert("eta".into(), eta.into());
-            let e = crate::build(NAME, &t, &ctx()).err().expect("refused");
-            let msg = e.to_string();
-            // H = 10, alpha = 0.5, eta_out_bias = 1: 2 * 1.5 / 11
-            assert!(
-                msg.contains("laws.nn-feedforward.eta") && msg.contains("0.2727"),
-                "{msg}"
-            );
+            assert_eta_refused(NAME, eta, "0.2727");
         }
         let mut t = toml::Table::new();
         t.insert("eta".into(), 0.27.into());
@@ -265,17 +258,9 @@ mod tests {
 
     #[test]
     fn weights_past_their_bound_trip_the_divergence_guard() {
-        // Learning rates that the bound admits can still diverge (nn-nonmodel
-        // does, below it); the guard is what catches that. Here it is made to
-        // trip with a weight-norm bound below the initial weights.
-        let mut t = toml::Table::new();
-        t.insert("weight_bound".into(), 1e-3.into());
-        let r = run_raw(NAME, &t, 1.0, TrajectorySpec::paper());
-        assert!(
-            matches!(r.error, Some((_, LawError::Diverged))),
-            "{:?}",
-            r.error
-        );
+        // Learning rates the bound admits can still diverge (nn-nonmodel does,
+        // below it); the guard catches that.
+        assert_weight_guard_trips(NAME);
     }
 
     #[test]

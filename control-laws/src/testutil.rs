@@ -142,3 +142,31 @@ pub fn assert_rejected(name: &str, key: &str, value: toml::Value) {
         ),
     }
 }
+
+/// A network law's learning rate `eta` is refused at build time, and the
+/// message names the bound `bound` (its printed digits).
+pub fn assert_eta_refused(name: &str, eta: f64, bound: &str) {
+    let mut t = toml::Table::new();
+    t.insert("eta".into(), eta.into());
+    let msg = crate::build(name, &t, &ctx())
+        .err()
+        .unwrap_or_else(|| panic!("{name}: eta = {eta} was accepted"))
+        .to_string();
+    assert!(
+        msg.contains(&format!("laws.{name}.eta")) && msg.contains(bound),
+        "{msg}"
+    );
+}
+
+/// A weight-norm bound below the initial weights makes the divergence guard
+/// of network law `name` trip (the guard behind the learning-rate bound).
+pub fn assert_weight_guard_trips(name: &str) {
+    let mut t = toml::Table::new();
+    t.insert("weight_bound".into(), 1e-3.into());
+    let r = run_raw(name, &t, 1.0, trajectory::TrajectorySpec::paper());
+    assert!(
+        matches!(r.error, Some((_, crate::LawError::Diverged))),
+        "{name}: {:?}",
+        r.error
+    );
+}
