@@ -3,6 +3,7 @@
 
 use std::time::{Duration, Instant};
 
+use control_laws::control_core::SafeCause;
 use ipc_types::*;
 use system_tests::*;
 

@@ -5,12 +5,7 @@ use std::time::Duration;
 use system_tests::*;
 
 fn in_process_i(law: &str, seconds: f64) -> [f64; 2] {
-    let cfg = scenario::ScenarioConfig::load(None).unwrap();
-    let ticks = cfg.ticks_for(seconds);
-    let mut l = cfg.build_law(law).unwrap();
-    let r = control_laws::closed_loop::run(l.as_mut(), &cfg.run_spec(ticks, false));
-    let i = r.metrics.i();
-    [i[0], i[1]]
+    in_process(law, seconds).metrics.i()
 }
 
 #[test]

@@ -186,12 +186,7 @@ fn plant_refuses_a_joint_state_service_with_an_incompatible_layout() {
 }
 
 fn in_process_i(law: &str, seconds: f64) -> [f64; 2] {
-    let cfg = scenario::ScenarioConfig::load(None).unwrap();
-    let ticks = cfg.ticks_for(seconds);
-    let mut l = cfg.build_law(law).unwrap();
-    let r = control_laws::closed_loop::run(l.as_mut(), &cfg.run_spec(ticks, false));
-    let i = r.metrics.i();
-    [i[0], i[1]]
+    in_process(law, seconds).metrics.i()
 }
 
 #[test]

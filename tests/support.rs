@@ -658,3 +658,12 @@ impl StateWatch {
         out
     }
 }
+
+/// The canonical scenario's in-process run of `law` for `seconds`: the
+/// control core driven by the integrator, as a lockstep run drives it.
+pub fn in_process(law: &str, seconds: f64) -> control_laws::closed_loop::RunResult {
+    let cfg = canonical();
+    let ticks = cfg.ticks_for(seconds);
+    let l = cfg.build_law(law).unwrap();
+    cfg.run_in_process(l, ticks, false).unwrap()
+}

@@ -6,13 +6,6 @@ use system_tests::*;
 
 const T: Duration = Duration::from_secs(60);
 
-fn in_process(law: &str, seconds: f64) -> control_laws::closed_loop::RunResult {
-    let cfg = scenario::ScenarioConfig::load(None).unwrap();
-    let ticks = cfg.ticks_for(seconds);
-    let mut l = cfg.build_law(law).unwrap();
-    control_laws::closed_loop::run(l.as_mut(), &cfg.run_spec(ticks, false))
-}
-
 #[test]
 fn lockstep_across_processes_is_bit_identical_to_the_in_process_runner() {
     for law in ["ct-nominal", "pd"] {

@@ -801,7 +801,7 @@ fn stats_json(s: &ipc_types::LoopStats) -> Value {
         "max_abs_e": s.max_abs_e,
         "deadline_misses": s.deadline_misses,
         "swaps": s.swaps,
-        "safe_state": ipc_types::SafeCause::from_code(s.safe_state).map(|c| c.as_str()),
+        "safe_state": control_laws::control_core::SafeCause::from_code(s.safe_state).map(|c| c.as_str()),
         "dropped_records": s.dropped_records,
         "rejected_messages": s.rejected_messages,
         "publish_failures": s.publish_failures,
@@ -826,7 +826,10 @@ fn stats_text(s: &ipc_types::LoopStats) -> String {
         s.t,
         s.swaps,
         s.deadline_misses,
-        match (s.safe_state, ipc_types::SafeCause::from_code(s.safe_state)) {
+        match (
+            s.safe_state,
+            control_laws::control_core::SafeCause::from_code(s.safe_state)
+        ) {
             (0, _) => "none".to_string(),
             (_, Some(c)) => format!("hold ({})", c.as_str()),
             (code, None) => format!("unknown code {code}"),

@@ -190,7 +190,6 @@ mod tests {
             residual_from: ticks.saturating_sub(2000),
             trajectory: TrajectorySpec::paper().build().unwrap(),
             record_series: false,
-            limiter: None,
         };
         run(&mut law, &spec)
     }

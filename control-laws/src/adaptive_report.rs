@@ -62,7 +62,6 @@ fn adaptive_figures_table() {
         residual_from: 15000,
         trajectory: TrajectorySpec::paper().build().unwrap(),
         record_series: false,
-        limiter: None,
     };
     let r = crate::closed_loop::run(&mut law, &spec);
     println!(

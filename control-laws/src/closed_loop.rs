@@ -1,102 +1,25 @@
-//! The in-process runner: the same plant, trajectory and law code as the three
-//! processes, stepped in one thread without IPC. A lockstep run across the
-//! processes performs exactly these operations in exactly this order, so the two
-//! give bit-identical I1, I2 (tested in `tests/lockstep.rs`).
+//! The in-process runner: the [`ControlCore`] driven by the integrator, in one
+//! thread, without IPC. A lockstep run across the processes offers the core
+//! the same states and setpoints and asks it for the same ticks, so the two
+//! give bit-identical results (tested in `tests/core_identity.rs` for every
+//! law).
 //!
-//! Also here: the performance criterion of eqs 45-46 ([`Metrics`]) and its closed
-//! form for exact computed torque ([`closed_form_i`]).
+//! Also here: the closed form of the performance criterion of eqs 45-46 for
+//! exact computed torque ([`closed_form_i`]).
 
-use arm_model::{ArmModel, Plant, PlantState, Theta};
+use arm_model::{ArmModel, Plant, Theta};
 use nalgebra::{Matrix2, Vector2};
-use trajectory::{tick_time, Setpoint, Trajectory};
+use trajectory::{tick_time, Trajectory};
 
-use crate::{ControlInput, Controller, LawError};
+use crate::control_core::{
+    Command, ControlCore, CoreConfig, CoreCounters, Event, LawBox, LawFault, MonotonicClock,
+    SafeCause, SafetyCfg, SetpointSample, StateSample,
+};
+use crate::{Controller, LawContext, LawError};
 
-/// The input of tick `k`: one definition for the runner and the daemon.
-#[inline]
-pub fn control_input(k: u64, dt: f64, s: &PlantState, sp: &Setpoint) -> ControlInput {
-    ControlInput {
-        t: tick_time(k, dt),
-        dt,
-        q: s.q,
-        qd: s.qd,
-        qdd: s.qdd,
-        q_d: sp.q,
-        qd_d: sp.qd,
-        qdd_d: sp.qdd,
-    }
-}
+pub use crate::control_core::{control_input, Metrics};
 
-/// Running mean-square tracking errors (eqs 45-46) and the other figures of a run.
-/// Fixed-size: recording a tick never allocates.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Metrics {
-    n: u64,
-    sum_e2: [f64; 2],
-    max_abs_e: [f64; 2],
-    sum_tau2: [f64; 2],
-    /// Ticks at or after this one also count in the residual.
-    residual_from: u64,
-    res_n: u64,
-    res_sum_e2: [f64; 2],
-}
-
-impl Metrics {
-    /// `residual_from`: first tick of the residual window (the last 5 s, say).
-    pub fn new(residual_from: u64) -> Self {
-        Self {
-            n: 0,
-            sum_e2: [0.0; 2],
-            max_abs_e: [0.0; 2],
-            sum_tau2: [0.0; 2],
-            residual_from,
-            res_n: 0,
-            res_sum_e2: [0.0; 2],
-        }
-    }
-
-    /// Records tick `k` with error `e` and the torque the law answered with.
-    /// I = (1/T)∫e² dt is taken as the mean of e_k² over the ticks
-    /// (rectangle rule: Σ e_k² dt / (N dt)).
-    #[inline]
-    pub fn record(&mut self, k: u64, e: &Vector2<f64>, tau: &Vector2<f64>) {
-        self.n += 1;
-        for j in 0..2 {
-            self.sum_e2[j] += e[j] * e[j];
-            self.max_abs_e[j] = self.max_abs_e[j].max(e[j].abs());
-            self.sum_tau2[j] += tau[j] * tau[j];
-        }
-        if k >= self.residual_from {
-            self.res_n += 1;
-            for j in 0..2 {
-                self.res_sum_e2[j] += e[j] * e[j];
-            }
-        }
-    }
-
-    pub fn ticks(&self) -> u64 {
-        self.n
-    }
-    /// [I1, I2] of eqs 45-46 over the recorded ticks.
-    pub fn i(&self) -> [f64; 2] {
-        let n = self.n.max(1) as f64;
-        [self.sum_e2[0] / n, self.sum_e2[1] / n]
-    }
-    /// Mean-square errors over the residual window.
-    pub fn residual(&self) -> [f64; 2] {
-        let n = self.res_n.max(1) as f64;
-        [self.res_sum_e2[0] / n, self.res_sum_e2[1] / n]
-    }
-    pub fn max_abs_e(&self) -> [f64; 2] {
-        self.max_abs_e
-    }
-    pub fn rms_tau(&self) -> [f64; 2] {
-        let n = self.n.max(1) as f64;
-        [(self.sum_tau2[0] / n).sqrt(), (self.sum_tau2[1] / n).sqrt()]
-    }
-}
-
-/// Everything an in-process run needs.
+/// Everything an in-process run needs besides the law.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
     pub plant_model: ArmModel,
@@ -110,8 +33,6 @@ pub struct RunSpec {
     pub trajectory: Trajectory,
     /// Keep the time series (t, e, τ) for plots.
     pub record_series: bool,
-    /// The torque limiter the daemon applies after the law (None: unlimited).
-    pub limiter: Option<crate::limits::TorqueLimiter>,
 }
 
 /// One row of a recorded time series.
@@ -122,61 +43,201 @@ pub struct SeriesRow {
     pub tau: Vector2<f64>,
 }
 
+/// What happened in a run besides the figures, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunEvent {
+    /// `law` failed and `fallback` took over at `tick`.
+    Fallback {
+        tick: u64,
+        law: &'static str,
+        fault: LawFault,
+        fallback: &'static str,
+    },
+    /// `law` failed with no fallback: the core held from `tick`.
+    NoFallback {
+        tick: u64,
+        law: &'static str,
+        fault: LawFault,
+    },
+    SafeState {
+        tick: u64,
+        cause: SafeCause,
+    },
+    Swap {
+        tick: u64,
+        from: &'static str,
+        to: &'static str,
+    },
+}
+
 #[derive(Debug, Clone)]
 pub struct RunResult {
     pub metrics: Metrics,
+    /// θ̂ of the law that answered last.
     pub theta_hat: Option<Theta>,
     pub series: Vec<SeriesRow>,
-    /// Set if the law failed; the run stops at that tick.
+    /// The first failure of a law (tick, fault), if any.
+    pub fault: Option<(u64, LawFault)>,
+    /// The same, if the law returned an error ([`run`] stops at it).
     pub error: Option<(u64, LawError)>,
+    /// The plant's integration failed (non-finite state) at this tick; the run
+    /// stopped there.
+    pub plant_failed: Option<u64>,
+    pub events: Vec<RunEvent>,
+    pub counters: CoreCounters,
+    /// The safe state latched at the end, if any.
+    pub latched: Option<SafeCause>,
+    /// The law that answered last (after a fallback, the fallback).
+    pub law: &'static str,
 }
 
-/// Runs `law` on the plant for `spec.ticks` ticks.
+/// Runs `law` alone on the plant for `spec.ticks` ticks: the core with no
+/// guard, no limit and no fallback ([`SafetyCfg::unguarded`]); the run stops
+/// at the law's first failure. For the law unit tests and pretraining.
 pub fn run(law: &mut dyn Controller, spec: &RunSpec) -> RunResult {
+    let ctx = LawContext {
+        true_model: spec.plant_model,
+        nominal: spec.plant_model,
+        kp: Vector2::zeros(),
+        kv: Vector2::zeros(),
+        dt: spec.dt,
+    };
+    let cfg = CoreConfig {
+        safety: SafetyCfg::unguarded(),
+        ctx,
+        period_ns: (spec.dt * 1e9).round() as u64,
+        residual_from: spec.residual_from,
+    };
+    drive(&cfg, Box::new(law), None, spec, Vec::new(), true)
+}
+
+/// Runs `law` on the plant as the daemon does: the core with the scenario's
+/// guard and limiter, `fallback` ready, and `commands` (scheduled swaps)
+/// submitted in order, one whenever the core takes one. The run goes on after
+/// a fault, as the daemon's does.
+pub fn run_guarded<'l>(
+    cfg: &CoreConfig,
+    law: LawBox<'l>,
+    fallback: Option<LawBox<'l>>,
+    spec: &RunSpec,
+    commands: Vec<Command<'l>>,
+) -> RunResult {
+    drive(cfg, law, fallback, spec, commands, false)
+}
+
+fn drive<'l>(
+    cfg: &CoreConfig,
+    law: LawBox<'l>,
+    fallback: Option<LawBox<'l>>,
+    spec: &RunSpec,
+    commands: Vec<Command<'l>>,
+    stop_on_fault: bool,
+) -> RunResult {
+    let mut core = ControlCore::new(cfg, law, fallback, MonotonicClock);
     let mut plant = Plant::new(spec.plant_model, spec.q0, spec.qd0, spec.dt, spec.substeps);
-    let mut metrics = Metrics::new(spec.residual_from);
     let mut series = Vec::with_capacity(if spec.record_series {
         spec.ticks as usize
     } else {
         0
     });
-    let mut error = None;
-    let mut limiter = spec.limiter;
+    let mut commands = commands.into_iter();
+    let mut next_cmd = commands.next();
+    let mut events = Vec::new();
+    let mut fault = None;
+    let mut plant_failed = None;
     for k in 0..spec.ticks {
-        let sp = spec.trajectory.sample(tick_time(k, spec.dt));
-        let input = control_input(k, spec.dt, &plant.state, &sp);
-        if k == 0 {
-            law.activate(&input);
-        }
-        let tau = match law.update(&input) {
-            Ok(t) => t,
-            Err(e) => {
-                error = Some((k, e));
-                break;
+        let t = tick_time(k, spec.dt);
+        core.offer_setpoint(SetpointSample {
+            tick: k,
+            t,
+            sp: spec.trajectory.sample(t),
+        });
+        core.offer_state(
+            StateSample {
+                seq: k,
+                epoch: 0,
+                t,
+                stamp_ns: 0,
+                state: plant.state,
+            },
+            false,
+        );
+        if core.accepts_command() {
+            if let Some(c) = next_cmd.take() {
+                if let Err(c) = core.submit(c) {
+                    next_cmd = Some(c);
+                } else {
+                    next_cmd = commands.next();
+                }
             }
+        }
+        let wake = rt_timing::now_ns();
+        let Some(out) = core.tick(k, wake, wake) else {
+            continue;
         };
-        let tau = match limiter.as_mut() {
-            Some(l) => l.apply(tau).0,
-            None => tau,
-        };
-        metrics.record(k, &input.e(), &tau);
-        if spec.record_series {
-            series.push(SeriesRow {
-                t: input.t,
-                e: input.e(),
-                tau,
+        core.drain_events(|e| {
+            let ev = match e {
+                Event::Faulted {
+                    tick,
+                    law,
+                    fault,
+                    fallback,
+                } => Some(RunEvent::Fallback {
+                    tick,
+                    law: law.name(),
+                    fault,
+                    fallback,
+                }),
+                Event::FaultNoFallback { tick, law, fault } => {
+                    Some(RunEvent::NoFallback { tick, law, fault })
+                }
+                Event::SafeState { tick, cause } => Some(RunEvent::SafeState { tick, cause }),
+                Event::SwapDone { tick, from, to, .. } => Some(RunEvent::Swap { tick, from, to }),
+                _ => None,
+            };
+            if let Some(ev) = ev {
+                events.push(ev);
+            }
+            Ok(())
+        });
+        if fault.is_none() {
+            fault = events.iter().find_map(|e| match *e {
+                RunEvent::Fallback { tick, fault, .. }
+                | RunEvent::NoFallback { tick, fault, .. } => Some((tick, fault)),
+                _ => None,
             });
         }
-        if plant.step(&tau).is_err() {
-            error = Some((k, LawError::NonFinite));
+        if stop_on_fault && fault.is_some() {
+            break;
+        }
+        if spec.record_series {
+            series.push(SeriesRow {
+                t: out.t,
+                e: out.e,
+                tau: out.tau,
+            });
+        }
+        if plant.step(&out.tau).is_err() {
+            plant_failed = Some(k);
             break;
         }
     }
+    let error = match fault {
+        Some((k, LawFault::Failed(e))) => Some((k, e)),
+        _ if plant_failed.is_some() => plant_failed.map(|k| (k, LawError::NonFinite)),
+        _ => None,
+    };
     RunResult {
-        metrics,
-        theta_hat: law.theta_hat(),
+        metrics: *core.metrics(),
+        theta_hat: core.law().theta_hat(),
         series,
+        fault,
         error,
+        plant_failed,
+        events,
+        counters: core.counters(),
+        latched: core.latched(),
+        law: core.law().name(),
     }
 }
 

@@ -122,7 +122,6 @@ fn figures_seeds_and_norms() {
             residual_from: 15000,
             trajectory: tr.build().unwrap(),
             record_series: false,
-            limiter: None,
         };
         let mut a = crate::nn_feedforward::NnFeedforward::new(&Default::default(), &c);
         let mut b = crate::nn_feedback::NnFeedback::new(&Default::default(), &c);

@@ -12,6 +12,7 @@ mod adaptive_common;
 pub mod adaptive_direct;
 pub mod adaptive_indirect;
 pub mod closed_loop;
+pub mod control_core;
 pub mod ct;
 pub mod fault_injector;
 pub mod hold;
@@ -148,6 +149,30 @@ pub trait Controller: Send {
         } else {
             Err(LawError::IncompatibleState)
         }
+    }
+}
+
+/// A borrowed law is a law: the in-process runner lends the core a law its
+/// caller keeps (to read its weights afterwards, say).
+impl<T: Controller + ?Sized> Controller for &mut T {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn activate(&mut self, input: &ControlInput) {
+        (**self).activate(input)
+    }
+    #[inline]
+    fn update(&mut self, input: &ControlInput) -> Result<Vector2<f64>, LawError> {
+        (**self).update(input)
+    }
+    fn theta_hat(&self) -> Option<Theta> {
+        (**self).theta_hat()
+    }
+    fn write_state(&self, out: &mut [f64]) -> usize {
+        (**self).write_state(out)
+    }
+    fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
+        (**self).read_state(v)
     }
 }
 

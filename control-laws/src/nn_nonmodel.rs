@@ -276,7 +276,6 @@ pub fn pretrain(
         residual_from: ticks,
         trajectory: traj.build().map_err(|e| e.to_string())?,
         record_series: false,
-        limiter: None,
     };
     let r = crate::closed_loop::run(&mut law, &spec);
     if let Some((k, e)) = r.error {

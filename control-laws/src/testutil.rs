@@ -71,7 +71,6 @@ pub fn run_raw(
         residual_from: ticks.saturating_sub(5000),
         trajectory: traj.build().unwrap(),
         record_series: false,
-        limiter: None,
     };
     run(law.as_mut(), &spec)
 }

@@ -1,9 +1,11 @@
-//! The control loop and its two drivers: realtime (own absolute deadlines) and
-//! lockstep (one tick per joint state).
+//! The control loop's pacing and ports: realtime (own absolute deadlines) and
+//! lockstep (one tick per joint state). The tick itself is the
+//! [`ControlCore`]'s; this file only moves messages in and out of it.
 
-use control_laws::closed_loop::{control_input, Metrics};
-use control_laws::Controller;
-use crossbeam_channel::Sender;
+use control_laws::control_core::{
+    ControlCore, MonotonicClock, Offer, SetpointSample, StateSample, TickOutput,
+};
+use crossbeam_channel::{Receiver, Sender};
 use ipc_types::*;
 use rt_timing::{now_ns, shutdown, wait_until};
 use scenario::cli::Mode;
@@ -11,13 +13,12 @@ use scenario::{ControllerSummary, ScenarioConfig};
 use tracing::info;
 
 use crate::follow::{Follow, Verdict};
-use crate::safety::{Guard, LawFault, SafeCause};
-use crate::setpoints::SetpointRing;
-use crate::supervisor::{LoopCmd, Report, SwapCmd, TickRecord};
+use crate::supervisor::{LoopCmd, Report, TickRecord};
 use crate::Cli;
-use crossbeam_channel::Receiver;
-use nalgebra::Vector2;
-use rt_timing::watchdog::Gap;
+
+// The core's ring indexes setpoints by tick: it must hold every setpoint the
+// subscriber may have queued.
+const _: () = assert!(control_laws::control_core::SETPOINT_SLOTS >= SETPOINT_BUFFER);
 
 struct Ports {
     state_sub: Sub<JointState>,
@@ -31,36 +32,13 @@ struct Ports {
 
 struct Daemon {
     ports: Ports,
-    law: Box<dyn Controller>,
+    core: ControlCore<'static, MonotonicClock>,
+    /// The law answering, as named in torque commands (follows swaps and fallbacks).
+    law: &'static str,
     law_name: LawName,
-    active: bool,
-    ring: SetpointRing,
-    metrics: Metrics,
-    dt: f64,
-    period_ns: u64,
     tx: Sender<Report>,
     cmd_rx: Receiver<LoopCmd>,
-    /// A command taken from the channel, waiting for its tick.
-    cmd: Option<LoopCmd>,
-    /// A report the channel had no room for; retried next tick (never dropped
-    /// here, because it may own a law that must not be freed on this thread).
-    unsent: Option<Report>,
-    /// The law being blended out, with the blend's (elapsed, total) ticks, and
-    /// what goes back to the supervisor with it when the blend ends.
-    blend: Option<(Box<dyn Controller>, u32, u32)>,
-    pending_return: Option<crate::supervisor::StateBuf>,
-    prev_tau: Option<Vector2<f64>>,
     tick: u64,
-    /// Newest good joint state, and the seq/epoch of the one last used.
-    state: Option<JointState>,
-    last_used_seq: Option<u64>,
-    last_used_epoch: u32,
-    guard: Guard,
-    /// Prebuilt law to switch to, within the tick, when the active one fails.
-    fallback: Option<Box<dyn Controller>>,
-    /// Bumpless re-entry after a reset: setpoints are offset by δ(t), fading
-    /// from the measured position to the trajectory over `REENTRY_S`.
-    reentry: Option<Reentry>,
     s: ControllerSummary,
     last_wake: u64,
     first_wake: u64,
@@ -70,13 +48,13 @@ struct Daemon {
     sp_follow: Follow,
     /// Set by the drain when an input was taken over by another publisher;
     /// the tick ORs it into the telemetry record's flags and clears it.
-    pub takeover_flag: u32,
+    takeover_flag: u32,
 }
 const INPUT_STATE: &str = "joint_state";
 const INPUT_SETPOINT: &str = "setpoint";
 
 impl Daemon {
-    /// Moves everything waiting in the queues into the daemon's own state.
+    /// Moves everything waiting in the queues into the core.
     /// Non-finite or out-of-order messages are dropped and counted.
     #[inline]
     fn drain(&mut self) {
@@ -97,31 +75,30 @@ impl Daemon {
                 .flatten()
                 .map(|x| (*x, x.origin().value()))
         }) {
-            let finite = s.t.is_finite()
-                && [s.q_d, s.qd_d, s.qdd_d]
-                    .iter()
-                    .all(|v| v.iter().all(|x| x.is_finite()));
-            let verdict = if self.sp_follow.is_followed(origin) || finite {
+            let sample = SetpointSample {
+                tick: s.seq,
+                t: s.t,
+                sp: trajectory::Setpoint {
+                    q: s.q_d.into(),
+                    qd: s.qd_d.into(),
+                    qdd: s.qdd_d.into(),
+                },
+            };
+            let verdict = if self.sp_follow.is_followed(origin) || sample.is_finite() {
                 self.sp_follow.judge(origin, s.seq, 0, now)
             } else {
                 Verdict::Other
             };
-            let take = match verdict {
-                Verdict::Followed => true,
-                Verdict::TakeOver { from } => {
-                    self.take_over(INPUT_SETPOINT, from, origin);
-                    true
-                }
+            match verdict {
+                Verdict::Followed => {}
+                Verdict::TakeOver { from } => self.take_over(INPUT_SETPOINT, from, origin),
                 Verdict::Other => {
                     self.s.rejected_setpoints.other_stream += 1;
                     self.s.rejected_messages += 1;
-                    false
+                    continue;
                 }
-            };
-            if !take {
-                continue;
             }
-            if self.ring.insert(s) {
+            if self.core.offer_setpoint(sample) {
                 self.sp_follow.accepted(origin, now);
             } else {
                 self.s.rejected_setpoints.non_finite += 1;
@@ -141,16 +118,23 @@ impl Daemon {
                 .flatten()
                 .map(|x| (*x, x.origin().value()))
         }) {
-            let finite = st.t.is_finite()
-                && [st.q, st.qd, st.qdd]
-                    .iter()
-                    .all(|v| v.iter().all(|x| x.is_finite()));
+            let sample = StateSample {
+                seq: st.seq,
+                epoch: st.epoch,
+                t: st.t,
+                stamp_ns: st.stamp_ns,
+                state: arm_model::PlantState {
+                    q: st.q.into(),
+                    qd: st.qd.into(),
+                    qdd: st.qdd.into(),
+                },
+            };
             let followed = self.state_follow.is_followed(origin);
-            if !finite {
+            if !sample.is_finite() {
                 // Only the followed stream's NaNs count towards the
                 // non-finite watchdog: a rogue must not force hold.
                 if followed {
-                    self.guard.nonfinite += 1;
+                    self.core.offer_state(sample, false);
                     self.s.rejected_states.non_finite += 1;
                 } else {
                     self.s.rejected_states.other_stream += 1;
@@ -158,33 +142,29 @@ impl Daemon {
                 self.s.rejected_messages += 1;
                 continue;
             }
-            match self.state_follow.judge(origin, st.seq, st.epoch, now) {
-                Verdict::Followed => {
-                    // Epoch changes count only within the followed stream.
-                    let newer = match self.state {
-                        Some(old) => st.epoch != old.epoch || st.seq > old.seq,
-                        None => true,
-                    };
-                    if !newer {
-                        self.s.rejected_states.not_newer += 1;
-                        self.s.rejected_messages += 1;
-                        continue;
-                    }
+            let new_stream = match self.state_follow.judge(origin, st.seq, st.epoch, now) {
+                Verdict::Followed => false,
+                Verdict::TakeOver { from } => {
+                    self.take_over(INPUT_STATE, from, origin);
+                    true
                 }
-                Verdict::TakeOver { from } => self.take_over(INPUT_STATE, from, origin),
                 Verdict::Other => {
                     self.s.rejected_states.other_stream += 1;
                     self.s.rejected_messages += 1;
                     continue;
                 }
+            };
+            // Epoch changes count only within the followed stream.
+            if self.core.offer_state(sample, new_stream) != Offer::Accepted {
+                self.s.rejected_states.not_newer += 1;
+                self.s.rejected_messages += 1;
+                continue;
             }
             self.state_follow.accepted(origin, now);
-            self.guard.nonfinite = 0;
             // The end-of-run flag, too, counts only from the followed stream.
             if st.flags & FLAG_END_OF_RUN != 0 {
                 self.end_seen = true;
             }
-            self.state = Some(st);
         }
     }
 
@@ -194,94 +174,58 @@ impl Daemon {
     #[inline]
     fn take_over(&mut self, input: &'static str, from: u128, to: u128) {
         self.takeover_flag = TELEMETRY_TAKEOVER;
-        self.report(Report::Takeover {
+        // A report that finds the channel full is lost (it carries no law),
+        // and counted as such.
+        let r = Report::Takeover {
             tick: self.tick,
             input,
             from,
             to,
+        };
+        if self.tx.try_send(r).is_err() {
+            self.s.dropped_records += 1;
+        }
+    }
+
+    /// Hands the core's events to the supervisor; those the channel has no
+    /// room for stay in the core's outbox for the next tick (never dropped
+    /// here, because they may own a law that must not be freed on this thread).
+    #[inline]
+    fn flush_events(&mut self) {
+        let tx = &self.tx;
+        self.core.drain_events(|e| {
+            tx.try_send(Report::Event(e))
+                .map_err(|err| match err.into_inner() {
+                    Report::Event(e) => e,
+                    _ => unreachable!("sent an event"),
+                })
         });
     }
 
-    /// One tick: law update on the newest state and the setpoint for `tick`,
-    /// publish torque and telemetry. `deadline` is the tick's absolute deadline
-    /// (lockstep: the wake time itself).
+    /// One tick: the core on the newest state and the setpoint for `tick`,
+    /// then the torque and the telemetry out. `deadline` is the tick's
+    /// absolute deadline (lockstep: the wake time itself).
     #[inline]
     fn tick(&mut self, tick: u64, wake: u64, deadline: u64) {
-        let Some(st) = self.state else { return };
-        // The graded watchdogs (README, "Watchdogs"): a tick that woke more
-        // than a period late was stalled itself, and does not count towards
-        // the latch.
-        let on_time = wake < deadline + self.period_ns;
-        let mut flags = core::mem::take(&mut self.takeover_flag);
-        self.guard.state_gap =
-            if self.last_used_seq == Some(st.seq) && self.last_used_epoch == st.epoch {
-                self.s.stale_states += 1;
-                flags |= TELEMETRY_STATE_BRIDGED;
-                self.guard.state.stale(wake, on_time)
-            } else {
-                self.guard.state.fresh(wake)
-            };
-        self.last_used_seq = Some(st.seq);
-        self.last_used_epoch = st.epoch;
-        let (sp, found) = self.ring.take(tick);
-        self.guard.setpoint_gap = if found {
-            self.guard.setpoint.fresh(wake)
-        } else {
-            self.s.missing_setpoints += 1;
-            flags |= TELEMETRY_SETPOINT_BRIDGED;
-            self.guard.setpoint.stale(wake, on_time)
+        self.flush_events();
+        if self.core.accepts_command() {
+            if let Ok(cmd) = self.cmd_rx.try_recv() {
+                let _ = self.core.submit(cmd);
+            }
+        }
+        let Some(out) = self.core.tick(tick, wake, deadline) else {
+            return;
         };
-        if self.guard.state_gap == Gap::OverGrace || self.guard.setpoint_gap == Gap::OverGrace {
-            flags |= TELEMETRY_OVER_GRACE;
+        if out.law != self.law {
+            self.law = out.law;
+            self.law_name = LawName::new(out.law);
         }
-        let Some(sp) = sp else { return };
-        let plant_state = arm_model::PlantState {
-            q: st.q.into(),
-            qd: st.qd.into(),
-            qdd: st.qdd.into(),
-        };
-        let mut input = control_input(tick, self.dt, &plant_state, &sp);
-        self.apply_reentry(tick, &mut input);
-        if !self.active {
-            self.law.activate(&input);
-            self.active = true;
-        }
-        if let Some(cause) = self.guard.check(&input) {
-            self.enter_safe_state(cause, tick, &input);
-        }
-        self.retry_unsent();
-        if self.cmd.is_none() {
-            self.cmd = self.cmd_rx.try_recv().ok();
-        }
-        let t0 = now_ns();
-        let swapped = self.run_command(tick, &mut input);
-        let raw = if self.guard.latched.is_some() {
-            self.guard.hold.update(&input).unwrap_or_default()
-        } else {
-            self.run_law(tick, &input, t0)
-        };
-        let t1 = now_ns();
-        // Every command passes the limiter, always (a non-finite entry becomes 0).
-        let (tau, _limited) = self.guard.limiter.apply(raw);
-        let e = input.e();
-        let step = self.prev_tau.map(|p| (tau - p).abs()).unwrap_or_default();
-        self.prev_tau = Some(tau);
-        if let Some((id, from)) = swapped {
-            self.report(Report::SwapDone {
-                id,
-                tick,
-                from,
-                to: self.law.name(),
-                torque_step: step.into(),
-            });
-        }
-        self.metrics.record(tick, &e, &tau);
         if let Some(p) = &self.ports.torque_pub {
             let cmd = TorqueCommand {
                 seq: tick,
-                state_seq: st.seq,
+                state_seq: out.state.seq,
                 stamp_ns: now_ns(),
-                tau: tau.into(),
+                tau: out.tau.into(),
                 controller: self.law_name,
                 flags: 0,
                 _pad: 0,
@@ -291,6 +235,13 @@ impl Daemon {
             }
             let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
         }
+        self.publish_records(&out, wake, deadline);
+        self.flush_events();
+    }
+
+    /// The tick's telemetry sample and its record for the supervisor.
+    #[inline]
+    fn publish_records(&mut self, out: &TickOutput, wake: u64, deadline: u64) {
         let lateness = wake as i64 - deadline as i64;
         let period = if self.last_wake == 0 {
             0
@@ -301,29 +252,44 @@ impl Daemon {
         if self.first_wake == 0 {
             self.first_wake = wake;
         }
-        let age = wake.saturating_sub(st.stamp_ns);
+        let f = out.flags;
+        let flags = core::mem::take(&mut self.takeover_flag)
+            | if f.swap { TELEMETRY_SWAP } else { 0 }
+            | if f.state_bridged {
+                TELEMETRY_STATE_BRIDGED
+            } else {
+                0
+            }
+            | if f.setpoint_bridged {
+                TELEMETRY_SETPOINT_BRIDGED
+            } else {
+                0
+            }
+            | if f.over_grace {
+                TELEMETRY_OVER_GRACE
+            } else {
+                0
+            };
+        let age = wake.saturating_sub(out.state.stamp_ns);
+        let counters = self.core.counters();
         let record = LoopTelemetry {
-            tick,
+            tick: out.tick,
             wake_ns: wake,
-            state_seq: st.seq,
-            t: input.t,
+            state_seq: out.state.seq,
+            t: out.t,
             wake_lateness_ns: lateness,
             period_ns: period,
-            compute_ns: t1 - t0,
+            compute_ns: out.compute_ns,
             state_age_ns: age,
-            e: e.into(),
-            tau: tau.into(),
+            e: out.e.into(),
+            tau: out.tau.into(),
             controller: self.law_name,
-            safe_state: self.guard.latched.map_or(0, |c| c as u32),
-            flags: flags | if swapped.is_some() { TELEMETRY_SWAP } else { 0 },
+            safe_state: out.safe_state.map_or(0, |c| c.code()),
+            flags,
             deadline_misses: self.s.deadline_misses,
-            missing_setpoints: self.s.missing_setpoints,
+            missing_setpoints: counters.missing_setpoints,
             work_ns: now_ns().saturating_sub(wake),
-            torque_step: if swapped.is_some() {
-                step.into()
-            } else {
-                [0.0; 2]
-            },
+            torque_step: out.torque_step.into(),
         };
         if !crate::alloc_count::ipc(|| send(&self.ports.telemetry_pub, record)) {
             self.s.publish_failures += 1;
@@ -331,23 +297,23 @@ impl Daemon {
         if self
             .tx
             .try_send(Report::Tick(TickRecord {
-                tick,
+                tick: out.tick,
                 work_ns: now_ns().saturating_sub(wake),
-                swap: swapped.is_some(),
-                t: input.t,
-                e: e.into(),
-                tau: tau.into(),
+                swap: f.swap,
+                t: out.t,
+                e: out.e.into(),
+                tau: out.tau.into(),
                 lateness_ns: lateness,
                 period_ns: period,
-                compute_ns: t1 - t0,
+                compute_ns: out.compute_ns,
                 state_age_ns: age,
                 deadline_misses: self.s.deadline_misses,
-                law: self.law.name(),
+                law: out.law,
                 dropped_records: self.s.dropped_records,
                 rejected_messages: self.s.rejected_messages,
                 publish_failures: self.s.publish_failures,
-                state_gaps: self.guard.state.stats,
-                setpoint_gaps: self.guard.setpoint.stats,
+                state_gaps: self.core.state_gaps(),
+                setpoint_gaps: self.core.setpoint_gaps(),
             }))
             .is_err()
         {
@@ -355,112 +321,19 @@ impl Daemon {
         }
     }
 
-    /// The active law's torque. If it fails (error, non-finite, panic, or
-    /// `overrun_limit` overruns in a row) the fallback takes over within this
-    /// tick; if there is none, or it fails too, the daemon holds.
-    #[inline]
-    fn run_law(&mut self, tick: u64, input: &control_laws::ControlInput, t0: u64) -> Vector2<f64> {
-        let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.law.update(input)));
-        let overran = now_ns().saturating_sub(t0) > self.guard.budget_ns;
-        self.guard.overruns = if overran { self.guard.overruns + 1 } else { 0 };
-        if overran {
-            self.s.overruns += 1;
-        }
-        let fault = match out {
-            Ok(Ok(t)) if self.guard.overruns >= self.guard.cfg.overrun_limit => {
-                let _ = t;
-                LawFault::Overran
-            }
-            Ok(Ok(t)) if !(t[0].is_finite() && t[1].is_finite()) => {
-                LawFault::Failed(control_laws::LawError::NonFinite)
-            }
-            Ok(Ok(t)) => return self.blended(t, input),
-            Ok(Err(e)) => LawFault::Failed(e),
-            Err(_) => LawFault::Panicked,
-        };
-        self.guard.overruns = 0;
-        match self.fallback.take() {
-            Some(mut fb) => {
-                fb.activate(input);
-                let failed = core::mem::replace(&mut self.law, fb);
-                self.law_name = LawName::new(self.law.name());
-                self.report(Report::Faulted {
-                    tick,
-                    law: failed,
-                    fault,
-                    fallback: self.law.name(),
-                });
-                match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    self.law.update(input)
-                })) {
-                    Ok(Ok(t)) => t,
-                    _ => {
-                        self.enter_safe_state(SafeCause::LawFault, tick, input);
-                        self.guard.hold.update(input).unwrap_or_default()
-                    }
-                }
-            }
-            None => {
-                self.report(Report::FaultNoFallback {
-                    tick,
-                    law: self.law.name(),
-                    fault,
-                });
-                self.enter_safe_state(SafeCause::LawFault, tick, input);
-                self.guard.hold.update(input).unwrap_or_default()
-            }
-        }
-    }
-
-    #[inline]
-    fn enter_safe_state(
-        &mut self,
-        cause: SafeCause,
-        tick: u64,
-        input: &control_laws::ControlInput,
-    ) {
-        if self.guard.latch(cause, input.q) {
-            self.report(Report::SafeState { tick, cause });
-        }
-    }
-
-    /// True if the newest state has not been used by a tick yet.
-    #[inline]
-    fn has_fresh_state(&self) -> bool {
-        match (self.state, self.last_used_seq) {
-            (Some(s), Some(u)) => s.seq != u || s.epoch != self.last_used_epoch,
-            (Some(_), None) => true,
-            _ => false,
-        }
-    }
-
-    /// Controlled stop on SIGINT/SIGTERM (realtime): latch hold for
-    /// `safety.stop_hold_s`, then one final zero-torque command. Returns true when
-    /// the loop should end now.
-    fn stop_step(&mut self, period_ns: u64) -> bool {
+    /// Controlled stop on SIGINT/SIGTERM (realtime): the core holds for
+    /// `safety.stop_hold_s`, then one final zero-torque command. Returns true
+    /// when the loop should end now.
+    fn stop_step(&mut self) -> bool {
         if !shutdown::requested() {
             return false;
         }
-        let left = match self.guard.stopping {
-            Some(l) => l,
-            None => {
-                if let Some(st) = self.state {
-                    if self.guard.latch(SafeCause::Shutdown, st.q.into()) {
-                        self.report(Report::SafeState {
-                            tick: self.tick,
-                            cause: SafeCause::Shutdown,
-                        });
-                    }
-                }
-                (self.guard.cfg.stop_hold_s * 1e9 / period_ns as f64) as u64
-            }
-        };
-        if left == 0 {
+        let end = self.core.stop_step(self.tick);
+        self.flush_events();
+        if end {
             self.final_zero_torque();
-            return true;
         }
-        self.guard.stopping = Some(left - 1);
-        false
+        end
     }
 
     /// The last command of a run: zero torque (IEC 60204-1 category 0 after
@@ -469,7 +342,7 @@ impl Daemon {
         if let Some(p) = &self.ports.torque_pub {
             let cmd = TorqueCommand {
                 seq: self.tick + 1,
-                state_seq: self.state.map_or(0, |s| s.seq),
+                state_seq: self.core.state().map_or(0, |s| s.seq),
                 stamp_ns: now_ns(),
                 tau: [0.0; 2],
                 controller: self.law_name,
@@ -480,178 +353,13 @@ impl Daemon {
             let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
         }
     }
-
-    /// Offsets this tick's setpoint during a bumpless re-entry (after a reset):
-    /// δ(t) = p(t) (1 − s(τ)) with p(t) = δ0 + v0 t + a0 t²/2 and s the
-    /// minimum-jerk blend over `REENTRY_S`. Since s, ṡ and s̈ are 0 at τ = 0,
-    /// the offset setpoint starts at the hold's reference (held position, zero
-    /// velocity and acceleration): no step in any term of the law at the reset.
-    #[inline]
-    fn apply_reentry(&mut self, tick: u64, input: &mut control_laws::ControlInput) {
-        let Some(r) = self.reentry else { return };
-        let dur = REENTRY_S;
-        let t = (tick.saturating_sub(r.tick)) as f64 * self.dt;
-        let tau = t / dur;
-        if tau >= 1.0 {
-            self.reentry = None;
-            return;
-        }
-        let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
-        let sd = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / dur;
-        let sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (dur * dur);
-        let p = r.d0 + r.v0 * t + r.a0 * (t * t / 2.0);
-        let pd = r.v0 + r.a0 * t;
-        input.q_d += p * (1.0 - s);
-        input.qd_d += pd * (1.0 - s) - p * sd;
-        input.qdd_d += r.a0 * (1.0 - s) - pd * (2.0 * sd) - p * sdd;
-    }
-
-    /// Executes the pending command if its tick has come. On a swap the new law
-    /// is activated from this tick's measurement (bumpless: it seeds its state
-    /// from it) and runs this tick; the old one goes back to the supervisor, or
-    /// is blended out first. Returns (request id, old law's name) on a swap.
-    #[inline]
-    fn run_command(
-        &mut self,
-        tick: u64,
-        input: &mut control_laws::ControlInput,
-    ) -> Option<(u64, &'static str)> {
-        match self.cmd.take()? {
-            LoopCmd::Fallback(fb) => {
-                if let Some(old) = self.fallback.replace(fb) {
-                    self.report(Report::Dropped { law: old });
-                }
-                None
-            }
-            LoopCmd::Reset { id } => {
-                let result = self.guard.reset(input);
-                if let Ok(Some(_)) = result {
-                    // Re-enter from what the hold was commanding: the setpoint
-                    // starts at the held position at rest (so a computed-torque
-                    // law asks for exactly the hold's torque on this tick, sag
-                    // and all), then the offset to the trajectory fades out.
-                    self.reentry = Some(Reentry {
-                        tick,
-                        d0: self.guard.hold.target - input.q_d,
-                        v0: -input.qd_d,
-                        a0: -input.qdd_d,
-                    });
-                    self.apply_reentry(tick, input);
-                    self.law.activate(input);
-                }
-                self.report(Report::ResetDone { id, tick, result });
-                None
-            }
-            LoopCmd::SaveState { id, mut buf } => {
-                let n = self.law.write_state(&mut buf[..]);
-                self.report(Report::StateSaved {
-                    id,
-                    tick,
-                    law: self.law.name(),
-                    n,
-                    buf,
-                });
-                None
-            }
-            LoopCmd::Swap(cmd) => {
-                if cmd.at_tick.is_some_and(|t| tick < t)
-                    || self.unsent.is_some()
-                    || self.blend.is_some()
-                {
-                    self.cmd = Some(LoopCmd::Swap(cmd));
-                    return None;
-                }
-                let SwapCmd {
-                    id,
-                    mut law,
-                    transfer,
-                    blend_ticks,
-                    mut buf,
-                    ..
-                } = *cmd;
-                if transfer {
-                    let n = self.law.write_state(&mut buf[..]);
-                    if let Err(error) = law.read_state(&buf[..n]) {
-                        self.report(Report::SwapFailed {
-                            id,
-                            tick,
-                            error,
-                            new: law,
-                        });
-                        return None;
-                    }
-                }
-                law.activate(input);
-                let old = core::mem::replace(&mut self.law, law);
-                let from = old.name();
-                self.law_name = LawName::new(self.law.name());
-                if blend_ticks > 0 {
-                    self.blend = Some((old, 0, blend_ticks));
-                    self.pending_return = Some(buf);
-                } else {
-                    self.report(Report::Returned { old, buf });
-                }
-                Some((id, from))
-            }
-        }
-    }
-
-    /// During a blend: τ = (1 − a) τ_old + a τ_new, a rising linearly to 1.
-    #[inline]
-    fn blended(&mut self, new: Vector2<f64>, input: &control_laws::ControlInput) -> Vector2<f64> {
-        let Some((old, k, n)) = self.blend.as_mut() else {
-            return new;
-        };
-        *k += 1;
-        let a = *k as f64 / *n as f64;
-        let tau = match old.update(input) {
-            Ok(o) if a < 1.0 => o * (1.0 - a) + new * a,
-            _ => new,
-        };
-        if a >= 1.0 {
-            if let (Some((old, _, _)), Some(buf)) = (self.blend.take(), self.pending_return.take())
-            {
-                self.report(Report::Returned { old, buf });
-            }
-        }
-        tau
-    }
-
-    /// Sends a report; if the channel is full it waits in `unsent` (at most one,
-    /// commands are held back while it is there).
-    #[inline]
-    fn report(&mut self, r: Report) {
-        if let Err(crossbeam_channel::TrySendError::Full(r)) = self.tx.try_send(r) {
-            self.unsent = Some(r);
-        }
-    }
-
-    #[inline]
-    fn retry_unsent(&mut self) {
-        if let Some(r) = self.unsent.take() {
-            self.report(r);
-        }
-    }
 }
-
-/// A bumpless re-entry in progress: from `tick`, the setpoint is offset from
-/// the trajectory to the hold's reference (held position, at rest), faded out.
-#[derive(Debug, Clone, Copy)]
-struct Reentry {
-    tick: u64,
-    d0: Vector2<f64>,
-    v0: Vector2<f64>,
-    a0: Vector2<f64>,
-}
-
-/// Length of the bumpless re-entry onto the trajectory after a reset, s.
-const REENTRY_S: f64 = 2.0;
 
 pub fn run(
     cli: &Cli,
     cfg: &ScenarioConfig,
-    law: Box<dyn Controller>,
-    fallback: Option<Box<dyn Controller>>,
+    law: Box<dyn control_laws::Controller>,
+    fallback: Option<Box<dyn control_laws::Controller>>,
     tx: Sender<Report>,
     cmd_rx: Receiver<LoopCmd>,
 ) -> Result<ControllerSummary, String> {
@@ -687,27 +395,12 @@ pub fn run(
     let law_name = law.name();
     let mut d = Daemon {
         ports,
+        core: ControlCore::new(&cfg.core_config(ticks), law, fallback, MonotonicClock),
+        law: law_name,
         law_name: LawName::new(law_name),
-        law,
-        active: false,
-        ring: SetpointRing::new(),
-        metrics: Metrics::new(cfg.residual_from(ticks.unwrap_or(u64::MAX))),
-        dt: cfg.dt(),
-        period_ns: cfg.period_ns(),
         tx,
         cmd_rx,
-        cmd: None,
-        unsent: None,
-        blend: None,
-        pending_return: None,
-        prev_tau: None,
         tick: 0,
-        state: None,
-        last_used_seq: None,
-        last_used_epoch: 0,
-        guard: Guard::new(cfg),
-        fallback,
-        reentry: None,
         s: ControllerSummary {
             controller: law_name.to_string(),
             mode: mode.as_str().into(),
@@ -746,8 +439,11 @@ pub fn run(
     d.s.loop_allocations = crate::alloc_count::loop_allocations();
     d.s.loop_wall_s = d.last_wake.saturating_sub(d.first_wake) as f64 * 1e-9;
     d.s.ipc_publish_allocations = crate::alloc_count::ipc_allocations();
-    d.s.state_gaps = d.guard.state.stats;
-    d.s.setpoint_gaps = d.guard.setpoint.stats;
+    d.s.state_gaps = d.core.state_gaps();
+    d.s.setpoint_gaps = d.core.setpoint_gaps();
+    let c = d.core.counters();
+    (d.s.stale_states, d.s.missing_setpoints, d.s.overruns) =
+        (c.stale_states, c.missing_setpoints, c.overruns);
     d.s.rejected = d.s.rejected_states.plus(&d.s.rejected_setpoints);
     if let Err(e) = res {
         d.s.exit = format!("error: {e}");
@@ -758,13 +454,17 @@ pub fn run(
             shutdown::signal_name().unwrap_or("completed").into()
         };
     }
-    let m = &d.metrics;
+    let m = d.core.metrics();
     let (i, r, mx, rms) = (m.i(), m.residual(), m.max_abs_e(), m.rms_tau());
     d.s.ticks = m.ticks();
-    d.s.duration_s = m.ticks() as f64 * d.dt;
+    d.s.duration_s = m.ticks() as f64 * cfg.dt();
     (d.s.i1, d.s.i2, d.s.residual_i1, d.s.residual_i2) = (i[0], i[1], r[0], r[1]);
     (d.s.max_abs_e1, d.s.max_abs_e2, d.s.rms_tau1, d.s.rms_tau2) = (mx[0], mx[1], rms[0], rms[1]);
-    d.s.theta_hat = d.law.theta_hat().map(|t| t.iter().copied().collect());
+    d.s.theta_hat = d
+        .core
+        .law()
+        .theta_hat()
+        .map(|t| t.iter().copied().collect());
     Ok(d.s)
 }
 
@@ -787,7 +487,7 @@ fn lockstep(
     let t0 = now_ns();
     loop {
         d.drain();
-        if d.ring.has(0) {
+        if d.core.has_setpoint(0) {
             break;
         }
         if shutdown::requested() {
@@ -811,7 +511,7 @@ fn lockstep(
             return Ok(());
         }
         d.drain();
-        let fresh = d.has_fresh_state();
+        let fresh = d.core.has_fresh_state();
         if d.end_seen {
             return Ok(());
         }
@@ -822,9 +522,9 @@ fn lockstep(
             wait_event(&d.ports.state_ev, 100_000_000);
             continue;
         }
-        let seq = d.state.map(|s| s.seq).unwrap_or(0);
+        let seq = d.core.state().map_or(0, |s| s.seq);
         // The setpoint for this state's tick must be here before we answer.
-        while !d.ring.has(seq) {
+        while !d.core.has_setpoint(seq) {
             if shutdown::requested() {
                 return Ok(());
             }
@@ -858,7 +558,7 @@ fn realtime(
     loop {
         let deadline = start + k * period + offset;
         let wake = wait_until(deadline, cli.wait, margin);
-        if d.stop_step(period) {
+        if d.stop_step() {
             return Ok(());
         }
         d.drain();
@@ -908,7 +608,7 @@ fn realtime_on_state(
             // Poll only the state queue while waiting: the setpoints are read
             // once the state is here (they were published ticks ahead).
             d.drain_states();
-            fresh = d.has_fresh_state();
+            fresh = d.core.has_fresh_state();
             if fresh || d.end_seen || shutdown::requested() {
                 break;
             }
@@ -919,17 +619,17 @@ fn realtime_on_state(
             }
         }
         let wake = now_ns();
-        if d.stop_step(period) {
+        if d.stop_step() {
             return Ok(());
         }
         if d.end_seen {
             return Ok(());
         }
-        if d.state.is_none() {
+        if d.core.state().is_none() {
             continue;
         }
         let k = if fresh {
-            d.state.map(|s| s.seq).unwrap_or(0)
+            d.core.state().map_or(0, |s| s.seq)
         } else {
             d.tick + 1
         };
@@ -939,7 +639,7 @@ fn realtime_on_state(
         }
         // The state of tick k is due at start + k·period: lateness counts from there.
         let due = start + k * period;
-        if !d.ring.has(k) {
+        if !d.core.has_setpoint(k) {
             // normally the setpoints are here ticks ahead; read them now only if not
             d.drain_setpoints();
         }

@@ -10,8 +10,6 @@
 mod alloc_count;
 mod control_loop;
 mod follow;
-mod safety;
-mod setpoints;
 mod supervisor;
 
 use std::path::PathBuf;

@@ -12,7 +12,7 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
-use control_laws::{Controller, LawError, MAX_STATE};
+use control_laws::Controller;
 use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::prelude::ipc;
@@ -23,42 +23,11 @@ use scenario::ScenarioConfig;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-/// A preallocated learned-state buffer that travels to the loop and back.
-pub type StateBuf = Box<[f64; MAX_STATE]>;
+pub use control_laws::control_core::{state_buf, Event};
 
-pub fn state_buf() -> StateBuf {
-    vec![0.0; MAX_STATE]
-        .into_boxed_slice()
-        .try_into()
-        .expect("MAX_STATE numbers")
-}
-
-/// A new law for the loop, built and configured here.
-pub struct SwapCmd {
-    pub id: u64,
-    pub law: Box<dyn Controller>,
-    /// Take effect at this tick (scheduled swaps); `None`: the next tick.
-    pub at_tick: Option<u64>,
-    /// Carry the running law's learned state into the new one (`set`).
-    pub transfer: bool,
-    /// Blend old and new torque linearly over this many ticks (0: switch at once).
-    pub blend_ticks: u32,
-    pub buf: StateBuf,
-}
-
-pub enum LoopCmd {
-    Swap(Box<SwapCmd>),
-    SaveState {
-        id: u64,
-        buf: StateBuf,
-    },
-    /// Leave the latched safe state (if its condition has cleared).
-    Reset {
-        id: u64,
-    },
-    /// A fresh fallback law, after the previous one was used.
-    Fallback(Box<dyn Controller>),
-}
+/// A command for the loop's core (laws built here, on this thread).
+pub type LoopCmd = control_laws::control_core::Command<'static>;
+pub type SwapCmd = control_laws::control_core::SwapCmd<'static>;
 
 /// What the loop tells this thread each tick.
 #[derive(Debug, Clone, Copy, Default)]
@@ -87,61 +56,8 @@ pub struct TickRecord {
 
 pub enum Report {
     Tick(TickRecord),
-    /// A swap took effect at `tick` (the torque step is the new law's first
-    /// torque minus the last one published).
-    SwapDone {
-        id: u64,
-        tick: u64,
-        from: &'static str,
-        to: &'static str,
-        torque_step: [f64; 2],
-    },
-    /// The law swapped out (after its blend, if any), to be dropped here.
-    Returned {
-        old: Box<dyn Controller>,
-        buf: StateBuf,
-    },
-    /// The new law refused the running law's state; it comes back to be dropped here.
-    SwapFailed {
-        id: u64,
-        tick: u64,
-        error: LawError,
-        new: Box<dyn Controller>,
-    },
-    StateSaved {
-        id: u64,
-        tick: u64,
-        law: &'static str,
-        n: usize,
-        buf: StateBuf,
-    },
-    /// The loop latched a safe state.
-    SafeState {
-        tick: u64,
-        cause: crate::safety::SafeCause,
-    },
-    /// The active law failed and `fallback` took over in the same tick.
-    Faulted {
-        tick: u64,
-        law: Box<dyn Controller>,
-        fault: crate::safety::LawFault,
-        fallback: &'static str,
-    },
-    /// The active law failed and there was no fallback: the loop holds.
-    FaultNoFallback {
-        tick: u64,
-        law: &'static str,
-        fault: crate::safety::LawFault,
-    },
-    ResetDone {
-        id: u64,
-        tick: u64,
-        result: Result<Option<crate::safety::SafeCause>, crate::safety::SafeCause>,
-    },
-    /// A law the loop no longer needs, to be dropped here.
-    Dropped {
-        law: Box<dyn Controller>,
-    },
+    /// What the core reported (swaps, faults, safe states, laws to free here).
+    Event(Event<'static>),
     /// Another publisher took over `input` (`joint_state`, `setpoint`) at `tick`.
     Takeover {
         tick: u64,
@@ -356,7 +272,7 @@ impl Supervisor {
                         state.publish_failures = r.publish_failures;
                         state.setpoint_gaps = r.setpoint_gaps;
                     }
-                    Ok(Report::Returned { old, mut buf }) => {
+                    Ok(Report::Event(Event::Returned { old, mut buf })) => {
                         // The old law ends here, off the control thread; its
                         // learned state stays on the shelf for a `--resume`.
                         let n = old.write_state(&mut buf[..]);
@@ -365,13 +281,13 @@ impl Supervisor {
                             .insert(old.name().to_string(), buf[..n].to_vec());
                         drop(old);
                     }
-                    Ok(Report::SwapDone {
+                    Ok(Report::Event(Event::SwapDone {
                         id,
                         tick,
                         from,
                         to,
                         torque_step,
-                    }) => {
+                    })) => {
                         st.swaps.push(SwapRecord {
                             tick,
                             from: from.into(),
@@ -394,12 +310,12 @@ impl Supervisor {
                             ));
                         }
                     }
-                    Ok(Report::SwapFailed {
+                    Ok(Report::Event(Event::SwapFailed {
                         id,
                         tick,
                         error,
                         new,
-                    }) => {
+                    })) => {
                         drop(new);
                         st.count_rejected("refused");
                         state.params_in_flight = None;
@@ -414,8 +330,8 @@ impl Supervisor {
                             ));
                         }
                     }
-                    Ok(Report::SafeState { tick, cause }) => {
-                        if cause == crate::safety::SafeCause::Shutdown {
+                    Ok(Report::Event(Event::SafeState { tick, cause })) => {
+                        if cause == control_laws::control_core::SafeCause::Shutdown {
                             tracing::info!("tick {tick}: stopping: hold, then a final zero torque");
                         } else {
                             tracing::warn!(
@@ -426,7 +342,7 @@ impl Supervisor {
                         state.safe = Some(cause.as_str());
                         state.safe_code = cause as u32;
                         st.safe_states.push((tick, cause.as_str()));
-                        if cause == crate::safety::SafeCause::StaleState {
+                        if cause == control_laws::control_core::SafeCause::StaleState {
                             // A dead plant leaves its resources; clean them here,
                             // off the control thread.
                             let (removed, _) = cleanup_dead_nodes();
@@ -435,12 +351,12 @@ impl Supervisor {
                             }
                         }
                     }
-                    Ok(Report::Faulted {
+                    Ok(Report::Event(Event::Faulted {
                         tick,
                         law,
                         fault,
                         fallback,
-                    }) => {
+                    })) => {
                         tracing::error!(
                             "law {} failed at tick {tick} ({fault}); fallback {fallback} took over",
                             law.name()
@@ -461,7 +377,7 @@ impl Supervisor {
                             }
                         }
                     }
-                    Ok(Report::FaultNoFallback { tick, law, fault }) => {
+                    Ok(Report::Event(Event::FaultNoFallback { tick, law, fault })) => {
                         tracing::error!(
                             "law {law} failed at tick {tick} ({fault}); no fallback: holding"
                         );
@@ -473,7 +389,7 @@ impl Supervisor {
                         });
                         state.alarm = Some(format!("{law}: {fault}"));
                     }
-                    Ok(Report::ResetDone { id, tick, result }) => {
+                    Ok(Report::Event(Event::ResetDone { id, tick, result })) => {
                         let (ok, text) = match result {
                             Ok(Some(c)) => {
                                 state.safe = None;
@@ -491,14 +407,14 @@ impl Supervisor {
                             let _ = p.req.send_copy(ControlReply::new(ok, tick, &text));
                         }
                     }
-                    Ok(Report::Dropped { law }) => drop(law),
-                    Ok(Report::StateSaved {
+                    Ok(Report::Event(Event::Dropped { law })) => drop(law),
+                    Ok(Report::Event(Event::StateSaved {
                         id,
                         tick,
                         law,
                         n,
                         buf,
-                    }) => {
+                    })) => {
                         if let Some(p) = state.pending.remove(&id) {
                             let saved = SavedState {
                                 law: law.into(),

@@ -422,53 +422,8 @@ pub struct LoopStats {
     /// telemetry samples it could not publish, over the run.
     pub rejected_messages: u64,
     pub publish_failures: u64,
-    /// 0: running; otherwise a safe-state cause code (see `SafeCause`).
+    /// 0: running; otherwise a safe-state cause code
+    /// (`control_laws::control_core::SafeCause::code`).
     pub safe_state: u32,
     pub _pad: u32,
-}
-
-/// Why the daemon is in its **hold** safe state (telemetry code = discriminant).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum SafeCause {
-    /// No new joint state for `safety.state_latch_ms`.
-    StaleState = 1,
-    /// No setpoint for `safety.setpoint_latch_ms`.
-    SetpointTimeout = 2,
-    /// A persistent stream of non-finite joint states.
-    NonFiniteInput = 3,
-    /// A joint left its position or velocity limits.
-    JointLimit = 4,
-    /// |e| beyond `tracking_tolerance`: the trajectory is aborted.
-    TrackingError = 5,
-    /// SIGINT/SIGTERM: controlled stop, then a final zero torque.
-    Shutdown = 6,
-    /// The law failed and so did the fallback (or the fallback is `hold`).
-    LawFault = 7,
-}
-
-impl SafeCause {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::StaleState => "stale_state",
-            Self::SetpointTimeout => "setpoint_timeout",
-            Self::NonFiniteInput => "non_finite_input",
-            Self::JointLimit => "joint_limit",
-            Self::TrackingError => "tracking_error",
-            Self::Shutdown => "shutdown",
-            Self::LawFault => "law_fault",
-        }
-    }
-    pub fn from_code(c: u32) -> Option<Self> {
-        Some(match c {
-            1 => Self::StaleState,
-            2 => Self::SetpointTimeout,
-            3 => Self::NonFiniteInput,
-            4 => Self::JointLimit,
-            5 => Self::TrackingError,
-            6 => Self::Shutdown,
-            7 => Self::LawFault,
-            _ => return None,
-        })
-    }
 }

@@ -1,7 +1,9 @@
 use std::path::{Path, PathBuf};
 
 use arm_model::{ArmModel, ArmParams};
-use control_laws::closed_loop::RunSpec;
+use control_laws::closed_loop::{RunResult, RunSpec};
+use control_laws::control_core::CoreConfig;
+pub use control_laws::control_core::{SafetyCfg, DEFAULT_GRACE_MS, DEFAULT_LATCH_MS};
 use control_laws::LawContext;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -123,66 +125,6 @@ impl Default for TrajectoryGenCfg {
     }
 }
 
-/// The controller daemon's watchdogs, limits and safe states.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SafetyCfg {
-    /// A gap in the joint-state stream shorter than this is bridged without
-    /// remark (the law runs on the last state, the gap is counted), ms.
-    pub state_grace_ms: f64,
-    /// No new joint state for this long (and for at least three of the
-    /// daemon's own ticks): hold (`stale_state`), latched, ms.
-    pub state_latch_ms: f64,
-    /// As `state_grace_ms`, for the setpoint stream: the last reachable
-    /// setpoint is held meanwhile, ms.
-    pub setpoint_grace_ms: f64,
-    /// No setpoint for this long (and three ticks): hold (`setpoint_timeout`), ms.
-    pub setpoint_latch_ms: f64,
-    /// This many consecutive non-finite joint states: hold (`non_finite_input`).
-    pub nonfinite_limit: u32,
-    /// Torque saturation per joint, N·m.
-    pub tau_max: [f64; 2],
-    /// Torque slew-rate limit per joint, N·m/s.
-    pub slew_max: [f64; 2],
-    /// Joint position limits, rad, and velocity limit, rad/s: outside, hold (`joint_limit`).
-    pub q_min: [f64; 2],
-    pub q_max: [f64; 2],
-    pub qd_max: [f64; 2],
-    /// |e_i| above this, rad: abort the trajectory and hold (`tracking_error`).
-    pub tracking_tolerance: f64,
-    /// Law used when the active one fails (non-finite, diverged, panic,
-    /// overruns): a law name or "hold".
-    pub fallback: String,
-    /// A law's update() longer than this is an overrun, µs.
-    pub compute_budget_us: f64,
-    /// This many consecutive overruns: fallback law.
-    pub overrun_limit: u32,
-    /// On SIGINT/SIGTERM in realtime: hold this long, then a final zero torque, s.
-    pub stop_hold_s: f64,
-}
-
-impl Default for SafetyCfg {
-    fn default() -> Self {
-        Self {
-            state_grace_ms: DEFAULT_GRACE_MS,
-            state_latch_ms: DEFAULT_LATCH_MS,
-            setpoint_grace_ms: DEFAULT_GRACE_MS,
-            setpoint_latch_ms: DEFAULT_LATCH_MS,
-            nonfinite_limit: 3,
-            tau_max: [400.0, 150.0],
-            slew_max: [2e5, 1e5],
-            q_min: [-3.2, -3.2],
-            q_max: [3.2, 3.2],
-            qd_max: [10.0, 10.0],
-            tracking_tolerance: 1.0,
-            fallback: "pd".into(),
-            compute_budget_us: 300.0,
-            overrun_limit: 10,
-            stop_hold_s: 0.2,
-        }
-    }
-}
-
 /// A configuration that cannot be used, naming the file and the problem.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConfigFileError {
@@ -196,13 +138,6 @@ impl core::fmt::Display for ConfigFileError {
     }
 }
 impl std::error::Error for ConfigFileError {}
-
-/// Default watchdog thresholds, ms (derivation: README, "Watchdogs"): above
-/// the stalls a shared, non-real-time 2-vCPU machine inflicts on a healthy
-/// loop, so that only a real fault latches. `config/strict-rt.toml` has the
-/// 3 ms settings for a PREEMPT_RT machine.
-pub const DEFAULT_GRACE_MS: f64 = 20.0;
-pub const DEFAULT_LATCH_MS: f64 = 250.0;
 
 /// The error dynamics ë = −K_v ė − K_p e under a zero-order hold of period
 /// dt are x_{k+1} = A_d x_k with trace 2 − K_p dt²/2 − K_v dt and determinant
@@ -455,14 +390,6 @@ impl ScenarioConfig {
     }
 
     /// The limiter every command passes, from `[safety]`.
-    pub fn limiter(&self) -> control_laws::limits::TorqueLimiter {
-        control_laws::limits::TorqueLimiter::new(
-            Vector2::from(self.safety.tau_max),
-            Vector2::from(self.safety.slew_max),
-            self.dt(),
-        )
-    }
-
     pub fn dt(&self) -> f64 {
         1.0 / self.timing.rate_hz
     }
@@ -525,8 +452,48 @@ impl ScenarioConfig {
             residual_from: self.residual_from(ticks),
             trajectory: self.build_trajectory(),
             record_series,
-            limiter: Some(self.limiter()),
         }
+    }
+
+    /// The control core of this scenario, for a run of `ticks` (`None`: until
+    /// stopped): the guard, limiter and hold the daemon and the in-process
+    /// runner share.
+    pub fn core_config(&self, ticks: Option<u64>) -> CoreConfig {
+        CoreConfig {
+            safety: self.safety.clone(),
+            ctx: self.law_context(),
+            period_ns: self.period_ns(),
+            residual_from: self.residual_from(ticks.unwrap_or(u64::MAX)),
+        }
+    }
+
+    /// The fallback law of `[safety]` (`None` for "hold").
+    pub fn build_fallback(
+        &self,
+    ) -> Result<Option<Box<dyn control_laws::Controller>>, control_laws::ConfigError> {
+        match self.safety.fallback.as_str() {
+            "hold" => Ok(None),
+            name => self.build_law(name).map(Some),
+        }
+    }
+
+    /// Runs `law` on this scenario in-process for `ticks`, exactly as a
+    /// lockstep run through the three processes does: the same core, guard,
+    /// limiter and fallback.
+    pub fn run_in_process(
+        &self,
+        law: Box<dyn control_laws::Controller>,
+        ticks: u64,
+        record_series: bool,
+    ) -> Result<RunResult, control_laws::ConfigError> {
+        let fallback = self.build_fallback()?;
+        Ok(control_laws::closed_loop::run_guarded(
+            &self.core_config(Some(ticks)),
+            law,
+            fallback,
+            &self.run_spec(ticks, record_series),
+            Vec::new(),
+        ))
     }
 }
 
