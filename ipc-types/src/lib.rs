@@ -9,6 +9,7 @@
 //! Every service is built by one function here, so that whichever process
 //! creates it first fixes the same settings (iceoryx2 lets the creator decide).
 
+pub mod api;
 pub mod bits;
 pub mod messages;
 pub mod services;
