@@ -1,0 +1,129 @@
+//! The daemon's non-real-time side, one thread: it serves the control service
+//! (iceoryx2 request-response), builds and configures laws (parsing,
+//! allocation, loading state all happen here), hands them to the loop through a
+//! bounded channel the loop polls with `try_recv`, takes back the laws swapped
+//! out (so they are dropped here, not on the control thread), keeps the timing
+//! histograms, prints the status line and writes the optional series CSV.
+//!
+//! The loop feeds it over a bounded channel with `try_send`. This thread never
+//! blocks on that channel (it polls it every few ms), so a send from the loop
+//! never has to wake anyone: no syscall on the tick.
+//!
+//! One module per concern: [`protocol`] (what the loop and this thread send
+//! each other), [`service`] (the control service), [`stats`] (histograms,
+//! windows, the stats topic), [`status_line`] and [`series`] (the CSV).
+
+pub mod protocol;
+pub mod series;
+pub mod service;
+pub mod stats;
+pub mod status_line;
+
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender, TryRecvError};
+use ipc_types::Namespace;
+use scenario::ScenarioConfig;
+
+pub use protocol::{state_buf, LoopCmd, Report, StateBuf, SwapCmd, TickRecord};
+pub use stats::Stats;
+
+use service::{Control, Server};
+use stats::{Live, StatsTopic, Window};
+use status_line::StatusLine;
+
+pub struct Supervisor {
+    pub cfg: ScenarioConfig,
+    pub rx: Receiver<Report>,
+    pub cmd_tx: Sender<LoopCmd>,
+    pub namespace: Namespace,
+    pub status_interval: Option<Duration>,
+    pub series: Option<scenario::output::CheckedWriter>,
+    pub default_blend_ticks: u32,
+    /// Test hook (`--test-supervisor-stall-ms`): extra sleep per round.
+    pub test_stall: Duration,
+    /// The first `next_id` ids were used by scheduled swaps.
+    pub next_id: u64,
+    /// The law running at start.
+    pub law: String,
+    /// Told once the control service is served (or why it cannot be).
+    pub ready: std::sync::mpsc::Sender<Result<(), String>>,
+}
+
+impl Supervisor {
+    /// Runs until the loop says `Done`.
+    pub fn run(self) -> Stats {
+        let mut st = Stats::default();
+        // Without the control service the daemon does not start (one active
+        // commander per namespace); without the stats topic it still controls.
+        let node = ipc_types::create_node("controller-daemon-supervisor")
+            .map_err(|e| tracing::warn!("control service unavailable (no swaps from armctl): {e}"))
+            .ok();
+        let server = match Server::open(node.as_ref(), &self.namespace) {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = self.ready.send(Err(e.to_string()));
+                return st;
+            }
+        };
+        let _ = self.ready.send(Ok(()));
+        let topic = node
+            .as_ref()
+            .and_then(|n| StatsTopic::open(n, &self.namespace));
+
+        let mut control = Control::new(
+            self.cfg,
+            self.cmd_tx,
+            self.next_id,
+            self.default_blend_ticks,
+            &self.law,
+        );
+        let mut live = Live::new(&self.law);
+        let mut window = Window::default();
+        let mut line = StatusLine::new(self.status_interval);
+        let mut series = self.series.map(series::Series::new);
+        let mut last_stats = Instant::now();
+        loop {
+            std::thread::sleep(Duration::from_millis(5) + self.test_stall);
+            // Reports from the loop first, so replies name the newest tick.
+            loop {
+                match self.rx.try_recv() {
+                    Ok(Report::Tick(r)) => {
+                        st.record(&r);
+                        window.record(&r);
+                        line.record(&r);
+                        if let Some(s) = series.as_mut() {
+                            s.record(&r);
+                        }
+                        live.record(&r);
+                    }
+                    Ok(Report::Done) | Err(TryRecvError::Disconnected) => {
+                        st.final_safe_state = live.safe.map(|c| c.as_str());
+                        for (req, reply) in control.stopping(live.tick) {
+                            service::answer(req, &reply);
+                        }
+                        if let Some(s) = series.take() {
+                            st.outputs_failed.extend(s.finish(Some(live.tick)));
+                        }
+                        return st;
+                    }
+                    Ok(report) => {
+                        if let Some((req, reply)) = control.on_report(report, &mut live, &mut st) {
+                            service::answer(req, &reply);
+                        }
+                    }
+                    Err(TryRecvError::Empty) => break,
+                }
+            }
+            if last_stats.elapsed() >= Duration::from_secs(1) {
+                if let Some(t) = &topic {
+                    t.publish(window.stats(&live, st.swaps.len() as u64));
+                }
+                window.reset();
+                last_stats = Instant::now();
+            }
+            server.serve(&mut control, &live, &mut st);
+            line.maybe_print(&live, &st, &mut std::io::stdout());
+        }
+    }
+}

@@ -1,0 +1,1220 @@
+//! The control service (iceoryx2 request-response): every request a peer
+//! sends is decoded and judged here, new laws are built and configured here
+//! (parsing, allocation, loading state: off the control thread) and handed to
+//! the loop, and the loop's answers (a swap done or refused, a reset, a state
+//! saved) become the replies the waiting clients get.
+//!
+//! [`Control`] is the logic, generic over the handle of a waiting request so
+//! that it runs in unit tests without iceoryx2; [`Server`] is the port.
+
+use std::collections::HashMap;
+
+use control_laws::{ConfigError, Controller, LawError};
+use crossbeam_channel::Sender;
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::prelude::ipc;
+use iceoryx2::service::port_factory::server::ServerCreateError;
+use ipc_types::api;
+use ipc_types::{
+    ControlReply, ControlRequest, ControlService, IpcError, IpcNode, Namespace, RequestError,
+    RequestKind, SafeCause, REQUEST_FLAGS, REQUEST_RESUME,
+};
+use scenario::ScenarioConfig;
+use serde::{Deserialize, Serialize};
+
+use super::protocol::{state_buf, LoopCmd, Report, SwapCmd};
+use super::stats::{self, Alarm, Live, Stats, SwapRecord};
+
+/// A learned state saved to a file (`armctl save-state`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SavedState {
+    pub law: String,
+    pub tick: u64,
+    pub params: toml::Table,
+    pub state: Vec<f64>,
+}
+
+/// Why a request is refused before anything changes. The reply is
+/// `rejected: <this>`, and the refusal is counted by [`Refusal::cause`].
+#[derive(Debug, thiserror::Error)]
+pub enum Refusal {
+    /// The request's bytes do not decode (unknown kind or flags, bad text).
+    #[error(transparent)]
+    Malformed(#[from] RequestError),
+    #[error("unknown law {law:?}; known: {known}")]
+    UnknownLaw { law: String, known: String },
+    #[error("override {0:?}: want key=value")]
+    NotKeyValue(String),
+    #[error("law {law} has no parameter {key:?}; its parameters: {known}")]
+    NoSuchParameter {
+        law: String,
+        key: String,
+        known: String,
+    },
+    #[error("{key} = {value}: not a TOML value")]
+    NotToml { key: String, value: String },
+    /// The law refused its parameters.
+    #[error("{0}")]
+    Config(ConfigError),
+    #[error("--resume: {0} has not run before in this daemon; nothing to resume")]
+    NothingToResume(String),
+    #[error("--resume {law}: {error}")]
+    Resume { law: String, error: LawError },
+    #[error("load-state {path}: {error}")]
+    LoadState { path: String, error: LoadError },
+    #[error("save-state needs a file path")]
+    NoPath,
+    /// One swap at a time: the others are told to come back.
+    #[error("a swap is already pending; try again when it has taken effect")]
+    SwapPending,
+    /// The loop's command channel is full.
+    #[error("the loop is busy; try again")]
+    LoopBusy,
+    #[error("the loop is busy with earlier commands; try again")]
+    LoopBusyWithSwaps,
+}
+
+impl Refusal {
+    /// The key in `rejected_requests_by_cause`: the decoder's cause for bytes
+    /// that do not decode, `refused` for a well-formed request we said no to.
+    pub fn cause(&self) -> &'static str {
+        match self {
+            Self::Malformed(e) => e.cause(),
+            _ => "refused",
+        }
+    }
+}
+
+/// Why `load-state` could not build the saved law.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error("{0}")]
+    Read(std::io::Error),
+    #[error("{0}")]
+    Parse(serde_json::Error),
+    #[error("{0}")]
+    Build(ConfigError),
+    #[error("{0}")]
+    State(LawError),
+}
+
+/// Why `save-state` could not write the file.
+#[derive(Debug, thiserror::Error)]
+pub enum SaveError {
+    #[error("{0}")]
+    Encode(serde_json::Error),
+    #[error("{path}: {error}")]
+    Write { path: String, error: std::io::Error },
+}
+
+/// What came of a request the loop had to act on.
+#[derive(Debug)]
+pub enum Outcome {
+    Swapped {
+        tick: u64,
+        from: &'static str,
+        to: &'static str,
+        torque_step: [f64; 2],
+    },
+    /// The new law refused the running law's state.
+    SwapRefused {
+        tick: u64,
+        error: LawError,
+        running: String,
+    },
+    LeftHold {
+        tick: u64,
+        cause: SafeCause,
+    },
+    NothingLatched {
+        tick: u64,
+    },
+    StillHolding {
+        tick: u64,
+        cause: SafeCause,
+    },
+    Saved {
+        tick: u64,
+        n: usize,
+        law: &'static str,
+        path: String,
+    },
+    SaveFailed {
+        tick: u64,
+        error: SaveError,
+    },
+    Stopping {
+        tick: u64,
+    },
+}
+
+impl Outcome {
+    fn reply(&self) -> Reply {
+        let (ok, tick) = match *self {
+            Self::Swapped { tick, .. }
+            | Self::LeftHold { tick, .. }
+            | Self::NothingLatched { tick }
+            | Self::Saved { tick, .. } => (true, tick),
+            Self::SwapRefused { tick, .. }
+            | Self::StillHolding { tick, .. }
+            | Self::SaveFailed { tick, .. }
+            | Self::Stopping { tick } => (false, tick),
+        };
+        Reply {
+            ok,
+            tick,
+            text: self.to_string(),
+        }
+    }
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Swapped {
+                tick,
+                from,
+                to,
+                torque_step: [a, b],
+            } => write!(
+                f,
+                "accepted at tick {tick}: {from} -> {to}, torque step [{a:.3}, {b:.3}] N m"
+            ),
+            Self::SwapRefused {
+                tick,
+                error,
+                running,
+            } => write!(f, "rejected at tick {tick}: {error}; {running} keeps running"),
+            Self::LeftHold { tick, cause } => write!(
+                f,
+                "accepted at tick {tick}: left hold ({}); re-entering the trajectory from the measured state",
+                cause.as_str()
+            ),
+            Self::NothingLatched { tick } => {
+                write!(f, "accepted at tick {tick}: no safe state was latched")
+            }
+            Self::StillHolding { tick, cause } => write!(
+                f,
+                "rejected at tick {tick}: the cause {} is still present; still holding",
+                cause.as_str()
+            ),
+            Self::Saved { tick, n, law, path } => write!(
+                f,
+                "saved {n} numbers of {law}'s learned state at tick {tick} to {path}"
+            ),
+            Self::SaveFailed { error, .. } => write!(f, "cannot save: {error}"),
+            Self::Stopping { .. } => write!(f, "the daemon is stopping"),
+        }
+    }
+}
+
+/// A reply before it is put on the bus.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reply {
+    pub ok: bool,
+    pub tick: u64,
+    pub text: String,
+}
+
+impl Reply {
+    fn rejected(tick: u64, why: &Refusal) -> Self {
+        Self {
+            ok: false,
+            tick,
+            text: format!("rejected: {why}"),
+        }
+    }
+
+    /// A typed payload as JSON text (`status`, `list`).
+    fn json(tick: u64, payload: &impl Serialize) -> Self {
+        match serde_json::to_string(payload) {
+            Ok(text) => Self {
+                ok: true,
+                tick,
+                text,
+            },
+            Err(e) => Self {
+                ok: false,
+                tick,
+                text: format!("cannot encode the reply: {e}"),
+            },
+        }
+    }
+
+    pub fn wire(&self) -> ControlReply {
+        ControlReply::new(self.ok, self.tick, &self.text)
+    }
+}
+
+/// The longest blend a request may ask for: a minute of ticks (a longer one
+/// would keep a swap pending, and every later swap refused, for that long).
+fn max_blend_ticks(cfg: &ScenarioConfig) -> u32 {
+    (cfg.timing.rate_hz * 60.0).min(u32::MAX as f64) as u32
+}
+
+/// A request the loop has yet to act on, with the handle to answer it by.
+struct Waiting<R> {
+    req: R,
+    kind: RequestKind,
+    /// save-state's file.
+    path: String,
+}
+
+enum Handled {
+    Now(Reply),
+    /// Sent to the loop as command `id`; answered when its report comes.
+    Wait(u64, String),
+}
+
+/// The control service's logic: requests in, commands to the loop and
+/// replies out. `R` is how a waiting request is answered later.
+pub struct Control<R> {
+    cfg: ScenarioConfig,
+    cmd_tx: Sender<LoopCmd>,
+    /// The next command id (the first ones went to scheduled swaps).
+    next_id: u64,
+    default_blend_ticks: u32,
+    /// Parameters of the running law, and of the one in flight to the loop
+    /// (they become the running law's when it lands).
+    law_params: toml::Table,
+    params_in_flight: Option<toml::Table>,
+    /// Learned states of the laws swapped out, for `--resume`.
+    shelf: HashMap<String, Vec<f64>>,
+    waiting: HashMap<u64, Waiting<R>>,
+}
+
+impl<R> Control<R> {
+    pub fn new(
+        cfg: ScenarioConfig,
+        cmd_tx: Sender<LoopCmd>,
+        next_id: u64,
+        default_blend_ticks: u32,
+        law: &str,
+    ) -> Self {
+        Self {
+            law_params: cfg.law_params(law),
+            cfg,
+            cmd_tx,
+            next_id,
+            default_blend_ticks,
+            params_in_flight: None,
+            shelf: HashMap::new(),
+            waiting: HashMap::new(),
+        }
+    }
+
+    pub fn swap_pending(&self) -> bool {
+        self.waiting.values().any(|w| {
+            matches!(
+                w.kind,
+                RequestKind::Swap | RequestKind::Set | RequestKind::LoadState
+            )
+        })
+    }
+
+    /// Serves one request: its reply now, or `None` when it waits for the
+    /// loop (then [`Control::on_report`] answers it). Every refusal is counted.
+    pub fn request(
+        &mut self,
+        r: &ControlRequest,
+        req: R,
+        live: &Live,
+        st: &mut Stats,
+    ) -> Option<(R, Reply)> {
+        let handled = decode(r, max_blend_ticks(&self.cfg))
+            .map_err(Refusal::from)
+            .and_then(|(kind, law, text)| {
+                self.handle(kind, &law, &text, r, live, st)
+                    .map(|h| (kind, h))
+            });
+        match handled {
+            Ok((_, Handled::Now(reply))) => Some((req, reply)),
+            Ok((kind, Handled::Wait(id, path))) => {
+                self.waiting.insert(id, Waiting { req, kind, path });
+                None
+            }
+            Err(e) => {
+                st.count_rejected(e.cause());
+                Some((req, Reply::rejected(live.tick, &e)))
+            }
+        }
+    }
+
+    fn handle(
+        &mut self,
+        kind: RequestKind,
+        law: &str,
+        text: &str,
+        r: &ControlRequest,
+        live: &Live,
+        st: &Stats,
+    ) -> Result<Handled, Refusal> {
+        match kind {
+            RequestKind::List => Ok(Handled::Now(Reply::json(live.tick, &list(&self.cfg)))),
+            RequestKind::Status => Ok(Handled::Now(Reply::json(live.tick, &self.status(live, st)))),
+            RequestKind::Reset => {
+                let id = self.next_id;
+                self.cmd_tx
+                    .try_send(LoopCmd::Reset { id })
+                    .map_err(|_| Refusal::LoopBusy)?;
+                self.next_id += 1;
+                Ok(Handled::Wait(id, String::new()))
+            }
+            RequestKind::Swap | RequestKind::Set | RequestKind::LoadState
+                if self.swap_pending() =>
+            {
+                Err(Refusal::SwapPending)
+            }
+            RequestKind::Swap => {
+                let resume = r.flags & REQUEST_RESUME != 0;
+                let (built, params) = self.prepare(law, text, resume, live)?;
+                self.send_swap(built, params, false, r.blend_ticks)
+            }
+            RequestKind::Set => {
+                let (built, params) = self.prepare(&live.law, text, false, live)?;
+                self.send_swap(built, params, true, 0)
+            }
+            RequestKind::SaveState => {
+                if text.is_empty() {
+                    return Err(Refusal::NoPath);
+                }
+                let id = self.next_id;
+                self.cmd_tx
+                    .try_send(LoopCmd::SaveState {
+                        id,
+                        buf: state_buf(),
+                    })
+                    .map_err(|_| Refusal::LoopBusy)?;
+                self.next_id += 1;
+                Ok(Handled::Wait(id, text.to_string()))
+            }
+            RequestKind::LoadState => {
+                let (built, params) = self.load(text)?;
+                self.send_swap(built, params, false, r.blend_ticks)
+            }
+        }
+    }
+
+    /// Builds `law` with the scenario's parameters (the running ones, if it
+    /// is the running law) plus `overrides` (`key=value` per line or
+    /// comma-separated), optionally restoring the learned state it had when
+    /// it was last swapped out.
+    fn prepare(
+        &self,
+        law: &str,
+        overrides: &str,
+        resume: bool,
+        live: &Live,
+    ) -> Result<(Box<dyn Controller>, toml::Table), Refusal> {
+        let spec = control_laws::find(law).ok_or_else(|| Refusal::UnknownLaw {
+            law: law.to_string(),
+            known: scenario::law_names().join(", "),
+        })?;
+        let mut params = if law == live.law {
+            self.law_params.clone()
+        } else {
+            self.cfg.law_params(law)
+        };
+        let defaults = (spec.defaults)();
+        for item in overrides
+            .split(['\n', ','])
+            .map(str::trim)
+            .filter(|x| !x.is_empty())
+        {
+            let (k, v) = item
+                .split_once('=')
+                .ok_or_else(|| Refusal::NotKeyValue(item.to_string()))?;
+            let (k, v) = (k.trim(), v.trim());
+            if !defaults.contains_key(k) {
+                let known: Vec<&str> = defaults.keys().map(String::as_str).collect();
+                return Err(Refusal::NoSuchParameter {
+                    law: law.to_string(),
+                    key: k.to_string(),
+                    known: if known.is_empty() {
+                        "none".to_string()
+                    } else {
+                        known.join(", ")
+                    },
+                });
+            }
+            let value: toml::Table =
+                toml::from_str(&format!("v = {v}")).map_err(|_| Refusal::NotToml {
+                    key: k.to_string(),
+                    value: v.to_string(),
+                })?;
+            params.insert(k.to_string(), value["v"].clone());
+        }
+        let mut built =
+            control_laws::build(law, &params, &self.cfg.law_context()).map_err(Refusal::Config)?;
+        if resume {
+            let saved = self
+                .shelf
+                .get(law)
+                .ok_or_else(|| Refusal::NothingToResume(law.to_string()))?;
+            built.read_state(saved).map_err(|error| Refusal::Resume {
+                law: law.to_string(),
+                error,
+            })?;
+        }
+        Ok((built, params))
+    }
+
+    fn load(&self, path: &str) -> Result<(Box<dyn Controller>, toml::Table), Refusal> {
+        let fail = |error| Refusal::LoadState {
+            path: path.to_string(),
+            error,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| fail(LoadError::Read(e)))?;
+        let saved: SavedState =
+            serde_json::from_str(&text).map_err(|e| fail(LoadError::Parse(e)))?;
+        let mut built = control_laws::build(&saved.law, &saved.params, &self.cfg.law_context())
+            .map_err(|e| fail(LoadError::Build(e)))?;
+        built
+            .read_state(&saved.state)
+            .map_err(|e| fail(LoadError::State(e)))?;
+        Ok((built, saved.params))
+    }
+
+    fn send_swap(
+        &mut self,
+        law: Box<dyn Controller>,
+        params: toml::Table,
+        transfer: bool,
+        blend: u32,
+    ) -> Result<Handled, Refusal> {
+        let id = self.next_id;
+        let blend_ticks = if blend > 0 {
+            blend
+        } else {
+            self.default_blend_ticks
+        };
+        let cmd = SwapCmd {
+            id,
+            law,
+            at_tick: None,
+            transfer,
+            blend_ticks,
+            buf: state_buf(),
+        };
+        // A refused command (and its law) is dropped here, off the control thread.
+        self.cmd_tx
+            .try_send(LoopCmd::Swap(Box::new(cmd)))
+            .map_err(|_| Refusal::LoopBusyWithSwaps)?;
+        self.next_id += 1;
+        self.params_in_flight = Some(params);
+        Ok(Handled::Wait(id, String::new()))
+    }
+
+    /// Takes in one report of the loop (all but `Tick` and `Done`, which the
+    /// supervisor's round handles); a waiting request it settles comes back
+    /// with its reply. Laws that come back end here, off the control thread.
+    pub fn on_report(&mut self, r: Report, live: &mut Live, st: &mut Stats) -> Option<(R, Reply)> {
+        match r {
+            Report::Tick(_) | Report::Done => None,
+            Report::Returned { old, mut buf } => {
+                // Its learned state stays on the shelf for a `--resume`.
+                let n = old.write_state(&mut buf[..]);
+                self.shelf.insert(old.name().to_string(), buf[..n].to_vec());
+                drop(old);
+                None
+            }
+            Report::SwapDone {
+                id,
+                tick,
+                from,
+                to,
+                torque_step,
+            } => {
+                st.swaps.push(SwapRecord {
+                    tick,
+                    from: from.into(),
+                    to: to.into(),
+                    torque_step,
+                });
+                live.law = to.to_string();
+                live.last_swap_tick = Some(tick);
+                if let Some(params) = self.params_in_flight.take() {
+                    self.law_params = params;
+                }
+                self.settle(
+                    id,
+                    Outcome::Swapped {
+                        tick,
+                        from,
+                        to,
+                        torque_step,
+                    },
+                )
+            }
+            Report::SwapFailed {
+                id,
+                tick,
+                error,
+                new,
+            } => {
+                drop(new);
+                st.count_rejected("refused");
+                self.params_in_flight = None;
+                let running = live.law.clone();
+                self.settle(
+                    id,
+                    Outcome::SwapRefused {
+                        tick,
+                        error,
+                        running,
+                    },
+                )
+            }
+            Report::SafeState { tick, cause } => {
+                if cause == SafeCause::Shutdown {
+                    tracing::info!("tick {tick}: stopping: hold, then a final zero torque");
+                } else {
+                    tracing::warn!(
+                        "safe state at tick {tick}: hold ({}); `armctl reset` to leave it",
+                        cause.as_str()
+                    );
+                }
+                live.safe = Some(cause);
+                st.safe_states.push((tick, cause.as_str()));
+                if cause == SafeCause::StaleState {
+                    // A dead plant leaves its resources; clean them here,
+                    // off the control thread.
+                    let (removed, _) = ipc_types::cleanup_dead_nodes();
+                    if removed > 0 {
+                        tracing::info!("removed the resources of {removed} dead node(s)");
+                    }
+                }
+                None
+            }
+            Report::Faulted {
+                tick,
+                law,
+                fault,
+                fallback,
+            } => {
+                tracing::error!(
+                    "law {} failed at tick {tick} ({fault}); fallback {fallback} took over",
+                    law.name()
+                );
+                st.alarms.push(Alarm {
+                    tick,
+                    law: law.name().into(),
+                    fault: fault.to_string(),
+                    fallback: fallback.into(),
+                });
+                live.alarm = Some(format!("{}: {fault}", law.name()));
+                live.law = fallback.to_string();
+                // A later `set` changes the fallback's parameters, not the failed law's.
+                self.law_params = self.cfg.law_params(fallback);
+                drop(law);
+                // Arm the next fallback.
+                if self.cfg.safety.fallback != "hold" {
+                    if let Ok(fb) = self.cfg.build_law(&self.cfg.safety.fallback) {
+                        let _ = self.cmd_tx.try_send(LoopCmd::Fallback(fb));
+                    }
+                }
+                None
+            }
+            Report::FaultNoFallback { tick, law, fault } => {
+                tracing::error!("law {law} failed at tick {tick} ({fault}); no fallback: holding");
+                st.alarms.push(Alarm {
+                    tick,
+                    law: law.into(),
+                    fault: fault.to_string(),
+                    fallback: "hold".into(),
+                });
+                live.alarm = Some(format!("{law}: {fault}"));
+                None
+            }
+            Report::ResetDone { id, tick, result } => {
+                let outcome = match result {
+                    Ok(Some(cause)) => {
+                        live.safe = None;
+                        tracing::info!("reset at tick {tick}: left hold ({})", cause.as_str());
+                        Outcome::LeftHold { tick, cause }
+                    }
+                    Ok(None) => Outcome::NothingLatched { tick },
+                    Err(cause) => Outcome::StillHolding { tick, cause },
+                };
+                if matches!(
+                    outcome,
+                    Outcome::LeftHold { .. } | Outcome::NothingLatched { .. }
+                ) {
+                    live.alarm = None;
+                }
+                self.settle(id, outcome)
+            }
+            Report::Dropped { law } => {
+                drop(law);
+                None
+            }
+            Report::StateSaved {
+                id,
+                tick,
+                law,
+                n,
+                buf,
+            } => {
+                let w = self.waiting.remove(&id)?;
+                let saved = SavedState {
+                    law: law.into(),
+                    tick,
+                    params: self.law_params.clone(),
+                    state: buf[..n].to_vec(),
+                };
+                let written = serde_json::to_string_pretty(&saved)
+                    .map_err(SaveError::Encode)
+                    .and_then(|t| {
+                        std::fs::write(&w.path, t + "\n").map_err(|error| SaveError::Write {
+                            path: w.path.clone(),
+                            error,
+                        })
+                    });
+                let outcome = match written {
+                    Ok(()) => Outcome::Saved {
+                        tick,
+                        n,
+                        law,
+                        path: w.path,
+                    },
+                    Err(error) => Outcome::SaveFailed { tick, error },
+                };
+                Some((w.req, outcome.reply()))
+            }
+            Report::Takeover {
+                tick,
+                input,
+                from,
+                to,
+            } => {
+                tracing::warn!(
+                    "tick {tick}: input {input} taken over by publisher {to:032x} \
+                     (the followed one, {from:032x}, was silent for its latch time)"
+                );
+                st.takeovers.push(scenario::TakeoverEntry {
+                    tick,
+                    input: input.into(),
+                    from: format!("{from:032x}"),
+                    to: format!("{to:032x}"),
+                });
+                None
+            }
+        }
+    }
+
+    /// The reply for the request waiting on command `id` (none: it was not
+    /// ours, e.g. a scheduled swap).
+    fn settle(&mut self, id: u64, outcome: Outcome) -> Option<(R, Reply)> {
+        self.waiting.remove(&id).map(|w| (w.req, outcome.reply()))
+    }
+
+    /// Every request still waiting, told that the daemon stops.
+    pub fn stopping(&mut self, tick: u64) -> Vec<(R, Reply)> {
+        self.waiting
+            .drain()
+            .map(|(_, w)| (w.req, Outcome::Stopping { tick }.reply()))
+            .collect()
+    }
+
+    pub fn status(&self, s: &Live, st: &Stats) -> api::Status {
+        api::Status {
+            controller: s.law.clone(),
+            tick: s.tick,
+            t: s.t,
+            since_last_swap_s: s
+                .last_swap_tick
+                .map(|k| s.tick.saturating_sub(k) as f64 * self.cfg.dt()),
+            safe_state: s.safe.map(api::SafeState::from),
+            alarm: s.alarm.clone(),
+            alarms: st.alarms.clone(),
+            swap_pending: self.swap_pending(),
+            e: s.e,
+            swaps: st.swaps.clone(),
+            deadline_misses: s.deadline_misses,
+            state_gaps: stats::gaps(s.state_gaps),
+            setpoint_gaps: stats::gaps(s.setpoint_gaps),
+            dropped_records: s.dropped_records,
+            rejected_messages: s.rejected_messages,
+            publish_failures: s.publish_failures,
+            rejected_requests: st.rejected_requests,
+            rejected_requests_by_cause: st
+                .rejected_requests_by_cause
+                .iter()
+                .map(|(k, v)| (k.to_string(), *v))
+                .collect(),
+            takeovers: st
+                .takeovers
+                .iter()
+                .map(|t| api::Takeover {
+                    tick: t.tick,
+                    input: t.input.clone(),
+                    from: t.from.clone(),
+                    to: t.to.clone(),
+                })
+                .collect(),
+            timing: st.timing(),
+        }
+    }
+}
+
+/// Checks every field a peer controls before anything acts on it: the kind,
+/// the flags, the law name, the text and the blend window.
+fn decode(
+    r: &ControlRequest,
+    max_blend: u32,
+) -> Result<(RequestKind, String, String), RequestError> {
+    let kind = r.kind()?;
+    if r.flags & !REQUEST_FLAGS != 0 {
+        return Err(RequestError::UnknownFlags(r.flags & !REQUEST_FLAGS));
+    }
+    let law = r.law.parse().map_err(RequestError::LawName)?;
+    let text = r.text().map_err(RequestError::Text)?;
+    if r.blend_ticks > max_blend {
+        return Err(RequestError::BlendTooLong {
+            got: r.blend_ticks,
+            max: max_blend,
+        });
+    }
+    Ok((kind, law.to_string(), text.to_string()))
+}
+
+/// Every law with its parameters (scenario over default) and docs.
+pub fn list(cfg: &ScenarioConfig) -> api::List {
+    let laws = control_laws::REGISTRY
+        .iter()
+        .map(|l| {
+            let mut params = (l.defaults)();
+            for (k, v) in cfg.law_params(l.name) {
+                params.insert(k, v);
+            }
+            api::Law {
+                name: l.name.to_string(),
+                summary: l.summary.to_string(),
+                params: l
+                    .param_docs
+                    .iter()
+                    .map(|(k, doc)| {
+                        let value = params.get(*k).map(|v| v.to_string());
+                        let doc = doc.to_string();
+                        (k.to_string(), api::Param { value, doc })
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    api::List {
+        laws,
+        gains: api::Gains {
+            kp: cfg.gains.kp,
+            kv: cfg.gains.kv,
+        },
+    }
+}
+
+/// Why the control service cannot be served: the daemon does not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("cannot create the supervisor's iceoryx2 node")]
+    NoNode,
+    #[error("cannot open the control service: {0}")]
+    Open(IpcError),
+    #[error("another controller-daemon already commands namespace {0:?} (one active commander per namespace)")]
+    AnotherCommander(String),
+    #[error("cannot serve the control service: {0:?}")]
+    Serve(ServerCreateError),
+}
+
+/// A request held until the loop has acted on it.
+pub type Active = ActiveRequest<ipc::Service, ControlRequest, (), ControlReply, ()>;
+
+/// The control service's server port (the namespace has one: its daemon).
+pub struct Server {
+    _service: ControlService,
+    port: iceoryx2::port::server::Server<ipc::Service, ControlRequest, (), ControlReply, ()>,
+}
+
+impl Server {
+    pub fn open(node: Option<&IpcNode>, ns: &Namespace) -> Result<Self, ServeError> {
+        let node = node.ok_or(ServeError::NoNode)?;
+        let service = ipc_types::control_service(node, ns).map_err(ServeError::Open)?;
+        let port = match service.server_builder().create() {
+            Ok(p) => p,
+            Err(ServerCreateError::ExceedsMaxSupportedServers) => {
+                return Err(ServeError::AnotherCommander(ns.as_str().to_string()))
+            }
+            Err(e) => return Err(ServeError::Serve(e)),
+        };
+        Ok(Self {
+            _service: service,
+            port,
+        })
+    }
+
+    /// Serves every request that came in since the last round.
+    pub fn serve(&self, control: &mut Control<Active>, live: &Live, st: &mut Stats) {
+        while let Ok(Some(req)) = self.port.receive() {
+            // A copy of plain integers and bytes: any bit pattern a peer
+            // wrote is a valid ControlRequest; `decode` judges it.
+            let r = *req;
+            if let Some((req, reply)) = control.request(&r, req, live, st) {
+                answer(req, &reply);
+            }
+        }
+    }
+}
+
+/// A client that went away meanwhile just misses its reply.
+pub fn answer(req: Active, reply: &Reply) {
+    let _ = req.send_copy(reply.wire());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crossbeam_channel::Receiver;
+
+    fn control(capacity: usize) -> (Control<u32>, Receiver<LoopCmd>) {
+        let cfg = ScenarioConfig::load(None).unwrap();
+        let (tx, rx) = crossbeam_channel::bounded(capacity);
+        (Control::new(cfg, tx, 0, 0, "ct-nominal"), rx)
+    }
+
+    fn ask(
+        c: &mut Control<u32>,
+        r: ControlRequest,
+        live: &Live,
+        st: &mut Stats,
+    ) -> Option<(u32, Reply)> {
+        c.request(&r, 7, live, st)
+    }
+
+    fn rejected(reply: Option<(u32, Reply)>) -> String {
+        let (handle, r) = reply.expect("an immediate reply");
+        assert_eq!(handle, 7, "the reply goes to the request that asked");
+        assert!(!r.ok, "{r:?}");
+        assert!(r.text.starts_with("rejected: "), "{r:?}");
+        r.text
+    }
+
+    #[test]
+    fn a_request_of_unknown_kind_or_bad_bytes_gets_a_rejection_counted_by_its_cause() {
+        let (mut c, rx) = control(4);
+        let (live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        let mut r = ControlRequest::new(RequestKind::Status, "", "");
+        r.kind = 99;
+        assert!(rejected(ask(&mut c, r, &live, &mut st)).contains("unknown request kind 99"));
+        let mut r = ControlRequest::new(RequestKind::Swap, "pd", "");
+        r.text_len = 1_000_000_000;
+        assert!(rejected(ask(&mut c, r, &live, &mut st)).contains("text_len 1000000000"));
+        let mut r = ControlRequest::new(RequestKind::Swap, "pd", "");
+        r.flags = 0x8;
+        assert!(rejected(ask(&mut c, r, &live, &mut st)).contains("flag bits 0x8"));
+        let mut r = ControlRequest::new(RequestKind::Swap, "pd", "");
+        r.blend_ticks = u32::MAX;
+        assert!(rejected(ask(&mut c, r, &live, &mut st)).contains("blend_ticks"));
+        let by = &st.rejected_requests_by_cause;
+        assert_eq!(
+            (
+                by["unknown_kind"],
+                by["text_too_long"],
+                by["unknown_flags"],
+                by["blend_too_long"]
+            ),
+            (1, 1, 1, 1)
+        );
+        assert!(rx.is_empty(), "a malformed request reached the loop");
+    }
+
+    #[test]
+    fn unknown_laws_parameters_and_values_are_refused_naming_them_and_nothing_reaches_the_loop() {
+        let (mut c, rx) = control(4);
+        let (live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        let t = rejected(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Swap, "no-such-law", ""),
+            &live,
+            &mut st,
+        ));
+        assert!(
+            t.contains("unknown law \"no-such-law\"; known: ") && t.contains("pd"),
+            "{t}"
+        );
+        let t = rejected(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Swap, "pd", "bogus=1"),
+            &live,
+            &mut st,
+        ));
+        assert!(t.contains("law pd has no parameter \"bogus\""), "{t}");
+        let t = rejected(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Set, "", "no-equals-sign"),
+            &live,
+            &mut st,
+        ));
+        assert!(
+            t.contains("override \"no-equals-sign\": want key=value"),
+            "{t}"
+        );
+        let t = rejected(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Swap, "adaptive-direct", "--resume"),
+            &live,
+            &mut st,
+        ));
+        assert!(t.contains("override"), "{t}");
+        let mut r = ControlRequest::new(RequestKind::Swap, "adaptive-direct", "");
+        r.flags = REQUEST_RESUME;
+        let t = rejected(ask(&mut c, r, &live, &mut st));
+        assert!(t.contains("has not run before"), "{t}");
+        let t = rejected(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::SaveState, "", ""),
+            &live,
+            &mut st,
+        ));
+        assert!(t.contains("save-state needs a file path"), "{t}");
+        assert_eq!(st.rejected_requests_by_cause["refused"], 6);
+        assert!(rx.is_empty());
+    }
+
+    #[test]
+    fn a_swap_waits_for_the_loop_a_second_one_is_told_it_is_pending_and_the_first_is_answered_with_its_tick(
+    ) {
+        let (mut c, rx) = control(4);
+        let (mut live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        assert!(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Swap, "pd", ""),
+            &live,
+            &mut st
+        )
+        .is_none());
+        assert!(c.swap_pending());
+        let Ok(LoopCmd::Swap(cmd)) = rx.try_recv() else {
+            panic!("no swap command sent to the loop")
+        };
+        assert_eq!((cmd.id, cmd.law.name(), cmd.transfer), (0, "pd", false));
+        let t = rejected(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Set, "", "kp=1"),
+            &live,
+            &mut st,
+        ));
+        assert!(t.contains("a swap is already pending"), "{t}");
+        // The status says so too.
+        assert!(c.status(&live, &st).swap_pending);
+
+        let (handle, reply) = c
+            .on_report(
+                Report::SwapDone {
+                    id: 0,
+                    tick: 1234,
+                    from: "ct-nominal",
+                    to: "pd",
+                    torque_step: [0.5, 0.0625],
+                },
+                &mut live,
+                &mut st,
+            )
+            .expect("the waiting swap is answered");
+        assert_eq!(handle, 7);
+        assert_eq!(
+            reply,
+            Reply {
+                ok: true,
+                tick: 1234,
+                text: "accepted at tick 1234: ct-nominal -> pd, torque step [0.500, 0.062] N m"
+                    .into()
+            }
+        );
+        assert_eq!(live.law, "pd");
+        assert_eq!(st.swaps.len(), 1);
+        assert!(!c.swap_pending());
+        // A swap scheduled from the command line (no request waiting) is recorded, not answered.
+        assert!(c
+            .on_report(
+                Report::SwapDone {
+                    id: 99,
+                    tick: 2000,
+                    from: "pd",
+                    to: "ct-nominal",
+                    torque_step: [0.0; 2],
+                },
+                &mut live,
+                &mut st,
+            )
+            .is_none());
+        assert_eq!(st.swaps.len(), 2);
+    }
+
+    #[test]
+    fn a_full_loop_channel_is_a_busy_refusal_not_a_wait_and_stopping_answers_every_waiting_request()
+    {
+        let (mut c, _rx) = control(1);
+        let (live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        assert!(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Reset, "", ""),
+            &live,
+            &mut st
+        )
+        .is_none());
+        let t = rejected(ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Reset, "", ""),
+            &live,
+            &mut st,
+        ));
+        assert!(t.contains("the loop is busy"), "{t}");
+        let stopped = c.stopping(55);
+        assert_eq!(stopped.len(), 1);
+        assert_eq!(
+            stopped[0].1,
+            Reply {
+                ok: false,
+                tick: 55,
+                text: "the daemon is stopping".into()
+            }
+        );
+        assert!(c.stopping(56).is_empty());
+    }
+
+    #[test]
+    fn a_reset_that_leaves_hold_clears_the_safe_state_and_one_whose_cause_persists_does_not() {
+        let (mut c, _rx) = control(4);
+        let (mut live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        c.on_report(
+            Report::SafeState {
+                tick: 10,
+                cause: SafeCause::SetpointTimeout,
+            },
+            &mut live,
+            &mut st,
+        );
+        assert_eq!(live.safe, Some(SafeCause::SetpointTimeout));
+        assert_eq!(st.safe_states, vec![(10, "setpoint_timeout")]);
+        let reset = ControlRequest::new(RequestKind::Reset, "", "");
+        assert!(ask(&mut c, reset, &live, &mut st).is_none());
+        let (_, r) = c
+            .on_report(
+                Report::ResetDone {
+                    id: 0,
+                    tick: 20,
+                    result: Err(SafeCause::SetpointTimeout),
+                },
+                &mut live,
+                &mut st,
+            )
+            .unwrap();
+        assert!(
+            !r.ok && r.text.contains("setpoint_timeout is still present"),
+            "{r:?}"
+        );
+        assert!(live.safe.is_some());
+        assert!(ask(&mut c, reset, &live, &mut st).is_none());
+        let (_, r) = c
+            .on_report(
+                Report::ResetDone {
+                    id: 1,
+                    tick: 30,
+                    result: Ok(Some(SafeCause::SetpointTimeout)),
+                },
+                &mut live,
+                &mut st,
+            )
+            .unwrap();
+        assert!(
+            r.ok && r.text.contains("left hold (setpoint_timeout)"),
+            "{r:?}"
+        );
+        assert_eq!(live.safe, None);
+    }
+
+    #[test]
+    fn status_and_list_replies_are_typed_json_that_the_armctl_side_reads_back() {
+        let (mut c, _rx) = control(4);
+        let (mut live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        live.tick = 500;
+        live.safe = Some(SafeCause::StaleState);
+        st.count_rejected("unknown_kind");
+        let (_, r) = ask(
+            &mut c,
+            ControlRequest::new(RequestKind::Status, "", ""),
+            &live,
+            &mut st,
+        )
+        .unwrap();
+        assert!(r.ok);
+        let s: api::Status = serde_json::from_str(&r.text).unwrap();
+        assert_eq!(s.controller, "ct-nominal");
+        assert_eq!(s.tick, 500);
+        assert_eq!(s.safe_state, Some(SafeCause::StaleState.into()));
+        assert_eq!(s.rejected_requests_by_cause["unknown_kind"], 1);
+        let v: serde_json::Value = serde_json::from_str(&r.text).unwrap();
+        assert_eq!(v["safe_state"], "stale_state", "{v}");
+
+        let (_, r) = ask(
+            &mut c,
+            ControlRequest::new(RequestKind::List, "", ""),
+            &live,
+            &mut st,
+        )
+        .unwrap();
+        let l: api::List = serde_json::from_str(&r.text).unwrap();
+        assert_eq!(l.laws.len(), control_laws::REGISTRY.len());
+        let pd = l.laws.iter().find(|x| x.name == "pd").expect("pd listed");
+        let spec = control_laws::find("pd").unwrap();
+        let names: Vec<&str> = pd.params.iter().map(|(k, _)| k.as_str()).collect();
+        let docs: Vec<&str> = spec.param_docs.iter().map(|(k, _)| *k).collect();
+        assert_eq!(names, docs, "params out of the registry's order");
+    }
+
+    #[test]
+    fn a_fallback_after_a_fault_is_the_running_law_and_a_later_set_configures_it() {
+        let (mut c, rx) = control(4);
+        let (mut live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        let swap = ControlRequest::new(RequestKind::Swap, "fault-injector", "mode=\"nan\"");
+        assert!(ask(&mut c, swap, &live, &mut st).is_none(), "swap refused");
+        let Ok(LoopCmd::Swap(cmd)) = rx.try_recv() else {
+            panic!("no swap sent")
+        };
+        c.on_report(
+            Report::SwapDone {
+                id: cmd.id,
+                tick: 50,
+                from: "ct-nominal",
+                to: "fault-injector",
+                torque_step: [0.0; 2],
+            },
+            &mut live,
+            &mut st,
+        );
+        c.on_report(
+            Report::Faulted {
+                tick: 100,
+                law: cmd.law,
+                fault: crate::safety::LawFault::Panicked,
+                fallback: "pd",
+            },
+            &mut live,
+            &mut st,
+        );
+        assert_eq!(live.law, "pd");
+        assert_eq!(st.alarms[0].fallback, "pd");
+        assert_eq!(
+            live.alarm.as_deref(),
+            Some("fault-injector: panicked inside update()")
+        );
+        // The next fallback was armed (the canonical fallback is pd).
+        assert!(matches!(rx.try_recv(), Ok(LoopCmd::Fallback(_))));
+        // `set` now builds pd from pd's parameters, not fault-injector's `mode`.
+        let set = ControlRequest::new(RequestKind::Set, "", "");
+        let r = ask(&mut c, set, &live, &mut st);
+        assert!(r.is_none(), "set refused: {r:?}");
+        assert!(
+            matches!(rx.try_recv(), Ok(LoopCmd::Swap(cmd)) if cmd.law.name() == "pd" && cmd.transfer)
+        );
+    }
+}
