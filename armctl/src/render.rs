@@ -11,7 +11,7 @@ use serde_json::Value;
 pub fn status(s: &api::Status) -> String {
     let mut o = String::new();
     let _ = writeln!(o, "controller   {}", s.controller);
-    let _ = writeln!(o, "tick         {}  (t = {} s)", s.tick, s.t);
+    let _ = writeln!(o, "tick         {}  (t = {:.3} s)", s.tick, s.t);
     let _ = writeln!(o, "safe_state   {}", SafeState::describe(s.safe_state));
     if let Some(a) = &s.alarm {
         let _ = writeln!(o, "alarm        {a}");
