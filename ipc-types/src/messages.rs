@@ -1,3 +1,7 @@
+/// The safe-state vocabulary is the control core's; on the wire it travels
+/// as its code (`LoopTelemetry::safe_state`, `LoopStats::safe_state`).
+pub use control_laws::control_core::SafeCause;
+
 use iceoryx2::prelude::*;
 
 /// Length of a law name field; names are ASCII, NUL-padded.
@@ -422,8 +426,7 @@ pub struct LoopStats {
     /// telemetry samples it could not publish, over the run.
     pub rejected_messages: u64,
     pub publish_failures: u64,
-    /// 0: running; otherwise a safe-state cause code
-    /// (`control_laws::control_core::SafeCause::code`).
+    /// 0: running; otherwise a safe-state cause code (see `SafeCause`).
     pub safe_state: u32,
     pub _pad: u32,
 }

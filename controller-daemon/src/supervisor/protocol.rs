@@ -1,0 +1,50 @@
+//! What the control loop and the supervisor thread tell each other: the
+//! commands the supervisor hands the loop (`LoopCmd`, through a bounded
+//! channel the loop polls with `try_recv`) and the reports the loop sends back
+//! (`Report`, with `try_send`; laws it no longer needs come back in them, so
+//! they are dropped on the supervisor's thread).
+
+pub use control_laws::control_core::{state_buf, Event};
+
+/// A command for the loop's core (laws built here, on this thread).
+pub type LoopCmd = control_laws::control_core::Command<'static>;
+pub type SwapCmd = control_laws::control_core::SwapCmd<'static>;
+
+/// What the loop tells this thread each tick.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TickRecord {
+    pub tick: u64,
+    pub t: f64,
+    pub e: [f64; 2],
+    pub tau: [f64; 2],
+    pub lateness_ns: i64,
+    pub period_ns: i64,
+    pub compute_ns: u64,
+    pub state_age_ns: u64,
+    pub work_ns: u64,
+    pub deadline_misses: u64,
+    pub swap: bool,
+    pub law: &'static str,
+    /// Records the channel had no room for before this one.
+    pub dropped_records: u64,
+    /// Input messages rejected at the boundary, and samples not published, so far.
+    pub rejected_messages: u64,
+    pub publish_failures: u64,
+    /// The input streams' gaps so far (README, "Watchdogs").
+    pub state_gaps: rt_timing::watchdog::GapStats,
+    pub setpoint_gaps: rt_timing::watchdog::GapStats,
+}
+
+pub enum Report {
+    Tick(TickRecord),
+    /// What the core reported (swaps, faults, safe states, laws to free here).
+    Event(Event<'static>),
+    /// Another publisher took over `input` (`joint_state`, `setpoint`) at `tick`.
+    Takeover {
+        tick: u64,
+        input: &'static str,
+        from: u128,
+        to: u128,
+    },
+    Done,
+}
