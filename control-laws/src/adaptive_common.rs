@@ -4,7 +4,7 @@
 use arm_model::{ArmModel, Theta};
 use nalgebra::Vector2;
 
-use crate::registry::ConfigError;
+use crate::spec::ConfigError;
 use crate::LawError;
 
 /// Every entry finite and > 0.

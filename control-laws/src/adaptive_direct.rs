@@ -15,9 +15,9 @@ use nalgebra::{Matrix4, SMatrix, Vector2, Vector4};
 use serde::{Deserialize, Serialize};
 
 use crate::adaptive_common::{check_positive, check_positive_scalar, check_theta, inertia_pd};
-use crate::ct::t_prime;
+use crate::ct_common::t_prime;
 use crate::lyapunov::{error_dynamics, solve_lyapunov4};
-use crate::registry::{defaults_of, parse_params, ConfigError, LawSpec};
+use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
 use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
 pub const NAME: &str = "adaptive-direct";
@@ -49,15 +49,9 @@ pub const SPEC: LawSpec = LawSpec {
     summary:
         "computed torque + gradient adaptation (eqs 7-14, sign of eq 13 corrected, measured q̈)",
     param_docs: &[
-        (
-            "omega",
-            "diagonal of Ω (eq 13) for [m_p, v1, v2, C1, C2]; default [2e4, 2e4, 2e3, 2e4, 2e3]",
-        ),
-        (
-            "q",
-            "diagonal of Q (eq 14) for [e1, e2, ė1, ė2]; default [1, 1, 1, 1]",
-        ),
-        ("theta_bound", "divergence bound on |θ̂_i|; default 100"),
+        ("omega", "diagonal of Ω (eq 13) for [m_p, v1, v2, C1, C2]"),
+        ("q", "diagonal of Q (eq 14) for [e1, e2, ė1, ė2]"),
+        ("theta_bound", "divergence bound on |θ̂_i|"),
     ],
     defaults: defaults_of::<AdaptiveDirectParams>,
     build: |t, ctx| {

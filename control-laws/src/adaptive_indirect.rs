@@ -27,8 +27,8 @@ use nalgebra::{Cholesky, Matrix2, SMatrix, SymmetricEigen, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::adaptive_common::{check_positive, check_positive_scalar, check_theta, inertia_pd};
-use crate::ct::t_prime;
-use crate::registry::{defaults_of, parse_params, ConfigError, LawSpec};
+use crate::ct_common::t_prime;
+use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
 use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
 pub const NAME: &str = "adaptive-indirect";
@@ -67,10 +67,16 @@ pub const SPEC: LawSpec = LawSpec {
     name: NAME,
     summary: "computed torque + filtered-torque least squares (eqs 15-27), no acceleration needed",
     param_docs: &[
-        ("omega_f", "bandwidth ω_f of the filter ω_f/(s+ω_f), rad/s; default 20"),
-        ("gamma0", "diagonal of Γ(0) (eq 26) for [m_p, v1, v2, C1, C2]; default [1e6; 5] (a negligible prior)"),
-        ("gamma_min", "floor on the eigenvalues of Γ against covariance collapse; default 0.01"),
-        ("theta_bound", "divergence bound on |θ̂_i|; default 100"),
+        ("omega_f", "bandwidth ω_f of the filter ω_f/(s+ω_f), rad/s"),
+        (
+            "gamma0",
+            "diagonal of Γ(0) (eq 26) for [m_p, v1, v2, C1, C2]",
+        ),
+        (
+            "gamma_min",
+            "floor on the eigenvalues of Γ against covariance collapse; at most min(gamma0)",
+        ),
+        ("theta_bound", "divergence bound on |θ̂_i|"),
     ],
     defaults: defaults_of::<AdaptiveIndirectParams>,
     build: |t, ctx| {

@@ -4,18 +4,14 @@
 //! With the exact model the closed loop is ë + K_v ė + K_p e = 0 (eq 6); with the
 //! nominal one the modelling error drives eq 5.
 
-use arm_model::ArmModel;
-use nalgebra::Vector2;
-
-use crate::pd::NoParams;
-use crate::registry::{parse_params, LawSpec};
-use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
+pub use crate::ct_common::{t_prime, ComputedTorque};
+use crate::spec::{defaults_of, parse_params, LawSpec, NoParams};
 
 pub const EXACT_SPEC: LawSpec = LawSpec {
     name: "ct-exact",
     summary: "computed torque (eqs 3-4) with the true model: the paper's ideal reference",
     param_docs: &[],
-    defaults: toml::Table::new,
+    defaults: defaults_of::<NoParams>,
     build: |t, ctx| {
         parse_params::<NoParams>("ct-exact", t)?;
         Ok(Box::new(ComputedTorque::new(
@@ -30,7 +26,7 @@ pub const NOMINAL_SPEC: LawSpec = LawSpec {
     name: "ct-nominal",
     summary: "computed torque (eqs 3-4) with the nominal model (no payload, no friction)",
     param_docs: &[],
-    defaults: toml::Table::new,
+    defaults: defaults_of::<NoParams>,
     build: |t, ctx| {
         parse_params::<NoParams>("ct-nominal", t)?;
         Ok(Box::new(ComputedTorque::new(
@@ -40,41 +36,6 @@ pub const NOMINAL_SPEC: LawSpec = LawSpec {
         )))
     },
 };
-
-pub struct ComputedTorque {
-    name: &'static str,
-    model: ArmModel,
-    kp: Vector2<f64>,
-    kv: Vector2<f64>,
-}
-
-impl ComputedTorque {
-    pub fn new(name: &'static str, model: ArmModel, ctx: &LawContext) -> Self {
-        Self {
-            name,
-            model,
-            kp: ctx.kp,
-            kv: ctx.kv,
-        }
-    }
-}
-
-/// T' of eq 4.
-#[inline]
-pub fn t_prime(i: &ControlInput, kp: &Vector2<f64>, kv: &Vector2<f64>) -> Vector2<f64> {
-    i.qdd_d + kv.component_mul(&i.ed()) + kp.component_mul(&i.e())
-}
-
-impl Controller for ComputedTorque {
-    fn name(&self) -> &'static str {
-        self.name
-    }
-    fn activate(&mut self, _input: &ControlInput) {}
-    fn update(&mut self, i: &ControlInput) -> Result<Vector2<f64>, LawError> {
-        let tp = t_prime(i, &self.kp, &self.kv);
-        finite_or_err(self.model.inertia(&i.q) * tp + self.model.h_vec(&i.q, &i.qd))
-    }
-}
 
 #[cfg(test)]
 mod tests {

@@ -12,9 +12,9 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-use crate::ct::ComputedTorque;
-use crate::registry::{defaults_of, parse_params, LawSpec};
-use crate::{ConfigError, ControlInput, Controller, LawContext, LawError};
+use crate::ct_common::ComputedTorque;
+use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
+use crate::{ControlInput, Controller, LawContext, LawError};
 
 pub const NAME: &str = "fault-injector";
 

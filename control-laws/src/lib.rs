@@ -13,11 +13,13 @@ pub mod adaptive_direct;
 pub mod adaptive_indirect;
 pub mod closed_loop;
 pub mod ct;
+mod ct_common;
 pub mod fault_injector;
 pub mod hold;
 pub mod limits;
 pub mod lyapunov;
 pub mod mlp;
+mod nn_common;
 pub mod nn_feedback;
 pub mod nn_feedback_error;
 pub mod nn_feedforward;
@@ -25,8 +27,10 @@ pub mod nn_nonmodel;
 pub mod pd;
 mod registry;
 pub mod slotine_li;
+pub mod spec;
 
-pub use registry::{build, find, ConfigError, LawSpec, REGISTRY};
+pub use registry::{build, find, parameters_markdown, REGISTRY};
+pub use spec::{ConfigError, LawSpec};
 
 use arm_model::{ArmModel, Theta};
 use nalgebra::Vector2;

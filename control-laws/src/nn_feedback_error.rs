@@ -13,11 +13,11 @@ use arm_model::ArmModel;
 use nalgebra::{SVector, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::ct::t_prime;
-use crate::mlp::{validate_scale, validate_training, Mlp, Pass};
-use crate::nn_feedforward::{desired_input, training_signal};
-use crate::registry::{defaults_of, parse_params, LawSpec};
-use crate::{finite_or_err, ConfigError, ControlInput, Controller, LawContext, LawError};
+use crate::ct_common::t_prime;
+use crate::mlp::{Mlp, Pass};
+use crate::nn_common::{desired_input, scale6, training_signal, validate_scale, validate_training};
+use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
+use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
 pub const NAME: &str = "nn-feedback-error";
 pub const HIDDEN: usize = 9;
@@ -120,14 +120,7 @@ pub struct Compensation {
 
 impl NnFeedbackError {
     pub fn new(p: &NnFeedbackErrorParams, ctx: &LawContext) -> Self {
-        let s = SVector::<f64, 6>::from([
-            p.scale_q,
-            p.scale_q,
-            p.scale_qd,
-            p.scale_qd,
-            p.scale_qdd,
-            p.scale_qdd,
-        ]);
+        let s = scale6(p.scale_q, p.scale_qd, p.scale_qdd);
         Self {
             model: ctx.nominal,
             kp: ctx.kp,

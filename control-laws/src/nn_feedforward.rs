@@ -2,20 +2,21 @@
 //! network, eqs 28-31 and 33-35.
 //!
 //! T = Ĵ(x)(T' + φ_f) + Ĥ(x),  φ_f = NN(q_d, q̇_d, q̈_d)  (6-10-2, tanh hidden),
-//! with x the actual state (q, q̇) by default or the desired one (q_d, q̇_d) as
-//! printed in eq 28 (`model_state`). Training signal u = ë + K_v ė + K_p e (eq 30)
+//! with x the desired state (q_d, q̇_d) as printed in eq 28 or the actual one
+//! (q, q̇), chosen by `model_state` (errata 7). Training signal u = ë + K_v ė + K_p e (eq 30)
 //! with ë = q̈_d − q̈ from the measured acceleration q̈, which the plant reached
 //! under the previous torque: u computed at tick k trains the forward pass of
 //! tick k−1 that produced that torque (errata 9). Update: eq 35.
 
 use arm_model::ArmModel;
-use nalgebra::{SVector, Vector2};
+use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-use crate::ct::t_prime;
-use crate::mlp::{validate_scale, validate_training, Mlp, Pass};
-use crate::registry::{defaults_of, parse_params, LawSpec};
-use crate::{finite_or_err, ConfigError, ControlInput, Controller, LawContext, LawError};
+use crate::ct_common::t_prime;
+use crate::mlp::{Mlp, Pass};
+use crate::nn_common::{desired_input, scale6, training_signal, validate_scale, validate_training};
+use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
+use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
 pub const NAME: &str = "nn-feedforward";
 pub const HIDDEN: usize = 10;
@@ -127,14 +128,7 @@ pub struct NnFeedforward {
 
 impl NnFeedforward {
     pub fn new(p: &NnFeedforwardParams, ctx: &LawContext) -> Self {
-        let s = SVector::<f64, 6>::from([
-            p.scale_q,
-            p.scale_q,
-            p.scale_qd,
-            p.scale_qd,
-            p.scale_qdd,
-            p.scale_qdd,
-        ]);
+        let s = scale6(p.scale_q, p.scale_qd, p.scale_qdd);
         Self {
             model: ctx.nominal,
             kp: ctx.kp,
@@ -154,23 +148,6 @@ impl NnFeedforward {
     pub fn net(&self) -> &Mlp<6, HIDDEN, 2> {
         &self.net
     }
-}
-
-/// Eq 30 at tick k: u = ë + K_v ė + K_p e with ë = q̈_d − q̈ (measured).
-#[inline]
-pub(crate) fn training_signal(
-    i: &ControlInput,
-    kp: &Vector2<f64>,
-    kv: &Vector2<f64>,
-) -> Vector2<f64> {
-    (i.qdd_d - i.qdd) + kv.component_mul(&i.ed()) + kp.component_mul(&i.e())
-}
-
-#[inline]
-pub(crate) fn desired_input(i: &ControlInput) -> SVector<f64, 6> {
-    SVector::<f64, 6>::from([
-        i.q_d[0], i.q_d[1], i.qd_d[0], i.qd_d[1], i.qdd_d[0], i.qdd_d[1],
-    ])
 }
 
 impl Controller for NnFeedforward {

@@ -16,9 +16,10 @@ use arm_model::ArmModel;
 use nalgebra::{Matrix2, SVector, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::mlp::{validate_scale, validate_training, Mlp, MlpWeights, Pass};
-use crate::registry::{defaults_of, parse_params, LawSpec};
-use crate::{finite_or_err, ConfigError, ControlInput, Controller, LawContext, LawError};
+use crate::mlp::{Mlp, MlpWeights, Pass};
+use crate::nn_common::{validate_scale, validate_training};
+use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
+use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
 pub const NAME: &str = "nn-nonmodel";
 pub const INPUTS: usize = 10;

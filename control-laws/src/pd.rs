@@ -7,24 +7,20 @@
 use arm_model::ArmModel;
 use nalgebra::{Matrix2, Vector2};
 
-use crate::registry::LawSpec;
+pub use crate::spec::NoParams;
+use crate::spec::{defaults_of, parse_params, LawSpec};
 use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
 pub const SPEC: LawSpec = LawSpec {
     name: "pd",
     summary: "independent-joint PD + gravity compensation, true J(0) diagonal and true G",
     param_docs: &[],
-    defaults: toml::Table::new,
+    defaults: defaults_of::<NoParams>,
     build: |t, ctx| {
-        crate::registry::parse_params::<NoParams>("pd", t)?;
+        parse_params::<NoParams>("pd", t)?;
         Ok(Box::new(Pd::new(ctx)))
     },
 };
-
-/// Laws whose only parameters are the shared gains take none of their own.
-#[derive(Debug, Default, serde::Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct NoParams {}
 
 pub struct Pd {
     model: ArmModel,

@@ -1,58 +1,10 @@
-//! The table of laws: names, parameters with their defaults, constructors.
+//! The table of laws: every law's [`LawSpec`] in one list, looked up by name.
+//!
+//! The only module that knows every law. The spec types it lists live in the
+//! leaf module `spec`, so no law imports the registry (or another law).
 
+use crate::spec::{ConfigError, LawSpec};
 use crate::{Controller, LawContext};
-
-/// A configuration value a law refused, named as the user wrote it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConfigError {
-    /// Dotted path of the key, e.g. `laws.adaptive-direct.eta`.
-    pub key: String,
-    /// The offending value as written (or empty if the key is unknown).
-    pub value: String,
-    pub reason: String,
-}
-
-impl core::fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        if self.value.is_empty() {
-            write!(f, "{}: {}", self.key, self.reason)
-        } else {
-            write!(f, "{} = {}: {}", self.key, self.value, self.reason)
-        }
-    }
-}
-impl std::error::Error for ConfigError {}
-
-impl ConfigError {
-    pub fn new(
-        key: impl Into<String>,
-        value: impl core::fmt::Display,
-        reason: impl Into<String>,
-    ) -> Self {
-        Self {
-            key: key.into(),
-            value: value.to_string(),
-            reason: reason.into(),
-        }
-    }
-}
-
-/// One entry of the registry.
-pub struct LawSpec {
-    /// The name used on command lines, in the configuration and in messages.
-    pub name: &'static str,
-    /// One line for `--help` and `armctl list`.
-    pub summary: &'static str,
-    /// Parameter names with a one-line description (units, equation).
-    pub param_docs: &'static [(&'static str, &'static str)],
-    /// The parameter table with every default filled in.
-    pub defaults: fn() -> toml::Table,
-    /// Builds the law from its `[laws.<name>]` table. Runs off the control thread.
-    pub build: BuildFn,
-}
-
-/// Builds a law from its parameter table and context (off the control thread).
-pub type BuildFn = fn(&toml::Table, &LawContext) -> Result<Box<dyn Controller>, ConfigError>;
 
 /// Every law, in the order of the paper's Table 1 (then the additions).
 pub static REGISTRY: &[LawSpec] = &[
@@ -90,23 +42,83 @@ pub fn build(
     (spec.build)(params, ctx)
 }
 
-/// Deserialises a law's typed parameters from its table, naming the law in
-/// errors (unknown keys, wrong types).
-pub fn parse_params<P: serde::de::DeserializeOwned>(
-    law: &str,
-    t: &toml::Table,
-) -> Result<P, ConfigError> {
-    P::deserialize(toml::Value::Table(t.clone())).map_err(|e| ConfigError {
-        key: format!("laws.{law}"),
-        value: String::new(),
-        reason: e.to_string().trim().to_string(),
-    })
+/// Every law's parameters with their defaults, as the Markdown that
+/// docs/controllers.md carries between its `law-parameters` markers (a test
+/// compares the two). Rendered from the registry, so it shows exactly what
+/// `armctl list` shows without a scenario override.
+pub fn parameters_markdown() -> String {
+    let cell = |s: &str| s.replace('|', "\\|");
+    let mut out = String::new();
+    for l in REGISTRY {
+        out.push_str(&format!("#### `{}`\n\n{}.\n\n", l.name, cell(l.summary)));
+        if l.param_docs.is_empty() {
+            out.push_str("No parameters of its own (the shared `[gains]` only).\n\n");
+            continue;
+        }
+        let d = (l.defaults)();
+        out.push_str(&format!(
+            "`[laws.{}]`:\n\n| key | default | meaning |\n|---|---|---|\n",
+            l.name
+        ));
+        for (k, doc) in l.param_docs {
+            let v = d.get(*k).map(|v| v.to_string()).unwrap_or_default();
+            out.push_str(&format!("| `{k}` | `{}` | {} |\n", cell(&v), cell(doc)));
+        }
+        out.push('\n');
+    }
+    out
 }
 
-/// The defaults of a typed parameter struct as a table.
-pub fn defaults_of<P: serde::Serialize + Default>() -> toml::Table {
-    match toml::Value::try_from(P::default()) {
-        Ok(toml::Value::Table(t)) => t,
-        _ => toml::Table::new(),
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The defaults and the documented keys are the same set for every law:
+    /// `armctl list` shows each parameter once, with its value.
+    #[test]
+    fn every_law_documents_exactly_the_keys_it_has_defaults_for() {
+        for l in REGISTRY {
+            let d = (l.defaults)();
+            let mut documented: Vec<&str> = l.param_docs.iter().map(|(k, _)| *k).collect();
+            let mut defaulted: Vec<&str> = d.keys().map(|k| k.as_str()).collect();
+            documented.sort_unstable();
+            defaulted.sort_unstable();
+            assert_eq!(documented, defaulted, "{}", l.name);
+            assert!(
+                build(l.name, &d, &crate::testutil::ctx()).is_ok(),
+                "{}: its own defaults do not build",
+                l.name
+            );
+        }
+    }
+
+    const BEGIN: &str = "<!-- law-parameters: begin";
+    const END: &str = "<!-- law-parameters: end -->";
+
+    /// docs/controllers.md carries the parameter table of every law between
+    /// two markers; it must be what the registry renders now. On a mismatch
+    /// the message has the text to paste (or run with
+    /// `BLESS_DOCS=1 cargo test -p control-laws docs_table` to write it).
+    #[test]
+    fn docs_table_of_law_parameters_is_the_registry_s() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/controllers.md");
+        let doc = std::fs::read_to_string(&path).expect("docs/controllers.md");
+        let b = doc
+            .find(BEGIN)
+            .expect("no begin marker in docs/controllers.md");
+        let b = b + doc[b..].find('\n').expect("begin marker line") + 1;
+        let e = doc.find(END).expect("no end marker in docs/controllers.md");
+        let (have, want) = (&doc[b..e], parameters_markdown());
+        if have != want {
+            if std::env::var_os("BLESS_DOCS").is_some() {
+                let new = format!("{}{}{}", &doc[..b], want, &doc[e..]);
+                std::fs::write(&path, new).expect("write docs/controllers.md");
+                return;
+            }
+            panic!(
+                "the law-parameter table in {} differs from the registry; between the markers it should read:\n\n{want}",
+                path.display()
+            );
+        }
     }
 }

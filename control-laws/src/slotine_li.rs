@@ -16,7 +16,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::adaptive_common::{check_positive, check_positive_scalar, check_theta};
-use crate::registry::{defaults_of, parse_params, ConfigError, LawSpec};
+use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
 use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
 pub const NAME: &str = "slotine-li";
@@ -50,16 +50,13 @@ pub const SPEC: LawSpec = LawSpec {
     name: NAME,
     summary: "Slotine-Li passivity-based adaptive control (Christoffel C), no q'' and no J^-1",
     param_docs: &[
-        (
-            "lambda",
-            "diagonal of Λ in s = ė + Λe, 1/s; default [10, 10]",
-        ),
-        ("kd", "diagonal of K_d, N·m·s/rad; default [100, 20]"),
+        ("lambda", "diagonal of Λ in s = ė + Λe, 1/s"),
+        ("kd", "diagonal of K_d, N·m·s/rad"),
         (
             "gamma",
-            "diagonal of Γ in θ̂̇ = Γ Yᵀ s for [m_p, v1, v2, C1, C2]; default [20, 50, 20, 20, 10]",
+            "diagonal of Γ in θ̂̇ = Γ Yᵀ s for [m_p, v1, v2, C1, C2]",
         ),
-        ("theta_bound", "divergence bound on |θ̂_i|; default 100"),
+        ("theta_bound", "divergence bound on |θ̂_i|"),
     ],
     defaults: defaults_of::<SlotineLiParams>,
     build: |t, ctx| {
