@@ -74,6 +74,25 @@ pub struct Mlp<const I: usize, const H: usize, const O: usize> {
     pub in_scale: SVector<f64, I>,
 }
 
+/// Why a set of weights does not fit a network ([`Mlp::set_weights`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum WeightsError {
+    /// The weights are for a network of another shape.
+    #[error("weights are for a {}-{}-{} network, this law's is {}-{}-{}", .got[0], .got[1], .got[2], .want[0], .want[1], .want[2])]
+    Shape { got: [usize; 3], want: [usize; 3] },
+    /// The shape is right but a matrix has the wrong number of entries.
+    #[error("weights field {field} has {got} numbers, a {}-{}-{} network needs {want}", .shape[0], .shape[1], .shape[2])]
+    Length {
+        field: &'static str,
+        got: usize,
+        want: usize,
+        shape: [usize; 3],
+    },
+    /// A weight is NaN or infinite.
+    #[error("weights contain a non-finite number")]
+    NonFinite,
+}
+
 /// The weights as plain numbers, for saving and loading (off the control thread).
 /// Matrices are row-major.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -264,17 +283,28 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     }
 
     /// Loads weights saved by [`Self::weights`]; the sizes must match.
-    pub fn set_weights(&mut self, w: &MlpWeights) -> Result<(), String> {
-        if (w.inputs, w.hidden, w.outputs) != (I, H, O)
-            || w.w1.len() != H * I
-            || w.b1.len() != H
-            || w.w2.len() != O * H
-            || w.b2.len() != O
-        {
-            return Err(format!(
-                "weights are for a {}-{}-{} network, this law's is {I}-{H}-{O}",
-                w.inputs, w.hidden, w.outputs
-            ));
+    pub fn set_weights(&mut self, w: &MlpWeights) -> Result<(), WeightsError> {
+        let shape = [I, H, O];
+        if [w.inputs, w.hidden, w.outputs] != shape {
+            return Err(WeightsError::Shape {
+                got: [w.inputs, w.hidden, w.outputs],
+                want: shape,
+            });
+        }
+        for (field, got, want) in [
+            ("w1", w.w1.len(), H * I),
+            ("b1", w.b1.len(), H),
+            ("w2", w.w2.len(), O * H),
+            ("b2", w.b2.len(), O),
+        ] {
+            if got != want {
+                return Err(WeightsError::Length {
+                    field,
+                    got,
+                    want,
+                    shape,
+                });
+            }
         }
         if !w
             .w1
@@ -284,7 +314,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
             .chain(&w.b2)
             .all(|x| x.is_finite())
         {
-            return Err("weights contain a non-finite number".into());
+            return Err(WeightsError::NonFinite);
         }
         self.w1 = SMatrix::from_row_slice(&w.w1);
         self.b1 = SVector::from_column_slice(&w.b1);
@@ -403,7 +433,37 @@ mod tests {
         m2.set_weights(&w).unwrap();
         assert_eq!((m2.w1, m2.b1, m2.w2, m2.b2), (m.w1, m.b1, m.w2, m.b2));
         let mut m3 = Mlp::<3, 5, 2>::new(1, 0.1, m.in_scale);
-        assert!(m3.set_weights(&w).is_err());
+        let e = m3.set_weights(&w).unwrap_err();
+        assert_eq!(
+            e,
+            WeightsError::Shape {
+                got: [3, 4, 2],
+                want: [3, 5, 2]
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "weights are for a 3-4-2 network, this law's is 3-5-2"
+        );
+        // right shape, a matrix short of numbers
+        let mut short = w.clone();
+        short.w2.pop();
+        let e = m2.set_weights(&short).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                WeightsError::Length {
+                    field: "w2",
+                    got: 7,
+                    want: 8,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let mut nan = w.clone();
+        nan.b1[0] = f64::NAN;
+        assert_eq!(m2.set_weights(&nan), Err(WeightsError::NonFinite));
     }
 
     #[test]

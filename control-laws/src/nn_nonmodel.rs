@@ -169,10 +169,11 @@ impl NnNonmodel {
         let mut net = Mlp::new(p.seed, p.init_scale, s);
         if !p.weights_file.is_empty() {
             let key = format!("laws.{NAME}.weights_file");
+            // the key's value is the path: the reason need not repeat it
             let w = load_weights(Path::new(&p.weights_file))
-                .map_err(|e| ConfigError::new(key.clone(), &p.weights_file, e))?;
+                .map_err(|e| ConfigError::new(key.clone(), &p.weights_file, e.kind.to_string()))?;
             net.set_weights(&w)
-                .map_err(|e| ConfigError::new(key, &p.weights_file, e))?;
+                .map_err(|e| ConfigError::new(key, &p.weights_file, e.to_string()))?;
         }
         let j0 = ctx.true_model.inertia(&Vector2::zeros());
         Ok(Self {
@@ -247,10 +248,47 @@ pub fn save_weights(path: &Path, w: &MlpWeights) -> std::io::Result<()> {
     std::fs::write(path, text)
 }
 
+/// A weights file that could not be loaded ([`load_weights`]), naming it.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {kind}", .path.display())]
+pub struct WeightsFileError {
+    pub path: std::path::PathBuf,
+    pub kind: WeightsFileErrorKind,
+}
+
+/// What was wrong with a weights file.
+#[derive(Debug, thiserror::Error)]
+pub enum WeightsFileErrorKind {
+    /// The file could not be read (missing, a directory, no permission).
+    #[error("cannot read: {0}")]
+    Read(#[source] std::io::Error),
+    /// The file is not the TOML that [`save_weights`] writes.
+    #[error("not a weights file: {0}")]
+    Parse(#[source] toml::de::Error),
+}
+
 /// Reads weights written by [`save_weights`].
-pub fn load_weights(path: &Path) -> Result<MlpWeights, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read: {e}"))?;
-    toml::from_str(&text).map_err(|e| format!("not a weights file: {e}"))
+pub fn load_weights(path: &Path) -> Result<MlpWeights, WeightsFileError> {
+    let fail = |kind| WeightsFileError {
+        path: path.to_path_buf(),
+        kind,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| fail(WeightsFileErrorKind::Read(e)))?;
+    toml::from_str(&text).map_err(|e| fail(WeightsFileErrorKind::Parse(e)))
+}
+
+/// Why offline pretraining ([`pretrain`]) produced no weights.
+#[derive(Debug, thiserror::Error)]
+pub enum PretrainError {
+    /// The law's parameters (or its starting weights file) were refused.
+    #[error(transparent)]
+    Params(#[from] ConfigError),
+    /// The training trajectory could not be built.
+    #[error(transparent)]
+    Trajectory(#[from] trajectory::TrajectoryError),
+    /// The law failed during the run (diverged, non-finite output).
+    #[error("pretraining failed at tick {tick}: {error}")]
+    Failed { tick: u64, error: LawError },
 }
 
 /// Offline pretraining: runs the law (online learning on) on the in-process
@@ -261,11 +299,11 @@ pub fn pretrain(
     ctx: &LawContext,
     traj: &trajectory::TrajectorySpec,
     seconds: f64,
-) -> Result<MlpWeights, String> {
+) -> Result<MlpWeights, PretrainError> {
     let mut p = params.clone();
     p.online = true;
-    p.validate().map_err(|e| e.to_string())?;
-    let mut law = NnNonmodel::new(&p, ctx).map_err(|e| e.to_string())?;
+    p.validate()?;
+    let mut law = NnNonmodel::new(&p, ctx)?;
     let ticks = (seconds / ctx.dt).round() as u64;
     let spec = crate::closed_loop::RunSpec {
         plant_model: ctx.true_model,
@@ -275,13 +313,13 @@ pub fn pretrain(
         substeps: 10,
         ticks,
         residual_from: ticks,
-        trajectory: traj.build().map_err(|e| e.to_string())?,
+        trajectory: traj.build()?,
         record_series: false,
         limiter: None,
     };
     let r = crate::closed_loop::run(&mut law, &spec);
-    if let Some((k, e)) = r.error {
-        return Err(format!("pretraining failed at tick {k}: {e}"));
+    if let Some((tick, error)) = r.error {
+        return Err(PretrainError::Failed { tick, error });
     }
     Ok(law.weights())
 }
@@ -362,6 +400,8 @@ mod tests {
             .err()
             .expect("accepted a missing file");
         assert_eq!(e.key, format!("laws.{NAME}.weights_file"));
+        assert_eq!(e.value, "/nonexistent/weights.toml");
+        assert!(e.reason.starts_with("cannot read: "), "{e}");
         let path = weights_path("mismatch");
         let small = crate::mlp::Mlp::<3, 4, 2>::new(1, 1.0, SVector::from([1.0; 3])).weights();
         save_weights(&path, &small).unwrap();
@@ -375,6 +415,60 @@ mod tests {
         std::fs::remove_file(&path).ok();
         assert_eq!(e.key, format!("laws.{NAME}.weights_file"));
         assert!(e.reason.contains("10-10-2"), "{e}");
+    }
+
+    #[test]
+    fn load_weights_names_the_file_and_tells_unreadable_from_malformed() {
+        let missing = Path::new("/nonexistent/weights.toml");
+        let e = load_weights(missing).unwrap_err();
+        assert!(matches!(e.kind, WeightsFileErrorKind::Read(_)), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("/nonexistent/weights.toml: cannot read: "),
+            "{e}"
+        );
+        let path = weights_path("garbage");
+        std::fs::write(&path, "inputs = \"ten\"\n").unwrap();
+        let e = load_weights(&path).unwrap_err();
+        std::fs::remove_file(&path).ok();
+        assert!(matches!(e.kind, WeightsFileErrorKind::Parse(_)), "{e}");
+        assert!(
+            e.to_string()
+                .contains(&format!("{}: not a weights file: ", path.display())),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn pretraining_that_diverges_names_the_tick() {
+        let p = NnNonmodelParams {
+            eta: 0.05,
+            ..Default::default()
+        };
+        let e = pretrain(&p, &ctx(), &TrajectorySpec::paper(), 5.0).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                PretrainError::Failed {
+                    error: LawError::Diverged,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(
+            e.to_string().starts_with("pretraining failed at tick "),
+            "{e}"
+        );
+        let bad = NnNonmodelParams {
+            eta: -1.0,
+            ..Default::default()
+        };
+        let e = pretrain(&bad, &ctx(), &TrajectorySpec::paper(), 1.0).unwrap_err();
+        assert!(
+            matches!(&e, PretrainError::Params(c) if c.key == "laws.nn-nonmodel.eta"),
+            "{e}"
+        );
     }
 
     #[test]
