@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use crate::{ConfigFileError, ScenarioConfig};
+use crate::{ArgError, ConfigFileError, ConfigFileErrorKind, ScenarioConfig};
 
 /// How the plant paces the world.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -84,29 +84,37 @@ impl CommonArgs {
             .unwrap_or_else(|| "<canonical>".into());
         if let Some(r) = self.rate_hz {
             cfg.timing.rate_hz = r;
-            cfg.validate().map_err(|m| ConfigFileError {
+            cfg.validate().map_err(|error| ConfigFileError {
                 file: file.clone(),
-                message: format!("--rate-hz: {m}"),
+                kind: ConfigFileErrorKind::Override {
+                    option: "--rate-hz",
+                    error,
+                },
             })?;
         }
         Ok(cfg)
     }
 
     /// Checks the run-shape options, naming the bad one.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), ArgError> {
         if !(self.duration.is_finite() && self.duration >= 0.0) {
-            return Err(format!("--duration {}: must be >= 0", self.duration));
+            return Err(ArgError::Duration(self.duration));
         }
         if self.mode == Mode::Lockstep && self.duration == 0.0 {
-            return Err(
-                "--duration 0 (until Ctrl-C) is only for realtime; lockstep needs a duration"
-                    .into(),
-            );
+            return Err(ArgError::LockstepNeedsDuration);
         }
         if !(self.peer_timeout.is_finite() && self.peer_timeout > 0.0) {
-            return Err(format!("--peer-timeout {}: must be > 0", self.peer_timeout));
+            return Err(ArgError::PeerTimeout(self.peer_timeout));
         }
         Ok(())
+    }
+
+    /// [`Self::check`] with the message as text, for a caller whose own error
+    /// is a `String` (`controller-daemon`'s `cli.common.validate()?`).
+    /// Transitional: once that call reads
+    /// `cli.common.check().map_err(|e| e.to_string())?`, delete this.
+    pub fn validate(&self) -> Result<(), String> {
+        self.check().map_err(|e| e.to_string())
     }
 
     pub fn rt_options(&self) -> rt_timing::RtOptions {
@@ -174,9 +182,10 @@ impl RunOutcome for crate::TrajectorySummary {
 
 /// The end of every process's `main`: writes the summary, maps the outcome to
 /// the exit code. A stop request during start-up interrupts iceoryx2's service
-/// creation: that is a clean stop, not a failure.
-pub fn finish<S: RunOutcome>(
-    result: Result<S, String>,
+/// creation: that is a clean stop, not a failure. The error is logged with its
+/// causes (`{:#}`: an `anyhow::Error` prints its whole chain).
+pub fn finish<S: RunOutcome, E: core::fmt::Display>(
+    result: Result<S, E>,
     summary_json: Option<&std::path::Path>,
 ) -> std::process::ExitCode {
     use std::process::ExitCode;
@@ -205,8 +214,59 @@ pub fn finish<S: RunOutcome>(
             ExitCode::SUCCESS
         }
         Err(e) => {
-            tracing::error!("{e}");
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct T {
+        #[command(flatten)]
+        common: CommonArgs,
+    }
+
+    fn args(a: &[&str]) -> CommonArgs {
+        T::parse_from(std::iter::once("t").chain(a.iter().copied())).common
+    }
+
+    #[test]
+    fn run_shape_options_are_refused_by_kind_naming_the_option() {
+        assert_eq!(args(&[]).check(), Ok(()));
+        let e = args(&["--duration=-1"]).check().unwrap_err();
+        assert_eq!(e, ArgError::Duration(-1.0));
+        assert_eq!(e.to_string(), "--duration -1: must be >= 0");
+        assert_eq!(
+            args(&["--mode", "lockstep"]).check(),
+            Err(ArgError::LockstepNeedsDuration)
+        );
+        let e = args(&["--peer-timeout=0"]).check().unwrap_err();
+        assert_eq!(e, ArgError::PeerTimeout(0.0));
+        assert_eq!(e.to_string(), "--peer-timeout 0: must be > 0");
+    }
+
+    #[test]
+    fn a_rate_override_that_breaks_the_scenario_names_the_option_and_the_key() {
+        let e = args(&["--rate-hz", "0"]).scenario().unwrap_err();
+        assert!(
+            matches!(
+                e.kind,
+                ConfigFileErrorKind::Override {
+                    option: "--rate-hz",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(
+            e.to_string()
+                .starts_with("config <canonical>: --rate-hz: timing.rate_hz = 0: "),
+            "{e}"
+        );
     }
 }

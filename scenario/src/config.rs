@@ -7,6 +7,8 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use trajectory::{Trajectory, TrajectorySpec};
 
+use crate::errors::{ConfigFileError, ConfigFileErrorKind, GainBoundError, InvalidConfig};
+
 /// The canonical scenario, compiled in: what every process uses without `--config`.
 pub const CANONICAL_TOML: &str = include_str!("../../config/canonical.toml");
 
@@ -183,20 +185,6 @@ impl Default for SafetyCfg {
     }
 }
 
-/// A configuration that cannot be used, naming the file and the problem.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConfigFileError {
-    pub file: String,
-    pub message: String,
-}
-
-impl core::fmt::Display for ConfigFileError {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "config {}: {}", self.file, self.message)
-    }
-}
-impl std::error::Error for ConfigFileError {}
-
 /// Default watchdog thresholds, ms (derivation: README, "Watchdogs"): above
 /// the stalls a shared, non-real-time 2-vCPU machine inflicts on a healthy
 /// loop, so that only a real fault latches. `config/strict-rt.toml` has the
@@ -208,31 +196,33 @@ pub const DEFAULT_LATCH_MS: f64 = 250.0;
 /// dt are x_{k+1} = A_d x_k with trace 2 − K_p dt²/2 − K_v dt and determinant
 /// 1 − K_v dt + K_p dt²/2. Jury's test on z² − tr z + det gives the two
 /// conditions below (the third, K_p dt² > 0, always holds).
-pub fn discrete_error_dynamics_stable(kp: f64, kv: f64, dt: f64) -> Result<(), String> {
+pub fn discrete_error_dynamics_stable(kp: f64, kv: f64, dt: f64) -> Result<(), GainBoundError> {
     if kv * dt >= 2.0 {
-        return Err(format!(
-            "K_v·dt = {:.4} must be below 2: the sampled loop is unstable",
-            kv * dt
-        ));
+        return Err(GainBoundError::KvDt { kv_dt: kv * dt });
     }
     if kp * dt >= 2.0 * kv {
-        return Err(format!(
-            "K_p·dt = {:.4} must be below 2·K_v = {:.4}: the sampled loop is unstable",
-            kp * dt,
-            2.0 * kv
-        ));
+        return Err(GainBoundError::KpDt {
+            kp_dt: kp * dt,
+            two_kv: 2.0 * kv,
+        });
     }
     Ok(())
 }
 
 /// A watchdog's two levels: `grace` > 0 and `latch` >= `grace`, both finite.
-fn check_watchdog(key: &str, grace_ms: f64, latch_ms: f64) -> Result<(), String> {
+fn check_watchdog(key: &str, grace_ms: f64, latch_ms: f64) -> Result<(), InvalidConfig> {
     if !(grace_ms.is_finite() && grace_ms > 0.0) {
-        return Err(format!("{key}_grace_ms = {grace_ms}: must be > 0"));
+        return Err(InvalidConfig::value(
+            format!("{key}_grace_ms"),
+            grace_ms,
+            "must be > 0",
+        ));
     }
     if !(latch_ms.is_finite() && latch_ms >= grace_ms && latch_ms <= 60_000.0) {
-        return Err(format!(
-            "{key}_latch_ms = {latch_ms}: must be in [{key}_grace_ms = {grace_ms}, 60000]"
+        return Err(InvalidConfig::value(
+            format!("{key}_latch_ms"),
+            latch_ms,
+            format!("must be in [{key}_grace_ms = {grace_ms}, 60000]"),
         ));
     }
     Ok(())
@@ -251,7 +241,7 @@ impl ScenarioConfig {
                 let file = p.display().to_string();
                 let text = std::fs::read_to_string(p).map_err(|e| ConfigFileError {
                     file: file.clone(),
-                    message: format!("cannot read: {e}"),
+                    kind: ConfigFileErrorKind::Read(e),
                 })?;
                 (file, text)
             }
@@ -260,41 +250,44 @@ impl ScenarioConfig {
     }
 
     pub fn parse(file: &str, text: &str) -> Result<Self, ConfigFileError> {
-        let fail = |message: String| ConfigFileError {
+        let fail = |kind: ConfigFileErrorKind| ConfigFileError {
             file: file.to_string(),
-            message,
+            kind,
         };
         let text = with_base(text).map_err(fail)?;
-        let cfg: Self = toml::from_str(&text)
-            .map_err(|e| fail(e.to_string().trim_end().replace('\n', " | ")))?;
-        cfg.validate().map_err(fail)?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| fail(ConfigFileErrorKind::Syntax(e)))?;
+        cfg.validate().map_err(|e| fail(e.into()))?;
         Ok(cfg)
     }
 
     /// Every check that does not need the processes: the message names key and value.
-    pub fn validate(&self) -> Result<(), String> {
-        self.plant.validate().map_err(|e| format!("plant.{e}"))?;
-        self.nominal
-            .validate()
-            .map_err(|e| format!("nominal.{e}"))?;
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        for (table, p) in [("plant", &self.plant), ("nominal", &self.nominal)] {
+            p.validate()
+                .map_err(|error| InvalidConfig::Arm { table, error })?;
+        }
         let t = &self.timing;
         if !(t.rate_hz.is_finite() && t.rate_hz >= 1.0 && t.rate_hz <= 100_000.0) {
-            return Err(format!(
-                "timing.rate_hz = {}: must be in [1, 100000]",
-                t.rate_hz
+            return Err(InvalidConfig::value(
+                "timing.rate_hz",
+                t.rate_hz,
+                "must be in [1, 100000]",
             ));
         }
         if !(1..=1000).contains(&t.substeps) {
-            return Err(format!(
-                "timing.substeps = {}: must be in [1, 1000]",
-                t.substeps
+            return Err(InvalidConfig::value(
+                "timing.substeps",
+                t.substeps,
+                "must be in [1, 1000]",
             ));
         }
         for (name, g) in [("kp", self.gains.kp), ("kv", self.gains.kv)] {
             for (j, v) in g.iter().enumerate() {
                 if !(v.is_finite() && *v > 0.0) {
-                    return Err(format!(
-                        "gains.{name}[{j}] = {v}: must be > 0 (the error dynamics need positive-definite gains)"
+                    return Err(InvalidConfig::value(
+                        format!("gains.{name}[{j}]"),
+                        v,
+                        "must be > 0 (the error dynamics need positive-definite gains)",
                     ));
                 }
             }
@@ -302,12 +295,14 @@ impl ScenarioConfig {
         let dt = self.dt();
         for j in 0..2 {
             let (kp, kv) = (self.gains.kp[j], self.gains.kv[j]);
-            if let Err(why) = discrete_error_dynamics_stable(kp, kv, dt) {
-                return Err(format!(
-                    "gains.kp[{j}] = {kp}, gains.kv[{j}] = {kv} at timing.rate_hz = {}: {why} \
-                     (docs/controllers.md, \"Gains at the control rate\")",
-                    t.rate_hz
-                ));
+            if let Err(bound) = discrete_error_dynamics_stable(kp, kv, dt) {
+                return Err(InvalidConfig::SampledGains {
+                    joint: j,
+                    kp,
+                    kv,
+                    rate_hz: t.rate_hz,
+                    bound,
+                });
             }
         }
         for (name, v) in [
@@ -315,20 +310,26 @@ impl ScenarioConfig {
             ("initial.qd", self.initial.qd),
         ] {
             if !v.iter().all(|x| x.is_finite()) {
-                return Err(format!("{name} = {v:?}: must be finite"));
+                return Err(InvalidConfig::value(
+                    name,
+                    format!("{v:?}"),
+                    "must be finite",
+                ));
             }
         }
         let c = &self.controller;
         if !(c.residual_window_s.is_finite() && c.residual_window_s >= 0.0) {
-            return Err(format!(
-                "controller.residual_window_s = {}: must be >= 0",
-                c.residual_window_s
+            return Err(InvalidConfig::value(
+                "controller.residual_window_s",
+                c.residual_window_s,
+                "must be >= 0",
             ));
         }
         if !(c.phase_offset.is_finite() && (0.0..1.0).contains(&c.phase_offset)) {
-            return Err(format!(
-                "controller.phase_offset = {}: must be in [0, 1) of a period",
-                c.phase_offset
+            return Err(InvalidConfig::value(
+                "controller.phase_offset",
+                c.phase_offset,
+                "must be in [0, 1) of a period",
             ));
         }
         let ps = &self.plant_sim;
@@ -338,68 +339,82 @@ impl ScenarioConfig {
             ps.command_latch_ms,
         )?;
         if !(ps.brake_damping.is_finite() && ps.brake_damping >= 0.0) {
-            return Err(format!(
-                "plant_sim.brake_damping = {}: must be >= 0 (a negative damping would push the arm)",
-                ps.brake_damping
+            return Err(InvalidConfig::value(
+                "plant_sim.brake_damping",
+                ps.brake_damping,
+                "must be >= 0 (a negative damping would push the arm)",
             ));
         }
         for j in 0..2 {
             let (lo, hi, v) = (ps.q_min[j], ps.q_max[j], ps.qd_max[j]);
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(format!(
-                    "plant_sim.q_min[{j}] = {lo}, plant_sim.q_max[{j}] = {hi}: must be finite with q_min < q_max"
+                return Err(InvalidConfig::values(
+                    [
+                        (format!("plant_sim.q_min[{j}]"), lo.to_string()),
+                        (format!("plant_sim.q_max[{j}]"), hi.to_string()),
+                    ],
+                    "must be finite with q_min < q_max",
                 ));
             }
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("plant_sim.qd_max[{j}] = {v}: must be > 0"));
+                return Err(InvalidConfig::value(
+                    format!("plant_sim.qd_max[{j}]"),
+                    v,
+                    "must be > 0",
+                ));
             }
             if !(lo..=hi).contains(&self.initial.q[j]) || self.initial.qd[j].abs() > v {
-                return Err(format!(
-                    "initial.q[{j}] = {}, initial.qd[{j}] = {}: outside the plant's limits \
-                     (plant_sim.q_min/q_max/qd_max)",
-                    self.initial.q[j], self.initial.qd[j]
+                return Err(InvalidConfig::values(
+                    [
+                        (format!("initial.q[{j}]"), self.initial.q[j].to_string()),
+                        (format!("initial.qd[{j}]"), self.initial.qd[j].to_string()),
+                    ],
+                    "outside the plant's limits (plant_sim.q_min/q_max/qd_max)",
                 ));
             }
         }
         let tg = &self.trajectory_gen;
         if tg.lead_ticks == 0 || tg.lead_ticks > MAX_LEAD_TICKS {
-            return Err(format!(
-                "trajectory_gen.lead_ticks = {}: must be in [1, {MAX_LEAD_TICKS}]",
-                tg.lead_ticks
+            return Err(InvalidConfig::value(
+                "trajectory_gen.lead_ticks",
+                tg.lead_ticks,
+                format!("must be in [1, {MAX_LEAD_TICKS}]"),
             ));
         }
         if tg.batch_ticks == 0 || tg.batch_ticks > tg.lead_ticks {
-            return Err(format!(
-                "trajectory_gen.batch_ticks = {}: must be in [1, lead_ticks = {}]",
-                tg.batch_ticks, tg.lead_ticks
+            return Err(InvalidConfig::value(
+                "trajectory_gen.batch_ticks",
+                tg.batch_ticks,
+                format!("must be in [1, lead_ticks = {}]", tg.lead_ticks),
             ));
         }
         self.validate_safety()?;
-        self.trajectory.build().map_err(|e| e.0)?;
+        self.trajectory.build()?;
         control_laws::find(&c.law).ok_or_else(|| {
-            format!(
-                "controller.law = {:?}: unknown law; known: {}",
-                c.law,
-                law_names().join(", ")
+            InvalidConfig::value(
+                "controller.law",
+                format!("{:?}", c.law),
+                format!("unknown law; known: {}", law_names().join(", ")),
             )
         })?;
         let ctx = self.law_context();
         for (name, params) in &self.laws {
-            let table = params.as_table().ok_or_else(|| {
-                format!("laws.{name}: must be a table of parameters, got {params}")
+            let table = params.as_table().ok_or_else(|| InvalidConfig::NotATable {
+                name: name.clone(),
+                got: params.to_string(),
             })?;
             if control_laws::find(name).is_none() {
-                return Err(format!(
-                    "laws.{name}: unknown law; known: {}",
-                    law_names().join(", ")
-                ));
+                return Err(InvalidConfig::UnknownLawTable {
+                    name: name.clone(),
+                    known: law_names().join(", "),
+                });
             }
-            control_laws::build(name, table, &ctx).map_err(|e| e.to_string())?;
+            control_laws::build(name, table, &ctx)?;
         }
         Ok(())
     }
 
-    fn validate_safety(&self) -> Result<(), String> {
+    fn validate_safety(&self) -> Result<(), InvalidConfig> {
         let s = &self.safety;
         check_watchdog("safety.state", s.state_grace_ms, s.state_latch_ms)?;
         check_watchdog("safety.setpoint", s.setpoint_grace_ms, s.setpoint_latch_ms)?;
@@ -408,7 +423,11 @@ impl ScenarioConfig {
             ("overrun_limit", s.overrun_limit),
         ] {
             if v == 0 {
-                return Err(format!("safety.{k} = 0: must be >= 1"));
+                return Err(InvalidConfig::value(
+                    format!("safety.{k}"),
+                    0,
+                    "must be >= 1",
+                ));
             }
         }
         for (k, v) in [
@@ -418,15 +437,22 @@ impl ScenarioConfig {
         ] {
             for (j, x) in v.iter().enumerate() {
                 if !(x.is_finite() && *x > 0.0) {
-                    return Err(format!("safety.{k}[{j}] = {x}: must be > 0"));
+                    return Err(InvalidConfig::value(
+                        format!("safety.{k}[{j}]"),
+                        x,
+                        "must be > 0",
+                    ));
                 }
             }
         }
         for j in 0..2 {
             if !(s.q_min[j].is_finite() && s.q_max[j].is_finite() && s.q_min[j] < s.q_max[j]) {
-                return Err(format!(
-                    "safety.q_min[{j}] = {}, q_max[{j}] = {}: need q_min < q_max",
-                    s.q_min[j], s.q_max[j]
+                return Err(InvalidConfig::values(
+                    [
+                        (format!("safety.q_min[{j}]"), s.q_min[j].to_string()),
+                        (format!("q_max[{j}]"), s.q_max[j].to_string()),
+                    ],
+                    "need q_min < q_max",
                 ));
             }
         }
@@ -435,20 +461,25 @@ impl ScenarioConfig {
             ("compute_budget_us", s.compute_budget_us),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("safety.{k} = {v}: must be > 0"));
+                return Err(InvalidConfig::value(
+                    format!("safety.{k}"),
+                    v,
+                    "must be > 0",
+                ));
             }
         }
         if !(s.stop_hold_s.is_finite() && s.stop_hold_s >= 0.0) {
-            return Err(format!(
-                "safety.stop_hold_s = {}: must be >= 0",
-                s.stop_hold_s
+            return Err(InvalidConfig::value(
+                "safety.stop_hold_s",
+                s.stop_hold_s,
+                "must be >= 0",
             ));
         }
         if s.fallback != "hold" && control_laws::find(&s.fallback).is_none() {
-            return Err(format!(
-                "safety.fallback = {:?}: want \"hold\" or a law: {}",
-                s.fallback,
-                law_names().join(", ")
+            return Err(InvalidConfig::value(
+                "safety.fallback",
+                format!("{:?}", s.fallback),
+                format!("want \"hold\" or a law: {}", law_names().join(", ")),
             ));
         }
         Ok(())
@@ -537,7 +568,7 @@ pub fn law_names() -> Vec<&'static str> {
 /// A scenario may start with `base = "canonical"`: its tables are then laid
 /// over the canonical scenario, key by key, so that a profile such as
 /// `config/strict-rt.toml` states only what it changes.
-fn with_base(text: &str) -> Result<std::borrow::Cow<'_, str>, String> {
+fn with_base(text: &str) -> Result<std::borrow::Cow<'_, str>, ConfigFileErrorKind> {
     let mut table: toml::Table = match toml::from_str(text) {
         Ok(t) => t,
         // not even TOML: the typed parse reports it with its line
@@ -547,16 +578,15 @@ fn with_base(text: &str) -> Result<std::borrow::Cow<'_, str>, String> {
         return Ok(text.into());
     };
     if base.as_str() != Some("canonical") {
-        return Err(format!(
-            "base = {base}: the only base a scenario can name is \"canonical\""
-        ));
+        return Err(ConfigFileErrorKind::UnknownBase(base.to_string()));
     }
+    // compiled in and loaded by a unit test: it always parses
     let mut merged: toml::Table =
-        toml::from_str(CANONICAL_TOML).map_err(|e| format!("canonical scenario: {e}"))?;
+        toml::from_str(CANONICAL_TOML).map_err(ConfigFileErrorKind::Syntax)?;
     overlay(&mut merged, table);
     toml::to_string(&merged)
         .map(Into::into)
-        .map_err(|e| e.to_string())
+        .map_err(ConfigFileErrorKind::Merge)
 }
 
 fn overlay(base: &mut toml::Table, top: toml::Table) {
@@ -578,6 +608,7 @@ pub fn config_path(arg: &Option<PathBuf>) -> Option<&Path> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::errors::{ConfigFileErrorKind, GainBoundError, InvalidConfig};
 
     #[test]
     fn canonical_scenario_loads_and_is_the_issue_s_numbers() {
@@ -610,9 +641,9 @@ mod tests {
         // a key the base does not know is still refused, naming it
         let e = ScenarioConfig::parse("p.toml", "base = \"canonical\"\n[safety]\nlatch = 3.0\n")
             .unwrap_err();
-        assert!(e.message.contains("latch"), "{e}");
+        assert!(e.message().contains("latch"), "{e}");
         let e = ScenarioConfig::parse("p.toml", "base = \"mine.toml\"\n").unwrap_err();
-        assert!(e.message.contains("mine.toml"), "{e}");
+        assert!(e.message().contains("mine.toml"), "{e}");
     }
 
     #[test]
@@ -650,7 +681,7 @@ mod tests {
         }
         let e = with("kv = [6.0, 15.0]", "kv = [6.0, 2500.0]").unwrap_err();
         assert!(
-            e.message.contains("gains.kv[1] = 2500") && e.message.contains("below 2"),
+            e.message().contains("gains.kv[1] = 2500") && e.message().contains("below 2"),
             "{e}"
         );
     }
@@ -658,10 +689,10 @@ mod tests {
     #[test]
     fn watchdog_thresholds_are_checked_and_named() {
         let e = with("state_latch_ms = 250.0", "state_latch_ms = 5.0").unwrap_err();
-        assert!(e.message.contains("safety.state_latch_ms = 5"), "{e}");
+        assert!(e.message().contains("safety.state_latch_ms = 5"), "{e}");
         let e = with("command_grace_ms = 20.0", "command_grace_ms = nan").unwrap_err();
         assert!(
-            e.message.contains("plant_sim.command_grace_ms = NaN"),
+            e.message().contains("plant_sim.command_grace_ms = NaN"),
             "{e}"
         );
     }
@@ -678,39 +709,97 @@ mod tests {
     #[test]
     fn wrong_type_is_refused() {
         let e = with("rate_hz = 1000.0", "rate_hz = \"fast\"").unwrap_err();
-        assert!(e.message.contains("rate_hz"), "{e}");
+        assert!(e.message().contains("rate_hz"), "{e}");
     }
 
     #[test]
     fn bad_values_are_named() {
         assert!(with("kp = [50.0, 50.0]", "kp = [50.0, -1.0]")
             .unwrap_err()
-            .message
+            .message()
             .contains("gains.kp[1] = -1"));
         assert!(with("rate_hz = 1000.0", "rate_hz = 0.0")
             .unwrap_err()
-            .message
+            .message()
             .contains("timing.rate_hz = 0"));
         assert!(with("command_latch_ms = 250.0", "command_latch_ms = 0.0")
             .unwrap_err()
-            .message
+            .message()
             .contains("plant_sim.command_latch_ms = 0"));
         assert!(with("law = \"ct-nominal\"", "law = \"nope\"")
             .unwrap_err()
-            .message
+            .message()
             .contains("\"nope\""));
         assert!(with("l2 = 0.5", "l2 = -0.5")
             .unwrap_err()
-            .message
+            .message()
             .contains("plant.l2 = -0.5"));
         assert!(with("[laws]", "[laws.bogus]\nx = 1")
             .unwrap_err()
-            .message
+            .message()
             .contains("laws.bogus"));
         assert!(with("[laws]", "[laws.pd]\nx = 1")
             .unwrap_err()
-            .message
+            .message()
             .contains("laws.pd"));
+    }
+
+    /// Callers can tell the kinds apart without reading the text, and each
+    /// error carries the key and the value the text shows.
+    #[test]
+    fn errors_are_typed_by_kind_and_carry_key_and_value() {
+        let e = ScenarioConfig::load(Some(Path::new("/nonexistent/x.toml"))).unwrap_err();
+        assert!(
+            matches!(&e.kind, ConfigFileErrorKind::Read(io) if io.kind() == std::io::ErrorKind::NotFound),
+            "{e}"
+        );
+        let e = with("substeps = 10", "substeps = 10\nsubstepz = 3").unwrap_err();
+        assert!(matches!(e.kind, ConfigFileErrorKind::Syntax(_)), "{e}");
+        let e = ScenarioConfig::parse("p.toml", "base = \"mine.toml\"\n").unwrap_err();
+        assert!(
+            matches!(&e.kind, ConfigFileErrorKind::UnknownBase(b) if b == "\"mine.toml\""),
+            "{e}"
+        );
+        let e = with("kp = [50.0, 50.0]", "kp = [50.0, -1.0]").unwrap_err();
+        match &e.kind {
+            ConfigFileErrorKind::Invalid(InvalidConfig::Value { key, value, .. }) => {
+                assert_eq!((key.as_str(), value.as_str()), ("gains.kp[1]", "-1"))
+            }
+            k => panic!("{k:?}"),
+        }
+        let e = with("kv = [6.0, 15.0]", "kv = [6.0, 2500.0]").unwrap_err();
+        assert!(
+            matches!(
+                e.kind,
+                ConfigFileErrorKind::Invalid(InvalidConfig::SampledGains {
+                    joint: 1,
+                    bound: GainBoundError::KvDt { .. },
+                    ..
+                })
+            ),
+            "{e}"
+        );
+        let e = with("[laws]", "[laws.pd]\nx = 1").unwrap_err();
+        match &e.kind {
+            ConfigFileErrorKind::Invalid(i @ InvalidConfig::Law(_)) => {
+                assert_eq!(i.key(), "laws.pd")
+            }
+            k => panic!("{k:?}"),
+        }
+        let e = with("l2 = 0.5", "l2 = -0.5").unwrap_err();
+        match &e.kind {
+            ConfigFileErrorKind::Invalid(i @ InvalidConfig::Arm { table: "plant", .. }) => {
+                assert_eq!(i.key(), "plant.l2")
+            }
+            k => panic!("{k:?}"),
+        }
+        assert_eq!(
+            discrete_error_dynamics_stable(4.1e4, 20.0, 1e-3),
+            Err(GainBoundError::KpDt {
+                kp_dt: 41.0,
+                two_kv: 40.0
+            })
+        );
     }
 
     #[test]

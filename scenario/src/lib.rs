@@ -4,8 +4,10 @@
 
 pub mod cli;
 mod config;
+mod errors;
 pub mod output;
 mod summary;
 
 pub use config::*;
+pub use errors::*;
 pub use summary::*;

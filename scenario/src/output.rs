@@ -17,6 +17,15 @@ pub struct OutputFailure {
     pub at_tick: Option<u64>,
 }
 
+/// An output file that could not be created, naming it.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {source}", .path.display())]
+pub struct CreateError {
+    pub path: PathBuf,
+    #[source]
+    pub source: std::io::Error,
+}
+
 /// A buffered text file whose first failed write (or flush) is kept, logged
 /// once, and stops further writing; nothing after it is silently dropped.
 pub struct CheckedWriter {
@@ -29,8 +38,11 @@ pub struct CheckedWriter {
 
 impl CheckedWriter {
     /// Creates (truncates) `path`; the error names the path.
-    pub fn create(path: &Path) -> Result<Self, String> {
-        let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn create(path: &Path) -> Result<Self, CreateError> {
+        let f = std::fs::File::create(path).map_err(|source| CreateError {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Ok(Self {
             path: path.to_path_buf(),
             w: Some(std::io::BufWriter::new(f)),
@@ -136,6 +148,20 @@ mod tests {
         assert_eq!(f.path, "/dev/full");
         assert!(f.error.contains("No space left"), "{f:?}");
         assert!(f.at_tick.is_some_and(|t| t < 10_000), "{f:?}");
+    }
+
+    #[test]
+    fn a_file_that_cannot_be_created_is_named_with_the_cause() {
+        let p = Path::new("/nonexistent-dir/series.csv");
+        let e = CheckedWriter::create(p)
+            .err()
+            .expect("created in a missing directory");
+        assert_eq!(e.path, p);
+        assert_eq!(e.source.kind(), std::io::ErrorKind::NotFound);
+        assert!(
+            e.to_string().starts_with("/nonexistent-dir/series.csv: "),
+            "{e}"
+        );
     }
 
     #[test]
