@@ -63,14 +63,19 @@ pub enum WaitMode {
     Hybrid,
 }
 
+/// A wait mode that is none of `sleep`, `spin`, `hybrid` (the word as given).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("wait mode {0:?}: want sleep, spin or hybrid")]
+pub struct UnknownWaitMode(pub String);
+
 impl core::str::FromStr for WaitMode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownWaitMode;
+    fn from_str(s: &str) -> Result<Self, UnknownWaitMode> {
         match s {
             "sleep" => Ok(Self::Sleep),
             "spin" => Ok(Self::Spin),
             "hybrid" => Ok(Self::Hybrid),
-            _ => Err(format!("wait mode {s:?}: want sleep, spin or hybrid")),
+            _ => Err(UnknownWaitMode(s.to_string())),
         }
     }
 }
@@ -231,8 +236,71 @@ mod tests {
     #[test]
     fn wait_mode_parses_and_names_bad_value() {
         assert_eq!("hybrid".parse::<WaitMode>().unwrap(), WaitMode::Hybrid);
-        assert!("fast".parse::<WaitMode>().unwrap_err().contains("\"fast\""));
+        let e = "fast".parse::<WaitMode>().unwrap_err();
+        assert_eq!(e, UnknownWaitMode("fast".into()));
+        assert!(e.to_string().contains("\"fast\""), "{e}");
     }
+
+    #[test]
+    fn real_time_options_out_of_range_are_refused_by_kind_before_any_syscall() {
+        let e = RtOptions {
+            rt_priority: Some(0),
+            ..Default::default()
+        }
+        .try_apply()
+        .unwrap_err();
+        assert!(matches!(e, RtError::PriorityRange(0)), "{e}");
+        assert_eq!(
+            e.to_string(),
+            "--rt-priority 0: SCHED_FIFO priorities are 1 to 99"
+        );
+        let e = RtOptions {
+            cpu: Some(100_000),
+            ..Default::default()
+        }
+        .try_apply()
+        .unwrap_err();
+        assert!(
+            matches!(e, RtError::NoSuchCpu { cpu: 100_000, count } if count >= 1),
+            "{e}"
+        );
+        assert!(
+            e.to_string()
+                .starts_with("--cpu 100000: this machine has CPUs 0.."),
+            "{e}"
+        );
+    }
+}
+
+/// Why a real-time option could not be applied ([`RtOptions::try_apply`]):
+/// each names the command-line option, the value and what the system said.
+#[derive(Debug, thiserror::Error)]
+pub enum RtError {
+    /// `--cpu` beyond the CPUs online.
+    #[error("--cpu {cpu}: this machine has CPUs 0..{}", .count.saturating_sub(1))]
+    NoSuchCpu { cpu: usize, count: usize },
+    /// `sched_setaffinity` refused the CPU (not in the allowed set, cgroups).
+    #[error("--cpu {cpu}: sched_setaffinity failed: {source}")]
+    Affinity {
+        cpu: usize,
+        #[source]
+        source: std::io::Error,
+    },
+    /// `mlockall` refused.
+    #[error(
+        "--lock-memory: mlockall failed: {0} (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)"
+    )]
+    LockMemory(#[source] std::io::Error),
+    /// `--rt-priority` outside SCHED_FIFO's range.
+    #[error("--rt-priority {0}: SCHED_FIFO priorities are 1 to 99")]
+    PriorityRange(u32),
+    /// `sched_setscheduler` refused SCHED_FIFO at that priority.
+    #[error("--rt-priority {priority}: sched_setscheduler(SCHED_FIFO) failed: {source} (needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {priority})")]
+    Scheduler {
+        priority: u32,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// Real-time scheduling options a process can ask for. Each one fails with a
@@ -249,51 +317,58 @@ pub struct RtOptions {
 
 impl RtOptions {
     /// Applies the options to the calling thread (call it on the loop's thread,
-    /// before the loop).
-    pub fn apply(&self) -> Result<(), String> {
+    /// before the loop). Out-of-range values are refused before any syscall.
+    pub fn try_apply(&self) -> Result<(), RtError> {
+        if let Some(p) = self.rt_priority {
+            if !(1..=99).contains(&p) {
+                return Err(RtError::PriorityRange(p));
+            }
+        }
         if let Some(cpu) = self.cpu {
+            // SAFETY: plain query.
+            let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+            if cpu >= n {
+                return Err(RtError::NoSuchCpu { cpu, count: n });
+            }
             // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
-            unsafe {
-                let n = libc::sysconf(libc::_SC_NPROCESSORS_ONLN);
-                if cpu as libc::c_long >= n {
-                    return Err(format!("--cpu {cpu}: this machine has CPUs 0..{}", n - 1));
-                }
+            let r = unsafe {
                 let mut set: libc::cpu_set_t = core::mem::zeroed();
                 libc::CPU_SET(cpu, &mut set);
-                if libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                    return Err(format!(
-                        "--cpu {cpu}: sched_setaffinity failed: {}",
-                        std::io::Error::last_os_error()
-                    ));
-                }
+                libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set)
+            };
+            if r != 0 {
+                return Err(RtError::Affinity {
+                    cpu,
+                    source: std::io::Error::last_os_error(),
+                });
             }
         }
         if self.lock_memory {
             // SAFETY: plain syscall with constant flags.
             if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
-                return Err(format!(
-                    "--lock-memory: mlockall failed: {} (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)",
-                    std::io::Error::last_os_error()
-                ));
+                return Err(RtError::LockMemory(std::io::Error::last_os_error()));
             }
         }
         if let Some(p) = self.rt_priority {
-            if !(1..=99).contains(&p) {
-                return Err(format!(
-                    "--rt-priority {p}: SCHED_FIFO priorities are 1 to 99"
-                ));
-            }
             let param = libc::sched_param {
                 sched_priority: p as i32,
             };
             // SAFETY: valid sched_param for the calling thread.
             if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-                return Err(format!(
-                    "--rt-priority {p}: sched_setscheduler(SCHED_FIFO) failed: {} (needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {p})",
-                    std::io::Error::last_os_error()
-                ));
+                return Err(RtError::Scheduler {
+                    priority: p,
+                    source: std::io::Error::last_os_error(),
+                });
             }
         }
         Ok(())
+    }
+
+    /// [`Self::try_apply`] with the message as text, for a caller whose own
+    /// error is a `String` (`controller-daemon`'s `rt_options().apply()?`).
+    /// Transitional: once that call reads
+    /// `rt_options().try_apply().map_err(|e| e.to_string())?`, delete this.
+    pub fn apply(&self) -> Result<(), String> {
+        self.try_apply().map_err(|e| e.to_string())
     }
 }
