@@ -6,6 +6,14 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::builder::request_response::{
+    RequestResponseOpenError, RequestResponseOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::server::ServerCreateError;
 
 use crate::{
     ControlReply, ControlRequest, JointState, LoopStats, LoopTelemetry, Setpoint, TorqueCommand,
@@ -24,24 +32,39 @@ pub const SETPOINT_BUFFER: usize = 256;
 pub const TELEMETRY_BUFFER: usize = 4096;
 
 /// Why a process could not join its peers.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum IpcError {
     /// The namespace is not usable in a service name.
+    #[error("namespace {namespace:?}: {reason}")]
     BadNamespace {
         namespace: String,
         reason: &'static str,
     },
     /// A peer created the service with a different message layout (another
     /// `ipc-types` version): refuse rather than misread its bytes.
+    #[error(
+        "service {service:?} exists with an incompatible message layout (we use {ours}, ipc-types layout v{}); \
+         a peer was built from another ipc-types version: rebuild all processes from one tree",
+        crate::LAYOUT_VERSION
+    )]
     IncompatibleLayout { service: String, ours: String },
+    /// The service exists with the right message types but settings that do
+    /// not fit ours (iceoryx2's open error, by variant).
+    #[error("service {service:?} exists {mismatch}; it was created by another build or tool: stop the processes that use it (or run `armctl cleanup` if they are dead)")]
+    Mismatch { service: String, mismatch: Mismatch },
+    /// The service is open by as many nodes as it admits.
+    #[error("service {service:?} is already opened by as many nodes as it admits: too many processes in this namespace")]
+    ServiceFull { service: String },
     /// Another live process already holds this role in the namespace (a
     /// second plant, trajectory generator or controller).
+    #[error("another {role} already runs in namespace {namespace:?} ({}); one {role} per namespace: refusing to start", who(pids))]
     AlreadyRunning {
         role: String,
         namespace: String,
         pids: Vec<u32>,
     },
     /// Anything else iceoryx2 refused, with its own error text.
+    #[error("{what} {service:?}: {detail}")]
     Iceoryx {
         what: String,
         service: String,
@@ -49,33 +72,209 @@ pub enum IpcError {
     },
 }
 
-impl fmt::Display for IpcError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+fn who(pids: &[u32]) -> String {
+    if pids.is_empty() {
+        "another process".to_string()
+    } else {
+        let p: Vec<String> = pids.iter().map(|p| p.to_string()).collect();
+        format!("the live process with pid {}", p.join(", "))
+    }
+}
+
+/// How an existing service differs from the one we open, other than in its
+/// message types: one per family of iceoryx2 0.10 open-error variants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Mismatch {
+    /// `IncompatibleAttributes`: it carries other attributes than we require.
+    Attributes,
+    /// `IncompatibleMessagingPattern`: the name is taken by another pattern.
+    MessagingPattern,
+    /// `IncompatibleOverflowBehavior*`, `IncompatibleBehaviorForFireAndForgetRequests`:
+    /// it overwrites (or blocks) where we do the opposite.
+    OverflowBehavior,
+    /// `IncompatibleDeadline`, `IncompatibleNotifier*Event`: an event service
+    /// with other notification settings.
+    EventSettings,
+    /// `DoesNotSupportRequested*`: it was created with a smaller limit than we need.
+    TooFew(Limit),
+    /// `VersionMismatch`: created by another iceoryx2 version.
+    IceoryxVersion,
+}
+
+/// A limit fixed by a service's creator (see [`Mismatch::TooFew`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Limit {
+    Publishers,
+    Subscribers,
+    Nodes,
+    SubscriberBuffer,
+    History,
+    SubscriberBorrowedSamples,
+    Servers,
+    Clients,
+    ActiveRequestsPerClient,
+    ClientRequestLoans,
+    ResponseBuffer,
+    BorrowedResponses,
+    Notifiers,
+    Listeners,
+    EventId,
+}
+
+impl Limit {
+    pub fn as_str(self) -> &'static str {
         match self {
-            Self::BadNamespace { namespace, reason } => write!(f, "namespace {namespace:?}: {reason}"),
-            Self::IncompatibleLayout { service, ours } => write!(
-                f,
-                "service {service:?} exists with an incompatible message layout (we use {ours}, ipc-types layout v{}); \
-                 a peer was built from another ipc-types version: rebuild all processes from one tree",
-                crate::LAYOUT_VERSION
-            ),
-            Self::AlreadyRunning { role, namespace, pids } => {
-                let who = if pids.is_empty() {
-                    "another process".to_string()
-                } else {
-                    let p: Vec<String> = pids.iter().map(|p| p.to_string()).collect();
-                    format!("the live process with pid {}", p.join(", "))
-                };
-                write!(
-                    f,
-                    "another {role} already runs in namespace {namespace:?} ({who}); one {role} per namespace: refusing to start"
-                )
-            }
-            Self::Iceoryx { what, service, detail } => write!(f, "{what} {service:?}: {detail}"),
+            Self::Publishers => "publishers",
+            Self::Subscribers => "subscribers",
+            Self::Nodes => "nodes",
+            Self::SubscriberBuffer => "subscriber buffer size",
+            Self::History => "history size",
+            Self::SubscriberBorrowedSamples => "borrowed samples per subscriber",
+            Self::Servers => "servers",
+            Self::Clients => "clients",
+            Self::ActiveRequestsPerClient => "active requests per client",
+            Self::ClientRequestLoans => "loaned requests per client",
+            Self::ResponseBuffer => "response buffer size",
+            Self::BorrowedResponses => "borrowed responses per pending response",
+            Self::Notifiers => "notifiers",
+            Self::Listeners => "listeners",
+            Self::EventId => "largest event id",
         }
     }
 }
-impl std::error::Error for IpcError {}
+
+impl fmt::Display for Mismatch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Attributes => f.write_str("with other attributes than we require"),
+            Self::MessagingPattern => {
+                f.write_str("with another messaging pattern than the one we open it with")
+            }
+            Self::OverflowBehavior => {
+                f.write_str("with another overflow behaviour (safe overflow) than ours")
+            }
+            Self::EventSettings => {
+                f.write_str("with other event settings (deadline, notifier events) than ours")
+            }
+            Self::TooFew(l) => write!(f, "with a smaller limit of {} than we need", l.as_str()),
+            Self::IceoryxVersion => f.write_str("created by another iceoryx2 version"),
+        }
+    }
+}
+
+/// What an iceoryx2 open error means for us, by variant (never by its text).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum OpenFailure {
+    /// The message types differ.
+    Layout,
+    Mismatch(Mismatch),
+    Full,
+    /// Anything else: reported with iceoryx2's own text.
+    Other,
+}
+
+fn classify_pubsub(e: &PublishSubscribeOpenOrCreateError) -> OpenFailure {
+    use Limit as L;
+    use PublishSubscribeOpenError as E;
+    let PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(e) = e else {
+        return OpenFailure::Other;
+    };
+    let m = OpenFailure::Mismatch;
+    match e {
+        E::IncompatibleTypes => OpenFailure::Layout,
+        E::IncompatibleAttributes => m(Mismatch::Attributes),
+        E::IncompatibleMessagingPattern => m(Mismatch::MessagingPattern),
+        E::IncompatibleOverflowBehavior => m(Mismatch::OverflowBehavior),
+        E::DoesNotSupportRequestedMinBufferSize => m(Mismatch::TooFew(L::SubscriberBuffer)),
+        E::DoesNotSupportRequestedMinHistorySize => m(Mismatch::TooFew(L::History)),
+        E::DoesNotSupportRequestedMinSubscriberBorrowedSamples => {
+            m(Mismatch::TooFew(L::SubscriberBorrowedSamples))
+        }
+        E::DoesNotSupportRequestedAmountOfPublishers => m(Mismatch::TooFew(L::Publishers)),
+        E::DoesNotSupportRequestedAmountOfSubscribers => m(Mismatch::TooFew(L::Subscribers)),
+        E::DoesNotSupportRequestedAmountOfNodes => m(Mismatch::TooFew(L::Nodes)),
+        E::VersionMismatch => m(Mismatch::IceoryxVersion),
+        E::ExceedsMaxNumberOfNodes => OpenFailure::Full,
+        _ => OpenFailure::Other,
+    }
+}
+
+fn classify_rr(e: &RequestResponseOpenOrCreateError) -> OpenFailure {
+    use Limit as L;
+    use RequestResponseOpenError as E;
+    let RequestResponseOpenOrCreateError::RequestResponseOpenError(e) = e else {
+        return OpenFailure::Other;
+    };
+    let m = OpenFailure::Mismatch;
+    match e {
+        E::IncompatibleRequestOrResponseType => OpenFailure::Layout,
+        E::IncompatibleAttributes => m(Mismatch::Attributes),
+        E::IncompatibleMessagingPattern => m(Mismatch::MessagingPattern),
+        E::IncompatibleOverflowBehaviorForRequests
+        | E::IncompatibleOverflowBehaviorForResponses
+        | E::IncompatibleBehaviorForFireAndForgetRequests => m(Mismatch::OverflowBehavior),
+        E::DoesNotSupportRequestedAmountOfClientRequestLoans => {
+            m(Mismatch::TooFew(L::ClientRequestLoans))
+        }
+        E::DoesNotSupportRequestedAmountOfActiveRequestsPerClient => {
+            m(Mismatch::TooFew(L::ActiveRequestsPerClient))
+        }
+        E::DoesNotSupportRequestedResponseBufferSize => m(Mismatch::TooFew(L::ResponseBuffer)),
+        E::DoesNotSupportRequestedAmountOfServers => m(Mismatch::TooFew(L::Servers)),
+        E::DoesNotSupportRequestedAmountOfClients => m(Mismatch::TooFew(L::Clients)),
+        E::DoesNotSupportRequestedAmountOfNodes => m(Mismatch::TooFew(L::Nodes)),
+        E::DoesNotSupportRequestedAmountOfBorrowedResponsesPerPendingResponse => {
+            m(Mismatch::TooFew(L::BorrowedResponses))
+        }
+        E::VersionMismatch => m(Mismatch::IceoryxVersion),
+        E::ExceedsMaxNumberOfNodes => OpenFailure::Full,
+        _ => OpenFailure::Other,
+    }
+}
+
+fn classify_event(e: &EventOpenOrCreateError) -> OpenFailure {
+    use EventOpenError as E;
+    use Limit as L;
+    let EventOpenOrCreateError::EventOpenError(e) = e else {
+        return OpenFailure::Other;
+    };
+    let m = OpenFailure::Mismatch;
+    match e {
+        E::IncompatibleAttributes => m(Mismatch::Attributes),
+        E::IncompatibleMessagingPattern => m(Mismatch::MessagingPattern),
+        E::IncompatibleDeadline
+        | E::IncompatibleNotifierCreatedEvent
+        | E::IncompatibleNotifierDroppedEvent
+        | E::IncompatibleNotifierDeadEvent => m(Mismatch::EventSettings),
+        E::DoesNotSupportRequestedAmountOfNotifiers => m(Mismatch::TooFew(L::Notifiers)),
+        E::DoesNotSupportRequestedAmountOfListeners => m(Mismatch::TooFew(L::Listeners)),
+        E::DoesNotSupportRequestedMaxEventId => m(Mismatch::TooFew(L::EventId)),
+        E::DoesNotSupportRequestedAmountOfNodes => m(Mismatch::TooFew(L::Nodes)),
+        E::VersionMismatch => m(Mismatch::IceoryxVersion),
+        E::ExceedsMaxNumberOfNodes => OpenFailure::Full,
+        _ => OpenFailure::Other,
+    }
+}
+
+/// The error of opening service `name`; `ours` describes our message types
+/// (only asked for when the layouts differ).
+fn open_failed(
+    name: &str,
+    failure: OpenFailure,
+    ours: impl FnOnce() -> String,
+    e: impl fmt::Debug,
+) -> IpcError {
+    let service = name.to_string();
+    match failure {
+        OpenFailure::Layout => IpcError::IncompatibleLayout {
+            service,
+            ours: ours(),
+        },
+        OpenFailure::Mismatch(mismatch) => IpcError::Mismatch { service, mismatch },
+        OpenFailure::Full => IpcError::ServiceFull { service },
+        OpenFailure::Other => err("open service", name, e),
+    }
+}
 
 /// The iceoryx2 configuration every process of ours uses. Passing it explicitly
 /// keeps iceoryx2 from searching for config files (and warning when none is found).
@@ -191,19 +390,17 @@ pub fn claim_single_instance(
         .max_clients(1)
         .max_nodes(64)
         .open_or_create()
-        .map_err(|e| err("open service", &name, e))?;
+        .map_err(|e| open_failed(&name, classify_rr(&e), || "u64/u64".into(), e))?;
     match svc.server_builder().create() {
         Ok(server) => Ok(InstanceClaim {
             _svc: svc,
             _server: server,
         }),
-        Err(e) if format!("{e:?}").contains("ExceedsMaxSupportedServers") => {
-            Err(IpcError::AlreadyRunning {
-                role: role.to_string(),
-                namespace: ns.as_str().to_string(),
-                pids: live_pids_of(&svc, node),
-            })
-        }
+        Err(ServerCreateError::ExceedsMaxSupportedServers) => Err(IpcError::AlreadyRunning {
+            role: role.to_string(),
+            namespace: ns.as_str().to_string(),
+            pids: live_pids_of(&svc, node),
+        }),
         Err(e) => Err(err("create server on", &name, e)),
     }
 }
@@ -281,23 +478,14 @@ fn pubsub<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
         .max_nodes(64)
         .open_or_create()
         .map_err(|e| {
-            let detail = format!("{e:?}");
-            if detail.contains("IncompatibleTypes") {
-                IpcError::IncompatibleLayout {
-                    service: name.to_string(),
-                    ours: format!(
-                        "{} ({} bytes)",
-                        core::any::type_name::<T>(),
-                        core::mem::size_of::<T>()
-                    ),
-                }
-            } else {
-                IpcError::Iceoryx {
-                    what: "open service".into(),
-                    service: name.to_string(),
-                    detail,
-                }
-            }
+            let ours = || {
+                format!(
+                    "{} ({} bytes)",
+                    core::any::type_name::<T>(),
+                    core::mem::size_of::<T>()
+                )
+            };
+            open_failed(name, classify_pubsub(&e), ours, e)
         })
 }
 
@@ -311,7 +499,10 @@ fn event(
         .max_listeners(16)
         .max_nodes(64)
         .open_or_create()
-        .map_err(|e| err("open event service", name, e))
+        .map_err(|e| match classify_event(&e) {
+            OpenFailure::Other => err("open event service", name, e),
+            f => open_failed(name, f, String::new, e),
+        })
 }
 
 type StateFactory =
@@ -544,23 +735,14 @@ pub fn control_service(node: &IpcNode, ns: &Namespace) -> Result<ControlService,
         .max_active_requests_per_client(4)
         .open_or_create()
         .map_err(|e| {
-            let detail = format!("{e:?}");
-            if detail.contains("Incompatible") {
-                IpcError::IncompatibleLayout {
-                    service: name.clone(),
-                    ours: format!(
-                        "ControlRequest/ControlReply ({}/{} bytes)",
-                        core::mem::size_of::<ControlRequest>(),
-                        core::mem::size_of::<ControlReply>()
-                    ),
-                }
-            } else {
-                IpcError::Iceoryx {
-                    what: "open service".into(),
-                    service: name.clone(),
-                    detail,
-                }
-            }
+            let ours = || {
+                format!(
+                    "ControlRequest/ControlReply ({}/{} bytes)",
+                    core::mem::size_of::<ControlRequest>(),
+                    core::mem::size_of::<ControlReply>()
+                )
+            };
+            open_failed(&name, classify_rr(&e), ours, e)
         })
 }
 
@@ -630,4 +812,240 @@ pub fn stats_service(
             max_subscribers: 8,
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError;
+
+    fn ns(tag: &str) -> Namespace {
+        Namespace::new(&format!("ipc-unit-{}-{tag}", std::process::id())).unwrap()
+    }
+
+    fn svc_name(s: &str) -> ServiceName {
+        ServiceName::new(s).unwrap()
+    }
+
+    /// Each family of iceoryx2 open errors maps to its own kind; only a
+    /// difference in the message types is an incompatible layout (the Debug
+    /// text of IncompatibleAttributes or IncompatibleOverflowBehavior... also
+    /// contains "Incompatible").
+    #[test]
+    fn open_errors_map_by_variant_and_only_types_are_a_layout_mismatch() {
+        use PublishSubscribeOpenError as P;
+        use RequestResponseOpenError as R;
+        let ps =
+            |e| classify_pubsub(&PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(e));
+        let rr = |e| {
+            classify_rr(&RequestResponseOpenOrCreateError::RequestResponseOpenError(
+                e,
+            ))
+        };
+        let ev = |e| classify_event(&EventOpenOrCreateError::EventOpenError(e));
+        let m = OpenFailure::Mismatch;
+        let cases = [
+            (ps(P::IncompatibleTypes), OpenFailure::Layout),
+            (ps(P::IncompatibleAttributes), m(Mismatch::Attributes)),
+            (
+                ps(P::IncompatibleMessagingPattern),
+                m(Mismatch::MessagingPattern),
+            ),
+            (
+                ps(P::IncompatibleOverflowBehavior),
+                m(Mismatch::OverflowBehavior),
+            ),
+            (
+                ps(P::DoesNotSupportRequestedAmountOfSubscribers),
+                m(Mismatch::TooFew(Limit::Subscribers)),
+            ),
+            (
+                ps(P::DoesNotSupportRequestedMinHistorySize),
+                m(Mismatch::TooFew(Limit::History)),
+            ),
+            (ps(P::VersionMismatch), m(Mismatch::IceoryxVersion)),
+            (ps(P::ExceedsMaxNumberOfNodes), OpenFailure::Full),
+            (ps(P::InsufficientPermissions), OpenFailure::Other),
+            (
+                classify_pubsub(
+                    &PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(
+                        PublishSubscribeCreateError::AlreadyExists,
+                    ),
+                ),
+                OpenFailure::Other,
+            ),
+            (
+                rr(R::IncompatibleRequestOrResponseType),
+                OpenFailure::Layout,
+            ),
+            (rr(R::IncompatibleAttributes), m(Mismatch::Attributes)),
+            (
+                rr(R::IncompatibleOverflowBehaviorForRequests),
+                m(Mismatch::OverflowBehavior),
+            ),
+            (
+                rr(R::DoesNotSupportRequestedAmountOfClients),
+                m(Mismatch::TooFew(Limit::Clients)),
+            ),
+            (rr(R::ExceedsMaxNumberOfNodes), OpenFailure::Full),
+            (
+                ev(EventOpenError::IncompatibleDeadline),
+                m(Mismatch::EventSettings),
+            ),
+            (
+                ev(EventOpenError::DoesNotSupportRequestedAmountOfListeners),
+                m(Mismatch::TooFew(Limit::Listeners)),
+            ),
+        ];
+        for (i, (got, want)) in cases.iter().enumerate() {
+            assert_eq!(got, want, "case {i}");
+        }
+        // every kind reads differently, and only the layout says "layout"
+        let texts: Vec<String> = cases
+            .iter()
+            .map(|(f, _)| {
+                open_failed("arm/x/joint_state", *f, || "JointState".into(), "detail").to_string()
+            })
+            .collect();
+        for (t, (f, _)) in texts.iter().zip(&cases) {
+            assert_eq!(
+                t.contains("incompatible message layout"),
+                *f == OpenFailure::Layout,
+                "{t}"
+            );
+            assert!(t.contains("\"arm/x/joint_state\""), "{t}");
+        }
+        let distinct: std::collections::HashSet<&String> = texts.iter().collect();
+        let kinds: std::collections::HashSet<&OpenFailure> = cases.iter().map(|(f, _)| f).collect();
+        assert_eq!(distinct.len(), kinds.len(), "{texts:#?}");
+    }
+
+    #[test]
+    fn a_joint_state_service_of_another_type_is_an_incompatible_layout() {
+        let ns = ns("types");
+        let node = create_node("ipc-unit-types").unwrap();
+        let _foreign = node
+            .service_builder(&svc_name(&ns.service(topic::JOINT_STATE)))
+            .publish_subscribe::<u64>()
+            .create()
+            .unwrap();
+        let e = state_service(&node, &ns)
+            .err()
+            .expect("opened a u64 service as JointState");
+        assert!(
+            matches!(&e, IpcError::IncompatibleLayout { service, .. } if *service == ns.service(topic::JOINT_STATE)),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_joint_state_service_without_safe_overflow_is_an_overflow_mismatch_not_a_layout() {
+        let ns = ns("overflow");
+        let node = create_node("ipc-unit-overflow").unwrap();
+        let _foreign = node
+            .service_builder(&svc_name(&ns.service(topic::JOINT_STATE)))
+            .publish_subscribe::<JointState>()
+            .subscriber_max_buffer_size(1)
+            .history_size(1)
+            .enable_safe_overflow(false)
+            .max_publishers(2)
+            .max_subscribers(16)
+            .max_nodes(64)
+            .create()
+            .unwrap();
+        let e = state_service(&node, &ns)
+            .err()
+            .expect("accepted another overflow behaviour");
+        assert!(
+            matches!(
+                e,
+                IpcError::Mismatch {
+                    mismatch: Mismatch::OverflowBehavior,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(!e.to_string().contains("layout"), "{e}");
+    }
+
+    #[test]
+    fn services_created_with_smaller_limits_name_the_limit() {
+        let ns = ns("limits");
+        let node = create_node("ipc-unit-limits").unwrap();
+        let _state = node
+            .service_builder(&svc_name(&ns.service(topic::JOINT_STATE)))
+            .publish_subscribe::<JointState>()
+            .max_subscribers(1)
+            .create()
+            .unwrap();
+        let e = state_service(&node, &ns)
+            .err()
+            .expect("accepted 1 subscriber for 16");
+        assert!(
+            matches!(
+                e,
+                IpcError::Mismatch {
+                    mismatch: Mismatch::TooFew(Limit::Subscribers),
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("subscribers"), "{e}");
+        let _control = node
+            .service_builder(&svc_name(&ns.service(topic::CONTROL)))
+            .request_response::<ControlRequest, ControlReply>()
+            .max_clients(2)
+            .create()
+            .unwrap();
+        let e = control_service(&node, &ns)
+            .err()
+            .expect("accepted 2 clients for 16");
+        assert!(
+            matches!(
+                e,
+                IpcError::Mismatch {
+                    mismatch: Mismatch::TooFew(Limit::Clients),
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_control_service_of_other_types_is_an_incompatible_layout() {
+        let ns = ns("ctltypes");
+        let node = create_node("ipc-unit-ctltypes").unwrap();
+        let _foreign = node
+            .service_builder(&svc_name(&ns.service(topic::CONTROL)))
+            .request_response::<u64, u64>()
+            .create()
+            .unwrap();
+        let e = control_service(&node, &ns)
+            .err()
+            .expect("opened u64/u64 as the control service");
+        assert!(matches!(e, IpcError::IncompatibleLayout { .. }), "{e}");
+        assert!(e.to_string().contains("incompatible message layout"), "{e}");
+    }
+
+    #[test]
+    fn a_second_claim_of_a_role_is_already_running_with_the_holder_s_pid() {
+        let ns = ns("claim");
+        let first = create_node("ipc-unit-claim-1").unwrap();
+        let second = create_node("ipc-unit-claim-2").unwrap();
+        let _held = claim_single_instance(&first, &ns, ROLE_PLANT).unwrap();
+        let e = claim_single_instance(&second, &ns, ROLE_PLANT)
+            .err()
+            .expect("two claims of one role");
+        match &e {
+            IpcError::AlreadyRunning { role, pids, .. } => {
+                assert_eq!(role, ROLE_PLANT);
+                assert_eq!(pids, &[std::process::id()]);
+            }
+            other => panic!("{other}"),
+        }
+        assert!(e.to_string().contains("one plant-sim per namespace"), "{e}");
+    }
 }
