@@ -114,35 +114,57 @@ struct Sim {
     commander_done: bool,
 }
 
-fn run(cli: &Cli) -> Result<PlantSummary, String> {
-    cli.common.validate()?;
-    let mut cfg = cli.common.scenario().map_err(|e| e.to_string())?;
+/// Why the simulation stopped before the end of the run (the summary's
+/// `exit` is "error: " and this text).
+#[derive(Debug, thiserror::Error)]
+enum SimError {
+    /// Lockstep: the answer to the current state was rejected; nothing would resend it.
+    #[error("lockstep: the torque answering state {state} was rejected ({cause}); nothing would resend it")]
+    AnswerRejected { state: u64, cause: &'static str },
+    /// Lockstep: no controller published torques within `--peer-timeout`.
+    #[error("no controller appeared on the torque service within --peer-timeout")]
+    NoController,
+    /// Lockstep: the controller stopped answering.
+    #[error("no torque answered state {state} within --peer-timeout")]
+    NoAnswer { state: u64 },
+    /// The integrator failed (non-finite state).
+    #[error("step {tick}: {error} under torque {tau:?}")]
+    Integration {
+        tick: u64,
+        tau: Vector2<f64>,
+        /// arm-model's `IntegrationError` (not exported by name).
+        error: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
+    cli.common.check()?;
+    let mut cfg = cli.common.scenario()?;
     if let Some(n) = cli.substeps {
         cfg.timing.substeps = n;
-        cfg.validate().map_err(|e| format!("--substeps: {e}"))?;
+        cfg.validate()
+            .map_err(|e| anyhow::anyhow!("--substeps: {e}"))?;
     }
-    let ns = Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?;
+    let ns = Namespace::new(&cli.common.namespace)?;
     // A crashed predecessor (SIGKILL) leaves its node and port resources behind;
     // iceoryx2 would also remove them on node creation, this makes it visible.
     let (removed, failed) = cleanup_dead_nodes();
     if removed + failed > 0 {
         info!("plant-sim: removed the stale resources of {removed} dead iceoryx2 node(s) ({failed} could not be removed)");
     }
-    let node = create_node("plant-sim").map_err(|e| e.to_string())?;
+    let node = create_node("plant-sim")?;
     // One plant per namespace: a second one would feed the controller a second
     // joint-state stream (and could end the run with its end-of-run flag).
-    let _claim = claim_single_instance(&node, &ns, ROLE_PLANT).map_err(|e| e.to_string())?;
-    let state_svc = state_service(&node, &ns).map_err(|e| e.to_string())?;
-    let torque_svc = torque_service(&node, &ns).map_err(|e| e.to_string())?;
+    let _claim = claim_single_instance(&node, &ns, ROLE_PLANT)?;
+    let state_svc = state_service(&node, &ns)?;
+    let torque_svc = torque_service(&node, &ns)?;
     let io = Io {
-        state_pub: publisher(&state_svc, &ns.service(topic::JOINT_STATE))
-            .map_err(|e| e.to_string())?,
-        state_ev: topic_event(&node, &ns, topic::JOINT_STATE, false).map_err(|e| e.to_string())?,
+        state_pub: publisher(&state_svc, &ns.service(topic::JOINT_STATE))?,
+        state_ev: topic_event(&node, &ns, topic::JOINT_STATE, false)?,
         // Not latest-value: a second publisher (a broken or rogue peer) must not be
         // able to overwrite the controller's command in our queue; every command
         // of a period is checked and the newest good one is held.
-        torque_sub: subscriber(&torque_svc, &ns.service(topic::TORQUE), TORQUE_QUEUE)
-            .map_err(|e| e.to_string())?,
+        torque_sub: subscriber(&torque_svc, &ns.service(topic::TORQUE), TORQUE_QUEUE)?,
         // A spinning realtime plant polls the torque queue: no listener, so the
         // controller's notify after each torque finds nobody to wake and makes
         // no syscall on either side.
@@ -151,8 +173,7 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
             &ns,
             topic::TORQUE,
             !(cli.common.mode == Mode::Realtime && cli.wait == rt_timing::WaitMode::Spin),
-        )
-        .map_err(|e| e.to_string())?,
+        )?,
         torque_svc,
     };
     let model = ArmModel::new(cfg.plant);
@@ -206,7 +227,7 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
             .map(|t| format!("{t} ticks"))
             .unwrap_or("until stopped".into())
     );
-    cli.common.rt_options().apply()?;
+    cli.common.rt_options().try_apply()?;
     sim.spin = cli.wait == rt_timing::WaitMode::Spin;
     let exit = match cli.common.mode {
         Mode::Lockstep => sim.lockstep(ticks.unwrap_or(u64::MAX), cli.common.peer_timeout_ns()),
@@ -266,7 +287,7 @@ impl Sim {
     /// answers state `k` and is rejected is an error at once, naming the cause:
     /// nothing would ever resend it, and waiting would only end in the peer
     /// timeout.
-    fn take_torques(&mut self) -> Result<bool, String> {
+    fn take_torques(&mut self) -> Result<bool, SimError> {
         while let Ok(Some(sample)) = self.io.torque_sub.receive() {
             let origin = sample.origin().value();
             let c = *sample;
@@ -282,12 +303,10 @@ impl Sim {
                     self.f.rejected.count(r);
                     let ours = self.stream.is_none_or(|(o, _)| o == origin);
                     if self.lockstep && ours && c.state_seq == self.k {
-                        return Err(format!(
-                            "lockstep: the torque answering state {} was rejected ({}); \
-                             nothing would resend it",
-                            self.k,
-                            r.as_str()
-                        ));
+                        return Err(SimError::AnswerRejected {
+                            state: self.k,
+                            cause: r.as_str(),
+                        });
                     }
                 }
             }
@@ -414,10 +433,12 @@ impl Sim {
         }
     }
 
-    fn step(&mut self, tau: Vector2<f64>) -> Result<(), String> {
-        self.plant
-            .step(&tau)
-            .map_err(|e| format!("step {}: {e} under torque {tau:?}", self.k))?;
+    fn step(&mut self, tau: Vector2<f64>) -> Result<(), SimError> {
+        self.plant.step(&tau).map_err(|e| SimError::Integration {
+            tick: self.k,
+            tau,
+            error: e.into(),
+        })?;
         self.k += 1;
         self.s.steps += 1;
         self.check_limits();
@@ -469,7 +490,7 @@ impl Sim {
         self.io.torque_ev.wait_until(now_ns() + timeout_ns);
     }
 
-    fn lockstep(&mut self, ticks: u64, peer_timeout_ns: u64) -> Result<(), String> {
+    fn lockstep(&mut self, ticks: u64, peer_timeout_ns: u64) -> Result<(), SimError> {
         // The controller creates its torque publisher only once it holds the first
         // setpoint, so its presence means the whole chain is ready.
         let t0 = now_ns();
@@ -478,9 +499,7 @@ impl Sim {
                 return Ok(());
             }
             if now_ns() - t0 > peer_timeout_ns {
-                return Err(
-                    "no controller appeared on the torque service within --peer-timeout".into(),
-                );
+                return Err(SimError::NoController);
             }
             self.wait_torque_event(10_000_000);
         }
@@ -492,10 +511,7 @@ impl Sim {
                     return Ok(());
                 }
                 if now_ns() - since > peer_timeout_ns {
-                    return Err(format!(
-                        "no torque answered state {} within --peer-timeout",
-                        self.k
-                    ));
+                    return Err(SimError::NoAnswer { state: self.k });
                 }
                 self.wait_torque_event(100_000_000);
             }
@@ -532,7 +548,7 @@ impl Sim {
         ticks: Option<u64>,
         start_ns: u64,
         period_ns: u64,
-    ) -> Result<(), String> {
+    ) -> Result<(), SimError> {
         // A plant (re)started after the shared time origin joins the timeline at
         // the next tick instead of bursting through the ticks it missed: tick
         // numbers stay "time since the origin" for every process.

@@ -182,8 +182,9 @@ impl RunOutcome for crate::TrajectorySummary {
 
 /// The end of every process's `main`: writes the summary, maps the outcome to
 /// the exit code. A stop request during start-up interrupts iceoryx2's service
-/// creation: that is a clean stop, not a failure. The error is logged with its
-/// causes (`{:#}`: an `anyhow::Error` prints its whole chain).
+/// creation: that is a clean stop, not a failure. The error is logged with
+/// `{}`: every error of ours already says its cause in its own message (an
+/// `anyhow::Error` built from one prints exactly that message).
 pub fn finish<S: RunOutcome, E: core::fmt::Display>(
     result: Result<S, E>,
     summary_json: Option<&std::path::Path>,
@@ -214,7 +215,7 @@ pub fn finish<S: RunOutcome, E: core::fmt::Display>(
             ExitCode::SUCCESS
         }
         Err(e) => {
-            tracing::error!("{e:#}");
+            tracing::error!("{e}");
             ExitCode::FAILURE
         }
     }

@@ -9,6 +9,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::{anyhow, bail};
 use clap::Parser;
 use iceoryx2::prelude::PortFactory;
 use ipc_types::*;
@@ -68,7 +69,7 @@ fn trajectory_spec(
     cli: &Cli,
     scenario: &TrajectorySpec,
     q0: [f64; 2],
-) -> Result<TrajectorySpec, String> {
+) -> anyhow::Result<TrajectorySpec> {
     let given = [
         cli.traj_sine.is_some(),
         cli.traj_file.is_some(),
@@ -76,18 +77,16 @@ fn trajectory_spec(
         cli.traj_min_jerk.is_some(),
     ];
     if given.iter().filter(|x| **x).count() > 1 {
-        return Err(
-            "give at most one of --traj-sine, --traj-file, --traj-csv, --traj-min-jerk".into(),
-        );
+        bail!("give at most one of --traj-sine, --traj-file, --traj-csv, --traj-min-jerk");
     }
     if let Some(s) = &cli.traj_sine {
-        return TrajectorySpec::parse_sine_arg(s).map_err(|e| e.0);
+        return Ok(TrajectorySpec::parse_sine_arg(s)?);
     }
     if let Some(p) = &cli.traj_file {
         let text =
-            std::fs::read_to_string(p).map_err(|e| format!("--traj-file {}: {e}", p.display()))?;
+            std::fs::read_to_string(p).map_err(|e| anyhow!("--traj-file {}: {e}", p.display()))?;
         let f: TrajFile =
-            toml::from_str(&text).map_err(|e| format!("--traj-file {}: {e}", p.display()))?;
+            toml::from_str(&text).map_err(|e| anyhow!("--traj-file {}: {e}", p.display()))?;
         return Ok(f.trajectory);
     }
     if let Some(p) = &cli.traj_csv {
@@ -100,11 +99,9 @@ fn trajectory_spec(
             .split(',')
             .map(|x| x.trim().parse::<f64>())
             .collect::<Result<_, _>>()
-            .map_err(|_| format!("--traj-min-jerk {s:?}: want Q1,Q2,T0,D (4 numbers)"))?;
+            .map_err(|_| anyhow!("--traj-min-jerk {s:?}: want Q1,Q2,T0,D (4 numbers)"))?;
         if v.len() != 4 {
-            return Err(format!(
-                "--traj-min-jerk {s:?}: want Q1,Q2,T0,D (4 numbers)"
-            ));
+            bail!("--traj-min-jerk {s:?}: want Q1,Q2,T0,D (4 numbers)");
         }
         return Ok(TrajectorySpec::MinJerk {
             q_start: q0,
@@ -153,22 +150,34 @@ impl Gen {
     }
 }
 
-fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
-    cli.common.validate()?;
-    let mut cfg = cli.common.scenario().map_err(|e| e.to_string())?;
+/// Why serving a lockstep run ended early (the summary's `exit` is "error: "
+/// and this text).
+#[derive(Debug, thiserror::Error)]
+enum ServeError {
+    #[error("no controller subscribed to setpoints within --peer-timeout")]
+    NoController,
+    #[error("the controller left before the end of the run (setpoints published up to tick {published_up_to})")]
+    ControllerLeft { published_up_to: u64 },
+    #[error("the plant published no state within --peer-timeout")]
+    PlantSilent,
+}
+
+fn run(cli: &Cli) -> anyhow::Result<TrajectorySummary> {
+    cli.common.check()?;
+    let mut cfg = cli.common.scenario()?;
     if let Some(l) = cli.lead_ticks {
         cfg.trajectory_gen.lead_ticks = l;
-        cfg.validate().map_err(|e| format!("--lead-ticks: {e}"))?;
+        cfg.validate().map_err(|e| anyhow!("--lead-ticks: {e}"))?;
     }
     let spec = trajectory_spec(cli, &cfg.trajectory, cfg.initial.q)?;
-    let traj = spec.build().map_err(|e| e.0)?;
-    let ns = Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?;
-    let node = create_node("trajectory-gen").map_err(|e| e.to_string())?;
+    let traj = spec.build()?;
+    let ns = Namespace::new(&cli.common.namespace)?;
+    let node = create_node("trajectory-gen")?;
     // One trajectory per namespace: a second one would be a second setpoint stream.
-    let _claim = claim_single_instance(&node, &ns, ROLE_TRAJECTORY).map_err(|e| e.to_string())?;
-    let sp_svc = setpoint_service(&node, &ns).map_err(|e| e.to_string())?;
-    let publisher = publisher(&sp_svc, &ns.service(topic::SETPOINT)).map_err(|e| e.to_string())?;
-    let ev = topic_event(&node, &ns, topic::SETPOINT, false).map_err(|e| e.to_string())?;
+    let _claim = claim_single_instance(&node, &ns, ROLE_TRAJECTORY)?;
+    let sp_svc = setpoint_service(&node, &ns)?;
+    let publisher = publisher(&sp_svc, &ns.service(topic::SETPOINT))?;
+    let ev = topic_event(&node, &ns, topic::SETPOINT, false)?;
     let lead = cfg.trajectory_gen.lead_ticks as u64;
     let mut g = Gen {
         traj,
@@ -183,7 +192,7 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
         "trajectory-gen: namespace {ns}, {} mode, lead {lead} ticks, {spec:?}",
         cli.common.mode.as_str()
     );
-    cli.common.rt_options().apply()?;
+    cli.common.rt_options().try_apply()?;
     let mut summary = TrajectorySummary {
         mode: cli.common.mode.as_str().into(),
         ..Default::default()
@@ -191,11 +200,9 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
     let res = match cli.common.mode {
         Mode::Lockstep => {
             // Serve the tick the plant is at: wake on its joint states.
-            let st_svc = state_service(&node, &ns).map_err(|e| e.to_string())?;
-            let st_sub = subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)
-                .map_err(|e| e.to_string())?;
-            let st_ev =
-                topic_event(&node, &ns, topic::JOINT_STATE, true).map_err(|e| e.to_string())?;
+            let st_svc = state_service(&node, &ns)?;
+            let st_sub = subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)?;
+            let st_ev = topic_event(&node, &ns, topic::JOINT_STATE, true)?;
             // Wait for the controller to subscribe: setpoints sent before would be lost.
             let t0 = now_ns();
             let mut res = Ok(());
@@ -204,9 +211,7 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
                     break;
                 }
                 if now_ns() - t0 > cli.common.peer_timeout_ns() {
-                    res = Err(
-                        "no controller subscribed to setpoints within --peer-timeout".to_string(),
-                    );
+                    res = Err(ServeError::NoController);
                     break;
                 }
                 st_ev.wait_until(now_ns() + 10_000_000);
@@ -232,10 +237,9 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
                         if ticks.is_some_and(|n| g.next >= n) {
                             info!("trajectory-gen: the controller has left after the last setpoint: run over");
                         } else {
-                            res = Err(format!(
-                                "the controller left before the end of the run (setpoints published up to tick {})",
-                                g.next
-                            ));
+                            res = Err(ServeError::ControllerLeft {
+                                published_up_to: g.next,
+                            });
                         }
                         break;
                     }
@@ -248,9 +252,7 @@ fn run(cli: &Cli) -> Result<TrajectorySummary, String> {
                             g.top_up(s.seq + lead);
                         }
                         None if now_ns() - last_seen > cli.common.peer_timeout_ns() => {
-                            res =
-                                Err("the plant published no state within --peer-timeout"
-                                    .to_string());
+                            res = Err(ServeError::PlantSilent);
                             break;
                         }
                         None => {}
