@@ -929,9 +929,7 @@ mod tests {
             .publish_subscribe::<u64>()
             .create()
             .unwrap();
-        let e = state_service(&node, &ns)
-            .err()
-            .expect("opened a u64 service as JointState");
+        let e = state_service(&node, &ns).expect_err("opened a u64 service as JointState");
         assert!(
             matches!(&e, IpcError::IncompatibleLayout { service, .. } if *service == ns.service(topic::JOINT_STATE)),
             "{e}"
@@ -953,9 +951,7 @@ mod tests {
             .max_nodes(64)
             .create()
             .unwrap();
-        let e = state_service(&node, &ns)
-            .err()
-            .expect("accepted another overflow behaviour");
+        let e = state_service(&node, &ns).expect_err("accepted another overflow behaviour");
         assert!(
             matches!(
                 e,
@@ -979,9 +975,7 @@ mod tests {
             .max_subscribers(1)
             .create()
             .unwrap();
-        let e = state_service(&node, &ns)
-            .err()
-            .expect("accepted 1 subscriber for 16");
+        let e = state_service(&node, &ns).expect_err("accepted 1 subscriber for 16");
         assert!(
             matches!(
                 e,
@@ -999,9 +993,7 @@ mod tests {
             .max_clients(2)
             .create()
             .unwrap();
-        let e = control_service(&node, &ns)
-            .err()
-            .expect("accepted 2 clients for 16");
+        let e = control_service(&node, &ns).expect_err("accepted 2 clients for 16");
         assert!(
             matches!(
                 e,
@@ -1023,9 +1015,7 @@ mod tests {
             .request_response::<u64, u64>()
             .create()
             .unwrap();
-        let e = control_service(&node, &ns)
-            .err()
-            .expect("opened u64/u64 as the control service");
+        let e = control_service(&node, &ns).expect_err("opened u64/u64 as the control service");
         assert!(matches!(e, IpcError::IncompatibleLayout { .. }), "{e}");
         assert!(e.to_string().contains("incompatible message layout"), "{e}");
     }
