@@ -362,17 +362,16 @@ pub fn run(
     fallback: Option<Box<dyn control_laws::Controller>>,
     tx: Sender<Report>,
     cmd_rx: Receiver<LoopCmd>,
-) -> Result<ControllerSummary, String> {
-    let ns = Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?;
-    let node = create_node("controller-daemon").map_err(|e| e.to_string())?;
-    let st_svc = state_service(&node, &ns).map_err(|e| e.to_string())?;
-    let sp_svc = setpoint_service(&node, &ns).map_err(|e| e.to_string())?;
-    let tq_svc = torque_service(&node, &ns).map_err(|e| e.to_string())?;
-    let tm_svc = telemetry_service(&node, &ns).map_err(|e| e.to_string())?;
+) -> anyhow::Result<ControllerSummary> {
+    let ns = Namespace::new(&cli.common.namespace)?;
+    let node = create_node("controller-daemon")?;
+    let st_svc = state_service(&node, &ns)?;
+    let sp_svc = setpoint_service(&node, &ns)?;
+    let tq_svc = torque_service(&node, &ns)?;
+    let tm_svc = telemetry_service(&node, &ns)?;
     let mode = cli.common.mode;
     let ports = Ports {
-        state_sub: subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)
-            .map_err(|e| e.to_string())?,
+        state_sub: subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)?,
         state_ev: topic_event(
             &node,
             &ns,
@@ -381,15 +380,12 @@ pub fn run(
             // loop with a listener would cost the plant a syscall per state.
             mode == Mode::Lockstep
                 || (cli.trigger == crate::Trigger::State && cli.wait != rt_timing::WaitMode::Spin),
-        )
-        .map_err(|e| e.to_string())?,
-        sp_sub: subscriber(&sp_svc, &ns.service(topic::SETPOINT), SETPOINT_BUFFER)
-            .map_err(|e| e.to_string())?,
-        sp_ev: topic_event(&node, &ns, topic::SETPOINT, true).map_err(|e| e.to_string())?,
+        )?,
+        sp_sub: subscriber(&sp_svc, &ns.service(topic::SETPOINT), SETPOINT_BUFFER)?,
+        sp_ev: topic_event(&node, &ns, topic::SETPOINT, true)?,
         torque_pub: None,
-        torque_ev: topic_event(&node, &ns, topic::TORQUE, false).map_err(|e| e.to_string())?,
-        telemetry_pub: publisher(&tm_svc, &ns.service(topic::TELEMETRY))
-            .map_err(|e| e.to_string())?,
+        torque_ev: topic_event(&node, &ns, topic::TORQUE, false)?,
+        telemetry_pub: publisher(&tm_svc, &ns.service(topic::TELEMETRY))?,
     };
     let ticks = cli.common.ticks(cfg);
     let law_name = law.name();
@@ -423,12 +419,11 @@ pub fn run(
             .unwrap_or("until stopped".into())
     );
     let peer_timeout = cli.common.peer_timeout_ns();
-    cli.common.rt_options().apply()?;
+    cli.common.rt_options().try_apply()?;
     let res = match mode {
         Mode::Lockstep => lockstep(&mut d, &tq_svc, &ns, peer_timeout),
         Mode::Realtime => {
-            d.ports.torque_pub =
-                Some(publisher(&tq_svc, &ns.service(topic::TORQUE)).map_err(|e| e.to_string())?);
+            d.ports.torque_pub = Some(publisher(&tq_svc, &ns.service(topic::TORQUE))?);
             match cli.trigger {
                 crate::Trigger::Clock => realtime(&mut d, cli, cfg, ticks),
                 crate::Trigger::State => realtime_on_state(&mut d, cli, cfg, ticks),
@@ -482,7 +477,7 @@ fn lockstep(
     >,
     ns: &Namespace,
     peer_timeout: u64,
-) -> Result<(), String> {
+) -> anyhow::Result<()> {
     // Announce readiness (the torque publisher) only once setpoint 0 is here.
     let t0 = now_ns();
     loop {
@@ -494,15 +489,13 @@ fn lockstep(
             return Ok(());
         }
         if now_ns() - t0 > peer_timeout {
-            return Err(
+            anyhow::bail!(
                 "no setpoint for tick 0 arrived within --peer-timeout (is trajectory-gen running?)"
-                    .into(),
             );
         }
         wait_event(&d.ports.sp_ev, 10_000_000);
     }
-    d.ports.torque_pub =
-        Some(publisher(tq_svc, &ns.service(topic::TORQUE)).map_err(|e| e.to_string())?);
+    d.ports.torque_pub = Some(publisher(tq_svc, &ns.service(topic::TORQUE))?);
     let _ = d.ports.torque_ev.notifier.notify();
     let mut last_progress = now_ns();
     crate::alloc_count::enter_loop();
@@ -517,7 +510,7 @@ fn lockstep(
         }
         if !fresh {
             if now_ns() - last_progress > peer_timeout {
-                return Err("the plant published no new state within --peer-timeout".into());
+                anyhow::bail!("the plant published no new state within --peer-timeout");
             }
             wait_event(&d.ports.state_ev, 100_000_000);
             continue;
@@ -529,7 +522,7 @@ fn lockstep(
                 return Ok(());
             }
             if now_ns() - last_progress > peer_timeout {
-                return Err(format!("no setpoint for tick {seq} within --peer-timeout"));
+                anyhow::bail!("no setpoint for tick {seq} within --peer-timeout");
             }
             wait_event(&d.ports.sp_ev, 100_000_000);
             d.drain();
@@ -546,7 +539,7 @@ fn realtime(
     cli: &Cli,
     cfg: &ScenarioConfig,
     ticks: Option<u64>,
-) -> Result<(), String> {
+) -> anyhow::Result<()> {
     let period = cfg.period_ns();
     let start = cli.common.start_ns();
     let offset = (cfg.controller.phase_offset * period as f64) as u64;
@@ -592,7 +585,7 @@ fn realtime_on_state(
     cli: &Cli,
     cfg: &ScenarioConfig,
     ticks: Option<u64>,
-) -> Result<(), String> {
+) -> anyhow::Result<()> {
     let period = cfg.period_ns();
     let start = cli.common.start_ns();
     let spin = cli.wait == rt_timing::WaitMode::Spin;

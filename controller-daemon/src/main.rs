@@ -108,18 +108,16 @@ fn main() -> ExitCode {
     scenario::cli::finish(run(&cli), cli.summary_json.as_deref())
 }
 
-fn run(cli: &Cli) -> Result<ControllerSummary, String> {
-    cli.common.validate()?;
+fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
+    cli.common.check()?;
     if !(cli.status_interval.is_finite() && cli.status_interval >= 0.0) {
-        return Err(format!(
-            "--status-interval {}: must be >= 0",
-            cli.status_interval
-        ));
+        anyhow::bail!("--status-interval {}: must be >= 0", cli.status_interval);
     }
-    let mut cfg = cli.common.scenario().map_err(|e| e.to_string())?;
+    let mut cfg = cli.common.scenario()?;
     if let Some(p) = cli.phase_offset {
         cfg.controller.phase_offset = p;
-        cfg.validate().map_err(|e| format!("--phase-offset: {e}"))?;
+        cfg.validate()
+            .map_err(|e| anyhow::anyhow!("--phase-offset: {e}"))?;
     }
     let law_name = cli
         .controller
@@ -128,7 +126,7 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
     // Built before anything touches IPC: a bad law or parameter stops us here.
     let law = cfg
         .build_law(&law_name)
-        .map_err(|e| format!("--controller {law_name}: {e}"))?;
+        .map_err(|e| anyhow::anyhow!("--controller {law_name}: {e}"))?;
 
     // Scheduled swaps are built now, before the loop starts, and queued in order.
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
@@ -136,12 +134,14 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
     for item in &cli.swap_at {
         let (t, rest) = item
             .split_once(':')
-            .ok_or_else(|| format!("--swap-at {item:?}: want T:LAW[:key=value,...]"))?;
+            .ok_or_else(|| anyhow::anyhow!("--swap-at {item:?}: want T:LAW[:key=value,...]"))?;
         let t: f64 = t
             .parse()
             .ok()
             .filter(|t: &f64| t.is_finite() && *t >= 0.0)
-            .ok_or_else(|| format!("--swap-at {item:?}: {t:?} is not a time >= 0 in seconds"))?;
+            .ok_or_else(|| {
+                anyhow::anyhow!("--swap-at {item:?}: {t:?} is not a time >= 0 in seconds")
+            })?;
         let (name, overrides) = rest.split_once(':').unwrap_or((rest, ""));
         let mut params = cfg.law_params(name);
         for kv in overrides
@@ -149,15 +149,15 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
             .map(str::trim)
             .filter(|x| !x.is_empty())
         {
-            let (k, v) = kv
-                .split_once('=')
-                .ok_or_else(|| format!("--swap-at {item:?}: override {kv:?} wants key=value"))?;
+            let (k, v) = kv.split_once('=').ok_or_else(|| {
+                anyhow::anyhow!("--swap-at {item:?}: override {kv:?} wants key=value")
+            })?;
             let val: toml::Table = toml::from_str(&format!("v = {}", v.trim()))
-                .map_err(|_| format!("--swap-at {item:?}: {v:?} is not a value"))?;
+                .map_err(|_| anyhow::anyhow!("--swap-at {item:?}: {v:?} is not a value"))?;
             params.insert(k.trim().to_string(), val["v"].clone());
         }
         let built = control_laws::build(name, &params, &cfg.law_context())
-            .map_err(|e| format!("--swap-at {item:?}: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("--swap-at {item:?}: {e}"))?;
         let cmd = supervisor::SwapCmd {
             id: next_id,
             law: built,
@@ -168,7 +168,7 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         };
         cmd_tx
             .try_send(supervisor::LoopCmd::Swap(Box::new(cmd)))
-            .map_err(|_| "too many --swap-at (at most 64)".to_string())?;
+            .map_err(|_| anyhow::anyhow!("too many --swap-at (at most 64)"))?;
         next_id += 1;
     }
 
@@ -177,7 +177,8 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         (cli.status_interval > 0.0).then(|| Duration::from_secs_f64(cli.status_interval));
     let series = match &cli.series_csv {
         Some(p) => Some(
-            scenario::output::CheckedWriter::create(p).map_err(|e| format!("--series-csv {e}"))?,
+            scenario::output::CheckedWriter::create(p)
+                .map_err(|e| anyhow::anyhow!("--series-csv {e}"))?,
         ),
         None => None,
     };
@@ -186,7 +187,7 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
         cfg: cfg.clone(),
         rx,
         cmd_tx,
-        namespace: ipc_types::Namespace::new(&cli.common.namespace).map_err(|e| e.to_string())?,
+        namespace: ipc_types::Namespace::new(&cli.common.namespace)?,
         status_interval: interval,
         series,
         default_blend_ticks: cli.blend_ticks,
@@ -198,22 +199,22 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
     let supervisor = std::thread::Builder::new()
         .name("supervisor".into())
         .spawn(move || sup.run())
-        .map_err(|e| format!("cannot start supervisor thread: {e}"))?;
+        .map_err(|e| anyhow::anyhow!("cannot start supervisor thread: {e}"))?;
     // Nothing starts half-way: the control service must be ours before the loop runs.
     match ready_rx.recv_timeout(Duration::from_secs(10)) {
         Ok(Ok(())) => {}
         Ok(Err(e)) => {
             let _ = supervisor.join();
-            return Err(e);
+            anyhow::bail!(e);
         }
-        Err(_) => return Err("the supervisor thread did not start within 10 s".into()),
+        Err(_) => anyhow::bail!("the supervisor thread did not start within 10 s"),
     }
 
     let fallback = match cfg.safety.fallback.as_str() {
         "hold" => None,
         name => Some(
             cfg.build_law(name)
-                .map_err(|e| format!("safety.fallback = {name}: {e}"))?,
+                .map_err(|e| anyhow::anyhow!("safety.fallback = {name}: {e}"))?,
         ),
     };
     let result = control_loop::run(cli, &cfg, law, fallback, tx.clone(), cmd_rx);
@@ -221,7 +222,7 @@ fn run(cli: &Cli) -> Result<ControllerSummary, String> {
     drop(tx);
     let stats = supervisor
         .join()
-        .map_err(|_| "supervisor thread panicked".to_string())?;
+        .map_err(|_| anyhow::anyhow!("supervisor thread panicked"))?;
     let mut s = result?;
     s.wake_lateness_ns = stats.wake_lateness.summary();
     s.period_ns = stats.period.summary();

@@ -363,12 +363,4 @@ impl RtOptions {
         }
         Ok(())
     }
-
-    /// [`Self::try_apply`] with the message as text, for a caller whose own
-    /// error is a `String` (`controller-daemon`'s `rt_options().apply()?`).
-    /// Transitional: once that call reads
-    /// `rt_options().try_apply().map_err(|e| e.to_string())?`, delete this.
-    pub fn apply(&self) -> Result<(), String> {
-        self.try_apply().map_err(|e| e.to_string())
-    }
 }

@@ -109,14 +109,6 @@ impl CommonArgs {
         Ok(())
     }
 
-    /// [`Self::check`] with the message as text, for a caller whose own error
-    /// is a `String` (`controller-daemon`'s `cli.common.validate()?`).
-    /// Transitional: once that call reads
-    /// `cli.common.check().map_err(|e| e.to_string())?`, delete this.
-    pub fn validate(&self) -> Result<(), String> {
-        self.check().map_err(|e| e.to_string())
-    }
-
     pub fn rt_options(&self) -> rt_timing::RtOptions {
         rt_timing::RtOptions {
             rt_priority: self.rt_priority,

@@ -47,7 +47,7 @@ pub struct Supervisor {
     /// The law running at start.
     pub law: String,
     /// Told once the control service is served (or why it cannot be).
-    pub ready: std::sync::mpsc::Sender<Result<(), String>>,
+    pub ready: std::sync::mpsc::Sender<anyhow::Result<()>>,
 }
 
 impl Supervisor {
@@ -62,7 +62,7 @@ impl Supervisor {
         let server = match Server::open(node.as_ref(), &self.namespace) {
             Ok(s) => s,
             Err(e) => {
-                let _ = self.ready.send(Err(e.to_string()));
+                let _ = self.ready.send(Err(e.into()));
                 return st;
             }
         };
