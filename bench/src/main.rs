@@ -11,6 +11,7 @@ mod system;
 mod timer;
 mod transports;
 
+use anyhow::Context;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -163,7 +164,7 @@ fn main() -> ExitCode {
             tag,
         } => {
             if rate_hz == 0 || seconds <= 0.0 || seconds > 600.0 {
-                Err("--rate-hz must be > 0 and --seconds in (0, 600]".to_string())
+                Err(anyhow::anyhow!("--rate-hz must be > 0 and --seconds in (0, 600]"))
             } else {
                 Ok(timer::run(&timer::TimerConfig {
                     rate_hz,
@@ -242,7 +243,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn echo_exit(r: Result<(), String>) -> ExitCode {
+fn echo_exit(r: anyhow::Result<()>) -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -252,9 +253,9 @@ fn echo_exit(r: Result<(), String>) -> ExitCode {
     }
 }
 
-fn check(a: &PingArgs) -> Result<PingConfig, String> {
+fn check(a: &PingArgs) -> anyhow::Result<PingConfig> {
     if a.n == 0 || a.max_seconds <= 0.0 || a.max_seconds > 600.0 {
-        return Err("--n must be > 0 and --max-seconds in (0, 600]".into());
+        return Err(anyhow::anyhow!("--n must be > 0 and --max-seconds in (0, 600]"));
     }
     Ok(PingConfig {
         warmup: a.warmup,
@@ -281,7 +282,7 @@ fn child_bound(cfg: &PingConfig) -> String {
 
 // ------------------------------------------------------------------ rows
 
-fn crossbeam_pingpong(a: &PingArgs) -> Result<Row, String> {
+fn crossbeam_pingpong(a: &PingArgs) -> anyhow::Result<Row> {
     let cfg = check(a)?;
     let (ping_tx, ping_rx) = crossbeam_channel::bounded(1);
     let (pong_tx, pong_rx) = crossbeam_channel::bounded(1);
@@ -296,7 +297,7 @@ fn crossbeam_pingpong(a: &PingArgs) -> Result<Row, String> {
             };
             run_echo(&mut link, None, bound);
         })
-        .map_err(|e| format!("spawn echo thread: {e}"))?;
+        .context("spawn echo thread")?;
     pin_to_cpu(0);
     let mut link = transports::ChannelLink {
         tx: ping_tx,
@@ -313,7 +314,7 @@ fn crossbeam_pingpong(a: &PingArgs) -> Result<Row, String> {
     ))
 }
 
-fn iceoryx2_pingpong(mode: IoxMode, a: &PingArgs) -> Result<Row, String> {
+fn iceoryx2_pingpong(mode: IoxMode, a: &PingArgs) -> anyhow::Result<Row> {
     let cfg = check(a)?;
     let tag = sys::unique_tag();
     let (ping_ns, pong_ns) = transports::iox_namespaces(&tag)?;
@@ -344,7 +345,7 @@ fn iceoryx2_pingpong(mode: IoxMode, a: &PingArgs) -> Result<Row, String> {
         "--max-seconds".into(),
         child_bound(&cfg),
     ])
-    .map_err(|e| format!("spawn echo: {e}"))?;
+    .context("spawn echo")?;
     let r = run_pinger(&mut link, &cfg, Some(&mut child))?;
     child.finish(Duration::from_secs(2));
     drop(link);
@@ -357,7 +358,7 @@ fn iceoryx2_echo(
     cpu: usize,
     max_seconds: f64,
     parent_pid: u32,
-) -> Result<(), String> {
+) -> anyhow::Result<()> {
     sys::child_die_with_parent(parent_pid);
     pin_to_cpu(cpu);
     let (ping_ns, pong_ns) = transports::iox_namespaces(tag)?;
@@ -371,10 +372,9 @@ fn iceoryx2_echo(
     Ok(())
 }
 
-fn socket_pingpong(kind: SockKind, a: &PingArgs) -> Result<Row, String> {
+fn socket_pingpong(kind: SockKind, a: &PingArgs) -> anyhow::Result<Row> {
     let cfg = check(a)?;
     pin_to_cpu(0);
-    let io = |e: std::io::Error| e.to_string();
     let (name, kind_s) = match kind {
         SockKind::Udp => ("udp-pingpong", "udp"),
         SockKind::Uds => ("uds-pingpong", "uds"),
@@ -385,13 +385,13 @@ fn socket_pingpong(kind: SockKind, a: &PingArgs) -> Result<Row, String> {
     }
     let (pending, peer) = match kind {
         SockKind::Udp => {
-            let (p, addr) = transports::UdpPinger::bind().map_err(io)?;
+            let (p, addr) = transports::UdpPinger::bind()?;
             (Pending::Udp(p), addr)
         }
         SockKind::Uds => {
             let tag = sys::unique_tag();
             (
-                Pending::Uds(transports::UdsPinger::bind(&tag).map_err(io)?),
+                Pending::Uds(transports::UdsPinger::bind(&tag)?),
                 tag,
             )
         }
@@ -407,12 +407,12 @@ fn socket_pingpong(kind: SockKind, a: &PingArgs) -> Result<Row, String> {
         "--max-seconds".into(),
         child_bound(&cfg),
     ])
-    .map_err(|e| format!("spawn echo: {e}"))?;
+    .context("spawn echo")?;
     let mut link = match pending {
         Pending::Udp(p) => p.accept(),
         Pending::Uds(p) => p.accept(),
     }
-    .map_err(|e| format!("waiting for the echo's hello: {e}"))?;
+    .context("waiting for the echo's hello")?;
     let r = run_pinger(&mut link, &cfg, Some(&mut child))?;
     child.finish(Duration::from_secs(2));
     let note = match kind {
@@ -428,14 +428,14 @@ fn socket_echo(
     cpu: usize,
     max_seconds: f64,
     parent_pid: u32,
-) -> Result<(), String> {
+) -> anyhow::Result<()> {
     sys::child_die_with_parent(parent_pid);
     pin_to_cpu(cpu);
     let mut link = match kind {
         SockKind::Udp => transports::udp_echo(peer),
         SockKind::Uds => transports::uds_echo(peer),
     }
-    .map_err(|e| e.to_string())?;
+    ?;
     run_echo(&mut link, Some(parent_pid), max_seconds);
     Ok(())
 }

@@ -120,7 +120,7 @@ pub fn run_pinger<L: Link>(
     link: &mut L,
     cfg: &PingConfig,
     mut child: Option<&mut EchoChild>,
-) -> Result<PingResult, String> {
+) -> anyhow::Result<PingResult> {
     let mut hist = Histogram::new();
     let start = now_ns();
     let deadline = start + (cfg.max_seconds * 1e9) as u64;
@@ -135,11 +135,11 @@ pub fn run_pinger<L: Link>(
         }
         if let Some(c) = child.as_deref_mut() {
             if !c.alive() {
-                return Err("echo process exited before answering".into());
+                return Err(anyhow::anyhow!("echo process exited before answering"));
             }
         }
         if now_ns() - start > STARTUP_TIMEOUT_NS {
-            return Err("echo side never answered (5 s)".into());
+            return Err(anyhow::anyhow!("echo side never answered (5 s)"));
         }
     }
 
@@ -172,7 +172,7 @@ pub fn run_pinger<L: Link>(
                 }
                 if let Some(c) = child.as_deref_mut() {
                     if !c.alive() {
-                        return Err(format!("echo process died after {i} round trips"));
+                        return Err(anyhow::anyhow!("echo process died after {i} round trips"));
                     }
                 }
             }

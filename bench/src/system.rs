@@ -9,14 +9,16 @@
 //! - `lockstep-sim-seconds-per-second[-<law>]`: lockstep throughput, simulated
 //!   seconds per wall second, the median of `--repeats` runs.
 //!
-//! Every child is killed (SIGKILL) and reaped when the run fails or times out,
-//! and also dies with us (PR_SET_PDEATHSIG); the namespace's iceoryx2
-//! resources are then removed with `armctl cleanup`.
+//! The launcher crate starts, supervises and stops the three: when the run
+//! fails or times out they are stopped in order (SIGKILL as the last resort),
+//! they die with us (PR_SET_PDEATHSIG), and the namespace's iceoryx2
+//! resources are removed afterwards.
 
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Result};
+use launcher::{BinDir, Event, Mode, Outcome, Pinning, Process, RunOptions, Stdout, System, SystemBuilder};
 
 use rt_timing::{now_ns, WaitMode};
 use serde_json::Value;
@@ -65,15 +67,20 @@ pub fn mode_name(m: WaitMode) -> &'static str {
     }
 }
 
+/// A row name that names no row.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("row {0:?}: want e2e-<rate>-<mode>[-<law>], wake-lateness-<rate>-<mode> or {LOCKSTEP_ROW}[-<law>]")]
+pub struct RowError(pub String);
+
+/// A `--pin` value that names no placement.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("--pin {0:?}: want PLANT,DAEMON CPUs (e.g. 0,1), '-' for not pinned")]
+pub struct PinError(pub String);
+
 /// `e2e-1khz-spin` → E2e{1000, Spin, None}; `e2e-1khz-sleep-ct-nominal` → law
 /// `ct-nominal` (law names may contain dashes: everything after the mode is the law).
-pub fn parse_row(name: &str) -> Result<Kind, String> {
-    let bad = || {
-        format!(
-            "row {name:?}: want e2e-<rate>-<mode>[-<law>], wake-lateness-<rate>-<mode> \
-             or {LOCKSTEP_ROW}[-<law>]"
-        )
-    };
+pub fn parse_row(name: &str) -> Result<Kind, RowError> {
+    let bad = || RowError(name.to_string());
     if let Some(rest) = name.strip_prefix(LOCKSTEP_ROW) {
         return match rest {
             "" => Ok(Kind::Lockstep { law: None }),
@@ -117,19 +124,14 @@ pub struct Pin {
 }
 
 /// `0,1`, `0,0`, `-,-` (`-` = not pinned).
-pub fn parse_pin(s: &str) -> Result<Pin, String> {
-    let one = |x: &str| -> Result<Option<usize>, String> {
+pub fn parse_pin(s: &str) -> Result<Pin, PinError> {
+    let one = |x: &str| -> Result<Option<usize>, PinError> {
         match x.trim() {
             "-" | "" => Ok(None),
-            v => v
-                .parse()
-                .map(Some)
-                .map_err(|_| format!("--pin {s:?}: want PLANT,DAEMON CPUs or '-'")),
+            v => v.parse().map(Some).map_err(|_| PinError(s.to_string())),
         }
     };
-    let (a, b) = s
-        .split_once(',')
-        .ok_or_else(|| format!("--pin {s:?}: want PLANT,DAEMON (e.g. 0,1 or -,-)"))?;
+    let (a, b) = s.split_once(',').ok_or_else(|| PinError(s.to_string()))?;
     Ok(Pin {
         plant: one(a)?,
         daemon: one(b)?,
@@ -184,212 +186,105 @@ pub fn default_bin_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("target/release"))
 }
 
-// ------------------------------------------------------------------ process group
+// ------------------------------------------------------------------ one run
 
-struct Proc {
-    name: &'static str,
-    pid: libc::pid_t,
-    /// Exit status once reaped.
-    status: Option<libc::c_int>,
-    /// CPU time (user + sys) from wait4, ns, once reaped.
-    rusage_ns: u64,
-    exit_ns: u64,
-    log: PathBuf,
-    summary: PathBuf,
+/// The folder of one run's logs and summaries: removed afterwards unless
+/// the run failed (then its logs are named in the error).
+struct RunDir {
+    path: PathBuf,
+    keep: bool,
 }
 
-/// The three processes of one run. Dropping it kills and reaps whatever still
-/// runs and removes the namespace's iceoryx2 resources.
-struct Group {
-    procs: Vec<Proc>,
-    bin_dir: PathBuf,
-    ns: String,
-    dir: PathBuf,
-    keep_dir: bool,
-}
-
-impl Group {
-    fn new(bin_dir: &Path, ns: String) -> Result<Self, String> {
-        let dir = std::env::temp_dir().join(format!("bench-system-{ns}"));
-        std::fs::create_dir_all(&dir).map_err(|e| format!("mkdir {}: {e}", dir.display()))?;
-        Ok(Self {
-            procs: Vec::new(),
-            bin_dir: bin_dir.to_path_buf(),
-            ns,
-            dir,
-            keep_dir: false,
-        })
-    }
-
-    fn spawn(&mut self, name: &'static str, args: &[String]) -> Result<(), String> {
-        let exe = self.bin_dir.join(name);
-        let log = self.dir.join(format!("{name}.log"));
-        let summary = self.dir.join(format!("{name}.json"));
-        let logf = std::fs::File::create(&log).map_err(|e| format!("{}: {e}", log.display()))?;
-        let mut cmd = Command::new(&exe);
-        cmd.args(args)
-            .arg("--namespace")
-            .arg(&self.ns)
-            .arg("--summary-json")
-            .arg(&summary)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(logf);
-        // SAFETY: prctl is async-signal-safe and touches no memory of the parent.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(
-                    libc::PR_SET_PDEATHSIG,
-                    libc::SIGKILL as libc::c_ulong,
-                    0,
-                    0,
-                    0,
-                );
-                Ok(())
-            });
+impl RunDir {
+    fn new(ns: &str) -> Self {
+        Self {
+            path: std::env::temp_dir().join(format!("bench-system-{ns}")),
+            keep: false,
         }
-        let child = cmd
-            .spawn()
-            .map_err(|e| format!("spawn {}: {e}", exe.display()))?;
-        // Reaped with wait4 below (for its rusage); std's Child is not waited on.
-        let pid = child.id() as libc::pid_t;
-        drop(child);
-        self.procs.push(Proc {
-            name,
-            pid,
-            status: None,
-            rusage_ns: 0,
-            exit_ns: 0,
-            log,
-            summary,
-        });
-        Ok(())
-    }
-
-    /// Reaps every child that has exited; returns how many still run.
-    fn poll(&mut self) -> usize {
-        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
-            let mut st: libc::c_int = 0;
-            // SAFETY: `ru` and `st` are valid, writable; pid is our own child.
-            let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
-            let r = unsafe { libc::wait4(p.pid, &mut st, libc::WNOHANG, &mut ru) };
-            if r == p.pid {
-                let tv =
-                    |t: libc::timeval| t.tv_sec as u64 * 1_000_000_000 + t.tv_usec as u64 * 1000;
-                p.status = Some(st);
-                p.rusage_ns = tv(ru.ru_utime) + tv(ru.ru_stime);
-                p.exit_ns = now_ns();
-            } else if r < 0 {
-                p.status = Some(-1); // not our child any more: nothing to reap
-                p.exit_ns = now_ns();
-            }
-        }
-        self.procs.iter().filter(|p| p.status.is_none()).count()
-    }
-
-    fn signal_all(&self, sig: libc::c_int) {
-        for p in self.procs.iter().filter(|p| p.status.is_none()) {
-            // SAFETY: kill on our own unreaped child's pid.
-            unsafe { libc::kill(p.pid, sig) };
-        }
-    }
-
-    /// SIGTERM, up to `grace` for a clean stop, then SIGKILL; all reaped.
-    fn stop_all(&mut self, grace: Duration) {
-        self.signal_all(libc::SIGTERM);
-        let end = now_ns() + grace.as_nanos() as u64;
-        while self.poll() > 0 && now_ns() < end {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        self.kill_all();
-    }
-
-    fn kill_all(&mut self) {
-        self.signal_all(libc::SIGKILL);
-        while self.poll() > 0 {
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    }
-
-    /// Waits until all have exited (or `deadline_ns`), sampling CPU at the given
-    /// instants. A child that fails stops the others; so does the deadline.
-    fn wait(&mut self, deadline_ns: u64, samples: &mut [CpuSample]) -> Result<(), String> {
-        loop {
-            let now = now_ns();
-            for s in samples
-                .iter_mut()
-                .filter(|s| s.cpu.is_none() && now >= s.at_ns)
-            {
-                s.take(self);
-            }
-            let running = self.poll();
-            if let Some(p) = self
-                .procs
-                .iter()
-                .find(|p| p.status.is_some_and(|st| st != 0))
-            {
-                let (name, st, log) = (p.name, p.status.unwrap_or(-1), p.log.clone());
-                self.stop_all(Duration::from_secs(3));
-                self.keep_dir = true;
-                return Err(format!(
-                    "{name} failed (wait status {st}); last lines of {}:\n{}",
-                    log.display(),
-                    tail(&log, 6)
-                ));
-            }
-            if running == 0 {
-                return Ok(());
-            }
-            if now > deadline_ns {
-                let left: Vec<_> = self
-                    .procs
-                    .iter()
-                    .filter(|p| p.status.is_none())
-                    .map(|p| p.name)
-                    .collect();
-                self.stop_all(Duration::from_secs(3));
-                self.keep_dir = true;
-                return Err(format!(
-                    "timed out waiting for {left:?}; logs in {}",
-                    self.dir.display()
-                ));
-            }
-            // Sleep (never spin: we share the two cores with what we measure).
-            let next = samples
-                .iter()
-                .filter(|s| s.cpu.is_none())
-                .map(|s| s.at_ns)
-                .min()
-                .unwrap_or(u64::MAX);
-            let nap = next.saturating_sub(now).clamp(100_000, 20_000_000);
-            std::thread::sleep(Duration::from_nanos(nap));
-        }
-    }
-
-    fn summary(&self, name: &str) -> Result<Value, String> {
-        let p = self
-            .procs
-            .iter()
-            .find(|p| p.name == name)
-            .ok_or_else(|| format!("no process {name}"))?;
-        let s = std::fs::read_to_string(&p.summary)
-            .map_err(|e| format!("{}: {e}", p.summary.display()))?;
-        serde_json::from_str(&s).map_err(|e| format!("{}: {e}", p.summary.display()))
     }
 }
 
-impl Drop for Group {
+impl Drop for RunDir {
     fn drop(&mut self) {
-        self.kill_all();
-        let _ = Command::new(self.bin_dir.join("armctl"))
-            .args(["cleanup", "--namespace", &self.ns])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
-        if !self.keep_dir {
-            let _ = std::fs::remove_dir_all(&self.dir);
+        if !self.keep {
+            let _ = std::fs::remove_dir_all(&self.path);
         }
     }
+}
+
+/// The launcher's builder for a bench run: logs in `dir`, stdout discarded
+/// (our stdout carries only the JSON row), placement by the caller.
+fn builder(cfg: &SysConfig, ns: &str, dir: &RunDir) -> SystemBuilder {
+    SystemBuilder::new(ns)
+        .bin_dir(BinDir::unchecked(&cfg.bin_dir))
+        .out_dir(&dir.path)
+        .stdout(Stdout::Null)
+        .pinning(Pinning::Off)
+}
+
+/// Supervises a started system until all three have ended (or `deadline_ns`),
+/// sampling CPU at the given instants. A child that fails stops the others;
+/// so does the deadline. The namespace is cleaned up either way.
+fn wait(
+    sys: &mut System,
+    dir: &mut RunDir,
+    deadline_ns: u64,
+    samples: &mut [CpuSample],
+) -> Result<(), SysError> {
+    let opts = RunOptions {
+        deadline: Some(Instant::now() + Duration::from_nanos(deadline_ns.saturating_sub(now_ns()))),
+        wake_at: samples.iter().map(|s| s.at_ns).collect(),
+    };
+    let mut left = Vec::new();
+    let outcome = sys.run(&opts, &mut |e, s| match e {
+        Event::Wake(i) => samples[*i].take(s),
+        Event::TimedOut => {
+            left = Process::ALL
+                .into_iter()
+                .filter(|p| s.pid(*p).is_some())
+                .map(Process::bin_name)
+                .collect()
+        }
+        _ => {}
+    });
+    let _ = sys.cleanup();
+    match outcome {
+        Outcome::Finished => Ok(()),
+        Outcome::Failed(p) => {
+            dir.keep = true;
+            let log = sys.log_path(p);
+            Err(SysError::Failed {
+                process: p,
+                status: sys.exit(p).map_or(-1, |e| e.code()),
+                log: log.clone(),
+                tail: tail(&log, 6),
+            })
+        }
+        Outcome::TimedOut => {
+            dir.keep = true;
+            Err(SysError::TimedOut {
+                left,
+                dir: dir.path.clone(),
+            })
+        }
+        Outcome::Interrupted(sig) => Err(SysError::Interrupted(sig)),
+    }
+}
+
+/// A system run that did not give a row.
+#[derive(Debug, thiserror::Error)]
+pub enum SysError {
+    #[error("{process} failed (status {status}); last lines of {}:\n{tail}", log.display())]
+    Failed {
+        process: Process,
+        status: i32,
+        log: PathBuf,
+        tail: String,
+    },
+    #[error("timed out waiting for {left:?}; logs in {}", dir.display())]
+    TimedOut { left: Vec<&'static str>, dir: PathBuf },
+    #[error("interrupted by signal {0}")]
+    Interrupted(i32),
 }
 
 fn tail(p: &Path, n: usize) -> String {
@@ -413,40 +308,50 @@ impl CpuSample {
             cpu: None,
         }
     }
-    fn take(&mut self, g: &Group) {
+    fn take(&mut self, sys: &System) {
         self.wall_ns = now_ns();
         self.cpu = Some(
-            g.procs
+            Process::ALL
                 .iter()
-                .map(|p| proc_cpu_ns(p.pid as u32).unwrap_or(0))
+                .map(|p| {
+                    sys.pid(*p)
+                        .and_then(proc_cpu_ns)
+                        .unwrap_or(0)
+                })
                 .collect(),
         );
     }
 }
 
-/// (per-process CPU %, in the group's order; sum) over the window between two
-/// samples, or, if one is missing, over each process's lifetime from wait4.
-fn cpu_pcts(g: &Group, a: &CpuSample, b: &CpuSample, spawn_ns: u64) -> (Vec<f64>, f64) {
+/// (per-process CPU %, in [`Process::ALL`] order; sum) over the window
+/// between two samples, or, if one is missing, over each process's lifetime
+/// from wait4.
+fn cpu_pcts(sys: &System, a: &CpuSample, b: &CpuSample, spawn_ns: u64) -> (Vec<f64>, f64) {
     let per: Vec<f64> = match (&a.cpu, &b.cpu) {
         (Some(x), Some(y)) if b.wall_ns > a.wall_ns => x
             .iter()
             .zip(y)
             .map(|(x, y)| crate::row::cpu_pct(y.saturating_sub(*x), b.wall_ns - a.wall_ns))
             .collect(),
-        _ => g
-            .procs
+        _ => Process::ALL
             .iter()
-            .map(|p| crate::row::cpu_pct(p.rusage_ns, p.exit_ns.saturating_sub(spawn_ns)))
+            .map(|p| {
+                let e = sys.exit(*p);
+                crate::row::cpu_pct(
+                    e.map_or(0, |e| e.cpu_ns),
+                    e.map_or(0, |e| e.at_ns).saturating_sub(spawn_ns),
+                )
+            })
             .collect(),
     };
     let sum = per.iter().sum();
     (per, sum)
 }
 
-fn dist(v: &Value, key: &str) -> Result<[u64; 5], String> {
+fn dist(v: &Value, key: &str) -> Result<[u64; 5]> {
     let d = v
         .get(key)
-        .ok_or_else(|| format!("summary has no {key:?}"))?;
+        .ok_or_else(|| anyhow!("summary has no {key:?}"))?;
     let f = |k: &str| d.get(k).and_then(Value::as_u64).unwrap_or(0);
     Ok([f("count"), f("p50"), f("p99"), f("p999"), f("max")])
 }
@@ -497,9 +402,9 @@ pub fn placement_note(plant_wait: &str, daemon_wait: &str, pin: Pin) -> String {
 
 // ------------------------------------------------------------------ rows
 
-pub fn run(cfg: &SysConfig) -> Result<String, String> {
+pub fn run(cfg: &SysConfig) -> Result<String> {
     if !(cfg.seconds > 0.0 && cfg.seconds <= 600.0) {
-        return Err("--seconds must be in (0, 600]".into());
+        bail!("--seconds must be in (0, 600]");
     }
     let kind = parse_row(&cfg.row)?;
     let pin = cfg.pin.unwrap_or_else(|| default_pin(&kind));
@@ -526,27 +431,11 @@ fn realtime(
     e2e: bool,
     law: Option<&str>,
     pin: Pin,
-) -> Result<Row, String> {
+) -> Result<Row> {
     let law_s = law.unwrap_or(DEFAULT_LAW);
-    let mut g = Group::new(&cfg.bin_dir, ns_name(&cfg.row))?;
+    let ns = ns_name(&cfg.row);
+    let mut dir = RunDir::new(&ns);
     let start_at = now_ns() + 800_000_000; // time for the three to start and connect
-    let common = |extra: &[String]| -> Vec<String> {
-        let mut v: Vec<String> = [
-            "--mode",
-            "realtime",
-            "--duration",
-            &format!("{}", cfg.seconds),
-            "--rate-hz",
-            &rate_hz.to_string(),
-            "--start-at-ns",
-            &start_at.to_string(),
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        v.extend_from_slice(extra);
-        v
-    };
     let pin_args = |c: Option<usize>| -> Vec<String> {
         c.map(|c| vec!["--cpu".to_string(), c.to_string()])
             .unwrap_or_default()
@@ -557,11 +446,9 @@ fn realtime(
     } else {
         "sleep"
     };
-    let mut plant = common(&["--wait".into(), plant_wait.into()]);
+    let mut plant = vec!["--wait".to_string(), plant_wait.into()];
     plant.extend(pin_args(pin.plant));
-    let mut daemon = common(&[
-        "--controller".into(),
-        law_s.into(),
+    let mut daemon: Vec<String> = vec![
         "--trigger".into(),
         if e2e { "state" } else { "clock" }.into(),
         "--wait".into(),
@@ -570,14 +457,19 @@ fn realtime(
         cfg.hybrid_margin_us.to_string(),
         "--status-interval".into(),
         "0".into(),
-    ]);
+    ];
     daemon.extend(pin_args(pin.daemon));
-    let traj = common(&[]);
 
     let spawn_ns = now_ns();
-    g.spawn("trajectory-gen", &traj)?;
-    g.spawn("controller-daemon", &daemon)?;
-    g.spawn("plant-sim", &plant)?;
+    let mut sys = builder(cfg, &ns, &dir)
+        .mode(Mode::Realtime)
+        .duration(cfg.seconds)
+        .rate_hz(rate_hz.to_string())
+        .start_at_ns(start_at)
+        .controller(law_s)
+        .args(Process::Plant, plant)
+        .args(Process::Controller, daemon)
+        .spawn()?;
 
     let dur = (cfg.seconds * 1e9) as u64;
     let warm = (dur / 5).min(300_000_000);
@@ -587,10 +479,10 @@ fn realtime(
         CpuSample::at(start_at + dur - tail_cut),
     ];
     let deadline = start_at + dur + (cfg.grace_seconds * 1e9) as u64;
-    g.wait(deadline, &mut samples)?;
-    let (per, sum) = cpu_pcts(&g, &samples[0], &samples[1], spawn_ns);
-    let d = g.summary("controller-daemon")?;
-    let p = g.summary("plant-sim")?;
+    wait(&mut sys, &mut dir, deadline, &mut samples)?;
+    let (per, sum) = cpu_pcts(&sys, &samples[0], &samples[1], spawn_ns);
+    let d = sys.summary(Process::Controller)?;
+    let p = sys.summary(Process::Plant)?;
 
     // Under --trigger state the daemon blocks on the state event unless it spins.
     let daemon_wait = if e2e && mode != WaitMode::Spin {
@@ -656,58 +548,50 @@ pub fn median(v: &[f64]) -> f64 {
     }
 }
 
-fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String, String> {
+fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String> {
     let law_s = law.unwrap_or(DEFAULT_LAW);
     let repeats = cfg.repeats.max(1);
     let mut rates = Vec::new();
     let mut cpus = Vec::new();
     let mut ticks = 0;
     for _ in 0..repeats {
-        let mut g = Group::new(&cfg.bin_dir, ns_name(&cfg.row))?;
-        let common = || -> Vec<String> {
-            vec![
-                "--mode".into(),
-                "lockstep".into(),
-                "--duration".into(),
-                format!("{}", cfg.seconds),
-            ]
-        };
+        let ns = ns_name(&cfg.row);
+        let mut dir = RunDir::new(&ns);
         let pin_args = |c: Option<usize>| -> Vec<String> {
             c.map(|c| vec!["--cpu".to_string(), c.to_string()])
                 .unwrap_or_default()
         };
-        let mut daemon = common();
-        daemon.extend([
-            "--controller".into(),
-            law_s.into(),
-            "--status-interval".into(),
-            "0".into(),
-        ]);
+        let mut daemon = vec!["--status-interval".to_string(), "0".into()];
         daemon.extend(pin_args(pin.daemon));
-        let mut plant = common();
-        plant.extend(pin_args(pin.plant));
+        let plant = pin_args(pin.plant);
         // Plant and daemon hand over on one CPU (a wake-up on the other, halted
         // vCPU costs ~35 µs per hop here); the trajectory, woken every tick
         // too, goes to the other one so it does not take their CPU.
-        let mut traj = common();
+        let mut traj = Vec::new();
         if let (Some(p), Some(d)) = (pin.plant, pin.daemon) {
             if p == d {
                 traj.extend(pin_args(Some(1 - p.min(1))));
             }
         }
         let t0 = now_ns();
-        g.spawn("trajectory-gen", &traj)?;
-        g.spawn("controller-daemon", &daemon)?;
-        g.spawn("plant-sim", &plant)?;
+        let mut sys = builder(cfg, &ns, &dir)
+            .mode(Mode::Lockstep)
+            .duration(cfg.seconds)
+            .controller(law_s)
+            .args(Process::Trajectory, traj)
+            .args(Process::Controller, daemon)
+            .args(Process::Plant, plant)
+            .spawn()?;
         // Bound: far slower than realtime would be a fault.
         let deadline = t0 + ((cfg.seconds + cfg.grace_seconds) * 1e9) as u64;
-        g.wait(deadline, &mut [])?;
-        let wall = g.procs.iter().map(|p| p.exit_ns).max().unwrap_or(t0) - t0;
-        let d = g.summary("controller-daemon")?;
+        wait(&mut sys, &mut dir, deadline, &mut [])?;
+        let exits: Vec<_> = Process::ALL.iter().filter_map(|p| sys.exit(*p)).collect();
+        let wall = exits.iter().map(|e| e.at_ns).max().unwrap_or(t0) - t0;
+        let d = sys.summary(Process::Controller)?;
         let sim = d.get("duration_s").and_then(Value::as_f64).unwrap_or(0.0);
         ticks = num(&d, "ticks");
         if sim <= 0.0 || wall == 0 {
-            return Err(format!("lockstep run simulated {sim} s in {wall} ns"));
+            bail!("lockstep run simulated {sim} s in {wall} ns");
         }
         // The daemon's own first-to-last tick time, without the processes'
         // start-up and handshake; the whole wall time only as a fallback.
@@ -716,7 +600,7 @@ fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String, Stri
             .and_then(Value::as_f64)
             .filter(|w| *w > 0.0);
         rates.push(sim / loop_wall.unwrap_or(wall as f64 * 1e-9));
-        let cpu: u64 = g.procs.iter().map(|p| p.rusage_ns).sum();
+        let cpu: u64 = exits.iter().map(|e| e.cpu_ns).sum();
         cpus.push(crate::row::cpu_pct(cpu, wall));
     }
     let r2 = |x: f64| (x * 100.0).round() / 100.0;

@@ -50,9 +50,9 @@ impl Link for ChannelLink {
 /// The two directions of an iceoryx2 ping-pong: each is a latest-value
 /// `JointState` service built by the system's own `ipc_types::state_service`
 /// (buffer 1, history 1, safe overflow), in its own per-run namespace.
-pub fn iox_namespaces(tag: &str) -> Result<(Namespace, Namespace), String> {
-    let a = Namespace::new(&format!("{tag}-ping")).map_err(|e| e.to_string())?;
-    let b = Namespace::new(&format!("{tag}-pong")).map_err(|e| e.to_string())?;
+pub fn iox_namespaces(tag: &str) -> anyhow::Result<(Namespace, Namespace)> {
+    let a = Namespace::new(&format!("{tag}-ping"))?;
+    let b = Namespace::new(&format!("{tag}-pong"))?;
     Ok((a, b))
 }
 
@@ -73,16 +73,15 @@ impl IoxLink {
         send_ns: &Namespace,
         recv_ns: &Namespace,
         event: bool,
-    ) -> Result<Self, String> {
-        let s = |e: ipc_types::IpcError| e.to_string();
-        let node = ipc_types::create_node(node_name).map_err(s)?;
-        let out = state_service(&node, send_ns).map_err(s)?;
-        let inp = state_service(&node, recv_ns).map_err(s)?;
-        let publisher = publisher(&out, &send_ns.service(topic::JOINT_STATE)).map_err(s)?;
-        let subscriber = subscriber(&inp, &recv_ns.service(topic::JOINT_STATE), 1).map_err(s)?;
+    ) -> anyhow::Result<Self> {
+        let node = ipc_types::create_node(node_name)?;
+        let out = state_service(&node, send_ns)?;
+        let inp = state_service(&node, recv_ns)?;
+        let publisher = publisher(&out, &send_ns.service(topic::JOINT_STATE))?;
+        let subscriber = subscriber(&inp, &recv_ns.service(topic::JOINT_STATE), 1)?;
         let (notifier, listener) = if event {
-            let out_ev = topic_event(&node, send_ns, topic::JOINT_STATE, false).map_err(s)?;
-            let in_ev = topic_event(&node, recv_ns, topic::JOINT_STATE, true).map_err(s)?;
+            let out_ev = topic_event(&node, send_ns, topic::JOINT_STATE, false)?;
+            let in_ev = topic_event(&node, recv_ns, topic::JOINT_STATE, true)?;
             (Some(out_ev.notifier), in_ev.listener)
         } else {
             (None, None)

@@ -93,7 +93,10 @@ enum Event {
 }
 
 fn main() -> ExitCode {
-    run::install_signal_handlers();
+    if let Err(e) = run::install_signal_handlers() {
+        eprintln!("paper-table: {e:#}");
+        return ExitCode::FAILURE;
+    }
     match real_main() {
         Ok(code) => code,
         Err(e) => {
