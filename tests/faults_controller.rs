@@ -148,13 +148,11 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     // Restart the plant with the same arguments (the same time origin).
-    let plant_args = args_of(sys.plant.pid());
     kill9(&mut sys.plant);
     wait_for("stale_state", Duration::from_secs(5), || {
         status(&ns)["safe_state"] == "stale_state"
     });
-    let log = sys.dir.path("plant2.log");
-    sys.plant = Proc::spawn("plant-sim", &plant_args, log);
+    sys.plant.restart();
     let rec = Recorder::start(&ns);
     std::thread::sleep(Duration::from_millis(800));
     // re-synchronised on the new sequence numbers, but still latched

@@ -67,13 +67,7 @@ fn a_raw_request_of_kind_99_and_malformed_text_get_rejections_naming_them_and_th
     // Alive, still running the law it had, nothing swapped; every rejection
     // counted by cause.
     assert!(
-        sys.ctrl
-            .child
-            .as_mut()
-            .unwrap()
-            .try_wait()
-            .unwrap()
-            .is_none(),
+        sys.ctrl.alive(),
         "the daemon died; log:\n{}",
         sys.ctrl.log_text()
     );
@@ -159,7 +153,7 @@ fn fuzzing_every_service_with_raw_bytes_leaves_all_three_alive_tracking_and_ever
     // All three alive, then stopped cleanly, with the rejections by cause.
     for p in [&mut sys.plant, &mut sys.ctrl, &mut sys.traj] {
         assert!(
-            p.child.as_mut().unwrap().try_wait().unwrap().is_none(),
+            p.alive(),
             "{} died; log:\n{}",
             p.name,
             p.log_text()
@@ -231,7 +225,7 @@ fn after_sigkill_of_the_daemon_during_a_request_cleanup_finds_nothing_and_a_new_
     );
     std::thread::sleep(Duration::from_millis(500));
     assert!(
-        req.child.as_mut().unwrap().try_wait().unwrap().is_none(),
+        req.alive(),
         "the reset was answered without a tick: {}",
         req.log_text()
     );

@@ -10,22 +10,12 @@ const T: Duration = Duration::from_secs(60);
 /// Trajectory, controller and plant of `ns` in realtime until stopped, on a
 /// shared tick 0 (`start`).
 fn realtime_system(ns: &str, dir: &Scratch, start: u64) -> (Proc, Proc, Proc) {
-    let c = common_args(ns, "realtime", 0.0, Some(start));
-    let traj = Proc::spawn("trajectory-gen", &c, dir.path("traj.log"));
-    let ctrl = Proc::spawn(
-        "controller-daemon",
-        &with_args(&c, &["--status-interval", "0"]),
-        dir.path("ctrl.log"),
-    );
-    let plant = Proc::spawn(
-        "plant-sim",
-        &with_args(
-            &c,
-            &["--summary-json", dir.path("plant.json").to_str().unwrap()],
-        ),
-        dir.path("plant.log"),
-    );
-    (traj, ctrl, plant)
+    let sys = system_builder(ns, dir)
+        .start_at_ns(start)
+        .args(launcher::Process::Controller, ["--status-interval", "0"])
+        .spawn()
+        .unwrap_or_else(|e| panic!("start the system: {e}"));
+    procs_of(sys)
 }
 
 fn sleep_until_ns(t: u64) {
@@ -148,21 +138,17 @@ fn plant_resumes_when_a_new_controller_streams() {
     wait_for("plant enters its safe state", T, || {
         plant.log_text().contains("no fresh torque")
     });
-    // The replacement joins the running system on its clock (as the launcher would).
-    let c = common_args(&ns, "realtime", 0.0, Some(start));
-    let mut ctrl2 = Proc::spawn(
-        "controller-daemon",
-        &with_args(&c, &["--status-interval", "0"]),
-        dir.path("ctrl2.log"),
-    );
-    pids.push(ctrl2.pid() as u32);
+    // The replacement joins the running system on its clock: the launcher
+    // starts it again with the same arguments.
+    ctrl.restart();
+    pids.push(ctrl.pid() as u32);
     let resumes_before = count_lines(&plant.log_text(), "torque resumed");
     wait_for("plant resumes torque", T, || {
         count_lines(&plant.log_text(), "torque resumed") > resumes_before
     });
     std::thread::sleep(Duration::from_millis(800));
     stop_ok(&mut plant, T);
-    stop_ok(&mut ctrl2, T);
+    stop_ok(&mut ctrl, T);
     stop_ok(&mut traj, T);
     let p = read_json(&dir.path("plant.json"));
     let ev: Vec<_> = p["safe_state_events"]

@@ -9,9 +9,7 @@ use system_tests::*;
 const T: Duration = Duration::from_secs(90);
 
 fn alive(p: &mut Proc) -> bool {
-    p.child
-        .as_mut()
-        .is_some_and(|c| c.try_wait().ok().flatten().is_none())
+    p.alive()
 }
 
 #[test]
@@ -147,14 +145,13 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
-    let plant_args = args_of(sys.plant.pid());
     let rec = Recorder::start(&ns);
     std::thread::sleep(Duration::from_millis(200));
     kill9(&mut sys.plant);
     wait_for("stale_state", Duration::from_secs(5), || {
         status(&ns)["safe_state"] == "stale_state"
     });
-    sys.plant = Proc::spawn("plant-sim", &plant_args, sys.dir.path("plant2.log"));
+    sys.plant.restart();
     std::thread::sleep(Duration::from_millis(800));
     let s = status(&ns);
     assert_eq!(

@@ -61,15 +61,33 @@ impl Drop for Scratch {
     }
 }
 
+/// What a [`Proc`] runs: one of the three, started by the launcher, or any
+/// other program of the tests (`armctl`, `hostile-peer`, `fault-inject`, a
+/// shell running `scripts/launch.sh`).
+enum Inner {
+    Launched(launcher::Child),
+    Plain(Child),
+}
+
 /// A child process that is stopped (SIGTERM, then SIGKILL after 3 s) on drop.
 pub struct Proc {
     pub name: String,
-    pub child: Option<Child>,
+    inner: Option<Inner>,
     pub log: PathBuf,
 }
 
 impl Proc {
+    /// Starts `name` with `args`, stdout and stderr into `log`. The three
+    /// processes of a system are started by the launcher (the one place that
+    /// knows how); other programs directly.
     pub fn spawn(name: &str, args: &[String], log: PathBuf) -> Proc {
+        if let Some(p) = launcher::Process::from_name(name) {
+            let spec = launcher::ChildSpec::new(p, &bin_dir())
+                .args(args)
+                .log(&log);
+            let child = launcher::Child::spawn(spec).unwrap_or_else(|e| panic!("spawn {name}: {e}"));
+            return Proc::launched(child, log);
+        }
         let f = std::fs::File::create(&log).unwrap();
         let child = Command::new(bin(name))
             .args(args)
@@ -78,9 +96,23 @@ impl Proc {
             .stderr(f)
             .spawn()
             .unwrap_or_else(|e| panic!("spawn {name}: {e}"));
+        Proc::from_child(name, child, log)
+    }
+
+    /// Wraps a process the launcher started.
+    pub fn launched(child: launcher::Child, log: PathBuf) -> Proc {
+        Proc {
+            name: child.name(),
+            inner: Some(Inner::Launched(child)),
+            log,
+        }
+    }
+
+    /// Wraps any other child (e.g. a shell running `scripts/launch.sh`).
+    pub fn from_child(name: &str, child: Child, log: PathBuf) -> Proc {
         Proc {
             name: name.to_string(),
-            child: Some(child),
+            inner: Some(Inner::Plain(child)),
             log,
         }
     }
@@ -88,30 +120,69 @@ impl Proc {
     /// The child's pid, or -1 once it has been reaped (`wait_*`, [`kill9`]):
     /// capture it before, for node checks after the exit.
     pub fn pid(&self) -> i32 {
-        self.child.as_ref().map(|c| c.id() as i32).unwrap_or(-1)
+        match &self.inner {
+            Some(Inner::Launched(c)) => c.running_pid().map_or(-1, |p| p as i32),
+            Some(Inner::Plain(c)) => c.id() as i32,
+            None => -1,
+        }
     }
 
     pub fn signal(&self, sig: i32) {
-        if let Some(c) = &self.child {
-            // SAFETY: sending a signal to our own child's pid.
-            unsafe { libc::kill(c.id() as i32, sig) };
+        match &self.inner {
+            Some(Inner::Launched(c)) => {
+                let _ = c.signal(sig);
+            }
+            // SAFETY: sending a signal to our own, not yet reaped, child's pid.
+            Some(Inner::Plain(c)) => unsafe {
+                libc::kill(c.id() as i32, sig);
+            },
+            None => {}
+        }
+    }
+
+    /// True while the process runs (it has not exited).
+    pub fn alive(&mut self) -> bool {
+        match self.inner.as_mut() {
+            Some(Inner::Launched(c)) => c.try_reap().is_none(),
+            Some(Inner::Plain(c)) => matches!(c.try_wait(), Ok(None)),
+            None => false,
+        }
+    }
+
+    /// Starts one of the three again with the same arguments (the same time
+    /// origin), appending to its log, through the launcher. It must have
+    /// exited (e.g. [`kill9`]).
+    pub fn restart(&mut self) {
+        match self.inner.as_mut() {
+            Some(Inner::Launched(c)) => {
+                c.respawn()
+                    .unwrap_or_else(|e| panic!("restart {}: {e}", self.name));
+            }
+            _ => panic!("{} was not started by the launcher", self.name),
         }
     }
 
     /// Waits at most `timeout` for the process to exit.
     pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
         let deadline = Instant::now() + timeout;
-        let c = self.child.as_mut()?;
-        loop {
-            if let Ok(Some(s)) = c.try_wait() {
-                self.child = None;
-                return Some(s);
+        let s = match self.inner.as_mut()? {
+            Inner::Launched(c) => c.wait_timeout(timeout).map(|e| e.status),
+            Inner::Plain(c) => loop {
+                if let Ok(Some(s)) = c.try_wait() {
+                    break Some(s);
+                }
+                if Instant::now() >= deadline {
+                    break None;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            },
+        };
+        if s.is_some() {
+            if let Some(Inner::Plain(_)) = self.inner {
+                self.inner = None;
             }
-            if Instant::now() >= deadline {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(20));
         }
+        s
     }
 
     /// Waits for exit, panicking with the log if it takes longer than `timeout`.
@@ -133,21 +204,54 @@ impl Proc {
 
 impl Drop for Proc {
     fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            // SAFETY: signalling our own child.
-            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
-            let deadline = Instant::now() + Duration::from_secs(3);
-            while Instant::now() < deadline {
-                if let Ok(Some(_)) = c.try_wait() {
-                    return;
+        match self.inner.take() {
+            Some(Inner::Launched(mut c)) => {
+                if c.stop(Duration::from_secs(3)).1 {
+                    ipc_types::cleanup_dead_nodes();
                 }
-                std::thread::sleep(Duration::from_millis(20));
             }
-            let _ = c.kill();
-            let _ = c.wait();
-            ipc_types::cleanup_dead_nodes();
+            Some(Inner::Plain(mut c)) => {
+                // SAFETY: signalling our own child.
+                unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+                let deadline = Instant::now() + Duration::from_secs(3);
+                while Instant::now() < deadline {
+                    if let Ok(Some(_)) = c.try_wait() {
+                        return;
+                    }
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                let _ = c.kill();
+                let _ = c.wait();
+                ipc_types::cleanup_dead_nodes();
+            }
+            None => {}
         }
     }
+}
+
+/// The launcher's builder as the tests use it: namespace `ns`, logs (stdout
+/// and stderr) and summaries in `dir`, the binaries of this build, no
+/// pinning, tick 0 500 ms after the spawn; realtime until stopped unless set.
+pub fn system_builder(ns: &str, dir: &Scratch) -> launcher::SystemBuilder {
+    launcher::SystemBuilder::new(ns)
+        .bin_dir(launcher::BinDir::unchecked(bin_dir()))
+        .out_dir(&dir.0)
+        .stdout(launcher::Stdout::Log)
+        .pinning(launcher::Pinning::Off)
+        .start_delay(Duration::from_millis(500))
+}
+
+/// The three children of a launched system, one [`Proc`] each (trajectory,
+/// controller, plant), for tests that stop, kill or restart them one by one.
+pub fn procs_of(sys: launcher::System) -> (Proc, Proc, Proc) {
+    let logs = launcher::Process::ALL.map(|p| sys.log_path(p));
+    let [traj, ctrl, plant] = sys.into_children();
+    let [tl, cl, pl] = logs;
+    (
+        Proc::launched(traj, tl),
+        Proc::launched(ctrl, cl),
+        Proc::launched(plant, pl),
+    )
 }
 
 /// The three processes of one system.
@@ -197,20 +301,17 @@ impl<'a> Run<'a> {
         }
     }
 
-    pub fn start(self) -> System {
+    /// The launcher's builder for this run (namespace, mode, duration,
+    /// controller, config, extras; logs and summaries in `dir`; no pinning,
+    /// tick 0 500 ms after the spawn).
+    pub fn builder(self, dir: &Scratch) -> (launcher::SystemBuilder, String) {
         let ns = namespace(self.test);
-        let dir = Scratch::new(self.test);
-        let start = rt_timing::now_ns() + 500_000_000;
-        let mut common: Vec<String> = vec![
-            "--namespace".into(),
-            ns.clone(),
-            "--mode".into(),
-            self.mode.into(),
-            "--duration".into(),
-            self.duration.to_string(),
-            "--start-at-ns".into(),
-            start.to_string(),
-        ];
+        let mode = launcher::Mode::parse(self.mode)
+            .unwrap_or_else(|| panic!("mode {:?}: want realtime or lockstep", self.mode));
+        let mut b = system_builder(&ns, dir)
+            .mode(mode)
+            .duration(self.duration)
+            .controller(self.controller);
         if !self.config_edits.is_empty() {
             let mut text = scenario::CANONICAL_TOML.to_string();
             for (a, b) in &self.config_edits {
@@ -226,39 +327,25 @@ impl<'a> Run<'a> {
             );
             let path = dir.path("scenario.toml");
             std::fs::write(&path, text).unwrap();
-            common.push("--config".into());
-            common.push(path.display().to_string());
+            b = b.config(path);
         }
-        common.extend(self.common);
-        let with = |extra: &[String], summary: &Path| {
-            let mut v = common.clone();
-            v.extend_from_slice(extra);
-            v.push("--summary-json".into());
-            v.push(summary.display().to_string());
-            v
-        };
-        let traj = Proc::spawn(
-            "trajectory-gen",
-            &with(&self.traj_extra, &dir.path("traj.json")),
-            dir.path("traj.log"),
-        );
-        let mut ce = vec![
-            "--controller".to_string(),
-            self.controller.to_string(),
-            "--status-interval".into(),
-            "0".into(),
-        ];
+        let mut ce = vec!["--status-interval".to_string(), "0".into()];
         ce.extend(self.ctrl_extra);
-        let ctrl = Proc::spawn(
-            "controller-daemon",
-            &with(&ce, &dir.path("ctrl.json")),
-            dir.path("ctrl.log"),
-        );
-        let plant = Proc::spawn(
-            "plant-sim",
-            &with(&self.plant_extra, &dir.path("plant.json")),
-            dir.path("plant.log"),
-        );
+        for (p, extra) in [
+            (launcher::Process::Trajectory, &self.traj_extra),
+            (launcher::Process::Controller, &ce),
+            (launcher::Process::Plant, &self.plant_extra),
+        ] {
+            b = b.args(p, self.common.iter().chain(extra.iter()));
+        }
+        (b, ns)
+    }
+
+    pub fn start(self) -> System {
+        let dir = Scratch::new(self.test);
+        let (b, ns) = self.builder(&dir);
+        let sys = b.spawn().unwrap_or_else(|e| panic!("start the system: {e}"));
+        let (traj, ctrl, plant) = procs_of(sys);
         System {
             traj,
             ctrl,
@@ -290,7 +377,7 @@ impl System {
     }
 
     pub fn controller_summary(&self) -> serde_json::Value {
-        self.json("ctrl.json")
+        self.json("controller.json")
     }
 }
 

@@ -183,11 +183,7 @@ fn sigint_to_the_launcher_at_any_moment_leaves_nothing_behind() {
             .stderr(f)
             .spawn()
             .unwrap();
-        let mut launcher = Proc {
-            name: "launch.sh".into(),
-            child: Some(child),
-            log: log.clone(),
-        };
+        let mut launcher = Proc::from_child("launch.sh", child, log.clone());
         std::thread::sleep(Duration::from_millis(*delay_ms));
         launcher.signal(libc::SIGINT);
         let st = launcher.wait_ok(Duration::from_secs(20));
@@ -249,11 +245,7 @@ fn sigint_to_the_launcher_whose_output_reader_died_still_stops_everything() {
         }
     }
     std::thread::sleep(Duration::from_millis(1500));
-    let mut launcher = Proc {
-        name: "launch.sh".into(),
-        child: Some(child),
-        log: dir.path("none.log"),
-    };
+    let mut launcher = Proc::from_child("launch.sh", child, dir.path("none.log"));
     launcher.signal(libc::SIGINT);
     launcher.wait_ok(Duration::from_secs(20));
     let left = our_processes(&ns);
