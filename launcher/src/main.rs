@@ -323,6 +323,13 @@ fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, U
         }
     };
     sys.watch_signals(signals);
+    err(&format!(
+        "{prog}: started {}; tick 0 in {} ms",
+        Process::ALL
+            .map(|p| format!("{p} (pid {})", sys.pid(p).unwrap_or(0)))
+            .join(", "),
+        sys.start_at_ns().saturating_sub(rt_timing::now_ns()) / 1_000_000
+    ));
     let mut status = 0u8;
     let mut interrupted = false;
     let outcome = sys.run(&RunOptions::default(), &mut |e, s| match e {
