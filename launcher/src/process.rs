@@ -226,6 +226,10 @@ impl ChildSpec {
     }
 }
 
+/// How long a stop request waits for a just-started process to install its
+/// signal handler (it does so first thing in `main`, within milliseconds).
+pub const HANDLER_WAIT: Duration = Duration::from_secs(1);
+
 /// How a child ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Exit {
@@ -361,6 +365,32 @@ impl Child {
         Ok(())
     }
 
+    /// Whether the process has installed a handler for `sig` (SigCgt in
+    /// /proc/PID/status). A process just started has not yet: until its
+    /// `main` runs, a SIGTERM kills it with the default action, leaving its
+    /// exit status 143 and whatever it had created behind.
+    pub fn catches(&self, sig: i32) -> bool {
+        std::fs::read_to_string(format!("/proc/{}/status", self.pid))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find_map(|l| l.strip_prefix("SigCgt:"))
+                    .and_then(|h| u64::from_str_radix(h.trim(), 16).ok())
+            })
+            .is_some_and(|mask| mask & (1u64 << (sig - 1)) != 0)
+    }
+
+    /// Sends a stop request (`sig`, SIGTERM) the process can act on: if it
+    /// has only just been started, first waits (sleeping 1 ms at a time, at
+    /// most [`HANDLER_WAIT`]) until it catches `sig` or exits.
+    pub fn request_stop(&mut self, sig: i32) -> Result<(), KillError> {
+        let deadline = Instant::now() + HANDLER_WAIT;
+        while self.try_reap().is_none() && !self.catches(sig) && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        self.signal(sig)
+    }
+
     /// Reaps the child if it has exited (non-blocking).
     pub fn try_reap(&mut self) -> Option<Exit> {
         if self.exit.is_some() {
@@ -428,7 +458,7 @@ impl Child {
         if let Some(e) = self.try_reap() {
             return (Some(e), false);
         }
-        let _ = self.signal(libc::SIGTERM);
+        let _ = self.request_stop(libc::SIGTERM);
         if let Some(e) = self.wait_timeout(grace) {
             return (Some(e), false);
         }

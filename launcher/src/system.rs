@@ -730,12 +730,12 @@ impl System {
         }
         let c = Process::Controller.index();
         if self.children[c].try_reap().is_none() {
-            let _ = self.children[c].signal(libc::SIGTERM);
+            let _ = self.children[c].request_stop(libc::SIGTERM);
             self.children[c].wait_timeout(CONTROLLER_STOP_GRACE);
         }
         for ch in self.children.iter_mut() {
             if ch.try_reap().is_none() {
-                let _ = ch.signal(libc::SIGTERM);
+                let _ = ch.request_stop(libc::SIGTERM);
             }
         }
         let deadline = Instant::now() + STOP_GRACE;
