@@ -238,70 +238,69 @@ fn catches_sigint(pid: i32) -> bool {
         .is_some_and(|m| m & (1 << (libc::SIGINT - 1)) != 0)
 }
 
-/// Ctrl-C 0, 10, 50 and 400 ms after the launcher starts: before it has
-/// started anything, while the three start and connect, while they wait for
-/// tick 0. Every time: an ordered stop, exit 0, no process and no iceoryx2
-/// service or node of the run left. "0 ms" is the first instant at which
-/// the launcher's process catches SIGINT (SigCgt in /proc): before that
-/// instant the kernel's default action applies to any program, during
-/// exec(2) and the dynamic loader, before its first instruction runs.
+/// Ctrl-C 0, 10, 50 and 400 ms after the launcher starts, as a user starts
+/// it (realtime: the timer probe runs first, 0.5 s in which nothing of the
+/// system runs yet) and with `--no-probe` (the three start at once: the
+/// signal comes while they start, connect, wait for tick 0). Every time: an
+/// ordered stop, exit 0, no process and no iceoryx2 service or node of the
+/// run left. "0 ms" is the first instant at which the launcher's process
+/// catches SIGINT (SigCgt in /proc): before that instant, during exec(2) and
+/// the dynamic loader, the kernel's default action applies to any program.
 #[test]
 fn sigint_at_0_10_50_and_400_ms_after_the_start_stops_in_order_exits_0_and_leaves_nothing() {
-    for delay_ms in [0u64, 10, 50, 400] {
-        let test = format!("lsigint{delay_ms}");
-        let ns = namespace(&test);
-        let dir = Scratch::new(&test);
-        let out_dir = dir.path("run");
-        let mut l = start_launcher(
-            &bin("arm-launch"),
-            &[
-                "--no-probe",
-                "--namespace",
-                &ns,
-                "--out-dir",
-                out_dir.to_str().unwrap(),
-            ],
-            dir.path("launch.out"),
-        );
-        let spawned = Instant::now();
-        let launcher_pid = l.pid();
-        if delay_ms == 0 {
-            let deadline = spawned + Duration::from_secs(5);
-            while !catches_sigint(launcher_pid) {
-                assert!(
-                    Instant::now() < deadline,
-                    "the launcher never caught SIGINT"
-                );
-                std::thread::sleep(Duration::from_micros(200));
-            }
-        } else {
-            std::thread::sleep(Duration::from_millis(delay_ms).saturating_sub(spawned.elapsed()));
+    for probe in [true, false] {
+        for delay_ms in [0u64, 10, 50, 400] {
+            sigint_after(probe, delay_ms);
         }
-        l.signal(libc::SIGINT);
-        let st = l.wait_ok(Duration::from_secs(30));
-        let log = l.log_text();
-        assert!(st.success(), "SIGINT at {delay_ms} ms: exited {st}:\n{log}");
-        let left = processes_of(&ns, launcher_pid);
-        assert!(
-            left.is_empty(),
-            "SIGINT at {delay_ms} ms: processes left: {left:?}\n{log}"
-        );
-        // pids only if it had started the three
-        let pids = started_pids(&log);
-        if pids.is_empty() {
-            assert!(log.contains("stopped before the run started"), "{log}");
-            let services = ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap());
-            assert!(services.is_empty(), "SIGINT at {delay_ms} ms: {services:?}");
-        } else {
-            assert_nothing_left(&ns, &pids);
-        }
-        eprintln!(
-            "SIGINT at {delay_ms} ms: {}",
-            if pids.is_empty() {
-                "before anything was started"
-            } else {
-                "after the three were started"
-            }
-        );
     }
+}
+
+fn sigint_after(probe: bool, delay_ms: u64) {
+    let test = format!("lsigint{delay_ms}{}", if probe { "p" } else { "" });
+    let ns = namespace(&test);
+    let dir = Scratch::new(&test);
+    let out_dir = dir.path("run");
+    let mut args = vec!["--namespace", &ns, "--out-dir", out_dir.to_str().unwrap()];
+    if !probe {
+        args.push("--no-probe");
+    }
+    let mut l = start_launcher(&bin("arm-launch"), &args, dir.path("launch.out"));
+    let spawned = Instant::now();
+    let launcher_pid = l.pid();
+    if delay_ms == 0 {
+        let deadline = spawned + Duration::from_secs(5);
+        while !catches_sigint(launcher_pid) {
+            assert!(
+                Instant::now() < deadline,
+                "the launcher never caught SIGINT"
+            );
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    } else {
+        std::thread::sleep(Duration::from_millis(delay_ms).saturating_sub(spawned.elapsed()));
+    }
+    l.signal(libc::SIGINT);
+    let st = l.wait_ok(Duration::from_secs(30));
+    let log = l.log_text();
+    let what = format!("SIGINT at {delay_ms} ms (probe {probe})");
+    assert!(st.success(), "{what}: exited {st}:\n{log}");
+    let left = processes_of(&ns, launcher_pid);
+    assert!(left.is_empty(), "{what}: processes left: {left:?}\n{log}");
+    // pids only if it had started the three
+    let pids = started_pids(&log);
+    if pids.is_empty() {
+        assert!(log.contains("stopped before the run started"), "{log}");
+        let services = ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap());
+        assert!(services.is_empty(), "{what}: {services:?}");
+    } else {
+        assert_nothing_left(&ns, &pids);
+    }
+    eprintln!(
+        "{what}: {}",
+        if pids.is_empty() {
+            "before anything of the system was started"
+        } else {
+            "after the three were started"
+        }
+    );
 }

@@ -458,7 +458,13 @@ impl Child {
         if let Some(e) = self.try_reap() {
             return (Some(e), false);
         }
-        let _ = self.request_stop(libc::SIGTERM);
+        // One of the three installs a handler first thing; wait for it. A tool
+        // (`armctl probe`) may have none: the default action is its stop.
+        let _ = if self.spec.process.is_some() {
+            self.request_stop(libc::SIGTERM)
+        } else {
+            self.signal(libc::SIGTERM)
+        };
         if let Some(e) = self.wait_timeout(grace) {
             return (Some(e), false);
         }
