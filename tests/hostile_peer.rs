@@ -152,12 +152,7 @@ fn fuzzing_every_service_with_raw_bytes_leaves_all_three_alive_tracking_and_ever
     );
     // All three alive, then stopped cleanly, with the rejections by cause.
     for p in [&mut sys.plant, &mut sys.ctrl, &mut sys.traj] {
-        assert!(
-            p.alive(),
-            "{} died; log:\n{}",
-            p.name,
-            p.log_text()
-        );
+        assert!(p.alive(), "{} died; log:\n{}", p.name, p.log_text());
     }
     let by_cause = s["rejected_requests_by_cause"].clone();
     stop_ok(&mut sys.ctrl, Duration::from_secs(10));

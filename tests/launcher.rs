@@ -122,7 +122,10 @@ fn with_restart_on_failure_a_killed_plant_comes_back_and_the_controller_holds_un
     wait_for_daemon(&ns, Duration::from_secs(20));
     wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     let s = status(&ns);
-    assert!(s["safe_state"].is_null(), "not tracking before the kill: {s}");
+    assert!(
+        s["safe_state"].is_null(),
+        "not tracking before the kill: {s}"
+    );
     let old = pid_of("plant-sim", &ns).expect("a running plant");
 
     sigkill(old);
@@ -145,10 +148,17 @@ fn with_restart_on_failure_a_killed_plant_comes_back_and_the_controller_holds_un
         fresh > 100,
         "{fresh} fresh joint states in 800 ms from the restarted plant"
     );
-    assert_eq!(pid_of("plant-sim", &ns), Some(new), "the restarted plant died");
+    assert_eq!(
+        pid_of("plant-sim", &ns),
+        Some(new),
+        "the restarted plant died"
+    );
     // ... and the controller uses them but stays latched until the reset.
     let s = status(&ns);
-    assert_eq!(s["safe_state"], "stale_state", "left hold without a reset: {s}");
+    assert_eq!(
+        s["safe_state"], "stale_state",
+        "left hold without a reset: {s}"
+    );
     let log = l.log_text();
     assert!(
         log.contains(&format!("plant-sim restarted as pid {new}")),
@@ -164,7 +174,10 @@ fn with_restart_on_failure_a_killed_plant_comes_back_and_the_controller_holds_un
     std::thread::sleep(Duration::from_millis(500));
     let (_, tele) = rec.finish();
     let s = status(&ns);
-    assert!(s["safe_state"].is_null(), "still holding after the reset: {s}");
+    assert!(
+        s["safe_state"].is_null(),
+        "still holding after the reset: {s}"
+    );
     assert!(tele.len() > 100, "{} telemetry records", tele.len());
     let max_e = tele
         .iter()

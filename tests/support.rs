@@ -82,12 +82,12 @@ impl Proc {
     /// knows how); other programs directly.
     pub fn spawn(name: &str, args: &[String], log: PathBuf) -> Proc {
         if let Some(p) = launcher::Process::from_name(name) {
-            let spec = launcher::ChildSpec::new(p, &bin_dir())
-                .args(args)
-                .log(&log);
-            let child = launcher::Child::spawn(spec).unwrap_or_else(|e| panic!("spawn {name}: {e}"));
+            let spec = launcher::ChildSpec::new(p, &bin_dir()).args(args).log(&log);
+            let child =
+                launcher::Child::spawn(spec).unwrap_or_else(|e| panic!("spawn {name}: {e}"));
             return Proc::launched(child, log);
         }
+        // Not one of the three (armctl, hostile-peer, fault-inject).
         let f = std::fs::File::create(&log).unwrap();
         let child = Command::new(bin(name))
             .args(args)
@@ -206,7 +206,8 @@ impl Drop for Proc {
     fn drop(&mut self) {
         match self.inner.take() {
             Some(Inner::Launched(mut c)) => {
-                if c.stop(Duration::from_secs(3)).1 {
+                let (_, killed) = c.stop(Duration::from_secs(3));
+                if killed {
                     ipc_types::cleanup_dead_nodes();
                 }
             }
@@ -344,7 +345,9 @@ impl<'a> Run<'a> {
     pub fn start(self) -> System {
         let dir = Scratch::new(self.test);
         let (b, ns) = self.builder(&dir);
-        let sys = b.spawn().unwrap_or_else(|e| panic!("start the system: {e}"));
+        let sys = b
+            .spawn()
+            .unwrap_or_else(|e| panic!("start the system: {e}"));
         let (traj, ctrl, plant) = procs_of(sys);
         System {
             traj,

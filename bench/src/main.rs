@@ -164,7 +164,9 @@ fn main() -> ExitCode {
             tag,
         } => {
             if rate_hz == 0 || seconds <= 0.0 || seconds > 600.0 {
-                Err(anyhow::anyhow!("--rate-hz must be > 0 and --seconds in (0, 600]"))
+                Err(anyhow::anyhow!(
+                    "--rate-hz must be > 0 and --seconds in (0, 600]"
+                ))
             } else {
                 Ok(timer::run(&timer::TimerConfig {
                     rate_hz,
@@ -255,7 +257,9 @@ fn echo_exit(r: anyhow::Result<()>) -> ExitCode {
 
 fn check(a: &PingArgs) -> anyhow::Result<PingConfig> {
     if a.n == 0 || a.max_seconds <= 0.0 || a.max_seconds > 600.0 {
-        return Err(anyhow::anyhow!("--n must be > 0 and --max-seconds in (0, 600]"));
+        return Err(anyhow::anyhow!(
+            "--n must be > 0 and --max-seconds in (0, 600]"
+        ));
     }
     Ok(PingConfig {
         warmup: a.warmup,
@@ -390,10 +394,7 @@ fn socket_pingpong(kind: SockKind, a: &PingArgs) -> anyhow::Result<Row> {
         }
         SockKind::Uds => {
             let tag = sys::unique_tag();
-            (
-                Pending::Uds(transports::UdsPinger::bind(&tag)?),
-                tag,
-            )
+            (Pending::Uds(transports::UdsPinger::bind(&tag)?), tag)
         }
     };
     let mut child = EchoChild::spawn(&[
@@ -434,8 +435,7 @@ fn socket_echo(
     let mut link = match kind {
         SockKind::Udp => transports::udp_echo(peer),
         SockKind::Uds => transports::uds_echo(peer),
-    }
-    ?;
+    }?;
     run_echo(&mut link, Some(parent_pid), max_seconds);
     Ok(())
 }

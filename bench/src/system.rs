@@ -18,7 +18,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Result};
-use launcher::{BinDir, Event, Mode, Outcome, Pinning, Process, RunOptions, Stdout, System, SystemBuilder};
+use launcher::{
+    BinDir, Event, Mode, Outcome, Pinning, Process, RunOptions, Stdout, System, SystemBuilder,
+};
 
 use rt_timing::{now_ns, WaitMode};
 use serde_json::Value;
@@ -282,7 +284,10 @@ pub enum SysError {
         tail: String,
     },
     #[error("timed out waiting for {left:?}; logs in {}", dir.display())]
-    TimedOut { left: Vec<&'static str>, dir: PathBuf },
+    TimedOut {
+        left: Vec<&'static str>,
+        dir: PathBuf,
+    },
     #[error("interrupted by signal {0}")]
     Interrupted(i32),
 }
@@ -313,11 +318,7 @@ impl CpuSample {
         self.cpu = Some(
             Process::ALL
                 .iter()
-                .map(|p| {
-                    sys.pid(*p)
-                        .and_then(proc_cpu_ns)
-                        .unwrap_or(0)
-                })
+                .map(|p| sys.pid(*p).and_then(proc_cpu_ns).unwrap_or(0))
                 .collect(),
         );
     }

@@ -60,10 +60,7 @@ pub enum BinDirError {
 #[derive(Debug, thiserror::Error)]
 pub enum SignalSetupError {
     #[error("sigaction({signal}): {source}")]
-    Handler {
-        signal: i32,
-        source: std::io::Error,
-    },
+    Handler { signal: i32, source: std::io::Error },
     #[error("the signal self-pipe: {0}")]
     Pipe(std::io::Error),
 }
@@ -73,13 +70,17 @@ pub enum SignalSetupError {
 pub enum PolicyError {
     #[error("--restart '{value}': want PROCESS=POLICY, e.g. plant=on-failure,max=3")]
     Shape { value: String },
-    #[error("--restart '{value}': unknown process '{process}' (want plant, controller or trajectory)")]
+    #[error(
+        "--restart '{value}': unknown process '{process}' (want plant, controller or trajectory)"
+    )]
     UnknownProcess { value: String, process: String },
     #[error("--restart '{value}': unknown policy '{policy}' (want never, on-failure or on-failure,max=N)")]
     UnknownPolicy { value: String, policy: String },
     #[error("--restart '{value}': max '{max}' is not a whole number >= 0")]
     BadMax { value: String, max: String },
-    #[error("--restart '{value}': unknown option '{option}' (on-failure takes max=N; never takes none)")]
+    #[error(
+        "--restart '{value}': unknown option '{option}' (on-failure takes max=N; never takes none)"
+    )]
     UnknownOption { value: String, option: String },
 }
 

@@ -30,8 +30,8 @@ pub mod system;
 
 pub use bins::BinDir;
 pub use error::{
-    BinDirError, CleanupError, KillError, LaunchError, PolicyError, RestartError,
-    SignalSetupError, SpawnError, SummaryError,
+    BinDirError, CleanupError, KillError, LaunchError, PolicyError, RestartError, SignalSetupError,
+    SpawnError, SummaryError,
 };
 pub use policy::{parse_restart, RestartPolicy};
 pub use process::{Child, ChildSpec, Exit, Output, Process};

@@ -122,7 +122,10 @@ mod tests {
         );
         assert_eq!(
             parse_restart("trajectory=on-failure,max=0").unwrap(),
-            (Process::Trajectory, RestartPolicy::OnFailure { max: Some(0) })
+            (
+                Process::Trajectory,
+                RestartPolicy::OnFailure { max: Some(0) }
+            )
         );
         for (bad, named) in [
             ("plant", "plant"),

@@ -354,9 +354,8 @@ impl SystemBuilder {
         let mut children = Vec::with_capacity(3);
         for spec in self.commands(&out, start_at, &bins) {
             let process = spec.process().expect("one of the three");
-            children.push(
-                Child::spawn(spec).map_err(|source| LaunchError::Spawn { process, source })?,
-            );
+            children
+                .push(Child::spawn(spec).map_err(|source| LaunchError::Spawn { process, source })?);
         }
         Ok(System {
             namespace: self.namespace,
@@ -587,11 +586,7 @@ impl System {
     /// on a failure beyond its policy, a stop signal or the deadline, stops
     /// all three in order. Never spins: it blocks on the children's pidfds
     /// and the signal pipe. `on_event` hears everything worth reporting.
-    pub fn run(
-        &mut self,
-        opts: &RunOptions,
-        on_event: &mut dyn FnMut(&Event, &System),
-    ) -> Outcome {
+    pub fn run(&mut self, opts: &RunOptions, on_event: &mut dyn FnMut(&Event, &System)) -> Outcome {
         let mut pending: [Option<Instant>; 3] = [None; 3];
         let mut woken = vec![false; opts.wake_at.len()];
         loop {
