@@ -469,15 +469,18 @@ fn stale_duplicated_and_out_of_order_states_are_ignored_and_counted() {
     sys.ctrl.signal(libc::SIGTERM);
     sys.ctrl.wait_ok(Duration::from_secs(10));
     let s = sys.controller_summary();
-    // Every bad one the daemon saw is counted. The state queue keeps only the
-    // newest sample, so of each burst (duplicate, then old) it sees at least
-    // the last one, the old state.
+    // Every bad one the daemon saw is counted, and none it did not see. How
+    // many of a burst it sees depends on when its tick falls against the
+    // one-sample queue: on a loaded machine (a stall of 10 ms or more) the
+    // next good state can replace a burst before any tick, so the count per
+    // burst is not asserted. What is: some were seen and counted (the
+    // counter works), no more than were sent, and none was used (above).
     let rejected = s["rejected_messages"].as_u64().unwrap();
-    let bursts = sent_bad / 2;
-    println!("rejected {rejected} of {sent_bad} bad states ({bursts} bursts)");
+    let not_newer = s["rejected_states"]["not_newer"].as_u64().unwrap();
+    println!("rejected {rejected} of {sent_bad} bad states");
     assert!(
-        rejected >= bursts && rejected <= sent_bad,
-        "rejected {rejected} of {sent_bad} ({bursts} bursts)"
+        rejected >= 1 && rejected <= sent_bad && not_newer == rejected,
+        "rejected {rejected} ({not_newer} not newer) of {sent_bad}: {s}"
     );
 }
 
