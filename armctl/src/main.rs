@@ -66,37 +66,15 @@ fn parse_reply<T: serde::de::DeserializeOwned>(a: &Answer, what: &str) -> Option
 }
 
 /// The list as the daemon would give it, from a scenario file (the daemon
-/// builds the same in `supervisor::service::list`).
+/// builds it the same way, `api::List::of_registry`).
 fn local_list(cfg: &scenario::ScenarioConfig) -> api::List {
-    let laws = control_laws::REGISTRY
-        .iter()
-        .map(|l| {
-            let mut params = (l.defaults)();
-            for (k, v) in cfg.law_params(l.name) {
-                params.insert(k, v);
-            }
-            api::Law {
-                name: l.name.to_string(),
-                summary: l.summary.to_string(),
-                params: l
-                    .param_docs
-                    .iter()
-                    .map(|(k, doc)| {
-                        let value = params.get(*k).map(|v| v.to_string());
-                        let doc = doc.to_string();
-                        (k.to_string(), api::Param { value, doc })
-                    })
-                    .collect(),
-            }
-        })
-        .collect();
-    api::List {
-        laws,
-        gains: api::Gains {
+    api::List::of_registry(
+        |name| cfg.law_params(name),
+        api::Gains {
             kp: cfg.gains.kp,
             kv: cfg.gains.kv,
         },
-    }
+    )
 }
 
 #[derive(Debug, Parser)]

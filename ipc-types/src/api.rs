@@ -275,6 +275,35 @@ pub struct List {
     pub gains: Gains,
 }
 
+impl List {
+    /// Every law of the registry with its parameters (`law_params(name)`,
+    /// the scenario's `[laws.<name>]`, over the law's defaults) and their
+    /// docs: what the daemon answers, and what `armctl list` prints without one.
+    pub fn of_registry(law_params: impl Fn(&str) -> toml::Table, gains: Gains) -> Self {
+        let laws = control_laws::REGISTRY
+            .iter()
+            .map(|l| {
+                let mut params = (l.defaults)();
+                params.extend(law_params(l.name));
+                Law {
+                    name: l.name.to_string(),
+                    summary: l.summary.to_string(),
+                    params: l
+                        .param_docs
+                        .iter()
+                        .map(|(k, doc)| {
+                            let value = params.get(*k).map(|v| v.to_string());
+                            let doc = doc.to_string();
+                            (k.to_string(), Param { value, doc })
+                        })
+                        .collect(),
+                }
+            })
+            .collect();
+        Self { laws, gains }
+    }
+}
+
 /// The last second's distributions of a [`StatsSnapshot`], ns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct LastSecond {
