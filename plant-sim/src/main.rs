@@ -556,10 +556,8 @@ impl Sim {
         if now > start_ns {
             self.k = (now - start_ns) / period_ns + 1;
         }
-        // --duration counts from the shared origin, as for the other two: a
-        // plant restarted mid-run (launcher `--restart plant=on-failure`)
-        // ends with the run, not a full duration after it joined.
-        let end_tick = ticks;
+        // --duration counts from where this plant joined.
+        let end_tick = ticks.map(|n| self.k + n);
         sleep_until(start_ns + self.k * period_ns);
         self.publish_state(false);
         loop {
