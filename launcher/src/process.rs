@@ -303,6 +303,17 @@ impl Child {
         &self.spec
     }
 
+    /// Sets the value that follows `flag` in the arguments of the next
+    /// (re)start, if `flag` is there.
+    pub fn set_arg(&mut self, flag: &str, value: &str) {
+        let args = &mut self.spec.args;
+        if let Some(i) = args.iter().position(|a| a == flag) {
+            if let Some(v) = args.get_mut(i + 1) {
+                *v = value.into();
+            }
+        }
+    }
+
     pub fn process(&self) -> Option<Process> {
         self.spec.process
     }

@@ -362,12 +362,27 @@ impl SystemBuilder {
             out_dir: out,
             summaries: self.summaries,
             start_at_ns: start_at,
+            duration: self.duration,
             policies: self.restart,
             restarts: [0; 3],
             quick_failures: [0; 3],
             children,
             signals: None,
         })
+    }
+}
+
+/// A process restarted mid-run joins the shared timeline at the current tick
+/// and counts `--duration` from there (plant-sim: "--duration counts from
+/// where this plant joined"); so it gets what is left of the run, and the
+/// run still ends when it would have.
+fn remaining_run(c: &mut Child, start_at_ns: u64, duration: f64) {
+    if duration > 0.0 {
+        let elapsed = rt_timing::now_ns().saturating_sub(start_at_ns) as f64 * 1e-9;
+        // At least one tick, so that a process restarted at the very end
+        // still finishes the run in order (its end-of-run flag).
+        let left = (duration - elapsed).max(1e-3);
+        c.set_arg("--duration", &left.to_string());
     }
 }
 
@@ -467,6 +482,8 @@ pub struct System {
     out_dir: PathBuf,
     summaries: bool,
     start_at_ns: u64,
+    /// Simulated seconds of the run (0: until stopped).
+    duration: f64,
     policies: [RestartPolicy; 3],
     restarts: [u32; 3],
     quick_failures: [u32; 3],
@@ -561,6 +578,7 @@ impl System {
         if c.try_reap().is_none() && c.kill().is_none() {
             return Err(RestartError::DidNotExit(p));
         }
+        remaining_run(c, self.start_at_ns, self.duration);
         let pid = c
             .respawn()
             .map_err(|source| RestartError::Spawn { process: p, source })?;
@@ -638,6 +656,7 @@ impl System {
                 let i = p.index();
                 if pending[i].is_some_and(|t| Instant::now() >= t) {
                     pending[i] = None;
+                    remaining_run(&mut self.children[i], self.start_at_ns, self.duration);
                     match self.children[i].respawn() {
                         Ok(pid) => {
                             self.restarts[i] += 1;
