@@ -27,6 +27,8 @@ usage: scripts/launch.sh [options] [-- extra controller-daemon options]
   --traj-sine A1,W1,A2,W2   trajectory q1d = A1 sin(W1 t), q2d = A2 sin(W2 t)
   --traj-file PATH      trajectory TOML ([trajectory] table)
   --traj-csv PATH       trajectory CSV playback
+  --traj-random SEED    reproducible random sum of sines from SEED (3 terms per
+                        joint, |q_d| <= 0.8 rad, omega <= 4 rad/s)
   --swap-at T:LAW       swap to LAW at simulated time T s (repeatable; T:LAW:key=value,...
                         sets parameters); exact ticks, so lockstep runs stay deterministic
   --blend-ticks N       blend old and new torque over N ticks at each swap (default 0)
@@ -88,6 +90,8 @@ enum UsageError {
     Mode(String),
     #[error("--duration '{0}': want seconds >= 0")]
     Duration(String),
+    #[error("--traj-random '{0}': want a seed, an integer in [0, 2^64)")]
+    Seed(String),
     #[error(transparent)]
     Restart(#[from] launcher::PolicyError),
     #[error("{0}")]
@@ -109,6 +113,15 @@ fn parse(args: Vec<OsString>) -> Result<Options, UsageError> {
             "--config" => o.config = Some(value()?.into()),
             "--traj-sine" | "--traj-file" | "--traj-csv" => {
                 let v = value()?;
+                o.traj.push(a);
+                o.traj.push(v);
+            }
+            "--traj-random" => {
+                let v = value()?;
+                let seed = v.to_string_lossy().into_owned();
+                if seed.parse::<u64>().is_err() {
+                    return Err(UsageError::Seed(seed));
+                }
                 o.traj.push(a);
                 o.traj.push(v);
             }

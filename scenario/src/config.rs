@@ -37,6 +37,15 @@ pub struct ScenarioConfig {
     /// `[laws.<name>]` parameter tables.
     #[serde(default)]
     pub laws: toml::Table,
+    /// `[[events]]`: scheduled changes of the true arm (plant only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<crate::WorldEvent>,
+    /// `[sensor]`: noise, quantisation and delay of what the plant publishes.
+    #[serde(default)]
+    pub sensor: crate::SensorCfg,
+    /// `[actuator]`: saturation and delay of what the plant applies.
+    #[serde(default)]
+    pub actuator: crate::ActuatorCfg,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -324,6 +333,7 @@ impl ScenarioConfig {
             ));
         }
         self.validate_safety()?;
+        crate::world::validate(&self.plant, &self.events, &self.sensor, &self.actuator)?;
         self.trajectory.build()?;
         control_laws::find(&c.law).ok_or_else(|| {
             InvalidConfig::value(
@@ -461,6 +471,11 @@ impl ScenarioConfig {
         self.trajectory.build().expect("validated at load")
     }
 
+    /// The tick at which a `[[events]]` entry at `at` s applies.
+    pub fn event_tick(&self, at: f64) -> u64 {
+        self.ticks_for(at)
+    }
+
     /// Number of control ticks in `duration_s`.
     pub fn ticks_for(&self, duration_s: f64) -> u64 {
         (duration_s * self.timing.rate_hz).round() as u64
@@ -559,6 +574,13 @@ fn with_base(text: &str) -> Result<std::borrow::Cow<'_, str>, ConfigFileErrorKin
 fn overlay(base: &mut toml::Table, top: toml::Table) {
     for (k, v) in top {
         match (base.get_mut(&k), v) {
+            // a tagged table of another kind (`[trajectory] kind = "random-sines"`
+            // over the base's sines) replaces the base's: its keys are not ours
+            (Some(toml::Value::Table(b)), toml::Value::Table(t))
+                if t.get("kind").is_some_and(|kind| b.get("kind") != Some(kind)) =>
+            {
+                *b = t;
+            }
             (Some(toml::Value::Table(b)), toml::Value::Table(t)) => overlay(b, t),
             (_, v) => {
                 base.insert(k, v);

@@ -7,7 +7,9 @@ mod config;
 mod errors;
 pub mod output;
 mod summary;
+mod world;
 
 pub use config::*;
 pub use errors::*;
 pub use summary::*;
+pub use world::*;

@@ -26,7 +26,7 @@ use trajectory::{tick_time, Trajectory, TrajectorySpec};
     about = "Publishes the desired trajectory q_d, qd_d, qdd_d ahead of need",
     long_about = "Publishes the desired trajectory q_d, qd_d, qdd_d ahead of need.\n\n\
         Default: the [trajectory] of the scenario (the paper's q1d = 0.4 sin(0.4 pi t), \
-        q2d = -0.5 sin(0.5 pi t)). Override with exactly one of --traj-sine, --traj-file, --traj-csv, --traj-min-jerk."
+        q2d = -0.5 sin(0.5 pi t)). Override with exactly one of --traj-sine, --traj-file, --traj-csv, --traj-min-jerk, --traj-random."
 )]
 struct Cli {
     #[command(flatten)]
@@ -43,6 +43,11 @@ struct Cli {
     /// Minimum-jerk move "Q1,Q2,T0,D": from rest at the initial q to (Q1,Q2), starting at T0, lasting D s.
     #[arg(long, value_name = "Q1,Q2,T0,D", allow_hyphen_values = true)]
     traj_min_jerk: Option<String>,
+    /// A reproducible random sum of sines from SEED: 3 terms per joint,
+    /// |q_d| <= 0.8 rad, omega <= 4 rad/s (`kind = "random-sines"` with the
+    /// campaign's envelope).
+    #[arg(long, value_name = "SEED")]
+    traj_random: Option<u64>,
     /// Ticks of lead (overrides trajectory_gen.lead_ticks).
     #[arg(long)]
     lead_ticks: Option<u32>,
@@ -75,9 +80,15 @@ fn trajectory_spec(
         cli.traj_file.is_some(),
         cli.traj_csv.is_some(),
         cli.traj_min_jerk.is_some(),
+        cli.traj_random.is_some(),
     ];
     if given.iter().filter(|x| **x).count() > 1 {
-        bail!("give at most one of --traj-sine, --traj-file, --traj-csv, --traj-min-jerk");
+        bail!(
+            "give at most one of --traj-sine, --traj-file, --traj-csv, --traj-min-jerk, --traj-random"
+        );
+    }
+    if let Some(seed) = cli.traj_random {
+        return Ok(TrajectorySpec::random(seed));
     }
     if let Some(s) = &cli.traj_sine {
         return Ok(TrajectorySpec::parse_sine_arg(s)?);

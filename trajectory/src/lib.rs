@@ -9,6 +9,8 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
+pub mod rng;
+
 /// Time of control tick `k` at period `dt`. One definition for every process.
 #[inline]
 pub fn tick_time(k: u64, dt: f64) -> f64 {
@@ -55,6 +57,17 @@ pub enum TrajectorySpec {
         t_start: f64,
         duration: f64,
     },
+    /// A reproducible sum of sines: per joint `terms` terms
+    /// A_i sin(ω_i t), drawn from `seed` (SplitMix64, [`rng`]) with
+    /// Σ|A_i| = `amplitude_max` (so |q_d| ≤ `amplitude_max`), random signs,
+    /// and ω_i uniform in [ω_max/10, `omega_max`]. Zero phases: q_d(0) = 0,
+    /// like the paper's trajectory, so the arm starts on it.
+    RandomSines {
+        terms: u32,
+        amplitude_max: f64,
+        omega_max: f64,
+        seed: u64,
+    },
     /// Playback of a CSV file with columns `t,q1,q2` or
     /// `t,q1,q2,qd1,qd2,qdd1,qdd2` (header line required).
     Csv { path: String },
@@ -79,6 +92,44 @@ impl TrajectorySpec {
                 omega: w2,
                 phase: 0.0,
             }],
+            offset: [0.0, 0.0],
+        }
+    }
+
+    /// The campaign's envelope (|q_d| ≤ 0.8 rad, ω ≤ 4 rad/s, 3 terms per
+    /// joint) for `seed`: the `--traj-random SEED` form.
+    pub fn random(seed: u64) -> Self {
+        Self::RandomSines {
+            terms: 3,
+            amplitude_max: 0.8,
+            omega_max: 4.0,
+            seed,
+        }
+    }
+
+    /// The sum of sines a `random-sines` spec stands for (the same numbers
+    /// in every process for the same seed).
+    fn draw_sines(terms: u32, amplitude_max: f64, omega_max: f64, seed: u64) -> Self {
+        let mut r = rng::SplitMix64::new(seed);
+        let mut joint = || {
+            let w: Vec<f64> = (0..terms).map(|_| r.range(0.2, 1.0)).collect();
+            let total: f64 = w.iter().sum();
+            w.iter()
+                .map(|wi| {
+                    let sign = if r.uniform() < 0.5 { -1.0 } else { 1.0 };
+                    SineTerm {
+                        amplitude: sign * amplitude_max * wi / total,
+                        omega: r.range(0.1 * omega_max, omega_max),
+                        phase: 0.0,
+                    }
+                })
+                .collect::<Vec<_>>()
+        };
+        let q1 = joint();
+        let q2 = joint();
+        Self::Sines {
+            q1,
+            q2,
             offset: [0.0, 0.0],
         }
     }
@@ -167,6 +218,29 @@ impl TrajectorySpec {
                     t0: *t_start,
                     d: *duration,
                 })
+            }
+            Self::RandomSines {
+                terms,
+                amplitude_max,
+                omega_max,
+                seed,
+            } => {
+                if !(1..=MAX_TERMS as u32).contains(terms) {
+                    return Err(TrajectoryError(format!(
+                        "trajectory.terms = {terms}: must be in [1, {MAX_TERMS}]"
+                    )));
+                }
+                if !(amplitude_max.is_finite() && *amplitude_max > 0.0 && *amplitude_max <= PI) {
+                    return Err(TrajectoryError(format!(
+                        "trajectory.amplitude_max = {amplitude_max}: must be in (0, pi] rad"
+                    )));
+                }
+                if !(omega_max.is_finite() && *omega_max > 0.0 && *omega_max <= 1000.0) {
+                    return Err(TrajectoryError(format!(
+                        "trajectory.omega_max = {omega_max}: must be in (0, 1000] rad/s"
+                    )));
+                }
+                Self::draw_sines(*terms, *amplitude_max, *omega_max, *seed).build()
             }
             Self::Csv { path } => Ok(Trajectory::Table(Table::load(path)?)),
         }
@@ -418,6 +492,46 @@ mod tests {
         for t in [0.7, 1.5, 2.2] {
             fd_check(&tr, t);
         }
+    }
+
+    #[test]
+    fn random_sines_are_reproducible_inside_their_envelope_and_start_at_zero() {
+        let a = TrajectorySpec::random(7).build().unwrap();
+        let b = TrajectorySpec::random(7).build().unwrap();
+        let c = TrajectorySpec::random(8).build().unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        assert_eq!(a.sample(0.0).q, Vector2::zeros());
+        let Trajectory::Sines(s) = &a else { panic!() };
+        for j in 0..2 {
+            let terms = &s.terms[j][..s.n[j]];
+            assert_eq!(terms.len(), 3);
+            let sum: f64 = terms.iter().map(|t| t.amplitude.abs()).sum();
+            assert!((sum - 0.8).abs() < 1e-12, "{sum}");
+            assert!(terms.iter().all(|t| t.omega > 0.0 && t.omega <= 4.0));
+        }
+        for t in [0.3, 2.1, 7.7] {
+            assert!(a.sample(t).q.abs().max() <= 0.8 + 1e-12);
+            fd_check(&a, t);
+        }
+        let e = TrajectorySpec::RandomSines {
+            terms: 0,
+            amplitude_max: 0.8,
+            omega_max: 4.0,
+            seed: 1,
+        }
+        .build()
+        .unwrap_err();
+        assert!(e.0.contains("trajectory.terms = 0"), "{e}");
+        let e = TrajectorySpec::RandomSines {
+            terms: 3,
+            amplitude_max: f64::NAN,
+            omega_max: 4.0,
+            seed: 1,
+        }
+        .build()
+        .unwrap_err();
+        assert!(e.0.contains("trajectory.amplitude_max = NaN"), "{e}");
     }
 
     #[test]

@@ -1,0 +1,346 @@
+//! A world that changes: scheduled changes of the true arm (`[[events]]`),
+//! the sensor model (`[sensor]`) and the actuator model (`[actuator]`).
+//!
+//! All three belong to the plant (what it applies and what it publishes), so
+//! every law faces the same world and the controller daemon knows nothing
+//! of them. The runtime change (`armctl plant set mp=5`) goes through the
+//! same [`PlantChange`] and the same checks.
+
+use arm_model::ArmParams;
+use serde::{Deserialize, Serialize};
+
+use crate::errors::InvalidConfig;
+
+/// A change of the true arm's parameters; only the keys given change.
+/// The keys are θ's (payload and friction, eq 44) and the link-2 mass: what
+/// a real arm changes when it picks up or drops a load or its joints warm up.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantChange {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mp: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub m20: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub v1: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub v2: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c1: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c2: Option<f64>,
+}
+
+/// The keys a [`PlantChange`] may name, in order.
+pub const PLANT_CHANGE_KEYS: [&str; 6] = ["mp", "m20", "v1", "v2", "c1", "c2"];
+
+/// Why a `KEY=VALUE` plant change is refused; names the key and the value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlantChangeError {
+    #[error("{item:?}: want KEY=VALUE (keys: {})", PLANT_CHANGE_KEYS.join(", "))]
+    NotKeyValue { item: String },
+    #[error("unknown plant key {key:?} (keys: {})", PLANT_CHANGE_KEYS.join(", "))]
+    UnknownKey { key: String },
+    #[error("{key} = {value:?}: not a number")]
+    NotANumber { key: String, value: String },
+    #[error("{0}")]
+    Param(arm_model::ParamError),
+    #[error("no KEY=VALUE given (keys: {})", PLANT_CHANGE_KEYS.join(", "))]
+    Empty,
+}
+
+impl PlantChange {
+    /// The values given, as (key, value).
+    pub fn entries(&self) -> Vec<(&'static str, f64)> {
+        [
+            ("mp", self.mp),
+            ("m20", self.m20),
+            ("v1", self.v1),
+            ("v2", self.v2),
+            ("c1", self.c1),
+            ("c2", self.c2),
+        ]
+        .into_iter()
+        .filter_map(|(k, v)| v.map(|v| (k, v)))
+        .collect()
+    }
+
+    /// The slot of `key`, if it is one of [`PLANT_CHANGE_KEYS`].
+    fn slot(&mut self, key: &str) -> Option<&mut Option<f64>> {
+        Some(match key {
+            "mp" => &mut self.mp,
+            "m20" => &mut self.m20,
+            "v1" => &mut self.v1,
+            "v2" => &mut self.v2,
+            "c1" => &mut self.c1,
+            "c2" => &mut self.c2,
+            _ => return None,
+        })
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.entries().is_empty()
+    }
+
+    /// `p` with this change applied.
+    pub fn applied_to(&self, p: &ArmParams) -> ArmParams {
+        let mut q = *p;
+        for (k, v) in self.entries() {
+            match k {
+                "mp" => q.mp = v,
+                "m20" => q.m20 = v,
+                "v1" => q.v1 = v,
+                "v2" => q.v2 = v,
+                "c1" => q.c1 = v,
+                _ => q.c2 = v,
+            }
+        }
+        q
+    }
+
+    /// Applies the change to `p` if the result is a physical arm.
+    pub fn check_on(&self, p: &ArmParams) -> Result<ArmParams, arm_model::ParamError> {
+        let q = self.applied_to(p);
+        // a change must not make the arm unphysical
+        q.validate()?;
+        Ok(q)
+    }
+
+    /// Parses `mp=5 v1=3.5` (items separated by whitespace, commas or new
+    /// lines): what `armctl plant set` sends.
+    pub fn parse(text: &str) -> Result<Self, PlantChangeError> {
+        let mut c = Self::default();
+        for item in text
+            .split(|ch: char| ch.is_whitespace() || ch == ',')
+            .filter(|s| !s.is_empty())
+        {
+            let (k, v) = item
+                .split_once('=')
+                .ok_or_else(|| PlantChangeError::NotKeyValue { item: item.into() })?;
+            let (k, v) = (k.trim(), v.trim());
+            let slot = c
+                .slot(k)
+                .ok_or_else(|| PlantChangeError::UnknownKey { key: k.into() })?;
+            *slot = Some(v.parse().map_err(|_| PlantChangeError::NotANumber {
+                key: k.into(),
+                value: v.into(),
+            })?);
+        }
+        if c.is_empty() {
+            return Err(PlantChangeError::Empty);
+        }
+        // the range checks of [plant] (finite, > 0 / >= 0), on a neutral arm
+        c.check_on(&ArmParams::canonical_true())
+            .map_err(PlantChangeError::Param)?;
+        Ok(c)
+    }
+
+    /// `mp=5 v1=3.5`: the form [`PlantChange::parse`] reads.
+    pub fn to_text(&self) -> String {
+        self.entries()
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+}
+
+/// One `[[events]]` entry: at simulated time `at` (s; applied at tick
+/// round(at·rate_hz), before the state of that tick is published), the
+/// true arm changes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldEvent {
+    pub at: f64,
+    pub plant: PlantChange,
+}
+
+/// `[sensor]`: what the plant publishes is the true state through this.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorCfg {
+    /// Gaussian noise on q, σ in rad (0: none).
+    pub noise_q: f64,
+    /// Gaussian noise on q̇, σ in rad/s (0: none).
+    pub noise_qd: f64,
+    /// Encoder resolution, rad: q is rounded to a multiple of it (0: none).
+    pub quantum_q: f64,
+    /// The state published at tick k is the one measured at k − delay_ticks.
+    pub delay_ticks: u32,
+    /// Seed of the noise generator: the same seed gives the same noise.
+    pub seed: u64,
+}
+
+impl Default for SensorCfg {
+    fn default() -> Self {
+        Self {
+            noise_q: 0.0,
+            noise_qd: 0.0,
+            quantum_q: 0.0,
+            delay_ticks: 0,
+            seed: 1,
+        }
+    }
+}
+
+/// `[actuator]`: what the plant applies is the command through this.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorCfg {
+    /// The drives' own saturation, N·m per joint (absent: none beyond the
+    /// controller's `safety.tau_max`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tau_max: Option<[f64; 2]>,
+    /// The torque applied over step k is the command answering state
+    /// k − delay_ticks (zero before the first).
+    pub delay_ticks: u32,
+}
+
+/// Longest sensor or actuator delay, ticks (the plant's delay lines are
+/// allocated once at start).
+pub const MAX_DELAY_TICKS: u32 = 1000;
+
+pub(crate) fn validate(
+    plant: &ArmParams,
+    events: &[WorldEvent],
+    sensor: &SensorCfg,
+    actuator: &ActuatorCfg,
+) -> Result<(), InvalidConfig> {
+    let mut p = *plant;
+    let mut last = 0.0;
+    for (i, e) in events.iter().enumerate() {
+        if !(e.at.is_finite() && e.at >= 0.0) {
+            return Err(InvalidConfig::value(
+                format!("events[{i}].at"),
+                e.at,
+                "must be a finite time >= 0, s",
+            ));
+        }
+        if e.at < last {
+            return Err(InvalidConfig::value(
+                format!("events[{i}].at"),
+                e.at,
+                format!("events must be in time order (the one before is at {last})"),
+            ));
+        }
+        last = e.at;
+        if e.plant.is_empty() {
+            return Err(InvalidConfig::value(
+                format!("events[{i}].plant"),
+                "{}",
+                format!("names no key (keys: {})", PLANT_CHANGE_KEYS.join(", ")),
+            ));
+        }
+        p = e.plant.check_on(&p).map_err(|err| {
+            InvalidConfig::value(format!("events[{i}].plant.{}", err.key), err.value, err.reason)
+        })?;
+    }
+    for (k, v) in [
+        ("noise_q", sensor.noise_q),
+        ("noise_qd", sensor.noise_qd),
+        ("quantum_q", sensor.quantum_q),
+    ] {
+        if !(v.is_finite() && v >= 0.0 && v <= 1.0) {
+            return Err(InvalidConfig::value(
+                format!("sensor.{k}"),
+                v,
+                "must be in [0, 1] (0: off)",
+            ));
+        }
+    }
+    for (k, d) in [
+        ("sensor.delay_ticks", sensor.delay_ticks),
+        ("actuator.delay_ticks", actuator.delay_ticks),
+    ] {
+        if d > MAX_DELAY_TICKS {
+            return Err(InvalidConfig::value(
+                k,
+                d,
+                format!("must be in [0, {MAX_DELAY_TICKS}]"),
+            ));
+        }
+    }
+    if let Some(t) = actuator.tau_max {
+        for (j, x) in t.iter().enumerate() {
+            if !(x.is_finite() && *x > 0.0) {
+                return Err(InvalidConfig::value(
+                    format!("actuator.tau_max[{j}]"),
+                    x,
+                    "must be > 0, N·m",
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plant_change_parses_keys_and_names_the_bad_one() {
+        let c = PlantChange::parse("mp=5 v1=3.5").unwrap();
+        assert_eq!((c.mp, c.v1, c.c1), (Some(5.0), Some(3.5), None));
+        assert_eq!(c.to_text(), "mp=5 v1=3.5");
+        let p = c.applied_to(&ArmParams::canonical_true());
+        assert_eq!((p.mp, p.v1, p.v2), (5.0, 3.5, 2.0));
+        let e = PlantChange::parse("mq=5").unwrap_err();
+        assert!(e.to_string().contains("\"mq\""), "{e}");
+        let e = PlantChange::parse("mp=heavy").unwrap_err();
+        assert!(e.to_string().contains("mp = \"heavy\""), "{e}");
+        let e = PlantChange::parse("mp=-1").unwrap_err();
+        assert!(e.to_string().contains("mp = -1"), "{e}");
+        let e = PlantChange::parse("mp=nan").unwrap_err();
+        assert!(e.to_string().contains("mp = NaN"), "{e}");
+        assert!(matches!(
+            PlantChange::parse("mp"),
+            Err(PlantChangeError::NotKeyValue { .. })
+        ));
+        assert_eq!(PlantChange::parse(" "), Err(PlantChangeError::Empty));
+    }
+}
+
+#[cfg(test)]
+mod scenario_tests {
+    use crate::ScenarioConfig;
+
+    fn parse(extra: &str) -> Result<ScenarioConfig, crate::ConfigFileError> {
+        ScenarioConfig::parse("w.toml", &format!("base = \"canonical\"\n{extra}"))
+    }
+
+    #[test]
+    fn events_sensor_and_actuator_load_and_their_bad_values_are_named() {
+        let c = parse(
+            "[[events]]\nat = 10.0\nplant = { mp = 5.0 }\n[[events]]\nat = 15.0\nplant = { mp = 0.0, v1 = 5.0 }\n\
+             [sensor]\nnoise_q = 1e-4\nquantum_q = 1e-5\nseed = 3\n[actuator]\ndelay_ticks = 1\ntau_max = [300.0, 100.0]\n",
+        )
+        .unwrap();
+        assert_eq!(c.events.len(), 2);
+        assert_eq!(c.event_tick(c.events[0].at), 10_000);
+        assert_eq!(c.events[1].plant.v1, Some(5.0));
+        assert_eq!(c.sensor.seed, 3);
+        assert_eq!(c.actuator.tau_max, Some([300.0, 100.0]));
+        let msg = |extra: &str| parse(extra).unwrap_err().to_string();
+        let m = msg("[[events]]\nat = 10.0\nplant = { mp = -5.0 }\n");
+        assert!(m.contains("events[0].plant.mp = -5") && m.contains("w.toml"), "{m}");
+        let m = msg("[[events]]\nat = 10.0\nplant = { mass = 5.0 }\n");
+        assert!(m.contains("mass"), "{m}");
+        let m = msg("[[events]]\nat = -1.0\nplant = { mp = 5.0 }\n");
+        assert!(m.contains("events[0].at = -1"), "{m}");
+        let m = msg("[[events]]\nat = 5.0\nplant = { mp = 5.0 }\n[[events]]\nat = 4.0\nplant = { mp = 1.0 }\n");
+        assert!(m.contains("events[1].at = 4"), "{m}");
+        let m = msg("[sensor]\nnoise_q = -1e-4\n");
+        assert!(m.contains("sensor.noise_q = -0.0001"), "{m}");
+        let m = msg("[sensor]\nnoize_q = 1e-4\n");
+        assert!(m.contains("noize_q"), "{m}");
+        let m = msg("[actuator]\ntau_max = [0.0, 100.0]\n");
+        assert!(m.contains("actuator.tau_max[0] = 0"), "{m}");
+        let m = msg("[actuator]\ndelay_ticks = 5000\n");
+        assert!(m.contains("actuator.delay_ticks = 5000"), "{m}");
+        let m = msg("[trajectory]\nkind = \"random-sines\"\nterms = 3\namplitude_max = 0.8\nomega_max = -4.0\nseed = 1\n");
+        assert!(m.contains("trajectory.omega_max = -4"), "{m}");
+        let c = parse("[trajectory]\nkind = \"random-sines\"\nterms = 3\namplitude_max = 0.8\nomega_max = 4.0\nseed = 3\n").unwrap();
+        assert_eq!(c.trajectory, trajectory::TrajectorySpec::random(3));
+    }
+}
