@@ -97,6 +97,18 @@ any_bit_pattern!(ControlReply {
     tick: u64,
     text: [u8; REPLY_TEXT],
 });
+any_bit_pattern!(PlantRequest {
+    kind: u32,
+    flags: u32,
+    text_len: u32,
+    text: [u8; PLANT_REQUEST_TEXT],
+});
+any_bit_pattern!(PlantReply {
+    ok: u32,
+    text_len: u32,
+    tick: u64,
+    text: [u8; PLANT_REPLY_TEXT],
+});
 any_bit_pattern!(DistNs {
     count: u64,
     p50: u64,

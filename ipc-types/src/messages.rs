@@ -66,6 +66,11 @@ pub const FLAG_END_OF_RUN: u32 = 1;
 /// Set on the controller's last torque command (zero torque after a controlled stop).
 pub const FLAG_FINAL_COMMAND: u32 = 2;
 
+/// Set on the plant's state of a tick at which the true arm changed (a
+/// scheduled `[[events]]` entry or an `armctl plant set`): the change acts
+/// from this state on.
+pub const FLAG_PLANT_EVENT: u32 = 4;
+
 /// The plant's joint state after integrating up to `t`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
@@ -380,6 +385,129 @@ impl ControlReply {
         r
     }
     /// The text, or why its bytes are refused.
+    pub fn text(&self) -> Result<&str, TextError> {
+        checked_text(&self.text, self.text_len)
+    }
+}
+
+/// Bytes of text in a plant control request (`mp=5 v1=3.5`).
+pub const PLANT_REQUEST_TEXT: usize = 256;
+/// Bytes of text in a plant control reply.
+pub const PLANT_REPLY_TEXT: usize = 1024;
+
+/// What an operator asks the plant's control service (a Rust-side type; on
+/// the bus the plain `u32` [`PlantRequest::kind`], like [`RequestKind`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum PlantRequestKind {
+    /// Change the true arm: `text` = `KEY=VALUE ...` (mp, m20, v1, v2, c1, c2),
+    /// applied at the plant's next tick.
+    Set = 0,
+    /// The plant's current parameters and the changes applied so far (JSON).
+    Get = 1,
+}
+
+impl PlantRequestKind {
+    pub const ALL: [PlantRequestKind; 2] = [Self::Set, Self::Get];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Set => "set",
+            Self::Get => "get",
+        }
+    }
+}
+
+/// Why a plant request is refused before its text is read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PlantRequestError {
+    #[error("unknown plant request kind {0} (known: 0 set, 1 get)")]
+    UnknownKind(u32),
+    #[error("unknown plant request flag bits 0x{0:x} (none are defined)")]
+    UnknownFlags(u32),
+    #[error("text: {0}")]
+    Text(TextError),
+}
+
+impl PlantRequestError {
+    pub fn cause(&self) -> &'static str {
+        match self {
+            Self::UnknownKind(_) => "unknown_kind",
+            Self::UnknownFlags(_) => "unknown_flags",
+            Self::Text(TextError::TooLong { .. }) => "text_too_long",
+            Self::Text(_) => "text_not_utf8",
+        }
+    }
+}
+
+/// A plant control request as it crosses the bus: plain integers and bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("arm::PlantRequest.v1")]
+pub struct PlantRequest {
+    /// A [`PlantRequestKind`] discriminant (any other value is refused by name).
+    pub kind: u32,
+    /// No flag is defined: any bit set is refused.
+    pub flags: u32,
+    pub text_len: u32,
+    pub text: [u8; PLANT_REQUEST_TEXT],
+}
+
+impl PlantRequest {
+    pub fn new(kind: PlantRequestKind, text: &str) -> Self {
+        let mut r = Self {
+            kind: kind as u32,
+            flags: 0,
+            text_len: 0,
+            text: [0; PLANT_REQUEST_TEXT],
+        };
+        let n = text.len().min(PLANT_REQUEST_TEXT);
+        r.text[..n].copy_from_slice(&text.as_bytes()[..n]);
+        r.text_len = n as u32;
+        r
+    }
+    /// The kind and the text, or why the request is refused.
+    pub fn decode(&self) -> Result<(PlantRequestKind, &str), PlantRequestError> {
+        let kind = PlantRequestKind::ALL
+            .iter()
+            .copied()
+            .find(|k| *k as u32 == self.kind)
+            .ok_or(PlantRequestError::UnknownKind(self.kind))?;
+        if self.flags != 0 {
+            return Err(PlantRequestError::UnknownFlags(self.flags));
+        }
+        let text = checked_text(&self.text, self.text_len).map_err(PlantRequestError::Text)?;
+        Ok((kind, text))
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("arm::PlantReply.v1")]
+pub struct PlantReply {
+    /// 1 accepted, 0 rejected.
+    pub ok: u32,
+    pub text_len: u32,
+    /// The tick from which an accepted change acts.
+    pub tick: u64,
+    pub text: [u8; PLANT_REPLY_TEXT],
+}
+
+impl PlantReply {
+    pub fn new(ok: bool, tick: u64, text: &str) -> Self {
+        let mut r = Self {
+            ok: ok as u32,
+            text_len: 0,
+            tick,
+            text: [0; PLANT_REPLY_TEXT],
+        };
+        let mut n = text.len().min(PLANT_REPLY_TEXT);
+        while !text.is_char_boundary(n) {
+            n -= 1;
+        }
+        r.text[..n].copy_from_slice(&text.as_bytes()[..n]);
+        r.text_len = n as u32;
+        r
+    }
     pub fn text(&self) -> Result<&str, TextError> {
         checked_text(&self.text, self.text_len)
     }

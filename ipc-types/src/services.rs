@@ -16,7 +16,8 @@ use iceoryx2::service::builder::request_response::{
 use iceoryx2::service::port_factory::server::ServerCreateError;
 
 use crate::{
-    ControlReply, ControlRequest, JointState, LoopStats, LoopTelemetry, Setpoint, TorqueCommand,
+    ControlReply, ControlRequest, JointState, LoopStats, LoopTelemetry, PlantReply, PlantRequest,
+    Setpoint, TorqueCommand,
 };
 
 /// Publisher/subscriber/notifier/listener of the inter-process (`ipc`) flavour.
@@ -329,6 +330,8 @@ pub mod topic {
     pub const TELEMETRY: &str = "telemetry";
     pub const CONTROL: &str = "control";
     pub const STATS: &str = "stats";
+    /// The plant's control service (`armctl plant set`).
+    pub const PLANT_CONTROL: &str = "plant_control";
 }
 
 /// Every service name of a namespace (for cleanup checks and `armctl`).
@@ -342,6 +345,7 @@ pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
         v.push((ns.service(&format!("{t}/ev")), MessagingPattern::Event));
     }
     v.push((ns.service(CONTROL), MessagingPattern::RequestResponse));
+    v.push((ns.service(PLANT_CONTROL), MessagingPattern::RequestResponse));
     for role in [ROLE_PLANT, ROLE_TRAJECTORY] {
         v.push((
             instance_service_name(ns, role),
@@ -740,6 +744,41 @@ pub fn control_service(node: &IpcNode, ns: &Namespace) -> Result<ControlService,
                     "ControlRequest/ControlReply ({}/{} bytes)",
                     core::mem::size_of::<ControlRequest>(),
                     core::mem::size_of::<ControlReply>()
+                )
+            };
+            open_failed(&name, classify_rr(&e), ours, e)
+        })
+}
+
+pub type PlantControlService = iceoryx2::service::port_factory::request_response::PortFactory<
+    ipc::Service,
+    PlantRequest,
+    (),
+    PlantReply,
+    (),
+>;
+
+/// The plant's control service (request-response): one server (the
+/// namespace's plant, which polls it off its step every few ms), a few
+/// operator clients.
+pub fn plant_control_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<PlantControlService, IpcError> {
+    let name = ns.service(topic::PLANT_CONTROL);
+    node.service_builder(&service_name(&name)?)
+        .request_response::<PlantRequest, PlantReply>()
+        .max_servers(1)
+        .max_clients(16)
+        .max_nodes(64)
+        .max_active_requests_per_client(4)
+        .open_or_create()
+        .map_err(|e| {
+            let ours = || {
+                format!(
+                    "PlantRequest/PlantReply ({}/{} bytes)",
+                    core::mem::size_of::<PlantRequest>(),
+                    core::mem::size_of::<PlantReply>()
                 )
             };
             open_failed(&name, classify_rr(&e), ours, e)

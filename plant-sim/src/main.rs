@@ -34,6 +34,7 @@ use scenario::{PlantSimCfg, PlantSummary};
 use tracing::{error, info, warn};
 
 mod faults;
+mod world;
 use faults::{Faults, Reject, SafeCause};
 
 #[derive(Debug, Parser)]
@@ -112,6 +113,14 @@ struct Sim {
     spin: bool,
     /// The last command accepted was the commander's final one.
     commander_done: bool,
+    /// The world around the arm: changes of the true arm, sensor, actuator,
+    /// and the control service through which an operator changes the arm.
+    changes: world::Changes,
+    sensor: world::Sensor,
+    actuator: world::Actuator,
+    control: world::Control,
+    /// The tick whose state carries [`FLAG_PLANT_EVENT`].
+    event_tick: Option<u64>,
 }
 
 /// Why the simulation stopped before the end of the run (the summary's
@@ -176,6 +185,7 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         )?,
         torque_svc,
     };
+    let control = world::Control::open(&node, &ns)?;
     let model = ArmModel::new(cfg.plant);
     let plant = Plant::new(
         model,
@@ -216,6 +226,11 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         lockstep: cli.common.mode == Mode::Lockstep,
         spin: false,
         commander_done: false,
+        changes: world::Changes::new(&cfg),
+        sensor: world::Sensor::new(cfg.sensor),
+        actuator: world::Actuator::new(cfg.actuator),
+        control,
+        event_tick: None,
     };
     let ticks = cli.common.ticks(&cfg);
     info!(
@@ -259,13 +274,49 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         sim.s.exit
     );
     sim.s.faults = sim.f.summary_fields();
+    let w = &mut sim.s.faults;
+    w.insert("plant_events".into(), sim.changes.summary());
+    w.insert(
+        "plant_events_unlisted".into(),
+        serde_json::json!(sim.changes.unlisted),
+    );
+    w.insert(
+        "plant_requests_refused".into(),
+        serde_json::json!(sim.changes.refused),
+    );
+    w.insert("sensor".into(), serde_json::json!(cfg.sensor));
+    w.insert("actuator".into(), serde_json::json!(cfg.actuator));
     Ok(sim.s)
 }
 
 impl Sim {
+    /// The changes of the true arm due at the tick about to be published
+    /// (scheduled ones and the operator's), before its state goes out: they
+    /// act from the step that starts at this tick.
+    fn apply_world(&mut self) {
+        let mut p = self.plant.model.p;
+        if self.changes.apply_due(self.k, self.plant.dt, &mut p) {
+            self.plant.model = ArmModel::new(p);
+            self.event_tick = Some(self.k);
+        }
+    }
+
+    /// Serves the plant control service (at most every few ms, never
+    /// blocking). `next_tick`: the tick whose publication applies a change.
+    fn poll_control(&mut self, next_tick: u64) {
+        let p = self.plant.model.p;
+        self.control
+            .poll(now_ns(), next_tick, &p, &mut self.changes);
+    }
+
     fn publish_state(&mut self, end: bool) {
-        let st = self.plant.state;
+        self.apply_world();
+        let st = self.sensor.read(self.k, &self.plant.state);
         self.state_stamp = now_ns();
+        let mut flags = if end { FLAG_END_OF_RUN } else { 0 };
+        if self.event_tick == Some(self.k) {
+            flags |= FLAG_PLANT_EVENT;
+        }
         let msg = JointState {
             seq: self.k,
             stamp_ns: self.state_stamp,
@@ -273,7 +324,7 @@ impl Sim {
             q: st.q.into(),
             qd: st.qd.into(),
             qdd: st.qdd.into(),
-            flags: if end { FLAG_END_OF_RUN } else { 0 },
+            flags,
             epoch: self.epoch,
         };
         send(&self.io.state_pub, msg);
@@ -504,6 +555,7 @@ impl Sim {
             self.wait_torque_event(10_000_000);
         }
         while self.k < ticks {
+            self.poll_control(self.k);
             self.publish_state(false);
             let since = now_ns();
             while !self.take_torques()? {
@@ -516,9 +568,10 @@ impl Sim {
                 self.wait_torque_event(100_000_000);
             }
             let tau = if self.f.safe == Some(SafeCause::JointLimit) {
+                self.actuator.through(Vector2::zeros());
                 self.brake()
             } else {
-                self.held
+                self.actuator.through(self.held)
             };
             self.step(tau)?;
         }
@@ -597,12 +650,22 @@ impl Sim {
             let late = now.saturating_sub(deadline);
             self.lateness.record(late);
             let tau = self.torque_for_step(now, late < period_ns);
+            // the command goes through the drives; the plant's own safe-state
+            // torque does not (the delay line still advances)
+            let tau = if self.f.safe.is_none() {
+                self.actuator.through(tau)
+            } else {
+                self.actuator.through(Vector2::zeros());
+                tau
+            };
             self.step(tau)?;
             let end = end_tick.is_some_and(|n| self.k >= n);
             self.publish_state(end);
             if end {
                 return Ok(());
             }
+            // off the step: the next tick's publication applies a change
+            self.poll_control(self.k + 1);
         }
     }
 }

@@ -577,7 +577,8 @@ fn overlay(base: &mut toml::Table, top: toml::Table) {
             // a tagged table of another kind (`[trajectory] kind = "random-sines"`
             // over the base's sines) replaces the base's: its keys are not ours
             (Some(toml::Value::Table(b)), toml::Value::Table(t))
-                if t.get("kind").is_some_and(|kind| b.get("kind") != Some(kind)) =>
+                if t.get("kind")
+                    .is_some_and(|kind| b.get("kind") != Some(kind)) =>
             {
                 *b = t;
             }

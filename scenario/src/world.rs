@@ -232,7 +232,11 @@ pub(crate) fn validate(
             ));
         }
         p = e.plant.check_on(&p).map_err(|err| {
-            InvalidConfig::value(format!("events[{i}].plant.{}", err.key), err.value, err.reason)
+            InvalidConfig::value(
+                format!("events[{i}].plant.{}", err.key),
+                err.value,
+                err.reason,
+            )
         })?;
     }
     for (k, v) in [
@@ -323,7 +327,10 @@ mod scenario_tests {
         assert_eq!(c.actuator.tau_max, Some([300.0, 100.0]));
         let msg = |extra: &str| parse(extra).unwrap_err().to_string();
         let m = msg("[[events]]\nat = 10.0\nplant = { mp = -5.0 }\n");
-        assert!(m.contains("events[0].plant.mp = -5") && m.contains("w.toml"), "{m}");
+        assert!(
+            m.contains("events[0].plant.mp = -5") && m.contains("w.toml"),
+            "{m}"
+        );
         let m = msg("[[events]]\nat = 10.0\nplant = { mass = 5.0 }\n");
         assert!(m.contains("mass"), "{m}");
         let m = msg("[[events]]\nat = -1.0\nplant = { mp = 5.0 }\n");

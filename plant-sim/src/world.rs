@@ -1,0 +1,430 @@
+//! The world the plant simulates around the arm: scheduled and operator
+//! changes of the true arm, the sensor (noise, encoder quantisation, delay)
+//! between the arm and the published state, and the actuator (saturation,
+//! delay) between the command and the applied torque.
+//!
+//! Everything here is a function of the tick and the seed, so lockstep runs
+//! stay bit-identical. The delay lines and the event log are allocated once
+//! at start; an applied change is logged once (a rare event, like a safe
+//! state) and listed in the summary.
+
+use arm_model::{ArmParams, PlantState};
+use iceoryx2::prelude::ipc;
+use ipc_types::{IpcError, IpcNode, Namespace, PlantReply, PlantRequest, PlantRequestKind};
+use nalgebra::Vector2;
+use scenario::{ActuatorCfg, PlantChange, ScenarioConfig, SensorCfg};
+use serde_json::json;
+use trajectory::rng::SplitMix64;
+
+/// What the plant publishes: the true state through noise, the encoder and
+/// a delay line.
+pub struct Sensor {
+    cfg: SensorCfg,
+    rng: SplitMix64,
+    /// The last `delay_ticks + 1` measurements, a ring.
+    ring: Vec<PlantState>,
+    /// Measurements taken so far (ring position).
+    taken: u64,
+    last: Option<(u64, PlantState)>,
+    ideal: bool,
+}
+
+impl Sensor {
+    pub fn new(cfg: SensorCfg) -> Self {
+        Self {
+            cfg,
+            rng: SplitMix64::new(cfg.seed),
+            ring: vec![PlantState::default(); cfg.delay_ticks as usize + 1],
+            taken: 0,
+            last: None,
+            ideal: cfg.noise_q == 0.0
+                && cfg.noise_qd == 0.0
+                && cfg.quantum_q == 0.0
+                && cfg.delay_ticks == 0,
+        }
+    }
+
+    /// The state published at tick `k` for the true state `st` (once per
+    /// tick: a second call for the same tick gives the same reading and
+    /// draws nothing).
+    pub fn read(&mut self, k: u64, st: &PlantState) -> PlantState {
+        if self.ideal {
+            return *st;
+        }
+        if let Some((lk, m)) = self.last {
+            if lk == k {
+                return m;
+            }
+        }
+        let c = &self.cfg;
+        let mut m = *st;
+        // four draws per tick, always, so the stream depends on the tick only
+        let n = [
+            self.rng.gaussian(),
+            self.rng.gaussian(),
+            self.rng.gaussian(),
+            self.rng.gaussian(),
+        ];
+        for j in 0..2 {
+            m.q[j] += c.noise_q * n[j];
+            m.qd[j] += c.noise_qd * n[2 + j];
+            if c.quantum_q > 0.0 {
+                // the encoder counts whole increments of its resolution
+                m.q[j] = (m.q[j] / c.quantum_q).round() * c.quantum_q;
+            }
+        }
+        let len = self.ring.len() as u64;
+        if self.taken == 0 {
+            // before the line has filled, the first measurement stands
+            self.ring.fill(m);
+        }
+        self.ring[(self.taken % len) as usize] = m;
+        self.taken += 1;
+        // the oldest of the last delay+1 measurements: d ticks ago
+        let out = self.ring[(self.taken % len) as usize];
+        self.last = Some((k, out));
+        out
+    }
+}
+
+/// What the plant applies: the command through a delay line and the
+/// drives' own saturation.
+pub struct Actuator {
+    cfg: ActuatorCfg,
+    ring: Vec<Vector2<f64>>,
+    steps: u64,
+}
+
+impl Actuator {
+    pub fn new(cfg: ActuatorCfg) -> Self {
+        Self {
+            cfg,
+            ring: vec![Vector2::zeros(); cfg.delay_ticks as usize + 1],
+            steps: 0,
+        }
+    }
+
+    /// The torque applied over this step when `commanded` is the command
+    /// held now (called once per step; the line advances every step).
+    pub fn through(&mut self, commanded: Vector2<f64>) -> Vector2<f64> {
+        let len = self.ring.len() as u64;
+        self.ring[(self.steps % len) as usize] = commanded;
+        self.steps += 1;
+        let mut tau = self.ring[(self.steps % len) as usize];
+        if let Some(m) = self.cfg.tau_max {
+            for j in 0..2 {
+                tau[j] = tau[j].clamp(-m[j], m[j]);
+            }
+        }
+        tau
+    }
+}
+
+/// Where a change of the true arm came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// An `[[events]]` entry of the scenario (its index).
+    Scenario(usize),
+    /// `armctl plant set` (the request's text).
+    Operator,
+}
+
+/// One change applied to the true arm.
+#[derive(Debug, Clone)]
+pub struct Applied {
+    pub tick: u64,
+    pub t: f64,
+    pub source: Source,
+    pub change: PlantChange,
+    pub after: ArmParams,
+}
+
+/// Most operator changes waiting for their tick, and most changes listed.
+const PENDING_MAX: usize = 16;
+const APPLIED_MAX: usize = 1024;
+
+/// The scheduled and the operator's changes of the true arm.
+pub struct Changes {
+    /// `[[events]]` as (tick, change, index), in time order.
+    scheduled: Vec<(u64, PlantChange, usize)>,
+    next: usize,
+    pending: Vec<PlantChange>,
+    pub applied: Vec<Applied>,
+    /// Changes beyond the list's capacity (applied, not listed).
+    pub unlisted: u64,
+    /// Requests refused, by cause.
+    pub refused: std::collections::BTreeMap<&'static str, u64>,
+}
+
+impl Changes {
+    pub fn new(cfg: &ScenarioConfig) -> Self {
+        Self {
+            scheduled: cfg
+                .events
+                .iter()
+                .enumerate()
+                .map(|(i, e)| (cfg.event_tick(e.at), e.plant, i))
+                .collect(),
+            next: 0,
+            pending: Vec::with_capacity(PENDING_MAX),
+            applied: Vec::with_capacity(cfg.events.len().min(APPLIED_MAX) + PENDING_MAX),
+            unlisted: 0,
+            refused: Default::default(),
+        }
+    }
+
+    /// Applies every change due at or before tick `k` to `p`; true if any
+    /// did (the state of tick `k` is flagged).
+    pub fn apply_due(&mut self, k: u64, dt: f64, p: &mut ArmParams) -> bool {
+        let mut any = false;
+        while let Some(&(tick, change, i)) = self.scheduled.get(self.next) {
+            if tick > k {
+                break;
+            }
+            self.next += 1;
+            any |= self.apply(k, dt, p, change, Source::Scenario(i));
+        }
+        let pending = core::mem::take(&mut self.pending);
+        for change in &pending {
+            any |= self.apply(k, dt, p, *change, Source::Operator);
+        }
+        self.pending = pending;
+        self.pending.clear();
+        any
+    }
+
+    fn apply(
+        &mut self,
+        k: u64,
+        dt: f64,
+        p: &mut ArmParams,
+        change: PlantChange,
+        source: Source,
+    ) -> bool {
+        // checked at load (events) or when accepted (operator) against the
+        // arm as it then was; a later change may still make it unphysical
+        let after = match change.check_on(p) {
+            Ok(a) => a,
+            Err(e) => {
+                tracing::warn!(
+                    "plant-sim: tick {k}: change {} not applied: {e}",
+                    change.to_text()
+                );
+                *self.refused.entry("unphysical_at_tick").or_default() += 1;
+                return false;
+            }
+        };
+        *p = after;
+        let t = k as f64 * dt;
+        let from = match source {
+            Source::Scenario(i) => format!("events[{i}]"),
+            Source::Operator => "armctl plant set".to_string(),
+        };
+        tracing::info!(
+            "plant-sim: tick {k} (t = {t} s): {} ({from}); the true arm now has mp = {}, m20 = {}, v = [{}, {}], C = [{}, {}]",
+            change.to_text(),
+            after.mp,
+            after.m20,
+            after.v1,
+            after.v2,
+            after.c1,
+            after.c2
+        );
+        if self.applied.len() < APPLIED_MAX {
+            self.applied.push(Applied {
+                tick: k,
+                t,
+                source,
+                change,
+                after,
+            });
+        } else {
+            self.unlisted += 1;
+        }
+        true
+    }
+
+    /// Takes an operator change, to be applied at the next tick; false if
+    /// too many wait already.
+    pub fn submit(&mut self, change: PlantChange) -> bool {
+        if self.pending.len() >= PENDING_MAX {
+            return false;
+        }
+        self.pending.push(change);
+        true
+    }
+
+    pub fn summary(&self) -> serde_json::Value {
+        let list: Vec<_> = self
+            .applied
+            .iter()
+            .map(|a| {
+                let change: serde_json::Map<String, serde_json::Value> = a
+                    .change
+                    .entries()
+                    .into_iter()
+                    .map(|(k, v)| (k.to_string(), json!(v)))
+                    .collect();
+                json!({
+                    "tick": a.tick,
+                    "t": a.t,
+                    "source": match a.source {
+                        Source::Scenario(i) => format!("events[{i}]"),
+                        Source::Operator => "armctl".to_string(),
+                    },
+                    "change": change,
+                    "mp": a.after.mp,
+                    "m20": a.after.m20,
+                    "v": [a.after.v1, a.after.v2],
+                    "c": [a.after.c1, a.after.c2],
+                })
+            })
+            .collect();
+        json!(list)
+    }
+}
+
+pub type Server = iceoryx2::port::server::Server<ipc::Service, PlantRequest, (), PlantReply, ()>;
+
+/// The plant's control service: polled off the step, at most every
+/// [`POLL_NS`], never blocking.
+pub struct Control {
+    _svc: ipc_types::PlantControlService,
+    port: Server,
+    last_poll_ns: u64,
+}
+
+/// How often the plant looks at its control service, ns.
+pub const POLL_NS: u64 = 5_000_000;
+
+impl Control {
+    pub fn open(node: &IpcNode, ns: &Namespace) -> Result<Self, IpcError> {
+        let svc = ipc_types::plant_control_service(node, ns)?;
+        let port = svc
+            .server_builder()
+            .create()
+            .map_err(|e| IpcError::Iceoryx {
+                what: "plant control server".into(),
+                service: ns.service(ipc_types::topic::PLANT_CONTROL),
+                detail: format!("{e:?}"),
+            })?;
+        Ok(Self {
+            _svc: svc,
+            port,
+            last_poll_ns: 0,
+        })
+    }
+
+    /// Serves the requests that came in, if the last look is `POLL_NS` ago.
+    /// `next_tick`: the tick from which an accepted change acts; `p`: the
+    /// arm as it is now.
+    pub fn poll(&mut self, now_ns: u64, next_tick: u64, p: &ArmParams, changes: &mut Changes) {
+        if now_ns.saturating_sub(self.last_poll_ns) < POLL_NS {
+            return;
+        }
+        self.last_poll_ns = now_ns;
+        while let Ok(Some(req)) = self.port.receive() {
+            // plain integers and bytes: any bit pattern is a value; decode judges it
+            let r = *req;
+            let reply = match r.decode() {
+                Err(e) => {
+                    *changes.refused.entry(e.cause()).or_default() += 1;
+                    PlantReply::new(false, 0, &format!("plant-sim: refused: {e}"))
+                }
+                Ok((PlantRequestKind::Get, _)) => PlantReply::new(
+                    true,
+                    next_tick,
+                    &json!({
+                        "tick": next_tick,
+                        "mp": p.mp, "m20": p.m20, "v": [p.v1, p.v2], "c": [p.c1, p.c2],
+                        "applied": changes.summary(),
+                    })
+                    .to_string(),
+                ),
+                Ok((PlantRequestKind::Set, text)) => set(text, next_tick, p, changes),
+            };
+            let _ = req.send_copy(reply);
+        }
+    }
+}
+
+fn set(text: &str, next_tick: u64, p: &ArmParams, changes: &mut Changes) -> PlantReply {
+    let change = match PlantChange::parse(text) {
+        Ok(c) => c,
+        Err(e) => {
+            *changes.refused.entry("bad_change").or_default() += 1;
+            return PlantReply::new(false, 0, &format!("plant-sim: refused: {e}"));
+        }
+    };
+    if let Err(e) = change.check_on(p) {
+        *changes.refused.entry("bad_change").or_default() += 1;
+        return PlantReply::new(false, 0, &format!("plant-sim: refused: {e}"));
+    }
+    if !changes.submit(change) {
+        *changes.refused.entry("busy").or_default() += 1;
+        return PlantReply::new(
+            false,
+            0,
+            "plant-sim: refused: too many changes waiting for the next tick; try again",
+        );
+    }
+    PlantReply::new(
+        true,
+        next_tick,
+        &format!("plant-sim: {} from tick {next_tick}", change.to_text()),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sensor_delays_by_its_ticks_and_quantises() {
+        let mut s = Sensor::new(SensorCfg {
+            delay_ticks: 2,
+            quantum_q: 0.01,
+            ..SensorCfg::default()
+        });
+        let st = |x: f64| PlantState {
+            q: Vector2::new(x, -x),
+            ..Default::default()
+        };
+        let out: Vec<f64> = (0..5)
+            .map(|k| s.read(k, &st(0.1 * k as f64 + 0.004)).q[0])
+            .collect();
+        // k = 0, 1 see the first reading, then two ticks late, on the 0.01 grid
+        assert_eq!(out, vec![0.0, 0.0, 0.0, 0.1, 0.2]);
+        assert_eq!(s.read(4, &st(9.0)).q[0], 0.2, "one reading per tick");
+    }
+
+    #[test]
+    fn the_actuator_delays_then_saturates() {
+        let mut a = Actuator::new(ActuatorCfg {
+            tau_max: Some([5.0, 5.0]),
+            delay_ticks: 1,
+        });
+        let v = |x: f64| Vector2::new(x, -x);
+        assert_eq!(a.through(v(1.0)), v(0.0));
+        assert_eq!(a.through(v(9.0)), v(1.0));
+        assert_eq!(a.through(v(2.0)), v(5.0));
+    }
+
+    #[test]
+    fn seeded_noise_repeats_for_a_seed_and_not_for_another() {
+        let cfg = |seed| SensorCfg {
+            noise_q: 1e-3,
+            noise_qd: 1e-2,
+            seed,
+            ..SensorCfg::default()
+        };
+        let run = |seed| {
+            let mut s = Sensor::new(cfg(seed));
+            (0..100)
+                .map(|k| s.read(k, &PlantState::default()).q[0].to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5), run(6));
+    }
+}
