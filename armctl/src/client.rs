@@ -188,3 +188,110 @@ impl StatsSub {
         None
     }
 }
+
+/// True if no live server is left on the plant control service (dead nodes
+/// cleaned first, as for the daemon's).
+fn plant_gone(svc: &ipc_types::PlantControlService) -> bool {
+    use iceoryx2::prelude::PortFactory;
+    let mut dead = false;
+    let _ = svc.nodes(|state| {
+        if matches!(state, iceoryx2::prelude::NodeState::Dead(_)) {
+            dead = true;
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    if dead {
+        ipc_types::cleanup_dead_nodes();
+    }
+    svc.dynamic_config().number_of_servers() == 0
+}
+
+/// Sends one request to the plant's control service and waits (bounded) for
+/// the reply; the plant looks at its service every few ms.
+pub fn plant_request(t: &Target, req: ipc_types::PlantRequest) -> Result<Answer, NoAnswer> {
+    use iceoryx2::service::port_factory::client::ClientCreateError;
+    let fail = |m: String| NoAnswer(m);
+    if !(t.timeout.is_finite() && t.timeout > 0.0) {
+        return Err(fail(format!("--timeout {}: must be > 0", t.timeout)));
+    }
+    let ns = ipc_types::Namespace::new(&t.namespace).map_err(|e| fail(e.to_string()))?;
+    // Only a plant creates its control service: an operator that created it
+    // would keep a stopped system's service alive and wait for nobody.
+    let name = ns.service(ipc_types::topic::PLANT_CONTROL);
+    if !ipc_types::services_left(&ns).contains(&name) {
+        return Err(fail(format!(
+            "no plant is running in namespace {:?} (no {name} service)",
+            t.namespace
+        )));
+    }
+    let node = ipc_types::create_node("armctl").map_err(|e| fail(e.to_string()))?;
+    let svc = ipc_types::plant_control_service(&node, &ns).map_err(|e| fail(e.to_string()))?;
+    let deadline = Instant::now() + Duration::from_secs_f64(t.timeout);
+    let client = loop {
+        match svc.client_builder().create() {
+            Ok(c) => break c,
+            Err(ClientCreateError::ExceedsMaxSupportedClients) if Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            Err(ClientCreateError::ExceedsMaxSupportedClients) => {
+                return Ok(Answer {
+                    ok: false,
+                    text: format!(
+                        "the plant control service of namespace {:?} is busy: every client slot stayed \
+                         taken for --timeout {} s; try again",
+                        t.namespace, t.timeout
+                    ),
+                    tick: 0,
+                });
+            }
+            Err(e) => return Err(fail(format!("cannot create client: {e:?}"))),
+        }
+    };
+    loop {
+        let pending = client
+            .send_copy(req)
+            .map_err(|e| fail(format!("cannot send: {e:?}")))?;
+        if pending.number_of_server_connections() > 0 {
+            let mut last_check = Instant::now();
+            loop {
+                match pending.receive() {
+                    Ok(Some(reply)) => {
+                        return Ok(Answer {
+                            ok: reply.ok == 1,
+                            text: reply
+                                .text()
+                                .map(str::to_string)
+                                .unwrap_or_else(|e| format!("(unreadable reply text: {e})")),
+                            tick: reply.tick,
+                        })
+                    }
+                    Ok(None) => {}
+                    Err(e) => return Err(fail(format!("receiving the reply failed: {e:?}"))),
+                }
+                if last_check.elapsed() >= Duration::from_millis(100) {
+                    last_check = Instant::now();
+                    if plant_gone(&svc) {
+                        return Err(fail(format!(
+                            "the plant of namespace {:?} went away before answering (killed or run ended)",
+                            t.namespace
+                        )));
+                    }
+                }
+                if Instant::now() >= deadline {
+                    return Err(fail(format!(
+                        "no reply from the plant of namespace {:?} within {} s",
+                        t.namespace, t.timeout
+                    )));
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        if Instant::now() >= deadline {
+            return Err(fail(format!(
+                "no plant is serving in namespace {:?} (waited {} s)",
+                t.namespace, t.timeout
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

@@ -12,7 +12,7 @@ use ipc_types::api;
 use ipc_types::{ControlRequest, RequestKind, REQUEST_RESUME};
 use serde_json::Value;
 
-use client::{request, Answer, NoAnswer, StatsSub, Target};
+use client::{plant_request, request, Answer, NoAnswer, StatsSub, Target};
 
 /// Exit codes: 0 accepted, 1 rejected by the daemon (or any other failure),
 /// 2 no daemon answered.
@@ -219,11 +219,35 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Change the simulated world: the true arm's payload or friction, from
+    /// the plant's next tick (logged, flagged in the joint state, listed in
+    /// the plant's summary). Exit codes: 0 accepted, 1 refused, 2 no plant.
+    Plant {
+        #[command(subcommand)]
+        cmd: PlantCmd,
+    },
     /// Remove resources left by killed processes; with --namespace, exit non-zero
     /// if any service of that namespace is still present afterwards.
     Cleanup {
         #[arg(long)]
         namespace: Option<String>,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum PlantCmd {
+    /// Set true-arm parameters: mp (payload, kg), m20 (link-2 mass, kg),
+    /// v1, v2 (viscous friction, N·m·s/rad), c1, c2 (Coulomb friction, N·m).
+    Set {
+        #[arg(value_name = "KEY=VALUE", required = true)]
+        set: Vec<String>,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Show the true arm's current parameters and the changes applied (JSON).
+    Get {
+        #[command(flatten)]
+        target: Target,
     },
 }
 
@@ -295,8 +319,29 @@ fn read_json(p: &Path) -> anyhow::Result<Value> {
     serde_json::from_str(&text).with_context(|| p.display().to_string())
 }
 
+/// `armctl plant set|get`: checked here first (a bad key or value is named
+/// without asking anyone), then the plant decides against its current arm.
+fn plant(cmd: PlantCmd) -> anyhow::Result<ExitCode> {
+    use ipc_types::{PlantRequest, PlantRequestKind};
+    let (target, req) = match cmd {
+        PlantCmd::Set { set, target } => {
+            let text = set.join(" ");
+            if let Err(e) = scenario::PlantChange::parse(&text) {
+                eprintln!("armctl plant set: {e}");
+                return Ok(ExitCode::from(REJECTED));
+            }
+            (target, PlantRequest::new(PlantRequestKind::Set, &text))
+        }
+        PlantCmd::Get { target } => (target, PlantRequest::new(PlantRequestKind::Get, "")),
+    };
+    let a = plant_request(&target, req)?;
+    say(&a);
+    Ok(exit(a.ok))
+}
+
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.cmd {
+        Cmd::Plant { cmd } => plant(cmd),
         Cmd::List {
             namespace: Some(ns),
             json,
