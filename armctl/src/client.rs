@@ -218,15 +218,19 @@ pub fn plant_request(t: &Target, req: ipc_types::PlantRequest) -> Result<Answer,
     // Only a plant creates its control service: an operator that created it
     // would keep a stopped system's service alive and wait for nobody.
     let name = ns.service(ipc_types::topic::PLANT_CONTROL);
-    if !ipc_types::services_left(&ns).contains(&name) {
-        return Err(fail(format!(
-            "no plant is running in namespace {:?} (no {name} service)",
-            t.namespace
-        )));
+    let deadline = Instant::now() + Duration::from_secs_f64(t.timeout);
+    // a plant just starting may not have created it yet: wait, bounded
+    while !ipc_types::services_left(&ns).contains(&name) {
+        if Instant::now() >= deadline {
+            return Err(fail(format!(
+                "no plant is running in namespace {:?} (no {name} service within {} s)",
+                t.namespace, t.timeout
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(20));
     }
     let node = ipc_types::create_node("armctl").map_err(|e| fail(e.to_string()))?;
     let svc = ipc_types::plant_control_service(&node, &ns).map_err(|e| fail(e.to_string()))?;
-    let deadline = Instant::now() + Duration::from_secs_f64(t.timeout);
     let client = loop {
         match svc.client_builder().create() {
             Ok(c) => break c,
