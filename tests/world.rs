@@ -122,7 +122,10 @@ fn armctl_plant_set_changes_the_payload_of_a_realtime_run() {
     for (what, (ok, text)) in &replies {
         assert!(!ok, "{what} accepted: {text}");
     }
-    assert!(replies[0].1 .1.contains("unknown plant request kind 99"), "{replies:?}");
+    assert!(
+        replies[0].1 .1.contains("unknown plant request kind 99"),
+        "{replies:?}"
+    );
     assert!(replies[1].1 .1.contains("flag bits 0x8"), "{replies:?}");
     assert!(replies[2].1 .1.contains("text_len 100000"), "{replies:?}");
     assert!(replies[3].1 .1.contains("not valid UTF-8"), "{replies:?}");
@@ -196,7 +199,10 @@ fn seeded_sensor_noise_is_bit_identical_across_lockstep_runs() {
     let (r2, _) = lockstep("world-noise-2", &a, "adaptive-indirect", 2.0);
     let (r3, _) = lockstep("world-noise-3", &b, "adaptive-indirect", 2.0);
     assert_eq!(r1, r2, "two runs with seed 7 differ");
-    assert_ne!(r1, r3, "seeds 7 and 8 gave the same run: no noise reached the controller");
+    assert_ne!(
+        r1, r3,
+        "seeds 7 and 8 gave the same run: no noise reached the controller"
+    );
     assert_eq!(p1["sensor"]["seed"], 7);
     assert_eq!(p1["sensor"]["noise_q"], 1e-4);
 }
@@ -212,11 +218,20 @@ fn bad_events_sensor_and_actuator_are_refused_naming_file_key_and_value() {
             "events[0].plant.mp = -5",
         ),
         ("[[events]]\nat = 10.0\nplant = { mass = 5.0 }\n", "mass"),
-        ("[[events]]\nat = nan\nplant = { mp = 5.0 }\n", "events[0].at = NaN"),
+        (
+            "[[events]]\nat = nan\nplant = { mp = 5.0 }\n",
+            "events[0].at = NaN",
+        ),
         ("[sensor]\nnoise_q = -1e-4\n", "sensor.noise_q = -0.0001"),
         ("[sensor]\nnoize_q = 1e-4\n", "noize_q"),
-        ("[actuator]\ntau_max = [0.0, 100.0]\n", "actuator.tau_max[0] = 0"),
-        ("[actuator]\ndelay_ticks = 5000\n", "actuator.delay_ticks = 5000"),
+        (
+            "[actuator]\ntau_max = [0.0, 100.0]\n",
+            "actuator.tau_max[0] = 0",
+        ),
+        (
+            "[actuator]\ndelay_ticks = 5000\n",
+            "actuator.delay_ticks = 5000",
+        ),
     ];
     for (i, (text, named)) in cases.iter().enumerate() {
         let file = format!("bad{i}.toml");
