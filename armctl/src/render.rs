@@ -290,6 +290,29 @@ pub fn summary(s: &Value) -> String {
             field(p, "zero_torque_steps"),
             summary_gaps("command", p.get("command_gaps"))
         );
+        // the world's changes (issue 11): one line each, only when there were any
+        for e in p
+            .get("plant_events")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+        {
+            let change: Vec<String> = e
+                .get("change")
+                .and_then(Value::as_object)
+                .into_iter()
+                .flatten()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect();
+            let _ = writeln!(
+                o,
+                "plant event: tick {} (t = {} s) {} ({})",
+                field(e, "tick"),
+                field(e, "t"),
+                change.join(" "),
+                e.get("source").and_then(Value::as_str).unwrap_or("?")
+            );
+        }
     }
     o
 }

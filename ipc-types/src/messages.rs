@@ -558,3 +558,33 @@ pub struct LoopStats {
     pub safe_state: u32,
     pub _pad: u32,
 }
+
+#[cfg(test)]
+mod plant_request_tests {
+    use super::*;
+
+    /// What a hostile peer can put in a plant request is refused by name,
+    /// never read past its buffer or as an out-of-range enum.
+    #[test]
+    fn hostile_plant_requests_are_refused_naming_the_cause() {
+        let ok = PlantRequest::new(PlantRequestKind::Set, "mp=5");
+        assert_eq!(ok.decode(), Ok((PlantRequestKind::Set, "mp=5")));
+        let mut r = ok;
+        r.kind = u32::MAX;
+        assert_eq!(r.decode(), Err(PlantRequestError::UnknownKind(u32::MAX)));
+        let mut r = ok;
+        r.flags = 1;
+        assert_eq!(r.decode(), Err(PlantRequestError::UnknownFlags(1)));
+        let mut r = ok;
+        r.text_len = PLANT_REQUEST_TEXT as u32 + 1;
+        assert_eq!(r.decode().unwrap_err().cause(), "text_too_long");
+        let mut r = ok;
+        r.text[1] = 0xc0;
+        assert_eq!(r.decode().unwrap_err().cause(), "text_not_utf8");
+        let long = "x".repeat(5000);
+        assert_eq!(
+            PlantReply::new(true, 1, &long).text().unwrap().len(),
+            PLANT_REPLY_TEXT
+        );
+    }
+}

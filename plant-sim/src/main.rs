@@ -116,8 +116,8 @@ struct Sim {
     /// The world around the arm: changes of the true arm, sensor, actuator,
     /// and the control service through which an operator changes the arm.
     changes: world::Changes,
-    sensor: world::Sensor,
-    actuator: world::Actuator,
+    sensor: scenario::Sensor,
+    actuator: scenario::Actuator,
     control: world::Control,
     /// The tick whose state carries [`FLAG_PLANT_EVENT`].
     event_tick: Option<u64>,
@@ -227,8 +227,8 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         spin: false,
         commander_done: false,
         changes: world::Changes::new(&cfg),
-        sensor: world::Sensor::new(cfg.sensor),
-        actuator: world::Actuator::new(cfg.actuator),
+        sensor: scenario::Sensor::new(cfg.sensor),
+        actuator: scenario::Actuator::new(cfg.actuator),
         control,
         event_tick: None,
     };

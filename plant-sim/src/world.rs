@@ -1,124 +1,16 @@
-//! The world the plant simulates around the arm: scheduled and operator
-//! changes of the true arm, the sensor (noise, encoder quantisation, delay)
-//! between the arm and the published state, and the actuator (saturation,
-//! delay) between the command and the applied torque.
+//! The changes of the true arm the plant applies (scheduled `[[events]]` and
+//! the operator's `armctl plant set`), and the plant control service. The
+//! sensor and actuator models are `scenario::{Sensor, Actuator}` (pure, so
+//! the in-process runner can use the same ones).
 //!
-//! Everything here is a function of the tick and the seed, so lockstep runs
-//! stay bit-identical. The delay lines and the event log are allocated once
-//! at start; an applied change is logged once (a rare event, like a safe
-//! state) and listed in the summary.
+//! The event log is allocated once at start; an applied change is logged
+//! once (a rare event, like a safe state) and listed in the summary.
 
-use arm_model::{ArmParams, PlantState};
+use arm_model::ArmParams;
 use iceoryx2::prelude::ipc;
 use ipc_types::{IpcError, IpcNode, Namespace, PlantReply, PlantRequest, PlantRequestKind};
-use nalgebra::Vector2;
-use scenario::{ActuatorCfg, PlantChange, ScenarioConfig, SensorCfg};
+use scenario::{PlantChange, ScenarioConfig};
 use serde_json::json;
-use trajectory::rng::SplitMix64;
-
-/// What the plant publishes: the true state through noise, the encoder and
-/// a delay line.
-pub struct Sensor {
-    cfg: SensorCfg,
-    rng: SplitMix64,
-    /// The last `delay_ticks + 1` measurements, a ring.
-    ring: Vec<PlantState>,
-    /// Measurements taken so far (ring position).
-    taken: u64,
-    last: Option<(u64, PlantState)>,
-    ideal: bool,
-}
-
-impl Sensor {
-    pub fn new(cfg: SensorCfg) -> Self {
-        Self {
-            cfg,
-            rng: SplitMix64::new(cfg.seed),
-            ring: vec![PlantState::default(); cfg.delay_ticks as usize + 1],
-            taken: 0,
-            last: None,
-            ideal: cfg.noise_q == 0.0
-                && cfg.noise_qd == 0.0
-                && cfg.quantum_q == 0.0
-                && cfg.delay_ticks == 0,
-        }
-    }
-
-    /// The state published at tick `k` for the true state `st` (once per
-    /// tick: a second call for the same tick gives the same reading and
-    /// draws nothing).
-    pub fn read(&mut self, k: u64, st: &PlantState) -> PlantState {
-        if self.ideal {
-            return *st;
-        }
-        if let Some((lk, m)) = self.last {
-            if lk == k {
-                return m;
-            }
-        }
-        let c = &self.cfg;
-        let mut m = *st;
-        // four draws per tick, always, so the stream depends on the tick only
-        let n = [
-            self.rng.gaussian(),
-            self.rng.gaussian(),
-            self.rng.gaussian(),
-            self.rng.gaussian(),
-        ];
-        for j in 0..2 {
-            m.q[j] += c.noise_q * n[j];
-            m.qd[j] += c.noise_qd * n[2 + j];
-            if c.quantum_q > 0.0 {
-                // the encoder counts whole increments of its resolution
-                m.q[j] = (m.q[j] / c.quantum_q).round() * c.quantum_q;
-            }
-        }
-        let len = self.ring.len() as u64;
-        if self.taken == 0 {
-            // before the line has filled, the first measurement stands
-            self.ring.fill(m);
-        }
-        self.ring[(self.taken % len) as usize] = m;
-        self.taken += 1;
-        // the oldest of the last delay+1 measurements: d ticks ago
-        let out = self.ring[(self.taken % len) as usize];
-        self.last = Some((k, out));
-        out
-    }
-}
-
-/// What the plant applies: the command through a delay line and the
-/// drives' own saturation.
-pub struct Actuator {
-    cfg: ActuatorCfg,
-    ring: Vec<Vector2<f64>>,
-    steps: u64,
-}
-
-impl Actuator {
-    pub fn new(cfg: ActuatorCfg) -> Self {
-        Self {
-            cfg,
-            ring: vec![Vector2::zeros(); cfg.delay_ticks as usize + 1],
-            steps: 0,
-        }
-    }
-
-    /// The torque applied over this step when `commanded` is the command
-    /// held now (called once per step; the line advances every step).
-    pub fn through(&mut self, commanded: Vector2<f64>) -> Vector2<f64> {
-        let len = self.ring.len() as u64;
-        self.ring[(self.steps % len) as usize] = commanded;
-        self.steps += 1;
-        let mut tau = self.ring[(self.steps % len) as usize];
-        if let Some(m) = self.cfg.tau_max {
-            for j in 0..2 {
-                tau[j] = tau[j].clamp(-m[j], m[j]);
-            }
-        }
-        tau
-    }
-}
 
 /// Where a change of the true arm came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -373,58 +265,4 @@ fn set(text: &str, next_tick: u64, p: &ArmParams, changes: &mut Changes) -> Plan
         next_tick,
         &format!("plant-sim: {} from tick {next_tick}", change.to_text()),
     )
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_sensor_delays_by_its_ticks_and_quantises() {
-        let mut s = Sensor::new(SensorCfg {
-            delay_ticks: 2,
-            quantum_q: 0.01,
-            ..SensorCfg::default()
-        });
-        let st = |x: f64| PlantState {
-            q: Vector2::new(x, -x),
-            ..Default::default()
-        };
-        let out: Vec<f64> = (0..5)
-            .map(|k| s.read(k, &st(0.1 * k as f64 + 0.004)).q[0])
-            .collect();
-        // k = 0, 1 see the first reading, then two ticks late, on the 0.01 grid
-        assert_eq!(out, vec![0.0, 0.0, 0.0, 0.1, 0.2]);
-        assert_eq!(s.read(4, &st(9.0)).q[0], 0.2, "one reading per tick");
-    }
-
-    #[test]
-    fn the_actuator_delays_then_saturates() {
-        let mut a = Actuator::new(ActuatorCfg {
-            tau_max: Some([5.0, 5.0]),
-            delay_ticks: 1,
-        });
-        let v = |x: f64| Vector2::new(x, -x);
-        assert_eq!(a.through(v(1.0)), v(0.0));
-        assert_eq!(a.through(v(9.0)), v(1.0));
-        assert_eq!(a.through(v(2.0)), v(5.0));
-    }
-
-    #[test]
-    fn seeded_noise_repeats_for_a_seed_and_not_for_another() {
-        let cfg = |seed| SensorCfg {
-            noise_q: 1e-3,
-            noise_qd: 1e-2,
-            seed,
-            ..SensorCfg::default()
-        };
-        let run = |seed| {
-            let mut s = Sensor::new(cfg(seed));
-            (0..100)
-                .map(|k| s.read(k, &PlantState::default()).q[0].to_bits())
-                .collect::<Vec<_>>()
-        };
-        assert_eq!(run(5), run(5));
-        assert_ne!(run(5), run(6));
-    }
 }

@@ -476,6 +476,11 @@ impl ScenarioConfig {
         self.ticks_for(at)
     }
 
+    /// The true arm from each `[[events]]` tick on ([`crate::plant_schedule`]).
+    pub fn plant_schedule(&self) -> Vec<(u64, ArmParams)> {
+        crate::world::plant_schedule(&self.plant, &self.events, |at| self.event_tick(at))
+    }
+
     /// Number of control ticks in `duration_s`.
     pub fn ticks_for(&self, duration_s: f64) -> u64 {
         (duration_s * self.timing.rate_hz).round() as u64

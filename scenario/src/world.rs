@@ -6,8 +6,10 @@
 //! of them. The runtime change (`armctl plant set mp=5`) goes through the
 //! same [`PlantChange`] and the same checks.
 
-use arm_model::ArmParams;
+use arm_model::{ArmParams, PlantState};
+use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
+use trajectory::rng::SplitMix64;
 
 use crate::errors::InvalidConfig;
 
@@ -278,8 +280,179 @@ pub(crate) fn validate(
     Ok(())
 }
 
+/// The true arm over a run of `[[events]]`: (tick, the parameters from that
+/// tick on), cumulative, in time order. For a runner that applies them as
+/// plant-sim does: before the state of that tick is taken, so the step that
+/// starts at that tick is the first with the new arm.
+pub fn plant_schedule(
+    plant: &ArmParams,
+    events: &[WorldEvent],
+    tick_of: impl Fn(f64) -> u64,
+) -> Vec<(u64, ArmParams)> {
+    let mut p = *plant;
+    events
+        .iter()
+        .map(|e| {
+            p = e.plant.applied_to(&p);
+            (tick_of(e.at), p)
+        })
+        .collect()
+}
+
+/// What the plant publishes (`[sensor]`): the true state through noise, the encoder and
+/// a delay line.
+pub struct Sensor {
+    cfg: SensorCfg,
+    rng: SplitMix64,
+    /// The last `delay_ticks + 1` measurements, a ring.
+    ring: Vec<PlantState>,
+    /// Measurements taken so far (ring position).
+    taken: u64,
+    last: Option<(u64, PlantState)>,
+    ideal: bool,
+}
+
+impl Sensor {
+    pub fn new(cfg: SensorCfg) -> Self {
+        Self {
+            cfg,
+            rng: SplitMix64::new(cfg.seed),
+            ring: vec![PlantState::default(); cfg.delay_ticks as usize + 1],
+            taken: 0,
+            last: None,
+            ideal: cfg.noise_q == 0.0
+                && cfg.noise_qd == 0.0
+                && cfg.quantum_q == 0.0
+                && cfg.delay_ticks == 0,
+        }
+    }
+
+    /// The state published at tick `k` for the true state `st` (once per
+    /// tick: a second call for the same tick gives the same reading and
+    /// draws nothing).
+    pub fn read(&mut self, k: u64, st: &PlantState) -> PlantState {
+        if self.ideal {
+            return *st;
+        }
+        if let Some((lk, m)) = self.last {
+            if lk == k {
+                return m;
+            }
+        }
+        let c = &self.cfg;
+        let mut m = *st;
+        // four draws per tick, always, so the stream depends on the tick only
+        let n = [
+            self.rng.gaussian(),
+            self.rng.gaussian(),
+            self.rng.gaussian(),
+            self.rng.gaussian(),
+        ];
+        for j in 0..2 {
+            m.q[j] += c.noise_q * n[j];
+            m.qd[j] += c.noise_qd * n[2 + j];
+            if c.quantum_q > 0.0 {
+                // the encoder counts whole increments of its resolution
+                m.q[j] = (m.q[j] / c.quantum_q).round() * c.quantum_q;
+            }
+        }
+        let len = self.ring.len() as u64;
+        if self.taken == 0 {
+            // before the line has filled, the first measurement stands
+            self.ring.fill(m);
+        }
+        self.ring[(self.taken % len) as usize] = m;
+        self.taken += 1;
+        // the oldest of the last delay+1 measurements: d ticks ago
+        let out = self.ring[(self.taken % len) as usize];
+        self.last = Some((k, out));
+        out
+    }
+}
+
+/// What the plant applies (`[actuator]`): the command through a delay line and the
+/// drives' own saturation.
+pub struct Actuator {
+    cfg: ActuatorCfg,
+    ring: Vec<Vector2<f64>>,
+    steps: u64,
+}
+
+impl Actuator {
+    pub fn new(cfg: ActuatorCfg) -> Self {
+        Self {
+            cfg,
+            ring: vec![Vector2::zeros(); cfg.delay_ticks as usize + 1],
+            steps: 0,
+        }
+    }
+
+    /// The torque applied over this step when `commanded` is the command
+    /// held now (called once per step; the line advances every step).
+    pub fn through(&mut self, commanded: Vector2<f64>) -> Vector2<f64> {
+        let len = self.ring.len() as u64;
+        self.ring[(self.steps % len) as usize] = commanded;
+        self.steps += 1;
+        let mut tau = self.ring[(self.steps % len) as usize];
+        if let Some(m) = self.cfg.tau_max {
+            for j in 0..2 {
+                tau[j] = tau[j].clamp(-m[j], m[j]);
+            }
+        }
+        tau
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_sensor_delays_by_its_ticks_and_quantises() {
+        let mut s = Sensor::new(SensorCfg {
+            delay_ticks: 2,
+            quantum_q: 0.01,
+            ..SensorCfg::default()
+        });
+        let st = |x: f64| PlantState {
+            q: Vector2::new(x, -x),
+            ..Default::default()
+        };
+        let out: Vec<f64> = (0..5)
+            .map(|k| s.read(k, &st(0.1 * k as f64 + 0.004)).q[0])
+            .collect();
+        // k = 0, 1 see the first reading, then two ticks late, on the 0.01 grid
+        assert_eq!(out, vec![0.0, 0.0, 0.0, 0.1, 0.2]);
+        assert_eq!(s.read(4, &st(9.0)).q[0], 0.2, "one reading per tick");
+    }
+
+    #[test]
+    fn the_actuator_delays_then_saturates() {
+        let mut a = Actuator::new(ActuatorCfg {
+            tau_max: Some([5.0, 5.0]),
+            delay_ticks: 1,
+        });
+        let v = |x: f64| Vector2::new(x, -x);
+        assert_eq!(a.through(v(1.0)), v(0.0));
+        assert_eq!(a.through(v(9.0)), v(1.0));
+        assert_eq!(a.through(v(2.0)), v(5.0));
+    }
+
+    #[test]
+    fn seeded_noise_repeats_for_a_seed_and_not_for_another() {
+        let cfg = |seed| SensorCfg {
+            noise_q: 1e-3,
+            noise_qd: 1e-2,
+            seed,
+            ..SensorCfg::default()
+        };
+        let run = |seed| {
+            let mut s = Sensor::new(cfg(seed));
+            (0..100)
+                .map(|k| s.read(k, &PlantState::default()).q[0].to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5), run(6));
+    }
     use super::*;
 
     #[test]
@@ -324,6 +497,13 @@ mod scenario_tests {
         assert_eq!(c.event_tick(c.events[0].at), 10_000);
         assert_eq!(c.events[1].plant.v1, Some(5.0));
         assert_eq!(c.sensor.seed, 3);
+        let sched = c.plant_schedule();
+        assert_eq!(sched.len(), 2);
+        assert_eq!((sched[0].0, sched[0].1.mp), (10_000, 5.0));
+        assert_eq!(
+            (sched[1].0, sched[1].1.mp, sched[1].1.v1),
+            (15_000, 0.0, 5.0)
+        );
         assert_eq!(c.actuator.tau_max, Some([300.0, 100.0]));
         let msg = |extra: &str| parse(extra).unwrap_err().to_string();
         let m = msg("[[events]]\nat = 10.0\nplant = { mp = -5.0 }\n");
