@@ -246,7 +246,7 @@ pub(crate) fn validate(
         ("noise_qd", sensor.noise_qd),
         ("quantum_q", sensor.quantum_q),
     ] {
-        if !(v.is_finite() && v >= 0.0 && v <= 1.0) {
+        if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
             return Err(InvalidConfig::value(
                 format!("sensor.{k}"),
                 v,
