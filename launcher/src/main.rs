@@ -23,7 +23,8 @@ usage: scripts/launch.sh [options] [-- extra controller-daemon options]
   --rate-hz HZ          control rate (default: the scenario's, 1000)
   --duration S          simulated seconds; 0 = until Ctrl-C (default 0; lockstep needs > 0)
   --namespace NS        service-name prefix (default: arm-<pid>)
-  --config PATH         scenario TOML (default: config/canonical.toml, compiled in)
+  --config PATH         scenario TOML (default: config/canonical.toml, compiled in);
+                        a bare name not found here is looked up in the tree's config/
   --traj-sine A1,W1,A2,W2   trajectory q1d = A1 sin(W1 t), q2d = A2 sin(W2 t)
   --traj-file PATH      trajectory TOML ([trajectory] table)
   --traj-csv PATH       trajectory CSV playback
@@ -227,8 +228,40 @@ fn before_start(prog: &str, signals: &StopSignals) -> bool {
     false
 }
 
+/// `--config NAME` that is not a file here but one of the tree's scenarios
+/// (`config/NAME`, next to the binaries' `target/release/../../config`):
+/// that one, said once. Anything else is passed as given (the processes
+/// name a missing file).
+fn resolve_config(p: PathBuf, bin_dir: Option<&std::path::Path>) -> PathBuf {
+    if p.exists() || p.is_absolute() || p.components().count() != 1 {
+        return p;
+    }
+    let exe = std::env::current_exe().ok();
+    let bins = bin_dir
+        .map(std::path::Path::to_path_buf)
+        .or_else(|| exe.as_ref().and_then(|e| e.parent().map(Into::into)));
+    let mut candidates = vec![PathBuf::from("config").join(&p)];
+    if let Some(b) = bins {
+        candidates.push(b.join("../../config").join(&p));
+    }
+    match candidates.into_iter().find(|c| c.is_file()) {
+        Some(c) => {
+            eprintln!(
+                "launch.sh: --config {}: no such file here, using {}",
+                p.display(),
+                c.display()
+            );
+            c
+        }
+        None => p,
+    }
+}
+
 fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, UsageError> {
-    let o = parse(args)?;
+    let mut o = parse(args)?;
+    if let Some(c) = o.config.take() {
+        o.config = Some(resolve_config(c, o.bin_dir.as_deref()));
+    }
     if o.help {
         out(USAGE.trim_end());
         return Ok(0);
