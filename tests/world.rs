@@ -255,3 +255,40 @@ fn bad_events_sensor_and_actuator_are_refused_naming_file_key_and_value() {
         }
     }
 }
+
+/// `--traj-random SEED` draws the same trajectory in every run for a seed
+/// (the runs are bit-identical) and another for another seed; the launcher
+/// refuses a seed that is not an integer, naming it (exit 2, nothing started).
+#[test]
+fn a_random_trajectory_is_the_same_for_a_seed_and_another_for_another() {
+    let series = |test: &str, seed: &str| {
+        let scratch = Scratch::new(&format!("{test}-csv"));
+        let csv = scratch.path("series.csv");
+        let mut run = Run::new(test, "lockstep", 1.0, "ct-exact");
+        run.ctrl_extra = vec!["--series-csv".into(), csv.display().to_string()];
+        run.traj_extra = vec!["--traj-random".into(), seed.into()];
+        let mut sys = run.start();
+        sys.finish(T);
+        std::fs::read_to_string(&csv).unwrap()
+    };
+    let a = series("world-rand-a", "5");
+    let b = series("world-rand-b", "5");
+    let c = series("world-rand-c", "6");
+    assert_eq!(a.lines().count(), 1001);
+    assert_eq!(a, b, "seed 5 gave two trajectories");
+    assert_ne!(a, c, "seeds 5 and 6 gave the same trajectory");
+    let (st, out) = run_to_end(
+        "arm-launch",
+        &[
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+            "--traj-random",
+            "five",
+        ],
+        T,
+    );
+    assert_eq!(st.code(), Some(2), "{out}");
+    assert!(out.contains("--traj-random 'five'"), "{out}");
+}
