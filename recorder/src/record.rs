@@ -1,0 +1,710 @@
+//! The recording loop: subscribe to every topic of a namespace, write one
+//! zstd-compressed MCAP file.
+//!
+//! Two threads. The receiver drains every subscriber once a millisecond
+//! (sleeping in between, never spinning) and hands the samples over an
+//! unbounded channel; the writer encodes them (JSON, protobuf) and writes
+//! the file. So a lockstep run, which goes as fast as the machine allows, is
+//! never limited by the encoding: the receiver only copies, and the writer
+//! catches up after the run.
+//!
+//! Started before tick 0 (the launcher waits for [`Options::ready_file`]), the
+//! recorder **creates** the per-tick topics itself, with subscriber buffers
+//! of [`REC_BUFFER`] samples (8 s at 1 kHz, eight times the stats cadence)
+//! and every other setting as `ipc-types` creates them, so the three
+//! processes open them unchanged (iceoryx2 takes an opener's buffer size as a
+//! minimum). Attached to a running system (`armctl record`), it gets the
+//! buffers the system created (joint state and stats: one sample) and says
+//! that it joined late.
+//!
+//! Nothing is lost silently: every missing sequence number is counted per
+//! topic (a skipped controller period, counted by the daemon as a deadline
+//! miss, is not a loss) and written into the file's `recorder` metadata
+//! record, which the summary section indexes.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::Duration;
+
+use anyhow::Context;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use iceoryx2::service::port_factory::PortFactory as _;
+use ipc_types::{
+    topic, IpcNode, JointState, LoopStats, LoopTelemetry, Namespace, Setpoint, Sub, TorqueCommand,
+    TELEMETRY_SWAP, TELEMETRY_TAKEOVER,
+};
+use serde_json::json;
+
+use crate::json;
+use crate::meta::{self, RunMeta};
+
+/// Subscriber buffer of the per-tick topics when the recorder creates them.
+pub const REC_BUFFER: usize = 8192;
+/// ... and of the stats topic (once a second).
+pub const STATS_BUFFER: usize = 16;
+/// How often the receiver drains the subscribers.
+pub const POLL: Duration = Duration::from_millis(1);
+
+/// Topic names in the file (Foxglove's convention: a leading slash).
+pub mod channel {
+    pub const JOINT_STATE: &str = "/joint_state";
+    pub const SETPOINT: &str = "/setpoint";
+    pub const TORQUE: &str = "/torque";
+    pub const TELEMETRY: &str = "/telemetry";
+    pub const STATS: &str = "/stats";
+    pub const EVENTS: &str = "/events";
+    /// `foxglove.JointStates` (protobuf), for Foxglove's joint panels.
+    pub const JOINT_STATES: &str = "/joint_states";
+}
+
+/// Names of the metadata records.
+pub mod record_name {
+    /// How to run it again, and where it came from (written first).
+    pub const RUN: &str = "run";
+    /// What the recorder saw: counts, gaps, losses (written last).
+    pub const RECORDER: &str = "recorder";
+    /// The controller's summary JSON, when the launcher started the recorder.
+    pub const CONTROLLER_SUMMARY: &str = "controller_summary";
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    pub namespace: String,
+    pub output: PathBuf,
+    /// The launcher's run description (None: attached to a running system).
+    pub run: Option<RunMeta>,
+    /// Created once every subscriber exists (the launcher waits for it).
+    pub ready_file: Option<PathBuf>,
+    /// End when the three processes are gone (after having seen them).
+    pub until_idle: bool,
+}
+
+/// What one recording saw.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct Report {
+    pub path: String,
+    /// Samples received per topic.
+    pub received: BTreeMap<String, u64>,
+    /// Missing sequence numbers per topic (every gap).
+    pub gaps: BTreeMap<String, u64>,
+    /// Of those, the ones that are messages lost (not skipped controller periods).
+    pub lost: BTreeMap<String, u64>,
+    /// The recorder attached to a system that was already running.
+    pub joined_late: bool,
+    pub first_tick: Option<u64>,
+    pub last_tick: Option<u64>,
+    /// Why it ended: a signal's name, "idle" or "error".
+    pub stop: String,
+}
+
+impl Report {
+    pub fn total_lost(&self) -> u64 {
+        self.lost.values().sum()
+    }
+}
+
+enum Msg {
+    State(JointState, u64),
+    Setpoint(Setpoint, u64),
+    Torque(TorqueCommand, u64),
+    Telemetry(LoopTelemetry, u64),
+    Stats(LoopStats, u64),
+}
+
+type Factory<T> = PortFactory<ipc::Service, T, ()>;
+
+/// The service settings `ipc-types` creates the topic with (buffer, history,
+/// publishers, subscribers); the recorder raises only the buffer.
+struct Qos {
+    buffer: usize,
+    history: usize,
+    max_publishers: usize,
+    max_subscribers: usize,
+}
+
+fn open<T>(
+    node: &IpcNode,
+    name: &str,
+    qos: Qos,
+    fallback: impl FnOnce() -> Result<Factory<T>, ipc_types::IpcError>,
+) -> anyhow::Result<Factory<T>>
+where
+    T: ZeroCopySend + ipc_types::AnyBitPattern + core::fmt::Debug + 'static,
+{
+    let sn = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name}: {e:?}"))?;
+    let created = node
+        .service_builder(&sn)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(qos.buffer)
+        .history_size(qos.history)
+        .enable_safe_overflow(true)
+        .max_publishers(qos.max_publishers)
+        .max_subscribers(qos.max_subscribers)
+        .max_nodes(64)
+        .create();
+    match created {
+        Ok(f) => Ok(f),
+        // It exists (a running system, or a race with a starting process):
+        // open it as everybody does.
+        Err(_) => fallback().with_context(|| format!("open {name}")),
+    }
+}
+
+struct Port<T: ZeroCopySend + core::fmt::Debug + 'static> {
+    factory: Factory<T>,
+    sub: Sub<T>,
+    buffer: usize,
+}
+
+impl<T: ZeroCopySend + ipc_types::AnyBitPattern + core::fmt::Debug + Copy + 'static> Port<T> {
+    fn new(factory: Factory<T>, name: &str, want: usize) -> anyhow::Result<Self> {
+        let buffer = want.min(factory.static_config().subscriber_max_buffer_size());
+        let sub = factory
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|e| anyhow::anyhow!("subscribe to {name}: {e:?}"))?;
+        Ok(Self {
+            factory,
+            sub,
+            buffer,
+        })
+    }
+    fn publishers(&self) -> usize {
+        self.factory.dynamic_config().number_of_publishers()
+    }
+    /// Hands everything queued to `f`; returns how many.
+    fn drain(&self, now: u64, tx: &mpsc::Sender<Msg>, wrap: fn(T, u64) -> Msg) -> usize {
+        let mut n = 0;
+        while let Ok(Some(s)) = self.sub.receive() {
+            let _ = tx.send(wrap(*s, now));
+            n += 1;
+        }
+        n
+    }
+}
+
+/// Records until SIGINT/SIGTERM (installed by the caller,
+/// `rt_timing::shutdown::install`) or, with `until_idle`, until the system
+/// is gone. The file is finalised (summary section) in every case but an
+/// error opening it.
+pub fn record(opts: &Options) -> anyhow::Result<Report> {
+    let ns = Namespace::new(&opts.namespace)?;
+    let file =
+        File::create(&opts.output).with_context(|| format!("create {}", opts.output.display()))?;
+    let node = ipc_types::create_node("recorder")?;
+    let s = |t: &str| ns.service(t);
+    let q = |buffer, history, max_publishers, max_subscribers| Qos {
+        buffer,
+        history,
+        max_publishers,
+        max_subscribers,
+    };
+    let st = open(
+        &node,
+        &s(topic::JOINT_STATE),
+        q(REC_BUFFER, 1, 2, 16),
+        || ipc_types::state_service(&node, &ns),
+    )?;
+    let sp = open(
+        &node,
+        &s(topic::SETPOINT),
+        q(REC_BUFFER, ipc_types::SETPOINT_BUFFER, 2, 8),
+        || ipc_types::setpoint_service(&node, &ns),
+    )?;
+    let tq = open(&node, &s(topic::TORQUE), q(REC_BUFFER, 1, 2, 8), || {
+        ipc_types::torque_service(&node, &ns)
+    })?;
+    let tm = open(&node, &s(topic::TELEMETRY), q(REC_BUFFER, 1, 1, 4), || {
+        ipc_types::telemetry_service(&node, &ns)
+    })?;
+    let ss = open(&node, &s(topic::STATS), q(STATS_BUFFER, 1, 1, 8), || {
+        ipc_types::stats_service(&node, &ns)
+    })?;
+    let st = Port::new(st, topic::JOINT_STATE, REC_BUFFER)?;
+    let sp = Port::new(sp, topic::SETPOINT, REC_BUFFER)?;
+    let tq = Port::new(tq, topic::TORQUE, REC_BUFFER)?;
+    let tm = Port::new(tm, topic::TELEMETRY, REC_BUFFER)?;
+    let ss = Port::new(ss, topic::STATS, STATS_BUFFER)?;
+    let publishers = || [st.publishers(), sp.publishers(), tm.publishers()];
+    let joined_late = publishers().iter().any(|&n| n > 0);
+    let buffers: BTreeMap<String, u64> = [
+        (channel::JOINT_STATE, st.buffer),
+        (channel::SETPOINT, sp.buffer),
+        (channel::TORQUE, tq.buffer),
+        (channel::TELEMETRY, tm.buffer),
+        (channel::STATS, ss.buffer),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v as u64))
+    .collect();
+    if let Some(p) = &opts.ready_file {
+        std::fs::write(p, b"ready\n").with_context(|| format!("write {}", p.display()))?;
+    }
+
+    let (tx, rx) = mpsc::channel();
+    let header = Header::new(opts, &ns, joined_late, buffers)?;
+    let writer = std::thread::Builder::new()
+        .name("mcap-writer".into())
+        .spawn(move || write_all(BufWriter::new(file), header, rx))
+        .context("start the writer thread")?;
+
+    let mut seen = false;
+    let stop = loop {
+        let now = rt_timing::now_ns();
+        st.drain(now, &tx, Msg::State);
+        sp.drain(now, &tx, Msg::Setpoint);
+        tq.drain(now, &tx, Msg::Torque);
+        tm.drain(now, &tx, Msg::Telemetry);
+        ss.drain(now, &tx, Msg::Stats);
+        if rt_timing::shutdown::requested() {
+            break rt_timing::shutdown::signal_name()
+                .unwrap_or("signal")
+                .to_string();
+        }
+        let alive = publishers().iter().any(|&n| n > 0);
+        seen |= alive;
+        if opts.until_idle && seen && !alive {
+            break "idle".to_string();
+        }
+        std::thread::sleep(POLL);
+    };
+    // Whatever arrived while we decided to stop.
+    let now = rt_timing::now_ns();
+    st.drain(now, &tx, Msg::State);
+    sp.drain(now, &tx, Msg::Setpoint);
+    tq.drain(now, &tx, Msg::Torque);
+    tm.drain(now, &tx, Msg::Telemetry);
+    ss.drain(now, &tx, Msg::Stats);
+    drop(tx);
+    let mut report = writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the writer thread panicked"))??;
+    report.stop = stop;
+    report.path = opts.output.display().to_string();
+    Ok(report)
+}
+
+fn bump(m: &mut BTreeMap<String, u64>, k: &str) {
+    *m.entry(k.to_string()).or_insert(0) += 1;
+}
+
+/// What the writer knows before the first message.
+struct Header {
+    run: BTreeMap<String, String>,
+    period_ns: u64,
+    joined_late: bool,
+    summary_path: Option<PathBuf>,
+    buffers: BTreeMap<String, u64>,
+}
+
+impl Header {
+    fn new(
+        opts: &Options,
+        ns: &Namespace,
+        joined_late: bool,
+        buffers: BTreeMap<String, u64>,
+    ) -> anyhow::Result<Self> {
+        let run = opts.run.clone().unwrap_or_else(|| RunMeta {
+            namespace: ns.as_str().to_string(),
+            ..Default::default()
+        });
+        let toml_text = match run.config() {
+            Some(p) => std::fs::read_to_string(&p).with_context(|| format!("read scenario {p}"))?,
+            None => scenario::CANONICAL_TOML.to_string(),
+        };
+        let cfg = scenario::ScenarioConfig::parse("recorded scenario", &toml_text)
+            .map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+        let rate: f64 = run
+            .rate()
+            .and_then(|r| r.parse().ok())
+            .unwrap_or(cfg.timing.rate_hz);
+        let law = run
+            .controller
+            .clone()
+            .or_else(|| run.controller_arg("--controller"))
+            .unwrap_or_else(|| cfg.controller.law.clone());
+        let mut m = BTreeMap::new();
+        m.insert("namespace".into(), ns.as_str().to_string());
+        m.insert("mode".into(), run.mode.clone());
+        m.insert("controller".into(), law.clone());
+        m.insert("duration_s".into(), run.duration_s.to_string());
+        m.insert("rate_hz".into(), rate.to_string());
+        m.insert("swaps".into(), serde_json::to_string(&run.all_swaps())?);
+        m.insert("blend_ticks".into(), run.blend().to_string());
+        m.insert("scenario_toml".into(), toml_text);
+        m.insert(
+            "law_params".into(),
+            toml::to_string(&cfg.law_params(&law)).unwrap_or_default(),
+        );
+        m.insert("run_json".into(), serde_json::to_string(&run)?);
+        m.insert("version".into(), meta::VERSION.to_string());
+        m.insert("machine".into(), serde_json::to_string(&meta::machine())?);
+        m.insert("joined_late".into(), joined_late.to_string());
+        m.insert("recorder_pid".into(), std::process::id().to_string());
+        Ok(Self {
+            run: m,
+            period_ns: (1e9 / rate).round() as u64,
+            joined_late,
+            summary_path: run.controller_summary_path.clone().map(PathBuf::from),
+            buffers,
+        })
+    }
+}
+
+/// A stream's sequence numbers: counts the missing ones.
+#[derive(Default)]
+struct Seq {
+    last: Option<u64>,
+    gaps: u64,
+}
+
+impl Seq {
+    /// Returns the gap before `seq` (0 if none).
+    fn see(&mut self, seq: u64) -> u64 {
+        let gap = match self.last {
+            Some(l) if seq > l + 1 => seq - l - 1,
+            _ => 0,
+        };
+        if self.last.is_none_or(|l| seq > l) {
+            self.last = Some(seq);
+        }
+        self.gaps += gap;
+        gap
+    }
+}
+
+struct Ids {
+    state: u16,
+    setpoint: u16,
+    torque: u16,
+    telemetry: u16,
+    stats: u16,
+    events: u16,
+    joints: u16,
+}
+
+fn add(
+    w: &mut mcap::Writer<BufWriter<File>>,
+    topic: &str,
+    name: &str,
+    encoding: &str,
+    schema: &[u8],
+    msg_encoding: &str,
+) -> anyhow::Result<u16> {
+    let sid = w.add_schema(name, encoding, schema)?;
+    Ok(w.add_channel(sid, topic, msg_encoding, &BTreeMap::new())?)
+}
+
+fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow::Result<Report> {
+    use foxglove::Encode;
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("")
+        .library(format!("arm-control recorder {}", meta::VERSION))
+        .create(out)?;
+    let jsch = "jsonschema";
+    let ids = Ids {
+        state: add(
+            &mut w,
+            channel::JOINT_STATE,
+            "arm.JointState",
+            jsch,
+            &json::joint_state_schema(),
+            "json",
+        )?,
+        setpoint: add(
+            &mut w,
+            channel::SETPOINT,
+            "arm.Setpoint",
+            jsch,
+            &json::setpoint_schema(),
+            "json",
+        )?,
+        torque: add(
+            &mut w,
+            channel::TORQUE,
+            "arm.TorqueCommand",
+            jsch,
+            &json::torque_schema(),
+            "json",
+        )?,
+        telemetry: add(
+            &mut w,
+            channel::TELEMETRY,
+            "arm.LoopTelemetry",
+            jsch,
+            &json::telemetry_schema(),
+            "json",
+        )?,
+        stats: add(
+            &mut w,
+            channel::STATS,
+            "arm.LoopStats",
+            jsch,
+            &json::stats_schema(),
+            "json",
+        )?,
+        events: add(
+            &mut w,
+            channel::EVENTS,
+            "arm.ControlEvent",
+            jsch,
+            &json::event_schema(),
+            "json",
+        )?,
+        joints: {
+            let s = foxglove::messages::JointStates::get_schema()
+                .ok_or_else(|| anyhow::anyhow!("foxglove.JointStates has no schema"))?;
+            add(
+                &mut w,
+                channel::JOINT_STATES,
+                &s.name,
+                &s.encoding,
+                &s.data,
+                &foxglove::messages::JointStates::get_message_encoding(),
+            )?
+        },
+    };
+    w.write_metadata(&mcap::records::Metadata {
+        name: record_name::RUN.into(),
+        metadata: h.run.clone(),
+    })?;
+
+    let mut seqs: BTreeMap<u16, u32> = BTreeMap::new();
+    let mut put = |w: &mut mcap::Writer<BufWriter<File>>,
+                   ch: u16,
+                   log_time: u64,
+                   publish_time: u64,
+                   data: &[u8]|
+     -> anyhow::Result<()> {
+        let s = seqs.entry(ch).or_insert(0);
+        *s = s.wrapping_add(1);
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: *s,
+                log_time,
+                publish_time,
+            },
+            data,
+        )?;
+        Ok(())
+    };
+
+    let mut r = Report {
+        joined_late: h.joined_late,
+        ..Default::default()
+    };
+    let (mut s_state, mut s_sp, mut s_tq, mut s_tm) = (
+        Seq::default(),
+        Seq::default(),
+        Seq::default(),
+        Seq::default(),
+    );
+    let mut state_epoch = None;
+    let mut tm_lost = 0u64;
+    let mut tm_skipped = 0u64;
+    let mut last_misses: Option<u64> = None;
+    let mut last_law: Option<String> = None;
+    let mut last_safe = 0u32;
+    // Setpoints and stats carry simulated time only: their log time is
+    // t on the run's origin, known from the first joint state.
+    let mut origin: Option<u64> = None;
+    let mut pending: Vec<(u16, f64, Vec<u8>, u64)> = Vec::new();
+    let t_ns = |t: f64| (t.max(0.0) * 1e9).round() as u64;
+    let mut events: Vec<(u64, serde_json::Value)> = Vec::new();
+
+    for m in rx {
+        match m {
+            Msg::State(s, now) => {
+                bump(&mut r.received, channel::JOINT_STATE);
+                if state_epoch != Some(s.epoch) {
+                    state_epoch = Some(s.epoch);
+                    s_state.last = None;
+                }
+                s_state.see(s.seq);
+                if origin.is_none() {
+                    let o = s.stamp_ns.saturating_sub(s.seq.saturating_mul(h.period_ns));
+                    origin = Some(o);
+                    for (ch, t, d, pt) in pending.drain(..) {
+                        put(&mut w, ch, o + t_ns(t), pt, &d)?;
+                    }
+                }
+                put(
+                    &mut w,
+                    ids.state,
+                    s.stamp_ns,
+                    now,
+                    &serde_json::to_vec(&json::joint_state(&s))?,
+                )?;
+                let names = ["joint1", "joint2"];
+                let msg = foxglove::messages::JointStates {
+                    timestamp: Some(foxglove::messages::Timestamp::new(
+                        (s.stamp_ns / 1_000_000_000) as u32,
+                        (s.stamp_ns % 1_000_000_000) as u32,
+                    )),
+                    joints: (0..2)
+                        .map(|j| foxglove::messages::JointState {
+                            name: names[j].into(),
+                            position: Some(s.q[j]),
+                            velocity: Some(s.qd[j]),
+                            acceleration: Some(s.qdd[j]),
+                            effort: None,
+                        })
+                        .collect(),
+                };
+                let mut buf = Vec::with_capacity(128);
+                msg.encode(&mut buf)
+                    .map_err(|e| anyhow::anyhow!("encode foxglove.JointStates: {e}"))?;
+                put(&mut w, ids.joints, s.stamp_ns, now, &buf)?;
+            }
+            Msg::Setpoint(s, now) => {
+                bump(&mut r.received, channel::SETPOINT);
+                s_sp.see(s.seq);
+                let d = serde_json::to_vec(&json::setpoint(&s))?;
+                match origin {
+                    Some(o) => put(&mut w, ids.setpoint, o + t_ns(s.t), now, &d)?,
+                    None => pending.push((ids.setpoint, s.t, d, now)),
+                }
+            }
+            Msg::Torque(s, now) => {
+                bump(&mut r.received, channel::TORQUE);
+                s_tq.see(s.seq);
+                put(
+                    &mut w,
+                    ids.torque,
+                    s.stamp_ns,
+                    now,
+                    &serde_json::to_vec(&json::torque(&s))?,
+                )?;
+            }
+            Msg::Telemetry(s, now) => {
+                bump(&mut r.received, channel::TELEMETRY);
+                if r.first_tick.is_none() {
+                    r.first_tick = Some(s.tick);
+                }
+                r.last_tick = Some(s.tick);
+                let gap = s_tm.see(s.tick);
+                // A skipped controller period is a deadline miss, not a loss.
+                let missed = last_misses.map_or(0, |l| s.deadline_misses.saturating_sub(l));
+                last_misses = Some(s.deadline_misses);
+                let skipped = gap.min(missed);
+                tm_skipped += skipped;
+                tm_lost += gap - skipped;
+                put(
+                    &mut w,
+                    ids.telemetry,
+                    s.wake_ns,
+                    now,
+                    &serde_json::to_vec(&json::telemetry(&s))?,
+                )?;
+                let law = s.controller.as_str().to_string();
+                if s.flags & TELEMETRY_SWAP != 0 {
+                    events.push((
+                        s.wake_ns,
+                        json!({"kind": "swap", "tick": s.tick, "t": s.t,
+                        "from": last_law.clone().unwrap_or_default(), "to": law,
+                        "torque_step": s.torque_step}),
+                    ));
+                }
+                if s.flags & TELEMETRY_TAKEOVER != 0 {
+                    events.push((
+                        s.wake_ns,
+                        json!({"kind": "takeover", "tick": s.tick, "t": s.t}),
+                    ));
+                }
+                if s.safe_state != last_safe {
+                    if last_safe != 0 {
+                        events.push((
+                            s.wake_ns,
+                            json!({"kind": "safe_state_exited", "tick": s.tick,
+                            "t": s.t, "cause": json::safe_name(last_safe)}),
+                        ));
+                    }
+                    if s.safe_state != 0 {
+                        events.push((
+                            s.wake_ns,
+                            json!({"kind": "safe_state_entered", "tick": s.tick,
+                            "t": s.t, "cause": json::safe_name(s.safe_state)}),
+                        ));
+                    }
+                    last_safe = s.safe_state;
+                }
+                for (lt, e) in events.drain(..) {
+                    put(&mut w, ids.events, lt, now, &serde_json::to_vec(&e)?)?;
+                }
+                last_law = Some(law);
+            }
+            Msg::Stats(s, now) => {
+                bump(&mut r.received, channel::STATS);
+                let d = serde_json::to_vec(&json::stats(&s))?;
+                match origin {
+                    Some(o) => put(&mut w, ids.stats, o + t_ns(s.t), now, &d)?,
+                    None => pending.push((ids.stats, s.t, d, now)),
+                }
+            }
+        }
+    }
+    let o = origin.unwrap_or(0);
+    for (ch, t, d, pt) in pending.drain(..) {
+        put(&mut w, ch, o + t_ns(t), pt, &d)?;
+    }
+
+    let gaps = [
+        (channel::JOINT_STATE, s_state.gaps),
+        (channel::SETPOINT, s_sp.gaps),
+        (channel::TORQUE, s_tq.gaps),
+        (channel::TELEMETRY, s_tm.gaps),
+    ];
+    for (k, g) in gaps {
+        r.gaps.insert(k.into(), g);
+    }
+    r.lost.insert(channel::JOINT_STATE.into(), s_state.gaps);
+    r.lost.insert(channel::SETPOINT.into(), s_sp.gaps);
+    // The torque stream skips the controller's skipped periods too.
+    r.lost
+        .insert(channel::TORQUE.into(), s_tq.gaps.saturating_sub(tm_skipped));
+    r.lost.insert(channel::TELEMETRY.into(), tm_lost);
+    r.lost.insert(channel::STATS.into(), 0);
+
+    let mut m = BTreeMap::new();
+    m.insert("received".into(), serde_json::to_string(&r.received)?);
+    m.insert("gaps".into(), serde_json::to_string(&r.gaps)?);
+    m.insert("lost".into(), serde_json::to_string(&r.lost)?);
+    m.insert("lost_total".into(), r.total_lost().to_string());
+    m.insert("skipped_periods".into(), tm_skipped.to_string());
+    m.insert(
+        "subscriber_buffers".into(),
+        serde_json::to_string(&h.buffers)?,
+    );
+    m.insert("joined_late".into(), r.joined_late.to_string());
+    m.insert(
+        "first_tick".into(),
+        r.first_tick.map(|t| t.to_string()).unwrap_or_default(),
+    );
+    m.insert(
+        "last_tick".into(),
+        r.last_tick.map(|t| t.to_string()).unwrap_or_default(),
+    );
+    w.write_metadata(&mcap::records::Metadata {
+        name: record_name::RECORDER.into(),
+        metadata: m,
+    })?;
+    if let Some(p) = &h.summary_path {
+        if let Ok(text) = std::fs::read_to_string(p) {
+            let mut m = BTreeMap::new();
+            m.insert("json".into(), text);
+            w.write_metadata(&mcap::records::Metadata {
+                name: record_name::CONTROLLER_SUMMARY.into(),
+                metadata: m,
+            })?;
+        }
+    }
+    w.finish()?;
+    Ok(r)
+}
