@@ -105,6 +105,8 @@ pub enum LaunchError {
         process: Process,
         source: SpawnError,
     },
+    #[error("--record {}: {what}; nothing else started", path.display())]
+    Recorder { path: PathBuf, what: String },
 }
 
 /// Restarting one process of a running system.

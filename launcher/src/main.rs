@@ -32,6 +32,8 @@ usage: scripts/launch.sh [options] [-- extra controller-daemon options]
   --blend-ticks N       blend old and new torque over N ticks at each swap (default 0)
   --summary-json PATH   write the merged JSON summary here
   --out-dir DIR         where the processes' logs and summaries go (default: a temp dir)
+  --record PATH         record every topic into this MCAP file (docs/recording.md): the
+                        recorder starts before tick 0 and stops last, finalising the file
   --restart PROC=POLICY what to do when PROC (plant, controller, trajectory) fails
                         (repeatable): `never` (the default for all three: any process
                         that fails stops the whole system), `on-failure` or
@@ -70,6 +72,7 @@ struct Options {
     summary: Option<PathBuf>,
     swaps: Vec<(bool, OsString)>,
     out_dir: Option<PathBuf>,
+    record: Option<PathBuf>,
     restart: Vec<String>,
     bin_dir: Option<PathBuf>,
     no_pin: bool,
@@ -116,6 +119,7 @@ fn parse(args: Vec<OsString>) -> Result<Options, UsageError> {
             "--swap-at" => o.swaps.push((true, value()?)),
             "--blend-ticks" => o.swaps.push((false, value()?)),
             "--out-dir" => o.out_dir = Some(value()?.into()),
+            "--record" => o.record = Some(value()?.into()),
             "--restart" => o.restart.push(value()?.to_string_lossy().into()),
             "--bin-dir" => o.bin_dir = Some(value()?.into()),
             "--no-build" => {}
@@ -255,6 +259,9 @@ fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, U
     b = b.args(Process::Controller, o.extra.iter().cloned());
     if o.no_pin {
         b = b.pinning(Pinning::Off);
+    }
+    if let Some(r) = &o.record {
+        b = b.record(r);
     }
     for r in &o.restart {
         let (p, policy) = parse_restart(r)?;
@@ -396,6 +403,22 @@ fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, U
             ));
             err(&tail(&log, 5));
             status = 1;
+        }
+    }
+
+    if let Some(r) = &o.record {
+        match sys.recorder_exit() {
+            Some(e) if e.success() => err(&format!("{prog}: recorded {}", r.display())),
+            e => {
+                let log = outdir.join("recorder.log");
+                err(&format!(
+                    "{prog}: the recorder failed (status {}); last lines of {}:\n{}",
+                    e.map_or("?".into(), |e| e.code().to_string()),
+                    log.display(),
+                    tail(&log, 5)
+                ));
+                status = 1;
+            }
         }
     }
 

@@ -86,6 +86,7 @@ pub struct SystemBuilder {
     restart: [RestartPolicy; 3],
     stdout: Stdout,
     die_with_parent: bool,
+    record: Option<PathBuf>,
 }
 
 impl SystemBuilder {
@@ -110,7 +111,16 @@ impl SystemBuilder {
             restart: [RestartPolicy::Never; 3],
             stdout: Stdout::Inherit,
             die_with_parent: true,
+            record: None,
         }
+    }
+
+    /// Record every topic into this MCAP file (`--record PATH`): the
+    /// `recorder` process starts first, the three only once its subscribers
+    /// exist, and it stops last, after the three, finalising the file.
+    pub fn record(mut self, path: impl Into<PathBuf>) -> Self {
+        self.record = Some(path.into());
+        self
     }
 
     pub fn mode(mut self, m: Mode) -> Self {
@@ -348,6 +358,10 @@ impl SystemBuilder {
             }),
         };
         let out = self.prepare_out_dir()?;
+        let recorder = match self.record.clone() {
+            Some(path) => Some(self.spawn_recorder(&out, &path, &bins)?),
+            None => None,
+        };
         let start_at = self
             .start_at_ns
             .unwrap_or_else(|| rt_timing::now_ns() + self.start_delay.as_nanos() as u64);
@@ -367,9 +381,100 @@ impl SystemBuilder {
             quick_failures: [0; 3],
             children,
             signals: None,
+            recorder,
+            recorder_exit: None,
         })
     }
+
+    /// What the recorder needs to describe the run (`recorder::RunMeta`;
+    /// the keys are the contract, the launcher does not link the recorder).
+    fn run_meta(&self, out: &Path) -> serde_json::Value {
+        let os = |v: &[OsString]| -> Vec<String> {
+            v.iter().map(|a| a.to_string_lossy().into_owned()).collect()
+        };
+        let swaps = os(&self.swaps);
+        let mut swap_at = Vec::new();
+        let mut blend = None;
+        for (i, a) in swaps.iter().enumerate() {
+            match a.as_str() {
+                "--swap-at" => swap_at.extend(swaps.get(i + 1).cloned()),
+                "--blend-ticks" => blend = swaps.get(i + 1).cloned(),
+                _ => {}
+            }
+        }
+        serde_json::json!({
+            "namespace": self.namespace,
+            "mode": self.mode.as_str(),
+            "controller": self.controller,
+            "duration_s": self.duration,
+            "rate_hz": self.rate_hz,
+            "config_path": self.config.as_ref().map(|p| p.display().to_string()),
+            "swaps": swap_at,
+            "blend_ticks": blend,
+            "trajectory_args": os(&self.traj),
+            "extra_args": [os(&self.extra[0]), os(&self.extra[1]), os(&self.extra[2])],
+            "controller_summary_path": self
+                .summaries
+                .then(|| summary_path(out, Process::Controller).display().to_string()),
+        })
+    }
+
+    /// Starts the recorder and waits (bounded, sleeping) until its
+    /// subscribers exist: a subscriber that attaches mid-run makes the
+    /// publisher set up the connection on its next send, on the control
+    /// thread; attached before tick 0, it costs the loop nothing.
+    fn spawn_recorder(&self, out: &Path, path: &Path, bins: &BinDir) -> Result<Child, LaunchError> {
+        let fail = |what: String| LaunchError::Recorder {
+            path: path.to_path_buf(),
+            what,
+        };
+        let meta = out.join("record-run.json");
+        std::fs::write(&meta, self.run_meta(out).to_string())
+            .map_err(|e| fail(format!("cannot write {}: {e}", meta.display())))?;
+        let ready = out.join("recorder.ready");
+        let _ = std::fs::remove_file(&ready);
+        let spec = ChildSpec::new_tool(bins.path().join("recorder"))
+            .args([
+                OsString::from("--namespace"),
+                self.namespace.clone().into(),
+                "--output".into(),
+                path.as_os_str().to_owned(),
+                "--run-json".into(),
+                meta.into_os_string(),
+                "--ready-file".into(),
+                ready.clone().into_os_string(),
+            ])
+            .die_with_parent(self.die_with_parent)
+            .log(out.join("recorder.log"));
+        let mut child = Child::spawn(spec).map_err(|e| fail(e.to_string()))?;
+        let deadline = Instant::now() + RECORDER_READY;
+        while !ready.exists() {
+            if let Some(e) = child.try_reap() {
+                return Err(fail(format!(
+                    "the recorder exited ({}) before it was ready; see {}",
+                    e.status,
+                    out.join("recorder.log").display()
+                )));
+            }
+            if Instant::now() >= deadline {
+                child.kill();
+                return Err(fail(format!(
+                    "the recorder was not ready within {} s",
+                    RECORDER_READY.as_secs()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        Ok(child)
+    }
 }
+
+/// At most this long for the recorder to subscribe to every topic.
+pub const RECORDER_READY: Duration = Duration::from_secs(10);
+/// At most this long for the recorder to write what it holds and finalise
+/// the file after the three have stopped (a long lockstep run is encoded
+/// after it ends).
+pub const RECORDER_STOP_GRACE: Duration = Duration::from_secs(60);
 
 fn temp_dir() -> Result<PathBuf, (PathBuf, std::io::Error)> {
     let base = std::env::var_os("TMPDIR")
@@ -473,6 +578,9 @@ pub struct System {
     /// In [`Process::ALL`] order; empty after [`System::into_children`].
     children: Vec<Child>,
     signals: Option<StopSignals>,
+    /// The recorder (`SystemBuilder::record`): stopped after the three.
+    recorder: Option<Child>,
+    recorder_exit: Option<Exit>,
 }
 
 impl System {
@@ -587,6 +695,37 @@ impl System {
     /// all three in order. Never spins: it blocks on the children's pidfds
     /// and the signal pipe. `on_event` hears everything worth reporting.
     pub fn run(&mut self, opts: &RunOptions, on_event: &mut dyn FnMut(&Event, &System)) -> Outcome {
+        let outcome = self.run_three(opts, on_event);
+        self.stop_recorder();
+        outcome
+    }
+
+    /// Stops the recorder once the three have stopped (SIGTERM: it drains,
+    /// writes the summary section and exits; at most
+    /// [`RECORDER_STOP_GRACE`]). Returns its exit (None without a recorder).
+    pub fn stop_recorder(&mut self) -> Option<Exit> {
+        let mut r = self.recorder.take()?;
+        let exit = match r.try_reap() {
+            Some(e) => Some(e),
+            None => {
+                let _ = r.request_stop(libc::SIGTERM);
+                r.wait_timeout(RECORDER_STOP_GRACE).or_else(|| r.kill())
+            }
+        };
+        self.recorder_exit = exit;
+        exit
+    }
+
+    /// How the recorder ended (after [`System::run`] or [`System::stop`]).
+    pub fn recorder_exit(&self) -> Option<Exit> {
+        self.recorder_exit
+    }
+
+    fn run_three(
+        &mut self,
+        opts: &RunOptions,
+        on_event: &mut dyn FnMut(&Event, &System),
+    ) -> Outcome {
         let mut pending: [Option<Instant>; 3] = [None; 3];
         let mut woken = vec![false; opts.wake_at.len()];
         loop {
@@ -716,6 +855,7 @@ impl System {
                 killed.push(*process);
             }
         });
+        self.stop_recorder();
         killed
     }
 
@@ -773,6 +913,7 @@ impl Drop for System {
         if self.running() > 0 && !self.stop().is_empty() {
             ipc_types::cleanup_dead_nodes();
         }
+        self.stop_recorder();
     }
 }
 

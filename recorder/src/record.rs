@@ -155,27 +155,19 @@ where
 }
 
 struct Port<T: ZeroCopySend + core::fmt::Debug + 'static> {
-    factory: Factory<T>,
     sub: Sub<T>,
     buffer: usize,
 }
 
 impl<T: ZeroCopySend + ipc_types::AnyBitPattern + core::fmt::Debug + Copy + 'static> Port<T> {
-    fn new(factory: Factory<T>, name: &str, want: usize) -> anyhow::Result<Self> {
+    fn new(factory: &Factory<T>, name: &str, want: usize) -> anyhow::Result<Self> {
         let buffer = want.min(factory.static_config().subscriber_max_buffer_size());
         let sub = factory
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
             .map_err(|e| anyhow::anyhow!("subscribe to {name}: {e:?}"))?;
-        Ok(Self {
-            factory,
-            sub,
-            buffer,
-        })
-    }
-    fn publishers(&self) -> usize {
-        self.factory.dynamic_config().number_of_publishers()
+        Ok(Self { sub, buffer })
     }
     /// Hands everything queued to `f`; returns how many.
     fn drain(&self, now: u64, tx: &mpsc::Sender<Msg>, wrap: fn(T, u64) -> Msg) -> usize {
@@ -225,18 +217,30 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     let ss = open(&node, &s(topic::STATS), q(STATS_BUFFER, 1, 1, 8), || {
         ipc_types::stats_service(&node, &ns)
     })?;
-    let st = Port::new(st, topic::JOINT_STATE, REC_BUFFER)?;
-    let sp = Port::new(sp, topic::SETPOINT, REC_BUFFER)?;
-    let tq = Port::new(tq, topic::TORQUE, REC_BUFFER)?;
-    let tm = Port::new(tm, topic::TELEMETRY, REC_BUFFER)?;
-    let ss = Port::new(ss, topic::STATS, STATS_BUFFER)?;
-    let publishers = || [st.publishers(), sp.publishers(), tm.publishers()];
+    let st_pubs = || st.dynamic_config().number_of_publishers();
+    let tm_pubs = || tm.dynamic_config().number_of_publishers();
+    let stp = Port::new(&st, topic::JOINT_STATE, REC_BUFFER)?;
+    // The setpoint subscriber waits for the controller's: in lockstep,
+    // trajectory-gen takes the first subscriber on its topic for the
+    // controller (and its leaving for the end of the run). The setpoints sent
+    // before we subscribe reach us as the topic's history (256 > the lead).
+    let sp_factory = sp;
+    let mut sp: Option<Port<Setpoint>> = None;
+    let mut sp_done = false;
+    let tq = Port::new(&tq, topic::TORQUE, REC_BUFFER)?;
+    let tmp = Port::new(&tm, topic::TELEMETRY, REC_BUFFER)?;
+    let ss = Port::new(&ss, topic::STATS, STATS_BUFFER)?;
+    let sp_publishers = || sp_factory.dynamic_config().number_of_publishers();
+    let publishers = || [st_pubs(), sp_publishers(), tm_pubs()];
     let joined_late = publishers().iter().any(|&n| n > 0);
     let buffers: BTreeMap<String, u64> = [
-        (channel::JOINT_STATE, st.buffer),
-        (channel::SETPOINT, sp.buffer),
+        (channel::JOINT_STATE, stp.buffer),
+        (
+            channel::SETPOINT,
+            REC_BUFFER.min(sp_factory.static_config().subscriber_max_buffer_size()),
+        ),
         (channel::TORQUE, tq.buffer),
-        (channel::TELEMETRY, tm.buffer),
+        (channel::TELEMETRY, tmp.buffer),
         (channel::STATS, ss.buffer),
     ]
     .into_iter()
@@ -254,17 +258,33 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
         .context("start the writer thread")?;
 
     let mut seen = false;
+    let mut controller_seen = false;
     let stop = loop {
         let now = rt_timing::now_ns();
-        st.drain(now, &tx, Msg::State);
-        sp.drain(now, &tx, Msg::Setpoint);
+        if sp.is_none() && !sp_done && sp_factory.dynamic_config().number_of_subscribers() > 0 {
+            sp = Some(Port::new(&sp_factory, topic::SETPOINT, REC_BUFFER)?);
+        }
+        stp.drain(now, &tx, Msg::State);
+        if let Some(p) = &sp {
+            p.drain(now, &tx, Msg::Setpoint);
+        }
         tq.drain(now, &tx, Msg::Torque);
-        tm.drain(now, &tx, Msg::Telemetry);
+        tmp.drain(now, &tx, Msg::Telemetry);
         ss.drain(now, &tx, Msg::Stats);
         if rt_timing::shutdown::requested() {
             break rt_timing::shutdown::signal_name()
                 .unwrap_or("signal")
                 .to_string();
+        }
+        // The controller gone: leave the setpoints too, so that trajectory-gen
+        // sees its last subscriber leave.
+        let ctrl = tm_pubs() > 0;
+        controller_seen |= ctrl;
+        if controller_seen && !ctrl && sp.is_some() {
+            if let Some(p) = sp.take() {
+                p.drain(rt_timing::now_ns(), &tx, Msg::Setpoint);
+            }
+            sp_done = true;
         }
         let alive = publishers().iter().any(|&n| n > 0);
         seen |= alive;
@@ -275,10 +295,12 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     };
     // Whatever arrived while we decided to stop.
     let now = rt_timing::now_ns();
-    st.drain(now, &tx, Msg::State);
-    sp.drain(now, &tx, Msg::Setpoint);
+    stp.drain(now, &tx, Msg::State);
+    if let Some(p) = &sp {
+        p.drain(now, &tx, Msg::Setpoint);
+    }
     tq.drain(now, &tx, Msg::Torque);
-    tm.drain(now, &tx, Msg::Telemetry);
+    tmp.drain(now, &tx, Msg::Telemetry);
     ss.drain(now, &tx, Msg::Stats);
     drop(tx);
     let mut report = writer
