@@ -1,7 +1,10 @@
 //! armctl: the operator's command line.
 
 mod client;
+mod inspect;
+mod record;
 mod render;
+mod replay;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -225,6 +228,14 @@ enum Cmd {
         #[arg(long)]
         namespace: Option<String>,
     },
+    /// Record every topic of a running system into an MCAP file, until
+    /// Ctrl-C or until its processes are gone (docs/recording.md).
+    Record(record::Args),
+    /// Channels, counts, gaps, events, and I1, I2 recomputed from a recording.
+    Inspect(inspect::Args),
+    /// Re-run a recording in lockstep with the same or another law, or
+    /// (--open-loop) compare a law's torques with the recorded ones.
+    Replay(replay::Args),
 }
 
 fn main() -> ExitCode {
@@ -297,6 +308,9 @@ fn read_json(p: &Path) -> anyhow::Result<Value> {
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.cmd {
+        Cmd::Record(a) => record::run(a),
+        Cmd::Inspect(a) => inspect::run(a),
+        Cmd::Replay(a) => replay::run(a),
         Cmd::List {
             namespace: Some(ns),
             json,
