@@ -82,7 +82,13 @@ fn print(path: &std::path::Path, rec: &Recording, i: &Inspection) -> anyhow::Res
         let ranges: Vec<String> = gap
             .ranges
             .iter()
-            .map(|[a, b]| if a == b { a.to_string() } else { format!("{a}-{b}") })
+            .map(|[a, b]| {
+                if a == b {
+                    a.to_string()
+                } else {
+                    format!("{a}-{b}")
+                }
+            })
             .collect();
         println!(
             "  {:<14} {:>8}{}",
@@ -109,12 +115,21 @@ fn print(path: &std::path::Path, rec: &Recording, i: &Inspection) -> anyhow::Res
     for e in &i.events {
         let s = |k: &str| e[k].as_str().unwrap_or("").to_string();
         let what = match e["kind"].as_str().unwrap_or("") {
-            "swap" => format!("swap {} -> {}, torque step {}", s("from"), s("to"), e["torque_step"]),
+            "swap" => format!(
+                "swap {} -> {}, torque step {}",
+                s("from"),
+                s("to"),
+                e["torque_step"]
+            ),
             "safe_state_entered" => format!("safe state entered: {}", s("cause")),
             "safe_state_exited" => format!("safe state left: {}", s("cause")),
             k => k.to_string(),
         };
-        println!("  tick {:>7}  t {:>9.3} s  {what}", e["tick"], e["t"].as_f64().unwrap_or(0.0));
+        println!(
+            "  tick {:>7}  t {:>9.3} s  {what}",
+            e["tick"],
+            e["t"].as_f64().unwrap_or(0.0)
+        );
     }
     // `{:e}` prints the shortest digits that read back as the same f64.
     println!(

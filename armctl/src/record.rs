@@ -31,9 +31,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
              the file starts there, and replay needs a recording made from tick 0 \
              (launch.sh --record)",
             a.namespace,
-            report
-                .first_tick
-                .map_or("none".into(), |t| t.to_string())
+            report.first_tick.map_or("none".into(), |t| t.to_string())
         );
     }
     println!(

@@ -207,11 +207,17 @@ fn closed_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCo
     };
     let outcome = sys.run(&opts, &mut |_, _| {});
     let cleanup = sys.cleanup();
-    let summary = sys
-        .summary(launcher::Process::Controller)
-        .map_err(|e| anyhow!("the replay's controller summary: {e} (logs in {})", out.display()))?;
+    let summary = sys.summary(launcher::Process::Controller).map_err(|e| {
+        anyhow!(
+            "the replay's controller summary: {e} (logs in {})",
+            out.display()
+        )
+    })?;
     if !matches!(outcome, launcher::Outcome::Finished) {
-        bail!("the replay did not finish ({outcome:?}); logs in {}", out.display());
+        bail!(
+            "the replay did not finish ({outcome:?}); logs in {}",
+            out.display()
+        );
     }
     cleanup?;
     if let Some(p) = &a.summary_json {
@@ -230,15 +236,33 @@ fn closed_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCo
         ),
     };
     let (o, n) = (figures(&orig), figures(&summary));
-    println!("                 {:>24}  {:>24}", format!("recorded ({})", r.law), format!("replay ({})", a.controller));
-    for (k, (x, y)) in ["I1", "I2", "max|e1|", "max|e2|"].iter().zip(o.iter().zip(n.iter())) {
+    println!(
+        "                 {:>24}  {:>24}",
+        format!("recorded ({})", r.law),
+        format!("replay ({})", a.controller)
+    );
+    for (k, (x, y)) in ["I1", "I2", "max|e1|", "max|e2|"]
+        .iter()
+        .zip(o.iter().zip(n.iter()))
+    {
         println!("  {k:<14} {x:>24e}  {y:>24e}");
     }
-    println!("  {:<14} {:>24}  {:>24}", "ticks", orig["ticks"], summary["ticks"]);
+    println!(
+        "  {:<14} {:>24}  {:>24}",
+        "ticks",
+        orig["ticks"].to_string(),
+        summary["ticks"].to_string()
+    );
     println!("(recorded figures: {from})");
     if a.controller == r.law && a.set.is_empty() {
         let keys = [
-            "i1", "i2", "residual_i1", "residual_i2", "max_abs_e1", "max_abs_e2", "rms_tau1",
+            "i1",
+            "i2",
+            "residual_i1",
+            "residual_i2",
+            "max_abs_e1",
+            "max_abs_e2",
+            "rms_tau1",
             "rms_tau2",
         ];
         let same = keys.iter().all(|k| {
@@ -253,7 +277,10 @@ fn closed_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCo
             } else if r.meta.mode == "lockstep" {
                 "DIFFERENT from the lockstep recording".to_string()
             } else {
-                format!("different (the recording is {}, timing-dependent)", r.meta.mode)
+                format!(
+                    "different (the recording is {}, timing-dependent)",
+                    r.meta.mode
+                )
             }
         );
     }
@@ -301,7 +328,9 @@ fn open_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCode
     let fallback = cfg.build_fallback().map_err(|e| anyhow!("fallback: {e}"))?;
     let mut swaps = Vec::new();
     for (id, item) in r.swaps.iter().enumerate() {
-        swaps.push(Command::Swap(Box::new(swap(&cfg, item, id as u64, r.blend)?)));
+        swaps.push(Command::Swap(Box::new(swap(
+            &cfg, item, id as u64, r.blend,
+        )?)));
     }
     let mut swaps = swaps.into_iter();
     let mut next = swaps.next();
@@ -417,7 +446,11 @@ fn swap(
     let t: f64 = t.parse().map_err(|_| anyhow!("swap {item:?}: bad time"))?;
     let (name, overrides) = rest.split_once(':').unwrap_or((rest, ""));
     let mut params = cfg.law_params(name);
-    for kv in overrides.split(',').map(str::trim).filter(|x| !x.is_empty()) {
+    for kv in overrides
+        .split(',')
+        .map(str::trim)
+        .filter(|x| !x.is_empty())
+    {
         let (k, v) = kv
             .split_once('=')
             .ok_or_else(|| anyhow!("swap {item:?}: override {kv:?} wants key=value"))?;

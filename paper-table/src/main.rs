@@ -69,6 +69,9 @@ struct Cli {
     /// Skip the PNG plots.
     #[arg(long)]
     no_plots: bool,
+    /// Record every run into DIR/<law>-T<horizon>.mcap (docs/recording.md).
+    #[arg(long, value_name = "DIR")]
+    record_dir: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -209,6 +212,10 @@ fn real_main() -> Result<ExitCode> {
                 config: config.clone(),
                 traj_sine: cli.traj_sine.clone(),
                 timeout: Duration::from_secs_f64(cli.timeout.unwrap_or(30.0 + 5.0 * t)),
+                record: cli
+                    .record_dir
+                    .as_ref()
+                    .map(|d| d.join(format!("{tag}.mcap"))),
             });
         }
     }

@@ -45,6 +45,8 @@ pub struct RunSpec {
     pub traj_sine: Option<String>,
     /// Longest the whole run may take before it is stopped.
     pub timeout: Duration,
+    /// Record the run into this MCAP file (`--record-dir`).
+    pub record: Option<PathBuf>,
 }
 
 /// A finished run.
@@ -93,6 +95,12 @@ pub fn run_one(spec: &RunSpec) -> Result<RunOutcome> {
     }
     if let Some(s) = &spec.traj_sine {
         b = b.trajectory(["--traj-sine", s.as_str()]);
+    }
+    if let Some(r) = &spec.record {
+        if let Some(d) = r.parent() {
+            std::fs::create_dir_all(d).with_context(|| format!("--record-dir {}", d.display()))?;
+        }
+        b = b.record(r);
     }
     let mut sys = b
         .spawn()
