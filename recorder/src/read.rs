@@ -22,6 +22,8 @@ pub struct Recording {
 pub struct Tel {
     pub tick: u64,
     pub wake_ns: u64,
+    /// Wake minus the tick's deadline, ns (lockstep: 0).
+    pub wake_lateness_ns: i64,
     pub state_seq: u64,
     pub t: f64,
     pub e: [f64; 2],
