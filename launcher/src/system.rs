@@ -716,6 +716,11 @@ impl System {
         exit
     }
 
+    /// The recorder's pid while it runs.
+    pub fn recorder_pid(&self) -> Option<u32> {
+        self.recorder.as_ref().and_then(Child::running_pid)
+    }
+
     /// How the recorder ended (after [`System::run`] or [`System::stop`]).
     pub fn recorder_exit(&self) -> Option<Exit> {
         self.recorder_exit

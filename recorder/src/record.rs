@@ -359,10 +359,15 @@ impl Header {
         m.insert("swaps".into(), serde_json::to_string(&run.all_swaps())?);
         m.insert("blend_ticks".into(), run.blend().to_string());
         m.insert("scenario_toml".into(), toml_text);
-        m.insert(
-            "law_params".into(),
-            toml::to_string(&cfg.law_params(&law)).unwrap_or_default(),
-        );
+        // The law's defaults with the scenario's [laws.<law>] on top: every
+        // parameter it ran with.
+        let mut params = control_laws::REGISTRY
+            .iter()
+            .find(|l| l.name == law)
+            .map(|l| (l.defaults)())
+            .unwrap_or_default();
+        params.extend(cfg.law_params(&law));
+        m.insert("law_params".into(), serde_json::to_string(&params)?);
         m.insert("run_json".into(), serde_json::to_string(&run)?);
         m.insert("version".into(), meta::VERSION.to_string());
         m.insert("machine".into(), serde_json::to_string(&meta::machine())?);

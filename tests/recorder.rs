@@ -1,0 +1,413 @@
+//! The recorder through the real processes: a lockstep run recorded from
+//! tick 0 inspects to the run's own summary bit for bit, replays
+//! bit-identically with the same law, and an open-loop replay of the same
+//! law finds no torque difference (another law does); a realtime recording
+//! stopped by SIGINT is a complete MCAP file; nothing is lost in a normal
+//! run; `armctl record` attached mid-run says that it joined late.
+//!
+//! Every file is read back with the Rust `mcap` crate (no Python needed).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use recorder::read::{inspect, Recording};
+use serde_json::Value;
+use system_tests::*;
+
+const SECONDS: f64 = 2.0;
+const T: Duration = Duration::from_secs(120);
+
+/// A lockstep run of `law` (with `swaps`), recorded: (scratch, file,
+/// controller summary).
+fn record_lockstep(test: &str, law: &str, swaps: &[&str]) -> (Scratch, PathBuf, Value) {
+    let dir = Scratch::new(test);
+    let ns = namespace(test);
+    let path = dir.path("run.mcap");
+    let mut b = system_builder(&ns, &dir)
+        .mode(launcher::Mode::Lockstep)
+        .duration(SECONDS)
+        .controller(law)
+        .args(launcher::Process::Controller, ["--status-interval", "0"])
+        .record(&path);
+    for s in swaps {
+        b = b.swap_at(*s);
+    }
+    let mut sys = b.spawn().unwrap_or_else(|e| panic!("start: {e}"));
+    let mut pids: Vec<u32> = launcher::Process::ALL
+        .iter()
+        .filter_map(|p| sys.pid(*p))
+        .collect();
+    pids.extend(sys.recorder_pid());
+    let outcome = sys.run(
+        &launcher::RunOptions {
+            deadline: Some(Instant::now() + T),
+            ..Default::default()
+        },
+        &mut |_, _| {},
+    );
+    assert_eq!(outcome, launcher::Outcome::Finished, "{test}");
+    let rexit = sys.recorder_exit().expect("the recorder was stopped");
+    assert!(
+        rexit.success(),
+        "recorder exited with {}: {}",
+        rexit.status,
+        std::fs::read_to_string(dir.path("recorder.log")).unwrap_or_default()
+    );
+    assert_nothing_left(&ns, &pids);
+    let summary = sys.summary(launcher::Process::Controller).unwrap();
+    assert_eq!(summary["exit"], "completed", "{summary}");
+    (dir, path, summary)
+}
+
+fn bits(v: &Value, k: &str) -> u64 {
+    f(v, k).to_bits()
+}
+
+/// The figures of two controller summaries that must be equal bit for bit.
+fn same_figures(a: &Value, b: &Value) -> Vec<String> {
+    let mut bad = Vec::new();
+    for k in [
+        "i1",
+        "i2",
+        "residual_i1",
+        "residual_i2",
+        "max_abs_e1",
+        "max_abs_e2",
+        "rms_tau1",
+        "rms_tau2",
+    ] {
+        if bits(a, k) != bits(b, k) {
+            bad.push(format!("{k}: {} vs {}", a[k], b[k]));
+        }
+    }
+    if a["ticks"] != b["ticks"] {
+        bad.push(format!("ticks: {} vs {}", a["ticks"], b["ticks"]));
+    }
+    bad
+}
+
+fn lost_total(rec: &Recording) -> u64 {
+    rec.metadata("recorder")
+        .unwrap()
+        .expect("a `recorder` metadata record")["lost_total"]
+        .parse()
+        .unwrap()
+}
+
+/// Reads the whole file with the mcap crate: summary, every message.
+fn read_back(path: &Path) -> (mcap::Summary, u64) {
+    let bytes = std::fs::read(path).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .unwrap_or_else(|| panic!("{}: no summary section", path.display()));
+    let mut n = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        m.unwrap_or_else(|e| panic!("{}: message {n}: {e}", path.display()));
+        n += 1;
+    }
+    (summary, n)
+}
+
+#[test]
+fn inspect_of_a_lockstep_recording_equals_the_run_summary_bit_for_bit() {
+    let (dir, path, summary) = record_lockstep("rec-inspect", "ct-nominal", &["1:pd"]);
+    let rec = Recording::open(&path).unwrap();
+    let i = inspect(&rec).unwrap();
+    // Bit for bit: the errors go through serde_json's round-trip float
+    // formatting, and inspect sums e² in tick order as the daemon's metrics do.
+    assert_eq!(i.ticks, summary["ticks"].as_u64().unwrap());
+    assert_eq!(
+        i.i1.to_bits(),
+        bits(&summary, "i1"),
+        "{} vs {}",
+        i.i1,
+        summary["i1"]
+    );
+    assert_eq!(
+        i.i2.to_bits(),
+        bits(&summary, "i2"),
+        "{} vs {}",
+        i.i2,
+        summary["i2"]
+    );
+    assert_eq!(i.max_abs_e1.to_bits(), bits(&summary, "max_abs_e1"));
+    assert_eq!(i.max_abs_e2.to_bits(), bits(&summary, "max_abs_e2"));
+    // The swap, where the summary has it.
+    let swaps: Vec<&Value> = i.events.iter().filter(|e| e["kind"] == "swap").collect();
+    assert_eq!(swaps.len(), 1, "{:?}", i.events);
+    assert_eq!(swaps[0]["tick"], summary["swaps"][0]["tick"]);
+    assert_eq!(swaps[0]["from"], "ct-nominal");
+    assert_eq!(swaps[0]["to"], "pd");
+    // The CLI says the same, and exits 0 only when they agree.
+    let (code, out, err) = armctl(&["inspect", path.to_str().unwrap()]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("equal, bit for bit"), "{out}");
+    assert!(out.contains("swap ct-nominal -> pd"), "{out}");
+    for topic in [
+        "/joint_state",
+        "/setpoint",
+        "/torque",
+        "/telemetry",
+        "/joint_states",
+    ] {
+        assert!(out.contains(topic), "{topic} missing: {out}");
+    }
+    drop(dir);
+}
+
+#[test]
+fn no_message_is_lost_in_a_normal_run_and_every_topic_is_in_the_file() {
+    let (_dir, path, summary) = record_lockstep("rec-lost", "pd", &[]);
+    let (s, n) = read_back(&path);
+    let rec = Recording::open(&path).unwrap();
+    assert_eq!(lost_total(&rec), 0);
+    let i = inspect(&rec).unwrap();
+    for (topic, g) in &i.gaps {
+        assert_eq!(g.missing, 0, "{topic}: {g:?}");
+    }
+    let ticks = summary["ticks"].as_u64().unwrap();
+    let count = |t: &str| {
+        i.channels
+            .iter()
+            .find(|c| c.topic == t)
+            .unwrap_or_else(|| panic!("no channel {t}"))
+            .messages
+    };
+    assert_eq!(count("/telemetry"), ticks);
+    assert_eq!(count("/torque"), ticks);
+    // The plant's states 0..=ticks (the last one flags the end of the run).
+    assert_eq!(count("/joint_state"), ticks + 1);
+    assert_eq!(count("/joint_states"), ticks + 1);
+    assert!(count("/setpoint") >= ticks);
+    assert_eq!(s.stats.unwrap().message_count, n);
+    // Our own messages are JSON with a JSON Schema; the joints also
+    // foxglove.JointStates in protobuf.
+    let ch = |t: &str| i.channels.iter().find(|c| c.topic == t).unwrap().clone();
+    assert_eq!(ch("/telemetry").encoding, "json");
+    assert_eq!(ch("/telemetry").schema, "arm.LoopTelemetry");
+    assert_eq!(ch("/joint_states").encoding, "protobuf");
+    assert_eq!(ch("/joint_states").schema, "foxglove.JointStates");
+    let run = rec.run().unwrap();
+    let params: Value = serde_json::from_str(&run["law_params"]).unwrap();
+    assert!(params.is_object(), "{params}");
+    for k in ["scenario_toml", "version", "machine", "controller"] {
+        assert!(
+            run.get(k).is_some_and(|v| !v.is_empty()),
+            "run.{k} missing: {run:?}"
+        );
+    }
+    assert_eq!(run["controller"], "pd");
+    assert_eq!(run["joined_late"], "false");
+}
+
+#[test]
+fn replay_with_the_same_law_is_bit_identical_and_another_law_is_compared() {
+    let test = "rec-replay";
+    let (dir, path, summary) = record_lockstep(test, "adaptive-indirect", &["1:ct-nominal"]);
+    let p = path.to_str().unwrap();
+    let bin = bin_dir();
+    let replay = |law: &str, tag: &str| {
+        let out = dir.path(&format!("replay-{tag}.json"));
+        let ns = format!("{}-{tag}", namespace(test));
+        let (code, o, e) = armctl(&[
+            "replay",
+            p,
+            "--controller",
+            law,
+            "--summary-json",
+            out.to_str().unwrap(),
+            "--namespace",
+            &ns,
+            "--bin-dir",
+            bin.to_str().unwrap(),
+            "--out-dir",
+            dir.path(&format!("replay-{tag}")).to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "replay {law}: {o}{e}");
+        assert!(ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap()).is_empty());
+        (read_json(&out), o)
+    };
+    let (same, out) = replay("adaptive-indirect", "same");
+    let bad = same_figures(&summary, &same);
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+    assert_eq!(same["swaps"][0]["tick"], summary["swaps"][0]["tick"]);
+    assert!(out.contains("bit-identical"), "{out}");
+    let (other, out) = replay("pd", "other");
+    assert_eq!(other["controller"], "pd");
+    assert_ne!(bits(&other, "i1"), bits(&summary, "i1"));
+    assert!(
+        out.contains("recorded (adaptive-indirect)") && out.contains("replay (pd)"),
+        "{out}"
+    );
+    assert!(out.contains(&format!("{:e}", f(&other, "i1"))), "{out}");
+}
+
+fn open_loop(path: &Path, law: &str, out: &Path) -> Value {
+    let (code, o, e) = armctl(&[
+        "replay",
+        "--open-loop",
+        path.to_str().unwrap(),
+        "--controller",
+        law,
+        "--summary-json",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{o}{e}");
+    read_json(out)
+}
+
+#[test]
+fn open_loop_replay_finds_no_difference_with_the_same_law_and_one_with_another() {
+    let (dir, path, summary) = record_lockstep("rec-open", "ct-nominal", &["1.5:pd"]);
+    let ticks = summary["ticks"].as_u64().unwrap();
+    let same = open_loop(&path, "ct-nominal", &dir.path("same.json"));
+    assert_eq!(same["ticks"].as_u64(), Some(ticks), "{same}");
+    assert_eq!(same["differing_ticks"], 0, "{same}");
+    assert_eq!(f(&same, "max_abs_diff"), 0.0, "{same}");
+    assert_eq!(f(&same, "rms_diff"), 0.0, "{same}");
+    assert!(same["first_differing_tick"].is_null(), "{same}");
+    let other = open_loop(&path, "ct-exact", &dir.path("other.json"));
+    assert!(f(&other, "max_abs_diff") > 0.0, "{other}");
+    assert!(f(&other, "rms_diff") > 0.0, "{other}");
+    assert_eq!(other["first_differing_tick"], 0, "{other}");
+    // After the scheduled swap both runs are pd on the same inputs.
+    assert_eq!(other["differing_ticks"].as_u64(), Some(1500), "{other}");
+}
+
+#[test]
+fn a_realtime_recording_stopped_by_sigint_is_a_complete_mcap_file() {
+    let test = "rec-sigint";
+    let dir = Scratch::new(test);
+    let ns = namespace(test);
+    let path = dir.path("rt.mcap");
+    let log = std::fs::File::create(dir.path("launch.log")).unwrap();
+    let mut child = Command::new(bin("arm-launch"))
+        .args([
+            "--namespace",
+            &ns,
+            "--no-probe",
+            "--bin-dir",
+            bin_dir().to_str().unwrap(),
+            "--out-dir",
+            dir.path("out").to_str().unwrap(),
+            "--record",
+            path.to_str().unwrap(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    let stop = |c: &mut std::process::Child, sig| unsafe {
+        libc::kill(c.id() as i32, sig);
+    };
+    // Until the controller has run a second of ticks (bounded).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let (code, out, _) = armctl(&["status", "--json", "--namespace", &ns, "--timeout", "1"]);
+        let tick = serde_json::from_str::<Value>(&out)
+            .ok()
+            .and_then(|v| v["tick"].as_u64());
+        if code == 0 && tick.is_some_and(|t| t > 1000) {
+            break;
+        }
+        if Instant::now() > deadline {
+            stop(&mut child, libc::SIGKILL);
+            let _ = child.wait();
+            panic!(
+                "no progress: {}",
+                std::fs::read_to_string(dir.path("launch.log")).unwrap()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    stop(&mut child, libc::SIGINT);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            stop(&mut child, libc::SIGKILL);
+            let _ = child.wait();
+            panic!("arm-launch did not stop within 60 s of SIGINT");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let text = std::fs::read_to_string(dir.path("launch.log")).unwrap();
+    assert!(status.success(), "{status}: {text}");
+    assert!(text.contains("recorded"), "{text}");
+    let (s, n) = read_back(&path);
+    assert!(n > 3000, "only {n} messages");
+    let stats = s.stats.unwrap();
+    assert_eq!(stats.message_count, n);
+    let rec = Recording::open(&path).unwrap();
+    // Skipped controller periods (a loaded machine) are gaps, not losses.
+    assert_eq!(lost_total(&rec), 0, "{:?}", rec.metadata("recorder"));
+    let i = inspect(&rec).unwrap();
+    let summary = read_json(&dir.path("out/controller.json"));
+    assert_eq!(i.ticks, summary["ticks"].as_u64().unwrap());
+    assert_eq!(i.i1.to_bits(), bits(&summary, "i1"));
+    assert_eq!(i.i2.to_bits(), bits(&summary, "i2"));
+    assert!(
+        i.events.iter().any(|e| e["cause"] == "shutdown"),
+        "the controlled stop is a safe state: {:?}",
+        i.events
+    );
+    assert!(ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap()).is_empty());
+}
+
+#[test]
+fn armctl_record_attached_mid_run_says_it_joined_late() {
+    let test = "rec-late";
+    let dir = Scratch::new(test);
+    let ns = namespace(test);
+    let mut sys = system_builder(&ns, &dir)
+        .mode(launcher::Mode::Realtime)
+        .duration(3.0)
+        .args(launcher::Process::Controller, ["--status-interval", "0"])
+        .spawn()
+        .unwrap();
+    wait_for("tick 300", Duration::from_secs(30), || tick_of(&ns) > 300);
+    let path = dir.path("late.mcap");
+    let errlog = dir.path("record.err");
+    let mut rec = Command::new(bin("armctl"))
+        .args(["record", "--namespace", &ns, path.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&errlog).unwrap())
+        .spawn()
+        .unwrap();
+    let outcome = sys.run(
+        &launcher::RunOptions {
+            deadline: Some(Instant::now() + T),
+            ..Default::default()
+        },
+        &mut |_, _| {},
+    );
+    assert_eq!(outcome, launcher::Outcome::Finished);
+    // It ends by itself once the system is gone (bounded).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = rec.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = rec.kill();
+            let _ = rec.wait();
+            panic!("armctl record did not end with the system");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let err = std::fs::read_to_string(&errlog).unwrap();
+    assert!(status.success(), "{err}");
+    assert!(err.contains("joined late"), "{err}");
+    let r = Recording::open(&path).unwrap();
+    assert_eq!(r.run().unwrap()["joined_late"], "true");
+    let i = inspect(&r).unwrap();
+    let first = r.telemetry().unwrap()[0].tick;
+    assert!(first > 300, "first recorded tick {first}");
+    assert!(i.ticks > 1000, "{} ticks", i.ticks);
+    sys.cleanup().unwrap();
+}
