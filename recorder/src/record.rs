@@ -112,7 +112,8 @@ enum Msg {
     Setpoint(Setpoint, u64),
     Torque(TorqueCommand, u64),
     Telemetry(LoopTelemetry, u64),
-    Stats(LoopStats, u64),
+    /// Boxed: once a second, and the largest by far.
+    Stats(Box<LoopStats>, u64),
 }
 
 type Factory<T> = PortFactory<ipc::Service, T, ()>;
@@ -270,7 +271,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
         }
         tq.drain(now, &tx, Msg::Torque);
         tmp.drain(now, &tx, Msg::Telemetry);
-        ss.drain(now, &tx, Msg::Stats);
+        ss.drain(now, &tx, |s, t| Msg::Stats(Box::new(s), t));
         if rt_timing::shutdown::requested() {
             break rt_timing::shutdown::signal_name()
                 .unwrap_or("signal")
@@ -301,7 +302,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     }
     tq.drain(now, &tx, Msg::Torque);
     tmp.drain(now, &tx, Msg::Telemetry);
-    ss.drain(now, &tx, Msg::Stats);
+    ss.drain(now, &tx, |s, t| Msg::Stats(Box::new(s), t));
     drop(tx);
     let mut report = writer
         .join()
