@@ -117,7 +117,9 @@ impl SystemBuilder {
 
     /// Record every topic into this MCAP file (`--record PATH`): the
     /// `recorder` process starts first, the three only once its subscribers
-    /// exist, and it stops last, after the three, finalising the file.
+    /// exist, and it stops last, after the three, finalising the file
+    /// ([`System::run`], [`System::stop`] or the drop;
+    /// [`System::into_children`] stops it at once, so record through `run`).
     pub fn record(mut self, path: impl Into<PathBuf>) -> Self {
         self.record = Some(path.into());
         self

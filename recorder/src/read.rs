@@ -257,3 +257,49 @@ pub fn inspect(rec: &Recording) -> anyhow::Result<Inspection> {
         controller_summary,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tel(tick: u64, e: [f64; 2]) -> Tel {
+        Tel {
+            tick,
+            wake_ns: 0,
+            wake_lateness_ns: 0,
+            state_seq: tick,
+            t: tick as f64 * 1e-3,
+            e,
+            tau: [0.0; 2],
+            controller: "pd".into(),
+            safe_state: 0,
+            flags: 0,
+            deadline_misses: 0,
+        }
+    }
+
+    #[test]
+    fn figures_are_the_metrics_of_the_control_core_bit_for_bit() {
+        use control_laws::control_core::Metrics;
+        let mut m = Metrics::new(0);
+        let mut v = Vec::new();
+        for k in 0..1000u64 {
+            let e = [
+                (k as f64 * 0.37).sin() * 1e-2,
+                (k as f64 * 0.11).cos() * 3e-3,
+            ];
+            m.record(k, &e.into(), &[0.0, 0.0].into());
+            v.push(tel(k, e));
+        }
+        let (i, max) = figures(&v);
+        assert_eq!(i.map(f64::to_bits), m.i().map(f64::to_bits));
+        assert_eq!(max.map(f64::to_bits), m.max_abs_e().map(f64::to_bits));
+    }
+
+    #[test]
+    fn gaps_are_the_missing_ranges() {
+        let g = gaps_of(vec![1, 2, 5, 6, 9, 3]);
+        assert_eq!(g.missing, 3);
+        assert_eq!(g.ranges, vec![[4, 4], [7, 8]]);
+    }
+}

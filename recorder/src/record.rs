@@ -736,3 +736,19 @@ fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow
     w.finish()?;
     Ok(r)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Seq;
+
+    #[test]
+    fn every_missing_sequence_number_is_counted_once() {
+        let mut s = Seq::default();
+        assert_eq!(s.see(5), 0, "the first one is no gap");
+        assert_eq!(s.see(6), 0);
+        assert_eq!(s.see(9), 2);
+        assert_eq!(s.see(8), 0, "late, not a new gap");
+        assert_eq!(s.see(10), 0);
+        assert_eq!(s.gaps, 2);
+    }
+}
