@@ -14,7 +14,9 @@ use arm_model::{ArmModel, Theta};
 use nalgebra::{Matrix4, SMatrix, Vector2, Vector4};
 use serde::{Deserialize, Serialize};
 
-use crate::adaptive_common::{check_positive, check_positive_scalar, check_theta, inertia_pd};
+use crate::adaptive_common::{
+    check_positive, check_positive_scalar, check_theta, inertia_pd, ThetaBox, DEFAULT_THETA_MAX,
+};
 use crate::ct_common::t_prime;
 use crate::lyapunov::{error_dynamics, solve_lyapunov4};
 use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
@@ -32,6 +34,9 @@ pub struct AdaptiveDirectParams {
     pub q: [f64; 4],
     /// |θ̂_i| above this is divergence (the law errors, the manager falls back).
     pub theta_bound: f64,
+    /// Upper corner of the parameter box 0 ≤ θ̂ ≤ theta_max that the
+    /// projection keeps θ̂ in (m_p ≥ 0 keeps J(q, θ̂) positive definite).
+    pub theta_max: [f64; 5],
 }
 
 impl Default for AdaptiveDirectParams {
@@ -40,6 +45,7 @@ impl Default for AdaptiveDirectParams {
             omega: [20000.0, 20000.0, 2000.0, 20000.0, 2000.0],
             q: [1.0, 1.0, 1.0, 1.0],
             theta_bound: 100.0,
+            theta_max: DEFAULT_THETA_MAX,
         }
     }
 }
@@ -52,6 +58,10 @@ pub const SPEC: LawSpec = LawSpec {
         ("omega", "diagonal of Ω (eq 13) for [m_p, v1, v2, C1, C2]"),
         ("q", "diagonal of Q (eq 14) for [e1, e2, ė1, ė2]"),
         ("theta_bound", "divergence bound on |θ̂_i|"),
+        (
+            "theta_max",
+            "projection box 0 ≤ θ̂ ≤ theta_max for [m_p, v1, v2, C1, C2] (m_p ≥ 0: J(θ̂) positive definite)",
+        ),
     ],
     defaults: defaults_of::<AdaptiveDirectParams>,
     build: |t, ctx| {
@@ -69,6 +79,10 @@ pub struct AdaptiveDirect {
     bp: SMatrix<f64, 2, 4>,
     theta_hat: Theta,
     theta_bound: f64,
+    /// The parameter set Θ the projection keeps θ̂ in.
+    theta_box: ThetaBox,
+    /// Ticks on which the projection was active (diagnostics, tests).
+    pub(crate) projections: u64,
     dt: f64,
     /// +1: the derived law; −1: the sign printed in eq 13 (tests only).
     sign: f64,
@@ -101,7 +115,10 @@ impl AdaptiveDirect {
                 "the nominal θ lies outside the bound",
             )
         })?;
+        let theta_box = ThetaBox::new(NAME, &p.theta_max, &theta_hat)?;
         Ok(Self {
+            theta_box,
+            projections: 0,
             nominal: ctx.nominal,
             kp: ctx.kp,
             kv: ctx.kv,
@@ -123,8 +140,15 @@ impl Controller for AdaptiveDirect {
     fn write_state(&self, out: &mut [f64]) -> usize {
         crate::state_io::write_all(out, self.theta_hat.as_slice())
     }
+    /// A θ̂ outside the parameter box is refused (the projection's invariant).
     fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
-        crate::state_io::read_all(v, self.theta_hat.as_mut_slice())
+        let mut th = self.theta_hat;
+        crate::state_io::read_all(v, th.as_mut_slice())?;
+        if !self.theta_box.contains(&th) {
+            return Err(LawError::IncompatibleState);
+        }
+        self.theta_hat = th;
+        Ok(())
     }
 
     /// Keeps θ̂: a fresh law starts from the nominal θ (set in `configure`).
@@ -141,6 +165,11 @@ impl Controller for AdaptiveDirect {
         let r = self.nominal.regressor(&i.q, &i.qd, &i.qdd);
         let theta_dot = self.omega.component_mul(&(r.transpose() * w)) * self.sign;
         self.theta_hat += theta_dot * self.dt;
+        // Projection onto Θ: Ω is diagonal, so the Ω⁻¹-metric projection is
+        // the clamp of each entry (docs/controllers.md, "Projection").
+        if self.theta_box.clip(&mut self.theta_hat) {
+            self.projections += 1;
+        }
         check_theta(&self.theta_hat, self.theta_bound)?;
         // eq 9 with the updated estimate
         let model = self.nominal.with_theta(&self.theta_hat);

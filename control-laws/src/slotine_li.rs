@@ -15,7 +15,9 @@ use arm_model::{sgn, ArmModel, Regressor, Theta};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-use crate::adaptive_common::{check_positive, check_positive_scalar, check_theta};
+use crate::adaptive_common::{
+    check_positive, check_positive_scalar, check_theta, ThetaBox, DEFAULT_THETA_MAX,
+};
 use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
 use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
@@ -33,6 +35,8 @@ pub struct SlotineLiParams {
     pub gamma: [f64; 5],
     /// |θ̂_i| above this is divergence.
     pub theta_bound: f64,
+    /// Upper corner of the parameter box 0 ≤ θ̂ ≤ theta_max (projection).
+    pub theta_max: [f64; 5],
 }
 
 impl Default for SlotineLiParams {
@@ -42,6 +46,7 @@ impl Default for SlotineLiParams {
             kd: [100.0, 20.0],
             gamma: [20.0, 50.0, 20.0, 20.0, 10.0],
             theta_bound: 100.0,
+            theta_max: DEFAULT_THETA_MAX,
         }
     }
 }
@@ -57,6 +62,10 @@ pub const SPEC: LawSpec = LawSpec {
             "diagonal of Γ in θ̂̇ = Γ Yᵀ s for [m_p, v1, v2, C1, C2]",
         ),
         ("theta_bound", "divergence bound on |θ̂_i|"),
+        (
+            "theta_max",
+            "projection box 0 ≤ θ̂ ≤ theta_max for [m_p, v1, v2, C1, C2]",
+        ),
     ],
     defaults: defaults_of::<SlotineLiParams>,
     build: |t, ctx| {
@@ -98,6 +107,9 @@ pub struct SlotineLi {
     gamma: Theta,
     theta_hat: Theta,
     theta_bound: f64,
+    theta_box: ThetaBox,
+    /// Ticks on which the projection was active (diagnostics, tests).
+    pub(crate) projections: u64,
     dt: f64,
 }
 
@@ -115,9 +127,12 @@ impl SlotineLi {
                 "the nominal θ lies outside the bound",
             )
         })?;
+        let theta_box = ThetaBox::new(NAME, &p.theta_max, &theta_hat)?;
         let mut unit = Theta::zeros();
         unit[0] = 1.0;
         Ok(Self {
+            theta_box,
+            projections: 0,
             m0: ctx.nominal.with_theta(&Theta::zeros()),
             m1: ctx.nominal.with_theta(&unit),
             lambda: Vector2::from(p.lambda),
@@ -138,8 +153,15 @@ impl Controller for SlotineLi {
     fn write_state(&self, out: &mut [f64]) -> usize {
         crate::state_io::write_all(out, self.theta_hat.as_slice())
     }
+    /// A θ̂ outside the parameter box is refused (the projection's invariant).
     fn read_state(&mut self, v: &[f64]) -> Result<(), LawError> {
-        crate::state_io::read_all(v, self.theta_hat.as_mut_slice())
+        let mut th = self.theta_hat;
+        crate::state_io::read_all(v, th.as_mut_slice())?;
+        if !self.theta_box.contains(&th) {
+            return Err(LawError::IncompatibleState);
+        }
+        self.theta_hat = th;
+        Ok(())
     }
 
     /// Stateless apart from θ̂, which is kept.
@@ -154,6 +176,10 @@ impl Controller for SlotineLi {
         let tau = finite_or_err(y * self.theta_hat + known + self.kd.component_mul(&s))?;
         // θ̂̇ = Γ Yᵀ s, for the next tick
         self.theta_hat += self.gamma.component_mul(&(y.transpose() * s)) * self.dt;
+        // Projection onto Θ (Γ diagonal: the clamp is the Γ⁻¹-metric projection)
+        if self.theta_box.clip(&mut self.theta_hat) {
+            self.projections += 1;
+        }
         check_theta(&self.theta_hat, self.theta_bound)?;
         Ok(tau)
     }

@@ -1,0 +1,223 @@
+//! Issue 11's envelope check, in process: 20 seeded random sums of sines
+//! (amplitude ≤ 0.8 rad per joint, ω ≤ 4 rad/s), every law through the
+//! canonical scenario's core (guard, limiter, fallback `pd`), exactly as a
+//! lockstep run across the three processes drives it
+//! (`ScenarioConfig::run_in_process`), T = 20 s.
+//!
+//! Targets (the issue's "Done means"): no alarm, no safe state and no
+//! fallback for any law; `adaptive-indirect` and the three model-based
+//! networks within 10 % of `ct-exact` on I1 and I2 with residuals ≥ 1000×
+//! below `ct-nominal`'s; `adaptive-direct` and `slotine-li` ≥ 10× below
+//! `ct-nominal`; `nn-nonmodel` ≥ 100× below `pd`.
+//!
+//! It takes a few minutes in release on 2 cores, so it is ignored by default:
+//!
+//!     cargo test --release -p paper-table --test random_sines -- --ignored --nocapture
+//!
+//! prints the per-law margins of every seed. `RANDOM_SINES_SEEDS=0,3` runs a
+//! subset; `RANDOM_SINES_T=10` another horizon.
+
+use scenario::ScenarioConfig;
+use trajectory::{SineTerm, TrajectorySpec};
+
+/// splitmix64: a seeded, portable stream of u64.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [lo, hi).
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * ((self.next() >> 11) as f64 / (1u64 << 53) as f64)
+    }
+}
+
+pub const AMPLITUDE_MAX: f64 = 0.8;
+pub const OMEGA_MAX: f64 = 4.0;
+pub const TERMS: usize = 3;
+
+/// A seeded sum of `TERMS` sines per joint inside the envelope: the sum of
+/// the amplitudes of a joint is at most `AMPLITUDE_MAX` (so |q_d| ≤ 0.8 rad),
+/// every ω in [0.3, `OMEGA_MAX`] rad/s, zero phase (q_d(0) = 0, the arm
+/// starts on the trajectory at rest, as on the paper's), random signs.
+pub fn random_sines(seed: u64) -> TrajectorySpec {
+    let mut rng = Rng(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x1234_5678);
+    let mut joint = || {
+        let total = AMPLITUDE_MAX * rng.uniform(0.6, 1.0);
+        let w: Vec<f64> = (0..TERMS).map(|_| rng.uniform(0.2, 1.0)).collect();
+        let sum: f64 = w.iter().sum();
+        w.iter()
+            .map(|wi| SineTerm {
+                amplitude: total * wi / sum * if rng.next() & 1 == 0 { 1.0 } else { -1.0 },
+                omega: rng.uniform(0.3, OMEGA_MAX),
+                phase: 0.0,
+            })
+            .collect::<Vec<_>>()
+    };
+    let q1 = joint();
+    let q2 = joint();
+    TrajectorySpec::Sines {
+        q1,
+        q2,
+        offset: [0.0, 0.0],
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Row {
+    law: String,
+    i: [f64; 2],
+    residual: [f64; 2],
+    /// Empty: a clean run. Otherwise every alarm / safe state, with its tick.
+    alarms: Vec<String>,
+}
+
+fn run(cfg: &ScenarioConfig, law: &str, t: f64) -> Row {
+    let ticks = (t * cfg.timing.rate_hz).round() as u64;
+    let l = cfg.build_law(law).expect("law builds");
+    let r = cfg.run_in_process(l, ticks, false).expect("fallback builds");
+    let mut alarms: Vec<String> = r.events.iter().map(|e| format!("{e:?}")).collect();
+    if let Some(c) = r.latched {
+        alarms.push(format!("latched {c:?}"));
+    }
+    if let Some(k) = r.plant_failed {
+        alarms.push(format!("plant failed at {k}"));
+    }
+    Row {
+        law: law.to_string(),
+        i: r.metrics.i(),
+        residual: r.metrics.residual(),
+        alarms,
+    }
+}
+
+const MODEL_BASED: [&str; 4] = [
+    "adaptive-indirect",
+    "nn-feedforward",
+    "nn-feedback",
+    "nn-feedback-error",
+];
+
+/// Checks one seed; returns the misses (empty: all targets met) and prints
+/// every law's margins.
+fn check_seed(seed: u64, t: f64) -> Vec<String> {
+    let mut cfg = ScenarioConfig::load(None).expect("canonical scenario");
+    cfg.trajectory = random_sines(seed);
+    let laws: Vec<&str> = scenario::law_names()
+        .into_iter()
+        .filter(|n| *n != control_laws::fault_injector::NAME)
+        .collect();
+    let rows: Vec<Row> = laws.iter().map(|l| run(&cfg, l, t)).collect();
+    let get = |n: &str| rows.iter().find(|r| r.law == n).unwrap();
+    let (ex, nom, pd) = (get("ct-exact"), get("ct-nominal"), get("pd"));
+    let mut misses = vec![];
+    println!("seed {seed}: {:?}", cfg.trajectory);
+    for r in &rows {
+        let vs_nom = [
+            nom.residual[0] / r.residual[0],
+            nom.residual[1] / r.residual[1],
+        ];
+        let vs_pd = [pd.residual[0] / r.residual[0], pd.residual[1] / r.residual[1]];
+        let vs_ex = [r.i[0] / ex.i[0] - 1.0, r.i[1] / ex.i[1] - 1.0];
+        println!(
+            "  {:<18} I {:.3e} {:.3e}  res {:.3e} {:.3e}  I/ct-exact-1 {:+.2}% {:+.2}%  ct-nominal/res {:.3e} {:.3e}  pd/res {:.3e} {:.3e}  {}",
+            r.law,
+            r.i[0],
+            r.i[1],
+            r.residual[0],
+            r.residual[1],
+            100.0 * vs_ex[0],
+            100.0 * vs_ex[1],
+            vs_nom[0],
+            vs_nom[1],
+            vs_pd[0],
+            vs_pd[1],
+            if r.alarms.is_empty() { "clean".to_string() } else { r.alarms.join("; ") }
+        );
+        if !r.alarms.is_empty() {
+            misses.push(format!("seed {seed} {}: {}", r.law, r.alarms.join("; ")));
+        }
+        for j in 0..2 {
+            if MODEL_BASED.contains(&r.law.as_str()) {
+                if vs_ex[j].abs() >= 0.10 {
+                    misses.push(format!(
+                        "seed {seed} {}: I{} {:+.2}% from ct-exact (target ±10 %)",
+                        r.law,
+                        j + 1,
+                        100.0 * vs_ex[j]
+                    ));
+                }
+                if !(vs_nom[j] >= 1000.0) {
+                    misses.push(format!(
+                        "seed {seed} {}: residual{} only {:.1}x below ct-nominal (target 1000x)",
+                        r.law,
+                        j + 1,
+                        vs_nom[j]
+                    ));
+                }
+            }
+            if ["adaptive-direct", "slotine-li"].contains(&r.law.as_str()) && !(vs_nom[j] >= 10.0) {
+                misses.push(format!(
+                    "seed {seed} {}: residual{} only {:.1}x below ct-nominal (target 10x)",
+                    r.law,
+                    j + 1,
+                    vs_nom[j]
+                ));
+            }
+            if r.law == "nn-nonmodel" && !(vs_pd[j] >= 100.0) {
+                misses.push(format!(
+                    "seed {seed} {}: residual{} only {:.1}x below pd (target 100x)",
+                    r.law,
+                    j + 1,
+                    vs_pd[j]
+                ));
+            }
+        }
+    }
+    misses
+}
+
+fn seeds() -> Vec<u64> {
+    match std::env::var("RANDOM_SINES_SEEDS") {
+        Ok(s) => s.split(',').map(|x| x.trim().parse().unwrap()).collect(),
+        Err(_) => (0..20).collect(),
+    }
+}
+
+#[test]
+fn random_sines_stay_in_the_envelope() {
+    for s in 0..50 {
+        let TrajectorySpec::Sines { q1, q2, .. } = random_sines(s) else {
+            unreachable!()
+        };
+        for terms in [&q1, &q2] {
+            let a: f64 = terms.iter().map(|t| t.amplitude.abs()).sum();
+            assert!(a <= AMPLITUDE_MAX && a > 0.4, "seed {s}: {a}");
+            assert!(terms.iter().all(|t| t.omega > 0.0 && t.omega <= OMEGA_MAX));
+        }
+    }
+    assert_ne!(random_sines(1), random_sines(2));
+    assert_eq!(random_sines(7), random_sines(7));
+}
+
+#[test]
+#[ignore = "minutes in release: cargo test --release -p paper-table --test random_sines -- --ignored --nocapture"]
+fn every_law_meets_its_target_on_twenty_random_sine_trajectories() {
+    let t: f64 = std::env::var("RANDOM_SINES_T")
+        .ok()
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(20.0);
+    let mut misses = vec![];
+    for s in seeds() {
+        misses.extend(check_seed(s, t));
+    }
+    println!("\n{} miss(es)", misses.len());
+    for m in &misses {
+        println!("  MISS {m}");
+    }
+    assert!(misses.is_empty(), "{misses:#?}");
+}
