@@ -43,6 +43,10 @@ pub struct NnFeedbackParams {
     pub scale_qdd: f64,
     /// Divergence guard: weight norm above this → `Diverged`.
     pub weight_bound: f64,
+    /// Largest gain ‖∂φ/∂(q̈ input)‖ of the network from its own
+    /// second-difference input, kept by projection (small-gain bound of the
+    /// loop network → torque → q̈ → input, docs/controllers.md).
+    pub accel_gain_max: f64,
 }
 
 impl Default for NnFeedbackParams {
@@ -57,6 +61,7 @@ impl Default for NnFeedbackParams {
             scale_qd: 1.0,
             scale_qdd: 0.5,
             weight_bound: 1e3,
+            accel_gain_max: 0.5,
         }
     }
 }
@@ -74,7 +79,15 @@ impl NnFeedbackParams {
         )?;
         validate_scale(NAME, "scale_q", self.scale_q)?;
         validate_scale(NAME, "scale_qd", self.scale_qd)?;
-        validate_scale(NAME, "scale_qdd", self.scale_qdd)
+        validate_scale(NAME, "scale_qdd", self.scale_qdd)?;
+        if !(self.accel_gain_max.is_finite() && self.accel_gain_max > 0.0 && self.accel_gain_max < 1.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.accel_gain_max"),
+                self.accel_gain_max,
+                "must be in (0, 1): at 1 and above the loop through the network's own q̈ input can oscillate",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -91,6 +104,10 @@ pub const SPEC: LawSpec = LawSpec {
         ("scale_qd", "input scale of (q(t) − q(t−1))/dt, s/rad"),
         ("scale_qdd", "input scale of (q(t) − 2q(t−1) + q(t−2))/dt², s²/rad"),
         ("weight_bound", "divergence guard: weight norm above this → Diverged"),
+        (
+            "accel_gain_max",
+            "projection bound in (0, 1) on the network's gain from its own second-difference (q̈) input",
+        ),
     ],
     defaults: defaults_of::<NnFeedbackParams>,
     build: |t, ctx| {
@@ -114,6 +131,9 @@ pub struct NnFeedback {
     alpha: f64,
     eta_out_bias: f64,
     bound: f64,
+    accel_gain_max: f64,
+    /// Ticks on which the gain projection acted (diagnostics, tests).
+    pub(crate) projections: u64,
 }
 
 impl NnFeedback {
@@ -132,6 +152,42 @@ impl NnFeedback {
             alpha: p.alpha,
             eta_out_bias: p.eta_out_bias,
             bound: p.weight_bound,
+            accel_gain_max: p.accel_gain_max,
+            projections: 0,
+        }
+    }
+
+    /// The network's gain from its two second-difference inputs at the pass
+    /// `p`: G = W2 diag(1 − h²) W1[:, 4..6] diag(s_4, s_5), a 2×2 matrix; its
+    /// Frobenius norm bounds the spectral one.
+    pub fn accel_gain(&self, p: &Pass<6, HIDDEN, 2>) -> f64 {
+        let n = &self.net;
+        let mut g = nalgebra::Matrix2::<f64>::zeros();
+        for k in 0..HIDDEN {
+            let d = 1.0 - p.h[k] * p.h[k];
+            for o in 0..2 {
+                for a in 0..2 {
+                    g[(o, a)] += n.w2[(o, k)] * d * n.w1[(k, 4 + a)] * n.in_scale[4 + a];
+                }
+            }
+        }
+        g.norm()
+    }
+
+    /// Projection: if the gain from the q̈ input exceeds `accel_gain_max`,
+    /// scale the first-layer weights of that input down so that it is at the
+    /// bound (at the pass just trained: G is linear in those weights).
+    #[inline]
+    fn project_accel_gain(&mut self) {
+        let g = self.accel_gain(&self.last);
+        if g > self.accel_gain_max {
+            let f = self.accel_gain_max / g;
+            for k in 0..HIDDEN {
+                for a in 4..6 {
+                    self.net.w1[(k, a)] *= f;
+                }
+            }
+            self.projections += 1;
         }
     }
 
@@ -173,6 +229,7 @@ impl Controller for NnFeedback {
             let u = training_signal(i, &self.kp, &self.kv);
             self.net
                 .train(&self.last, &u, self.eta, self.alpha, self.eta_out_bias);
+            self.project_accel_gain();
             self.net.check(self.bound)?;
         }
         let x = self.input(&i.q, i.dt);
@@ -224,6 +281,46 @@ mod tests {
             "{x:?}"
         );
         assert!(x[4].abs() < 1e-6 && x[5].abs() < 1e-6, "{x:?}");
+    }
+
+    /// Seed 0 of the envelope (issue 11): without the projection the loop
+    /// through the network's own q̈ input turns unstable at t ≈ 9.4 s (the
+    /// torque alternates sign tick by tick, the weights run away, the guard
+    /// trips); with it the law tracks to the end and the gain never exceeds
+    /// its bound.
+    #[test]
+    fn the_gain_projection_keeps_the_law_alive_on_a_fast_trajectory_where_plain_eq35_diverges() {
+        use crate::closed_loop::{run, RunSpec};
+        let c = ctx();
+        let traj = envelope::random_sines(0);
+        let go = |gain_max: f64| {
+            let mut law = NnFeedback::new(&NnFeedbackParams::default(), &c);
+            law.accel_gain_max = gain_max;
+            let spec = RunSpec {
+                plant_model: c.true_model,
+                q0: Vector2::zeros(),
+                qd0: Vector2::zeros(),
+                dt: c.dt,
+                substeps: 10,
+                ticks: 20_000,
+                residual_from: 15_000,
+                trajectory: traj.build().unwrap(),
+                record_series: false,
+            };
+            let r = run(&mut law, &spec);
+            (r, law.projections, law.accel_gain(&law.last))
+        };
+        let (plain, _, _) = go(f64::INFINITY);
+        assert!(
+            matches!(plain.error, Some((_, LawError::Diverged))),
+            "no divergence to guard against: {:?}",
+            plain.error
+        );
+        let (r, hits, gain) = go(NnFeedbackParams::default().accel_gain_max);
+        assert!(r.error.is_none(), "{:?}", r.error);
+        assert!(hits > 0 && gain <= 0.5 * (1.0 + 1e-9), "{hits} {gain}");
+        let res = r.metrics.residual();
+        assert!(res[0] < 1e-7 && res[1] < 1e-7, "{res:?}");
     }
 
     #[test]
