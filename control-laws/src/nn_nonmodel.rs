@@ -2,8 +2,10 @@
 //! a PD loop plus a network trained by feedback-error learning.
 //!
 //! τ = τ_pd + φ,  τ_pd = J_d (K_p e + K_v ė) [+ G(q)],  φ = diag(c) NN(q, q̇, q̈_d, e, ė)
-//! (10-10-2, tanh hidden). τ_pd is the `pd` law's (diagonal of the true J(0),
-//! true gravity; `gravity = false` drops G for a plain PD). The network is
+//! (10-10-2, tanh hidden). τ_pd uses the nominal model only (the diagonal of
+//! the nominal J(0); `gravity = true` adds the nominal G(q)): the true model
+//! is for `pd` and `ct-exact` alone. The default is a plain PD and the network
+//! learns gravity with the rest. The network is
 //! trained online with the PD's servo torque J_d(K_p e + K_v ė) as its error
 //! signal (Kawato's feedback-error learning): eq 35 with u replaced by that
 //! torque, so the network takes over what the feedback loop has to supply.
@@ -47,7 +49,7 @@ pub struct NnNonmodelParams {
     pub out_scale: [f64; 2],
     /// Divergence guard: weight norm above this → `Diverged`.
     pub weight_bound: f64,
-    /// Add the true gravity G(q) to the PD (the `pd` law's form); false = plain PD.
+    /// Add the nominal gravity G(q) (no payload) to the PD; false = plain PD.
     pub gravity: bool,
     /// Keep learning online (false: the loaded/initial weights stay fixed).
     pub online: bool,
@@ -70,7 +72,7 @@ impl Default for NnNonmodelParams {
             scale_ed: 5.0,
             out_scale: [1.0, 1.0],
             weight_bound: 1e3,
-            gravity: true,
+            gravity: false,
             online: true,
             weights_file: String::new(),
         }
@@ -124,7 +126,7 @@ pub const SPEC: LawSpec = LawSpec {
         ("scale_ed", "input scale of ė, s/rad"),
         ("out_scale", "output scale per joint, N·m (φ_j = c_j y_j)"),
         ("weight_bound", "divergence guard: weight norm above this → Diverged"),
-        ("gravity", "add the true G(q) to the PD as the pd law does (false: plain PD)"),
+        ("gravity", "add the nominal G(q) (no payload) to the PD (false: plain PD, the network learns gravity)"),
         ("online", "keep learning online (false: weights fixed)"),
         ("weights_file", "TOML file of weights written by save_weights (empty: seeded init)"),
     ],
@@ -175,9 +177,11 @@ impl NnNonmodel {
             net.set_weights(&w)
                 .map_err(|e| ConfigError::new(key, &p.weights_file, e.to_string()))?;
         }
-        let j0 = ctx.true_model.inertia(&Vector2::zeros());
+        // Only the nominal model (no payload, no friction): the true one is for
+        // `pd` and `ct-exact` alone.
+        let j0 = ctx.nominal.inertia(&Vector2::zeros());
         Ok(Self {
-            model: ctx.true_model,
+            model: ctx.nominal,
             j_d: Matrix2::from_diagonal(&j0.diagonal()),
             kp: ctx.kp,
             kv: ctx.kv,

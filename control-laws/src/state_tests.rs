@@ -65,3 +65,39 @@ fn learned_state_moves_to_a_fresh_instance_exactly() {
         let _ = input;
     }
 }
+
+/// Only `pd` and `ct-exact` may read the true plant (`LawContext::true_model`):
+/// every other law, built against a context whose true model is wildly
+/// different, gives bit-identical torques on the same inputs.
+#[test]
+fn only_pd_and_ct_exact_read_the_true_model() {
+    let c = ctx();
+    let mut other = c;
+    other.true_model = c
+        .nominal
+        .with_theta(&arm_model::Theta::from([7.0, 30.0, 11.0, 9.0, 5.0]));
+    let traj = TrajectorySpec::paper().build().unwrap();
+    for spec in REGISTRY {
+        let mut a = (spec.build)(&toml::Table::new(), &c).unwrap();
+        let mut b = (spec.build)(&toml::Table::new(), &other).unwrap();
+        let mut plant = Plant::new(c.true_model, Vector2::zeros(), Vector2::zeros(), c.dt, 10);
+        let mut differs = false;
+        for k in 0..2000 {
+            let input = control_input(k, c.dt, &plant.state, &traj.sample(tick_time(k, c.dt)));
+            if k == 0 {
+                a.activate(&input);
+                b.activate(&input);
+            }
+            let ta = a.update(&input).unwrap();
+            let tb = b.update(&input).unwrap();
+            differs |= ta != tb;
+            plant.step(&ta).unwrap();
+        }
+        let may_read = ["pd", "ct-exact"].contains(&spec.name);
+        assert_eq!(
+            differs, may_read,
+            "{}: reads the true model: {differs}",
+            spec.name
+        );
+    }
+}
