@@ -55,6 +55,13 @@ pub struct AdaptiveIndirectParams {
     /// Upper corner of the parameter box 0 ≤ θ̂ ≤ theta_max (projection in
     /// the metric Γ⁻¹).
     pub theta_max: [f64; 5],
+    /// Covariance resetting: once the estimator has converged (‖ε_f‖ below
+    /// half this), a filtered prediction error ‖ε_f‖ above this (N·m) means
+    /// the plant changed: Γ ← Γ(0) and the filters restart from the
+    /// measurement, so only data of the new plant is used. 0 disables it.
+    pub reset_threshold: f64,
+    /// Least time between two resets, s.
+    pub reset_holdoff_s: f64,
 }
 
 impl Default for AdaptiveIndirectParams {
@@ -65,6 +72,8 @@ impl Default for AdaptiveIndirectParams {
             gamma_min: 0.01,
             theta_bound: 100.0,
             theta_max: DEFAULT_THETA_MAX,
+            reset_threshold: 0.5,
+            reset_holdoff_s: 1.0,
         }
     }
 }
@@ -87,6 +96,11 @@ pub const SPEC: LawSpec = LawSpec {
             "theta_max",
             "projection box 0 ≤ θ̂ ≤ theta_max for [m_p, v1, v2, C1, C2], in the metric Γ⁻¹",
         ),
+        (
+            "reset_threshold",
+            "covariance resetting: ‖ε_f‖ above this (N·m) after convergence resets Γ to Γ(0) and restarts the filters; 0: off",
+        ),
+        ("reset_holdoff_s", "least time between two covariance resets, s"),
     ],
     defaults: defaults_of::<AdaptiveIndirectParams>,
     build: |t, ctx| {
@@ -307,6 +321,14 @@ pub struct AdaptiveIndirect {
     prev_tau: Vector2<f64>,
     /// False on the first tick after `activate`: no applied torque to pair yet.
     primed: bool,
+    gamma0: Matrix5,
+    reset_threshold: f64,
+    holdoff_ticks: u64,
+    /// The detector fires only once ‖ε_f‖ has been below half the threshold.
+    armed: bool,
+    since_reset: u64,
+    /// Covariance resets so far (diagnostics, tests).
+    pub(crate) resets: u64,
 }
 
 impl AdaptiveIndirect {
@@ -341,6 +363,20 @@ impl AdaptiveIndirect {
             )
         })?;
         let g0_max = p.gamma0.iter().cloned().fold(0.0, f64::max);
+        if !(p.reset_threshold.is_finite() && p.reset_threshold >= 0.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.reset_threshold"),
+                p.reset_threshold,
+                "must be finite and >= 0 (0: no covariance resetting)",
+            ));
+        }
+        if !(p.reset_holdoff_s.is_finite() && p.reset_holdoff_s >= 0.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.reset_holdoff_s"),
+                p.reset_holdoff_s,
+                "must be finite and >= 0",
+            ));
+        }
         let mut ls = LeastSquares::new(theta0, &p.gamma0, p.gamma_min);
         ls.theta_box = Some(ThetaBox::new(NAME, &p.theta_max, &theta0)?);
         Ok(Self {
@@ -356,6 +392,12 @@ impl AdaptiveIndirect {
             theta_bound: p.theta_bound,
             prev_tau: Vector2::zeros(),
             primed: false,
+            gamma0: Matrix5::from_diagonal(&Theta::from(p.gamma0)),
+            reset_threshold: p.reset_threshold,
+            holdoff_ticks: (p.reset_holdoff_s / ctx.dt).round() as u64,
+            armed: false,
+            since_reset: u64::MAX / 2,
+            resets: 0,
         })
     }
 }
@@ -398,7 +440,28 @@ impl Controller for AdaptiveIndirect {
     fn update(&mut self, i: &ControlInput) -> Result<Vector2<f64>, LawError> {
         if self.primed {
             let (phi, tcf, tf) = self.filt.step(&i.q, &i.qd, &self.prev_tau);
-            self.ls.step(&phi, &tcf, &tf, self.dt)?;
+            // the filtered prediction error of eq 23 with the current θ̂
+            let eps = (tcf + phi * self.ls.theta - tf).norm();
+            self.since_reset = self.since_reset.saturating_add(1);
+            if self.reset_threshold > 0.0
+                && self.armed
+                && eps > self.reset_threshold
+                && self.since_reset >= self.holdoff_ticks
+            {
+                // Covariance resetting (errata 6): the plant changed. Γ ← Γ(0)
+                // and the filters restart here, so the identity of eq 23 is
+                // exact from this tick and no datum of the old plant enters.
+                self.ls.gamma = self.gamma0;
+                self.filt.reset(&i.q, &i.qd);
+                self.armed = false;
+                self.since_reset = 0;
+                self.resets += 1;
+            } else {
+                self.ls.step(&phi, &tcf, &tf, self.dt)?;
+                if eps < 0.5 * self.reset_threshold {
+                    self.armed = true;
+                }
+            }
             check_theta(&self.ls.theta, self.theta_bound)?;
             if self.ls.gamma.trace() > self.gamma_bound {
                 return Err(LawError::Diverged);
@@ -585,6 +648,50 @@ mod tests {
         assert_eq!(proj.theta[0], 0.0, "{:?}", proj.theta);
         assert_eq!(proj.theta[2], 0.0, "{:?}", proj.theta);
         assert_eq!(proj.theta[4], DEFAULT_THETA_MAX[4], "{:?}", proj.theta);
+    }
+
+    /// Issue 11, item 6: the payload steps 2 → 5 kg at t = 10 s; by t = 12 s
+    /// the estimate is within 2 % of 5 kg. Without covariance resetting (the
+    /// eigenvalue floor alone) it is not.
+    #[test]
+    fn indirect_follows_a_payload_step_within_two_seconds() {
+        use crate::closed_loop::{run_guarded_with_plant_events, PlantEvent, RunSpec};
+        use crate::control_core::{CoreConfig, SafetyCfg};
+        let c = ctx();
+        let cfg = CoreConfig {
+            safety: SafetyCfg::default(),
+            ctx: c,
+            period_ns: 1_000_000,
+            residual_from: 10_000,
+        };
+        let go = |reset_threshold: f64| {
+            let p = AdaptiveIndirectParams {
+                reset_threshold,
+                ..Default::default()
+            };
+            let law = AdaptiveIndirect::new(&p, &c).unwrap();
+            let spec = RunSpec {
+                plant_model: c.true_model,
+                q0: Vector2::zeros(),
+                qd0: Vector2::zeros(),
+                dt: c.dt,
+                substeps: 10,
+                ticks: 12_000,
+                residual_from: 10_000,
+                trajectory: TrajectorySpec::paper().build().unwrap(),
+                record_series: false,
+            };
+            let ev = [PlantEvent::payload(10_000, &c.true_model, 5.0)];
+            let fb = crate::build("pd", &toml::Table::new(), &c).unwrap();
+            let r = run_guarded_with_plant_events(&cfg, Box::new(law), Some(fb), &spec, vec![], &ev);
+            assert!(r.events.is_empty() && r.latched.is_none(), "{:?}", r.events);
+            r.theta_hat.unwrap()
+        };
+        let th = go(AdaptiveIndirectParams::default().reset_threshold);
+        assert!((th[0] - 5.0).abs() < 0.02 * 5.0, "θ̂ at 12 s: {th:?}");
+        let plain = go(0.0);
+        println!("payload step 2 -> 5 kg at 10 s: θ̂(12 s) with resetting {th:?}, without {plain:?}");
+        assert!((plain[0] - 5.0).abs() > 0.02 * 5.0, "no resetting, yet θ̂ {plain:?}");
     }
 
     #[test]

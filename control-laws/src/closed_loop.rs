@@ -35,6 +35,30 @@ pub struct RunSpec {
     pub record_series: bool,
 }
 
+/// A change of the simulated plant at a tick, for in-process runs
+/// ([`run_guarded_with_plant_events`]): from state `tick` on (the step from
+/// t_tick to t_tick+1 and every later one) the plant integrates with
+/// `model`. State `tick` itself is the old plant's. A payload step at
+/// t = 10 s at 1 kHz is `PlantEvent::payload(10_000, &true_model, 5.0)`.
+/// The plant-sim process does the same from the scenario's `[[events]]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantEvent {
+    pub tick: u64,
+    pub model: ArmModel,
+}
+
+impl PlantEvent {
+    /// `base` with its payload m_p replaced by `mp` (kg) from `tick` on.
+    pub fn payload(tick: u64, base: &ArmModel, mp: f64) -> Self {
+        let mut th = base.theta();
+        th[0] = mp;
+        Self {
+            tick,
+            model: base.with_theta(&th),
+        }
+    }
+}
+
 /// One row of a recorded time series.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SeriesRow {
@@ -108,7 +132,7 @@ pub fn run(law: &mut dyn Controller, spec: &RunSpec) -> RunResult {
         period_ns: (spec.dt * 1e9).round() as u64,
         residual_from: spec.residual_from,
     };
-    drive(&cfg, Box::new(law), None, spec, Vec::new(), true)
+    drive(&cfg, Box::new(law), None, spec, Vec::new(), true, &[])
 }
 
 /// Runs `law` on the plant as the daemon does: the core with the scenario's
@@ -122,7 +146,20 @@ pub fn run_guarded<'l>(
     spec: &RunSpec,
     commands: Vec<Command<'l>>,
 ) -> RunResult {
-    drive(cfg, law, fallback, spec, commands, false)
+    drive(cfg, law, fallback, spec, commands, false, &[])
+}
+
+/// [`run_guarded`] on a plant that changes during the run: `events` (in
+/// tick order) replace the plant's model at their ticks (see [`PlantEvent`]).
+pub fn run_guarded_with_plant_events<'l>(
+    cfg: &CoreConfig,
+    law: LawBox<'l>,
+    fallback: Option<LawBox<'l>>,
+    spec: &RunSpec,
+    commands: Vec<Command<'l>>,
+    events: &[PlantEvent],
+) -> RunResult {
+    drive(cfg, law, fallback, spec, commands, false, events)
 }
 
 fn drive<'l>(
@@ -132,7 +169,9 @@ fn drive<'l>(
     spec: &RunSpec,
     commands: Vec<Command<'l>>,
     stop_on_fault: bool,
+    plant_events: &[PlantEvent],
 ) -> RunResult {
+    let mut plant_events = plant_events.iter().peekable();
     let mut core = ControlCore::new(cfg, law, fallback, MonotonicClock);
     let mut plant = Plant::new(spec.plant_model, spec.q0, spec.qd0, spec.dt, spec.substeps);
     let mut series = Vec::with_capacity(if spec.record_series {
@@ -216,6 +255,9 @@ fn drive<'l>(
                 e: out.e,
                 tau: out.tau,
             });
+        }
+        while let Some(ev) = plant_events.next_if(|e| e.tick <= k) {
+            plant.model = ev.model;
         }
         if plant.step(&out.tau).is_err() {
             plant_failed = Some(k);
