@@ -69,6 +69,10 @@ struct Cli {
     /// Skip the PNG plots.
     #[arg(long)]
     no_plots: bool,
+    /// Exit non-zero (2) when any row is not a clean completion (a fallback,
+    /// an alarm, a safe state, dropped records, lost output).
+    #[arg(long)]
+    strict: bool,
 }
 
 #[derive(Serialize)]
@@ -309,24 +313,7 @@ fn real_main() -> Result<ExitCode> {
                     if s.exit.starts_with("error") {
                         failures += 1;
                     }
-                    rows.push(Row {
-                        controller: s.controller.clone(),
-                        t,
-                        i1: s.i1,
-                        i2: s.i2,
-                        residual_i1: s.residual_i1,
-                        residual_i2: s.residual_i2,
-                        max_abs_e1: s.max_abs_e1,
-                        max_abs_e2: s.max_abs_e2,
-                        rms_tau1: s.rms_tau1,
-                        rms_tau2: s.rms_tau2,
-                        theta_hat: s.theta_hat.clone(),
-                        ticks: s.ticks,
-                        exit: table::honest_exit(s).0,
-                        dropped_records: s.dropped_records,
-                        rejected_messages: s.rejected_messages,
-                        clean: table::honest_exit(s).1,
-                    });
+                    rows.push(Row::from_summary(s, t));
                 }
                 _ => failures += 1,
             }
@@ -370,6 +357,20 @@ fn real_main() -> Result<ExitCode> {
         eprintln!("paper-table: {failures} run(s) failed or ended in a law error (see above)");
         return Ok(ExitCode::from(1));
     }
+    let unclean: Vec<&Row> = rows.iter().filter(|r| !r.clean).collect();
+    for r in &unclean {
+        eprintln!(
+            "paper-table: {} T={}: not a clean completion: {}",
+            r.controller, r.t, r.exit
+        );
+    }
+    if cli.strict && !unclean.is_empty() {
+        eprintln!(
+            "paper-table: --strict: {} row(s) are not clean completions",
+            unclean.len()
+        );
+        return Ok(ExitCode::from(2));
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -390,12 +391,18 @@ fn draw_plots(out: &Path, rows: &[Row], horizons: &[f64], traj: &str) -> Result<
             // ~2000 points per curve is plenty for a 1100 px wide plot
             let n = (t * 1000.0) as usize;
             let s = plot::read_series(&csv, (n / 2000).max(1))?;
+            let mark = r.plot_mark();
+            let name = if mark.is_empty() {
+                r.controller.clone()
+            } else {
+                format!("{} [{mark}]", r.controller)
+            };
             plot::errors_png(
                 &plot::png(&dir, &format!("errors-{}-{tag}", r.controller)),
-                &format!("{}: tracking errors, T = {t} s ({traj})", r.controller),
-                &[(r.controller.clone(), s.clone())],
+                &format!("{name}: tracking errors, T = {t} s ({traj})"),
+                &[(name.clone(), s.clone())],
             )?;
-            all.push((r.controller.clone(), s));
+            all.push((name, s));
         }
         if all.len() > 1 {
             plot::errors_png(
@@ -404,9 +411,19 @@ fn draw_plots(out: &Path, rows: &[Row], horizons: &[f64], traj: &str) -> Result<
                 &all,
             )?;
         }
+        let unclean: Vec<String> = block
+            .iter()
+            .filter(|r| !r.clean)
+            .map(|r| format!("{}*", r.controller))
+            .collect();
+        let note = if unclean.is_empty() {
+            String::new()
+        } else {
+            format!("; * not clean (fallback/alarm): {}", unclean.join(", "))
+        };
         plot::bars_png(
             &plot::png(&dir, &format!("criterion-{tag}")),
-            &format!("I1, I2 (eqs 45-46) and residuals (last 5 s), T = {t} s"),
+            &format!("I1, I2 (eqs 45-46) and residuals (last 5 s), T = {t} s{note}"),
             &block,
         )?;
     }

@@ -158,7 +158,17 @@ pub fn bars_png(path: &Path, title: &str, rows: &[&Row]) -> Result<()> {
         )
     };
     let n = rows.len().max(1);
-    let names: Vec<String> = rows.iter().map(|r| r.controller.clone()).collect();
+    // a run that fell back is marked: its figures are not its law's alone
+    let names: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            if r.clean {
+                r.controller.clone()
+            } else {
+                format!("{}*", r.controller)
+            }
+        })
+        .collect();
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 20))
         .margin(15)

@@ -18,13 +18,20 @@ pub struct Row {
     pub max_abs_e2: f64,
     pub rms_tau1: f64,
     pub rms_tau2: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// Final θ̂ = [m_p, v1, v2, C1, C2] for the laws that estimate θ (null for
+    /// the others, and for an estimating law the daemon replaced by a
+    /// fallback that has none: then `alarms` says so).
     pub theta_hat: Option<Vec<f64>>,
     pub ticks: u64,
     /// How the run ended, with everything that makes it less than a clean
-    /// completion: a fallback that took over, a safe state, dropped records,
-    /// lost output ("completed; FELL BACK to pd at tick 15; ...").
+    /// completion: "completed; fallback at tick 15: estimated inertia is
+    /// singular (adaptive-direct -> pd)", a safe state, dropped records, lost
+    /// output.
     pub exit: String,
+    /// Every law that failed in the run and what replaced it (empty: none).
+    pub alarms: Vec<scenario::AlarmEntry>,
+    /// The tick of the first fallback (null: the law ran to the end).
+    pub fallback_tick: Option<u64>,
     /// Records the daemon's reporter never got (the series misses them).
     pub dropped_records: u64,
     /// Input messages dropped at the daemon's boundary.
@@ -34,13 +41,52 @@ pub struct Row {
     pub clean: bool,
 }
 
+impl Row {
+    /// The row of one run's controller summary at horizon `t`.
+    pub fn from_summary(s: &scenario::ControllerSummary, t: f64) -> Self {
+        let (exit, clean) = honest_exit(s);
+        Row {
+            controller: s.controller.clone(),
+            t,
+            i1: s.i1,
+            i2: s.i2,
+            residual_i1: s.residual_i1,
+            residual_i2: s.residual_i2,
+            max_abs_e1: s.max_abs_e1,
+            max_abs_e2: s.max_abs_e2,
+            rms_tau1: s.rms_tau1,
+            rms_tau2: s.rms_tau2,
+            theta_hat: s.theta_hat.clone(),
+            ticks: s.ticks,
+            exit,
+            alarms: s.alarms.clone(),
+            fallback_tick: s.alarms.first().map(|a| a.tick),
+            dropped_records: s.dropped_records,
+            rejected_messages: s.rejected_messages,
+            clean,
+        }
+    }
+
+    /// A short mark for plots: "" for a clean run, otherwise what happened
+    /// first ("fallback at tick 15 -> pd").
+    pub fn plot_mark(&self) -> String {
+        if self.clean {
+            String::new()
+        } else if let Some(a) = self.alarms.first() {
+            format!("fallback at tick {} -> {}: {}", a.tick, a.fallback, a.fault)
+        } else {
+            format!("not clean: {}", self.exit)
+        }
+    }
+}
+
 /// The row's exit text and whether the run was clean (see [`Row::exit`]).
 pub fn honest_exit(s: &scenario::ControllerSummary) -> (String, bool) {
     let mut notes = Vec::new();
     for a in &s.alarms {
         notes.push(format!(
-            "FELL BACK to {} at tick {} ({} {})",
-            a.fallback, a.tick, a.law, a.fault
+            "fallback at tick {}: {} ({} -> {})",
+            a.tick, a.fault, a.law, a.fallback
         ));
     }
     for st in &s.safe_states {
@@ -197,7 +243,28 @@ mod tests {
         s.dropped_records = 3;
         let (text, clean) = honest_exit(&s);
         assert!(!clean);
-        assert!(text.contains("FELL BACK to pd at tick 15"), "{text}");
+        assert!(
+            text.contains("fallback at tick 15: estimated inertia is singular"),
+            "{text}"
+        );
         assert!(text.contains("3 DROPPED RECORDS"), "{text}");
+        let row = Row::from_summary(&s, 20.0);
+        assert!(!row.clean && row.fallback_tick == Some(15), "{row:?}");
+        let json = serde_json::to_value(&row).unwrap();
+        assert_eq!(json["fallback_tick"], 15);
+        assert_eq!(json["alarms"][0]["fault"], "estimated inertia is singular");
+        assert!(json.get("theta_hat").is_some(), "{json}");
+        assert!(row.plot_mark().contains("fallback at tick 15"));
+        // a clean row: no alarms, null fallback tick, and θ̂ when the law has one
+        let ok = scenario::ControllerSummary {
+            exit: "completed".into(),
+            theta_hat: Some(vec![2.0, 4.0, 2.0, 1.5, 0.8]),
+            ..Default::default()
+        };
+        let json = serde_json::to_value(Row::from_summary(&ok, 20.0)).unwrap();
+        assert_eq!(json["fallback_tick"], serde_json::Value::Null);
+        assert_eq!(json["alarms"].as_array().unwrap().len(), 0);
+        assert_eq!(json["theta_hat"][0], 2.0);
+        assert_eq!(json["clean"], true);
     }
 }

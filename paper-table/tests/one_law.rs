@@ -104,7 +104,11 @@ fn table_tool_runs_one_law_through_the_three_processes_and_writes_json_csv_and_p
         let x = r[k].as_f64().unwrap_or(f64::NAN);
         assert!(x.is_finite() && x > 0.0, "{k} = {x} in {r}");
     }
-    assert!(r.get("theta_hat").is_none(), "ct-exact has no θ̂: {r}");
+    assert!(r["theta_hat"].is_null(), "ct-exact has no θ̂: {r}");
+    // a clean row: no alarms, no fallback
+    assert_eq!(r["clean"], true, "{r}");
+    assert_eq!(r["alarms"].as_array().map(|a| a.len()), Some(0), "{r}");
+    assert!(r["fallback_tick"].is_null(), "{r}");
     // exact computed torque in lockstep is the closed form of its error dynamics
     let cf = &v["closed_form_ct_exact"][0];
     for k in ["i1", "i2"] {
