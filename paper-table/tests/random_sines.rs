@@ -10,12 +10,15 @@
 //! below `ct-nominal`'s; `adaptive-direct` and `slotine-li` ≥ 10× below
 //! `ct-nominal`; `nn-nonmodel` ≥ 100× below `pd`.
 //!
-//! It takes a few minutes in release on 2 cores, so it is ignored by default:
+//! About 25 s in release on the 2-vCPU machine (200 runs of 20 s), so it runs
+//! with the others (`scripts/test.sh`);
 //!
-//!     cargo test --release -p paper-table --test random_sines -- --ignored --nocapture
+//!     cargo test --release -p paper-table --test random_sines -- --nocapture
 //!
 //! prints the per-law margins of every seed. `RANDOM_SINES_SEEDS=0,3` runs a
-//! subset; `RANDOM_SINES_T=10` another horizon.
+//! subset; `RANDOM_SINES_T=10` another horizon. The generator is a copy of
+//! `control_laws::testutil::envelope` (same seeds); replace both with the
+//! `trajectory` crate's `random-sines` kind once it lands.
 
 use scenario::ScenarioConfig;
 use trajectory::{SineTerm, TrajectorySpec};
@@ -205,7 +208,6 @@ fn random_sines_stay_in_the_envelope() {
 }
 
 #[test]
-#[ignore = "minutes in release: cargo test --release -p paper-table --test random_sines -- --ignored --nocapture"]
 fn every_law_meets_its_target_on_twenty_random_sine_trajectories() {
     let t: f64 = std::env::var("RANDOM_SINES_T")
         .ok()
