@@ -97,7 +97,8 @@ pub enum RunEvent {
 #[derive(Debug, Clone)]
 pub struct RunResult {
     pub metrics: Metrics,
-    /// θ̂ of the law that answered last.
+    /// θ̂ of the law that answered last, or, after a fallback to a law with
+    /// none, the failed law's at its failure ([`ControlCore::theta_hat`]).
     pub theta_hat: Option<Theta>,
     pub series: Vec<SeriesRow>,
     /// The first failure of a law (tick, fault), if any.
@@ -271,7 +272,7 @@ fn drive<'l>(
     };
     RunResult {
         metrics: *core.metrics(),
-        theta_hat: core.law().theta_hat(),
+        theta_hat: core.theta_hat(),
         series,
         fault,
         error,
@@ -311,6 +312,59 @@ pub fn closed_form_i(kp: Vector2<f64>, kv: Vector2<f64>, ed0: Vector2<f64>, t: f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An estimating law that fails after 10 ticks.
+    struct FailingEstimator(u64);
+    impl Controller for FailingEstimator {
+        fn name(&self) -> &'static str {
+            "failing-estimator"
+        }
+        fn activate(&mut self, _: &crate::ControlInput) {}
+        fn update(&mut self, _: &crate::ControlInput) -> Result<Vector2<f64>, LawError> {
+            self.0 += 1;
+            if self.0 > 10 {
+                Err(LawError::Diverged)
+            } else {
+                Ok(Vector2::zeros())
+            }
+        }
+        fn theta_hat(&self) -> Option<Theta> {
+            Some(Theta::from([1.0, 2.0, 3.0, 4.0, 5.0]))
+        }
+    }
+
+    /// A run whose estimating law fell back still reports the θ̂ it had, and
+    /// the fallback with its tick.
+    #[test]
+    fn after_a_fallback_the_run_keeps_the_failed_law_s_theta_hat() {
+        let c = crate::testutil::ctx();
+        let cfg = CoreConfig {
+            safety: SafetyCfg::default(),
+            ctx: c,
+            period_ns: 1_000_000,
+            residual_from: 0,
+        };
+        let spec = RunSpec {
+            plant_model: c.true_model,
+            q0: Vector2::zeros(),
+            qd0: Vector2::zeros(),
+            dt: c.dt,
+            substeps: 10,
+            ticks: 100,
+            residual_from: 0,
+            trajectory: trajectory::TrajectorySpec::paper().build().unwrap(),
+            record_series: false,
+        };
+        let fb = crate::build("pd", &toml::Table::new(), &c).unwrap();
+        let r = run_guarded(&cfg, Box::new(FailingEstimator(0)), Some(fb), &spec, vec![]);
+        assert_eq!(r.law, "pd");
+        assert!(
+            matches!(r.events[0], RunEvent::Fallback { tick: 10, .. }),
+            "{:?}",
+            r.events
+        );
+        assert_eq!(r.theta_hat, Some(Theta::from([1.0, 2.0, 3.0, 4.0, 5.0])));
+    }
 
     /// The closed form against a fine numerical integration of the same ODE.
     #[test]

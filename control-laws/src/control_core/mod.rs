@@ -158,6 +158,9 @@ pub struct ControlCore<'l, C: Clock = MonotonicClock> {
     prev_tau: Option<Vector2<f64>>,
     metrics: Metrics,
     counters: CoreCounters,
+    /// θ̂ of the last law that failed and was replaced, at its failure: a
+    /// run summary's θ̂ must not vanish because the fallback has none.
+    faulted_theta: Option<arm_model::Theta>,
     /// A command waiting for its tick.
     pending: Option<Command<'l>>,
     outbox: Outbox<'l>,
@@ -182,6 +185,7 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             prev_tau: None,
             metrics: Metrics::new(cfg.residual_from),
             counters: CoreCounters::default(),
+            faulted_theta: None,
             pending: None,
             outbox: Outbox::new(),
             dt: cfg.ctx.dt,
@@ -268,6 +272,12 @@ impl<'l, C: Clock> ControlCore<'l, C> {
     }
     pub fn law(&self) -> &dyn Controller {
         &*self.law
+    }
+    /// θ̂ for the run summary: the active law's, or, if it has none because
+    /// it is a fallback that replaced an estimating law, the failed law's θ̂
+    /// at its failure.
+    pub fn theta_hat(&self) -> Option<arm_model::Theta> {
+        self.law.theta_hat().or(self.faulted_theta)
     }
     pub fn into_law(self) -> LawBox<'l> {
         self.law
@@ -393,6 +403,9 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             Err(_) => LawFault::Panicked,
         };
         self.guard.overruns = 0;
+        if let Some(th) = self.law.theta_hat() {
+            self.faulted_theta = Some(th);
+        }
         match self.fallback.take() {
             Some(mut fb) => {
                 fb.activate(input);
