@@ -16,6 +16,30 @@ fn bin_dir() -> PathBuf {
         .to_path_buf()
 }
 
+/// Waits for `child` at most 120 s (then SIGTERM, then kill); returns its
+/// status and the log.
+fn wait_bounded(mut child: std::process::Child, log: &Path) -> (std::process::ExitStatus, String) {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break Some(s);
+        }
+        if Instant::now() >= deadline {
+            // SAFETY: signalling our own child.
+            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            std::thread::sleep(Duration::from_secs(8));
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    let status =
+        status.unwrap_or_else(|| panic!("paper-table did not finish in 120 s; output:\n{text}"));
+    (status, text)
+}
+
 #[test]
 fn table_tool_runs_one_law_through_the_three_processes_and_writes_json_csv_and_png() {
     let bins = bin_dir();
@@ -37,7 +61,7 @@ fn table_tool_runs_one_law_through_the_three_processes_and_writes_json_csv_and_p
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("rows.json");
     let log = std::fs::File::create(dir.join("paper-table.log")).unwrap();
-    let mut child = Command::new(bins.join("paper-table"))
+    let child = Command::new(bins.join("paper-table"))
         .args([
             "--controllers",
             "ct-exact",
@@ -61,24 +85,7 @@ fn table_tool_runs_one_law_through_the_three_processes_and_writes_json_csv_and_p
         .expect("spawn paper-table");
     // Bounded wait; on timeout SIGTERM (the tool then stops its children and
     // cleans up its namespace), then kill.
-    let deadline = Instant::now() + Duration::from_secs(120);
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break Some(s);
-        }
-        if Instant::now() >= deadline {
-            // SAFETY: signalling our own child.
-            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-            std::thread::sleep(Duration::from_secs(8));
-            let _ = child.kill();
-            let _ = child.wait();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let text = std::fs::read_to_string(dir.join("paper-table.log")).unwrap_or_default();
-    let status =
-        status.unwrap_or_else(|| panic!("paper-table did not finish in 120 s; output:\n{text}"));
+    let (status, text) = wait_bounded(child, &dir.join("paper-table.log"));
     assert!(
         status.success(),
         "paper-table exited with {status}; output:\n{text}"
@@ -138,5 +145,55 @@ fn table_tool_runs_one_law_through_the_three_processes_and_writes_json_csv_and_p
             "{png} is not a PNG"
         );
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A law that fails is replaced by the fallback; its row must say so
+/// everywhere: exit text, `alarms`, `fallback_tick`, `clean = false`; and
+/// `--strict` exits 2.
+#[test]
+fn a_row_whose_law_fell_back_says_so_and_strict_exits_non_zero() {
+    let bins = bin_dir();
+    assert!(bins.join("paper-table").is_file(), "build the binaries first");
+    let dir = std::env::temp_dir().join(format!("paper-table-strict-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("nan.toml");
+    std::fs::write(
+        &cfg,
+        "base = \"canonical\"\n[laws.fault-injector]\nmode = \"nan\"\nafter_s = 0.2\n",
+    )
+    .unwrap();
+    let json = dir.join("rows.json");
+    let log = std::fs::File::create(dir.join("paper-table.log")).unwrap();
+    let child = Command::new(bins.join("paper-table"))
+        .args(["--controllers", "fault-injector", "--horizons", "1", "--jobs", "1"])
+        .args(["--timeout", "60", "--strict", "--no-plots"])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--bin-dir")
+        .arg(&bins)
+        .arg("--out-dir")
+        .arg(dir.join("out"))
+        .arg("--json")
+        .arg(&json)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .expect("spawn paper-table");
+    let (status, text) = wait_bounded(child, &dir.join("paper-table.log"));
+    assert_eq!(status.code(), Some(2), "--strict must exit 2; output:\n{text}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let r = &v["rows"][0];
+    assert_eq!(r["clean"], false, "{r}");
+    let tick = r["fallback_tick"].as_u64().unwrap_or_else(|| panic!("{r}"));
+    assert!((195..=205).contains(&tick), "{r}");
+    assert_eq!(r["alarms"][0]["law"], "fault-injector", "{r}");
+    assert_eq!(r["alarms"][0]["fallback"], "pd", "{r}");
+    let exit = r["exit"].as_str().unwrap();
+    assert!(exit.contains(&format!("fallback at tick {tick}: ")), "{exit}");
+    assert!(text.contains("fallback at tick"), "table:\n{text}");
     let _ = std::fs::remove_dir_all(&dir);
 }
