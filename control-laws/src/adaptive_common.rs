@@ -94,7 +94,11 @@ pub(crate) struct ThetaBox {
 impl ThetaBox {
     /// `theta_max` of law `law`: every entry finite and > 0, and the nominal
     /// θ (where every estimate starts) inside the box.
-    pub(crate) fn new(law: &str, theta_max: &[f64; 5], nominal: &Theta) -> Result<Self, ConfigError> {
+    pub(crate) fn new(
+        law: &str,
+        theta_max: &[f64; 5],
+        nominal: &Theta,
+    ) -> Result<Self, ConfigError> {
         check_positive(law, "theta_max", theta_max)?;
         let b = Self {
             hi: Theta::from(*theta_max),
@@ -114,7 +118,9 @@ impl ThetaBox {
 
     #[inline]
     pub(crate) fn contains(&self, th: &Theta) -> bool {
-        th.iter().zip(self.hi.iter()).all(|(x, h)| *x >= 0.0 && x <= h)
+        th.iter()
+            .zip(self.hi.iter())
+            .all(|(x, h)| *x >= 0.0 && x <= h)
     }
 
     /// The projection onto Θ in any metric with a diagonal weight, such as
@@ -247,7 +253,10 @@ mod tests {
             let th = Theta::from_fn(|i, _| if corner >> i & 1 == 1 { b.hi[i] } else { 0.0 });
             for k in 0..64 {
                 let q = Vector2::new(0.1 * k as f64, -0.37 * k as f64);
-                assert!(inertia_pd(&c.nominal.with_theta(&th), &q).is_ok(), "{th:?} {q:?}");
+                assert!(
+                    inertia_pd(&c.nominal.with_theta(&th), &q).is_ok(),
+                    "{th:?} {q:?}"
+                );
             }
         }
         // and the payload is the only entry that can break it: m_p < 0 can
@@ -328,8 +337,14 @@ mod tests {
             q: Vector2::new(0.3 * (2.0 * t).sin(), 0.8 + 0.5 * (3.0 * t).cos()),
             qd: Vector2::new(0.6 * (2.0 * t).cos(), -1.5 * (3.0 * t).sin()),
             qdd: Vector2::new(-1.2 * (2.0 * t).sin(), -4.5 * (3.0 * t).cos()),
-            q_d: Vector2::new(0.3 * (2.0 * t).sin() + 0.05 * sign, 0.8 + 0.5 * (3.0 * t).cos() + 0.05 * sign),
-            qd_d: Vector2::new(0.6 * (2.0 * t).cos() + 0.5 * sign, -1.5 * (3.0 * t).sin() + 0.5 * sign),
+            q_d: Vector2::new(
+                0.3 * (2.0 * t).sin() + 0.05 * sign,
+                0.8 + 0.5 * (3.0 * t).cos() + 0.05 * sign,
+            ),
+            qd_d: Vector2::new(
+                0.6 * (2.0 * t).cos() + 0.5 * sign,
+                -1.5 * (3.0 * t).sin() + 0.5 * sign,
+            ),
             qdd_d: Vector2::new(-1.2 * (2.0 * t).sin(), -4.5 * (3.0 * t).cos()),
         }
     }
@@ -348,13 +363,19 @@ mod tests {
                     let tau = l.update(&pushing_input(k, sign));
                     assert!(tau.is_ok(), "{law} sign {sign} tick {k}: {tau:?}");
                     let th = l.theta_hat().unwrap();
-                    assert!(b.contains(&th), "{law} sign {sign} tick {k}: θ̂ {th:?} left the box");
+                    assert!(
+                        b.contains(&th),
+                        "{law} sign {sign} tick {k}: θ̂ {th:?} left the box"
+                    );
                     for i in 0..5 {
                         touched[i] |= th[i] == 0.0 || th[i] == b.hi[i];
                     }
                 }
                 // the push did reach the boundary (else the test proves nothing)
-                assert!(touched.iter().any(|t| *t), "{law} sign {sign}: never at the boundary");
+                assert!(
+                    touched.iter().any(|t| *t),
+                    "{law} sign {sign}: never at the boundary"
+                );
             }
         }
     }

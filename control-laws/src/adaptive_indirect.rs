@@ -683,15 +683,21 @@ mod tests {
             };
             let ev = [PlantEvent::payload(10_000, &c.true_model, 5.0)];
             let fb = crate::build("pd", &toml::Table::new(), &c).unwrap();
-            let r = run_guarded_with_plant_events(&cfg, Box::new(law), Some(fb), &spec, vec![], &ev);
+            let r =
+                run_guarded_with_plant_events(&cfg, Box::new(law), Some(fb), &spec, vec![], &ev);
             assert!(r.events.is_empty() && r.latched.is_none(), "{:?}", r.events);
             r.theta_hat.unwrap()
         };
         let th = go(AdaptiveIndirectParams::default().reset_threshold);
         assert!((th[0] - 5.0).abs() < 0.02 * 5.0, "θ̂ at 12 s: {th:?}");
         let plain = go(0.0);
-        println!("payload step 2 -> 5 kg at 10 s: θ̂(12 s) with resetting {th:?}, without {plain:?}");
-        assert!((plain[0] - 5.0).abs() > 0.02 * 5.0, "no resetting, yet θ̂ {plain:?}");
+        println!(
+            "payload step 2 -> 5 kg at 10 s: θ̂(12 s) with resetting {th:?}, without {plain:?}"
+        );
+        assert!(
+            (plain[0] - 5.0).abs() > 0.02 * 5.0,
+            "no resetting, yet θ̂ {plain:?}"
+        );
     }
 
     #[test]

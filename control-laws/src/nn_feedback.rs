@@ -80,7 +80,10 @@ impl NnFeedbackParams {
         validate_scale(NAME, "scale_q", self.scale_q)?;
         validate_scale(NAME, "scale_qd", self.scale_qd)?;
         validate_scale(NAME, "scale_qdd", self.scale_qdd)?;
-        if !(self.accel_gain_max.is_finite() && self.accel_gain_max > 0.0 && self.accel_gain_max < 1.0) {
+        if !(self.accel_gain_max.is_finite()
+            && self.accel_gain_max > 0.0
+            && self.accel_gain_max < 1.0)
+        {
             return Err(ConfigError::new(
                 format!("laws.{NAME}.accel_gain_max"),
                 self.accel_gain_max,

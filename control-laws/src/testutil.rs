@@ -222,5 +222,4 @@ pub mod envelope {
             offset: [0.0, 0.0],
         }
     }
-
 }

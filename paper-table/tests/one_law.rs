@@ -154,7 +154,10 @@ fn table_tool_runs_one_law_through_the_three_processes_and_writes_json_csv_and_p
 #[test]
 fn a_row_whose_law_fell_back_says_so_and_strict_exits_non_zero() {
     let bins = bin_dir();
-    assert!(bins.join("paper-table").is_file(), "build the binaries first");
+    assert!(
+        bins.join("paper-table").is_file(),
+        "build the binaries first"
+    );
     let dir = std::env::temp_dir().join(format!("paper-table-strict-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -167,7 +170,14 @@ fn a_row_whose_law_fell_back_says_so_and_strict_exits_non_zero() {
     let json = dir.join("rows.json");
     let log = std::fs::File::create(dir.join("paper-table.log")).unwrap();
     let child = Command::new(bins.join("paper-table"))
-        .args(["--controllers", "fault-injector", "--horizons", "1", "--jobs", "1"])
+        .args([
+            "--controllers",
+            "fault-injector",
+            "--horizons",
+            "1",
+            "--jobs",
+            "1",
+        ])
         .args(["--timeout", "60", "--strict", "--no-plots"])
         .arg("--config")
         .arg(&cfg)
@@ -183,7 +193,11 @@ fn a_row_whose_law_fell_back_says_so_and_strict_exits_non_zero() {
         .spawn()
         .expect("spawn paper-table");
     let (status, text) = wait_bounded(child, &dir.join("paper-table.log"));
-    assert_eq!(status.code(), Some(2), "--strict must exit 2; output:\n{text}");
+    assert_eq!(
+        status.code(),
+        Some(2),
+        "--strict must exit 2; output:\n{text}"
+    );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let r = &v["rows"][0];
@@ -193,7 +207,10 @@ fn a_row_whose_law_fell_back_says_so_and_strict_exits_non_zero() {
     assert_eq!(r["alarms"][0]["law"], "fault-injector", "{r}");
     assert_eq!(r["alarms"][0]["fallback"], "pd", "{r}");
     let exit = r["exit"].as_str().unwrap();
-    assert!(exit.contains(&format!("fallback at tick {tick}: ")), "{exit}");
+    assert!(
+        exit.contains(&format!("fallback at tick {tick}: ")),
+        "{exit}"
+    );
     assert!(text.contains("fallback at tick"), "table:\n{text}");
     let _ = std::fs::remove_dir_all(&dir);
 }

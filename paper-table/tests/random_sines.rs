@@ -82,7 +82,9 @@ struct Row {
 fn run(cfg: &ScenarioConfig, law: &str, t: f64) -> Row {
     let ticks = (t * cfg.timing.rate_hz).round() as u64;
     let l = cfg.build_law(law).expect("law builds");
-    let r = cfg.run_in_process(l, ticks, false).expect("fallback builds");
+    let r = cfg
+        .run_in_process(l, ticks, false)
+        .expect("fallback builds");
     let mut alarms: Vec<String> = r.events.iter().map(|e| format!("{e:?}")).collect();
     if let Some(c) = r.latched {
         alarms.push(format!("latched {c:?}"));
@@ -124,7 +126,10 @@ fn check_seed(seed: u64, t: f64) -> Vec<String> {
             nom.residual[0] / r.residual[0],
             nom.residual[1] / r.residual[1],
         ];
-        let vs_pd = [pd.residual[0] / r.residual[0], pd.residual[1] / r.residual[1]];
+        let vs_pd = [
+            pd.residual[0] / r.residual[0],
+            pd.residual[1] / r.residual[1],
+        ];
         let vs_ex = [r.i[0] / ex.i[0] - 1.0, r.i[1] / ex.i[1] - 1.0];
         println!(
             "  {:<18} I {:.3e} {:.3e}  res {:.3e} {:.3e}  I/ct-exact-1 {:+.2}% {:+.2}%  ct-nominal/res {:.3e} {:.3e}  pd/res {:.3e} {:.3e}  {}",
@@ -154,7 +159,7 @@ fn check_seed(seed: u64, t: f64) -> Vec<String> {
                         100.0 * vs_ex[j]
                     ));
                 }
-                if !(vs_nom[j] >= 1000.0) {
+                if short_of(vs_nom[j], 1000.0) {
                     misses.push(format!(
                         "seed {seed} {}: residual{} only {:.1}x below ct-nominal (target 1000x)",
                         r.law,
@@ -163,7 +168,9 @@ fn check_seed(seed: u64, t: f64) -> Vec<String> {
                     ));
                 }
             }
-            if ["adaptive-direct", "slotine-li"].contains(&r.law.as_str()) && !(vs_nom[j] >= 10.0) {
+            if ["adaptive-direct", "slotine-li"].contains(&r.law.as_str())
+                && short_of(vs_nom[j], 10.0)
+            {
                 misses.push(format!(
                     "seed {seed} {}: residual{} only {:.1}x below ct-nominal (target 10x)",
                     r.law,
@@ -171,7 +178,7 @@ fn check_seed(seed: u64, t: f64) -> Vec<String> {
                     vs_nom[j]
                 ));
             }
-            if r.law == "nn-nonmodel" && !(vs_pd[j] >= 100.0) {
+            if r.law == "nn-nonmodel" && short_of(vs_pd[j], 100.0) {
                 misses.push(format!(
                     "seed {seed} {}: residual{} only {:.1}x below pd (target 100x)",
                     r.law,
@@ -182,6 +189,11 @@ fn check_seed(seed: u64, t: f64) -> Vec<String> {
         }
     }
     misses
+}
+
+/// A ratio that misses its target (NaN misses too).
+fn short_of(ratio: f64, target: f64) -> bool {
+    ratio.is_nan() || ratio < target
 }
 
 fn seeds() -> Vec<u64> {
