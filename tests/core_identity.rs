@@ -106,3 +106,30 @@ fn a_scheduled_swap_is_bit_identical_through_the_processes_and_in_process() {
     let bad = compare("swap", &s, &r);
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
+
+#[test]
+fn a_payload_step_is_bit_identical_through_the_processes_and_in_process_and_is_learnt_within_2_s() {
+    // config/payload-step.toml: m_p 2 -> 5 kg at t = 10 s, tick 10000.
+    let path = repo_root().join("config/payload-step.toml");
+    let (law, seconds) = ("adaptive-indirect", 12.0);
+    let mut sys = Run::new("core-payload", "lockstep", seconds, law)
+        .with_config(&path)
+        .start();
+    sys.finish(T);
+    let s = sys.controller_summary();
+    assert_eq!(s["exit"], "completed", "{s}");
+    let cfg = scenario::ScenarioConfig::load(Some(&path)).unwrap();
+    let ticks = cfg.ticks_for(seconds);
+    let r = cfg
+        .run_in_process(cfg.build_law(law).unwrap(), ticks, false)
+        .unwrap();
+    assert!(r.events.is_empty(), "{:?}", r.events);
+    let bad = compare("payload step", &s, &r);
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+    // θ̂'s payload 2 s after the step, through the processes.
+    let mp = s["theta_hat"][0].as_f64().unwrap();
+    assert!(
+        (mp - 5.0).abs() <= 0.02 * 5.0,
+        "m_p estimate {mp} at t = 12 s"
+    );
+}

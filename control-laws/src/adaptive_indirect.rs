@@ -26,14 +26,16 @@ use arm_model::{sgn, ArmModel, Theta};
 use nalgebra::{Cholesky, Matrix2, SMatrix, SymmetricEigen, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::adaptive_common::{check_positive, check_positive_scalar, check_theta, inertia_pd};
+use crate::adaptive_common::{
+    check_positive, check_positive_scalar, check_theta, inertia_pd, Matrix5, ThetaBox,
+    DEFAULT_THETA_MAX,
+};
 use crate::ct_common::t_prime;
 use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
 use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 
 pub const NAME: &str = "adaptive-indirect";
 
-type Matrix5 = SMatrix<f64, 5, 5>;
 /// Column 0: the known torque; columns 1..=5: the regressor R.
 type Cols = SMatrix<f64, 2, 6>;
 pub(crate) type Phi = SMatrix<f64, 2, 5>;
@@ -50,6 +52,16 @@ pub struct AdaptiveIndirectParams {
     pub gamma_min: f64,
     /// |θ̂_i| above this is divergence.
     pub theta_bound: f64,
+    /// Upper corner of the parameter box 0 ≤ θ̂ ≤ theta_max (projection in
+    /// the metric Γ⁻¹).
+    pub theta_max: [f64; 5],
+    /// Covariance resetting: once the estimator has converged (‖ε_f‖ below
+    /// half this), a filtered prediction error ‖ε_f‖ above this (N·m) means
+    /// the plant changed: Γ ← Γ(0) and the filters restart from the
+    /// measurement, so only data of the new plant is used. 0 disables it.
+    pub reset_threshold: f64,
+    /// Least time between two resets, s.
+    pub reset_holdoff_s: f64,
 }
 
 impl Default for AdaptiveIndirectParams {
@@ -59,6 +71,9 @@ impl Default for AdaptiveIndirectParams {
             gamma0: [1.0e6; 5],
             gamma_min: 0.01,
             theta_bound: 100.0,
+            theta_max: DEFAULT_THETA_MAX,
+            reset_threshold: 0.5,
+            reset_holdoff_s: 1.0,
         }
     }
 }
@@ -77,6 +92,15 @@ pub const SPEC: LawSpec = LawSpec {
             "floor on the eigenvalues of Γ against covariance collapse; at most min(gamma0)",
         ),
         ("theta_bound", "divergence bound on |θ̂_i|"),
+        (
+            "theta_max",
+            "projection box 0 ≤ θ̂ ≤ theta_max for [m_p, v1, v2, C1, C2], in the metric Γ⁻¹",
+        ),
+        (
+            "reset_threshold",
+            "covariance resetting: ‖ε_f‖ above this (N·m) after convergence resets Γ to Γ(0) and restarts the filters; 0: off",
+        ),
+        ("reset_holdoff_s", "least time between two covariance resets, s"),
     ],
     defaults: defaults_of::<AdaptiveIndirectParams>,
     build: |t, ctx| {
@@ -219,6 +243,11 @@ pub(crate) struct LeastSquares {
     gamma_min: f64,
     /// How many times the floor lifted Γ (for tests and diagnostics).
     pub(crate) floor_hits: u64,
+    /// The parameter set the estimate is projected onto (None: unprojected,
+    /// the estimator-alone tests).
+    pub(crate) theta_box: Option<ThetaBox>,
+    /// How many steps the projection was active.
+    pub(crate) projections: u64,
 }
 
 impl LeastSquares {
@@ -228,6 +257,8 @@ impl LeastSquares {
             gamma: Matrix5::from_diagonal(&Theta::from(*gamma0)),
             gamma_min,
             floor_hits: 0,
+            theta_box: None,
+            projections: 0,
         }
     }
 
@@ -249,6 +280,16 @@ impl LeastSquares {
         self.gamma -= k * gpt.transpose() * dt;
         self.gamma = (self.gamma + self.gamma.transpose()) * 0.5;
         self.theta -= k * eps * dt;
+        // Projection onto Θ in the metric of the updated Γ⁻¹ (the information
+        // matrix): V = θ̃ᵀΓ⁻¹θ̃ can only shrink by it (docs/controllers.md,
+        // "Projection").
+        if let Some(b) = &self.theta_box {
+            let (th, active) = b.project_metric(&self.theta, &self.gamma);
+            if active {
+                self.theta = th;
+                self.projections += 1;
+            }
+        }
         // Safeguard: keep every eigenvalue of Γ at or above gamma_min. Cheap test
         // first (Γ − γ_min I positive definite ⇔ its Cholesky exists).
         if Cholesky::new(self.gamma - Matrix5::identity() * self.gamma_min).is_none() {
@@ -280,6 +321,14 @@ pub struct AdaptiveIndirect {
     prev_tau: Vector2<f64>,
     /// False on the first tick after `activate`: no applied torque to pair yet.
     primed: bool,
+    gamma0: Matrix5,
+    reset_threshold: f64,
+    holdoff_ticks: u64,
+    /// The detector fires only once ‖ε_f‖ has been below half the threshold.
+    armed: bool,
+    since_reset: u64,
+    /// Covariance resets so far (diagnostics, tests).
+    pub(crate) resets: u64,
 }
 
 impl AdaptiveIndirect {
@@ -314,19 +363,41 @@ impl AdaptiveIndirect {
             )
         })?;
         let g0_max = p.gamma0.iter().cloned().fold(0.0, f64::max);
+        if !(p.reset_threshold.is_finite() && p.reset_threshold >= 0.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.reset_threshold"),
+                p.reset_threshold,
+                "must be finite and >= 0 (0: no covariance resetting)",
+            ));
+        }
+        if !(p.reset_holdoff_s.is_finite() && p.reset_holdoff_s >= 0.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.reset_holdoff_s"),
+                p.reset_holdoff_s,
+                "must be finite and >= 0",
+            ));
+        }
+        let mut ls = LeastSquares::new(theta0, &p.gamma0, p.gamma_min);
+        ls.theta_box = Some(ThetaBox::new(NAME, &p.theta_max, &theta0)?);
         Ok(Self {
             nominal: ctx.nominal,
             kp: ctx.kp,
             kv: ctx.kv,
             dt: ctx.dt,
             filt: FilteredRegressor::new(&ctx.nominal, p.omega_f, ctx.dt),
-            ls: LeastSquares::new(theta0, &p.gamma0, p.gamma_min),
+            ls,
             // RLS only shrinks Γ and the floor lifts it to gamma_min ≤ gamma0:
             // anything above the initial trace is numerical trouble.
             gamma_bound: 10.0 * 5.0 * g0_max,
             theta_bound: p.theta_bound,
             prev_tau: Vector2::zeros(),
             primed: false,
+            gamma0: Matrix5::from_diagonal(&Theta::from(p.gamma0)),
+            reset_threshold: p.reset_threshold,
+            holdoff_ticks: (p.reset_holdoff_s / ctx.dt).round() as u64,
+            armed: false,
+            since_reset: u64::MAX / 2,
+            resets: 0,
         })
     }
 }
@@ -349,6 +420,12 @@ impl Controller for AdaptiveIndirect {
         crate::state_io::take(v, &mut n, th.as_mut_slice())?;
         crate::state_io::take(v, &mut n, g.as_mut_slice())?;
         crate::state_io::done(v, n)?;
+        // θ̂ outside the box, or a Γ that is not symmetric positive definite, is refused
+        if !self.ls.theta_box.is_none_or(|b| b.contains(&th))
+            || Cholesky::new((g + g.transpose()) * 0.5).is_none()
+        {
+            return Err(LawError::IncompatibleState);
+        }
         self.ls.theta = th;
         self.ls.gamma = g;
         Ok(())
@@ -363,7 +440,28 @@ impl Controller for AdaptiveIndirect {
     fn update(&mut self, i: &ControlInput) -> Result<Vector2<f64>, LawError> {
         if self.primed {
             let (phi, tcf, tf) = self.filt.step(&i.q, &i.qd, &self.prev_tau);
-            self.ls.step(&phi, &tcf, &tf, self.dt)?;
+            // the filtered prediction error of eq 23 with the current θ̂
+            let eps = (tcf + phi * self.ls.theta - tf).norm();
+            self.since_reset = self.since_reset.saturating_add(1);
+            if self.reset_threshold > 0.0
+                && self.armed
+                && eps > self.reset_threshold
+                && self.since_reset >= self.holdoff_ticks
+            {
+                // Covariance resetting (errata 6): the plant changed. Γ ← Γ(0)
+                // and the filters restart here, so the identity of eq 23 is
+                // exact from this tick and no datum of the old plant enters.
+                self.ls.gamma = self.gamma0;
+                self.filt.reset(&i.q, &i.qd);
+                self.armed = false;
+                self.since_reset = 0;
+                self.resets += 1;
+            } else {
+                self.ls.step(&phi, &tcf, &tf, self.dt)?;
+                if eps < 0.5 * self.reset_threshold {
+                    self.armed = true;
+                }
+            }
             check_theta(&self.ls.theta, self.theta_bound)?;
             if self.ls.gamma.trace() > self.gamma_bound {
                 return Err(LawError::Diverged);
@@ -507,6 +605,98 @@ mod tests {
         assert!(
             err_plain > 0.2 && err_plain > 10.0 * err_floor,
             "without: {err_plain} vs {err_floor}"
+        );
+    }
+
+    /// Data generated by a θ outside the physical set (negative payload and
+    /// viscous friction, huge Coulomb friction): the unprojected estimator
+    /// follows it out of the box, the projected one stays inside on every
+    /// step, at the boundary.
+    #[test]
+    fn indirect_estimate_driven_out_of_the_box_by_the_data_stays_inside_it() {
+        let c = ctx();
+        let bad = Theta::from([-3.0, 4.0, -2.0, 1.5, 30.0]);
+        let phi_at = |k: u64| {
+            let t = k as f64 * 1e-3;
+            Phi::new(
+                3.0 + (1.3 * t).sin(),
+                (2.1 * t).cos(),
+                0.0,
+                (0.7 * t).sin().signum(),
+                0.0,
+                1.0 + (0.9 * t).cos(),
+                0.0,
+                (1.7 * t).sin(),
+                0.0,
+                (1.1 * t).cos().signum(),
+            )
+        };
+        let b = ThetaBox::new(NAME, &DEFAULT_THETA_MAX, &c.nominal.theta()).unwrap();
+        let mut proj = LeastSquares::new(Theta::zeros(), &[1.0e6; 5], 0.01);
+        proj.theta_box = Some(b);
+        let mut plain = LeastSquares::new(Theta::zeros(), &[1.0e6; 5], 0.01);
+        for k in 0..20_000u64 {
+            let phi = phi_at(k);
+            let tf = phi * bad;
+            proj.step(&phi, &Vector2::zeros(), &tf, 1e-3).unwrap();
+            plain.step(&phi, &Vector2::zeros(), &tf, 1e-3).unwrap();
+            assert!(b.contains(&proj.theta), "tick {k}: {:?}", proj.theta);
+        }
+        assert!(!b.contains(&plain.theta), "{:?}", plain.theta);
+        assert!(proj.projections > 0);
+        // it sits on the bounds the data pushes against
+        assert_eq!(proj.theta[0], 0.0, "{:?}", proj.theta);
+        assert_eq!(proj.theta[2], 0.0, "{:?}", proj.theta);
+        assert_eq!(proj.theta[4], DEFAULT_THETA_MAX[4], "{:?}", proj.theta);
+    }
+
+    /// Issue 11, item 6: the payload steps 2 → 5 kg at t = 10 s; by t = 12 s
+    /// the estimate is within 2 % of 5 kg. Without covariance resetting (the
+    /// eigenvalue floor alone) it is not.
+    #[test]
+    fn indirect_follows_a_payload_step_within_two_seconds() {
+        use crate::closed_loop::{run_guarded_with_plant_events, PlantEvent, RunSpec};
+        use crate::control_core::{CoreConfig, SafetyCfg};
+        let c = ctx();
+        let cfg = CoreConfig {
+            safety: SafetyCfg::default(),
+            ctx: c,
+            period_ns: 1_000_000,
+            residual_from: 10_000,
+        };
+        let go = |reset_threshold: f64| {
+            let p = AdaptiveIndirectParams {
+                reset_threshold,
+                ..Default::default()
+            };
+            let law = AdaptiveIndirect::new(&p, &c).unwrap();
+            let spec = RunSpec {
+                plant_model: c.true_model,
+                q0: Vector2::zeros(),
+                qd0: Vector2::zeros(),
+                dt: c.dt,
+                substeps: 10,
+                ticks: 12_000,
+                residual_from: 10_000,
+                trajectory: TrajectorySpec::paper().build().unwrap(),
+                record_series: false,
+            };
+            let ev = [PlantEvent::payload(10_000, &c.true_model, 5.0)];
+            let fb = crate::build("pd", &toml::Table::new(), &c).unwrap();
+            let r =
+                run_guarded_with_plant_events(&cfg, Box::new(law), Some(fb), &spec, vec![], &ev);
+            assert!(r.events.is_empty() && r.latched.is_none(), "{:?}", r.events);
+            r.theta_hat.unwrap()
+        };
+        let th = go(AdaptiveIndirectParams::default().reset_threshold);
+        assert!((th[0] - 5.0).abs() < 0.02 * 5.0, "θ̂ at 12 s: {th:?}");
+        let plain = go(0.0);
+        println!(
+            "payload step 2 -> 5 kg at 10 s: θ̂(12 s) with resetting {th:?}, without {plain:?}"
+        );
+        assert!(
+            (plain[0] - 5.0).abs() > 0.02 * 5.0,
+            "no resetting, yet θ̂ {plain:?}"
         );
     }
 

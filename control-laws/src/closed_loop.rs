@@ -35,6 +35,30 @@ pub struct RunSpec {
     pub record_series: bool,
 }
 
+/// A change of the simulated plant at a tick, for in-process runs
+/// ([`run_guarded_with_plant_events`]): from state `tick` on (the step from
+/// t_tick to t_tick+1 and every later one) the plant integrates with
+/// `model`. State `tick` itself is the old plant's. A payload step at
+/// t = 10 s at 1 kHz is `PlantEvent::payload(10_000, &true_model, 5.0)`.
+/// The plant-sim process does the same from the scenario's `[[events]]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantEvent {
+    pub tick: u64,
+    pub model: ArmModel,
+}
+
+impl PlantEvent {
+    /// `base` with its payload m_p replaced by `mp` (kg) from `tick` on.
+    pub fn payload(tick: u64, base: &ArmModel, mp: f64) -> Self {
+        let mut th = base.theta();
+        th[0] = mp;
+        Self {
+            tick,
+            model: base.with_theta(&th),
+        }
+    }
+}
+
 /// One row of a recorded time series.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SeriesRow {
@@ -73,7 +97,8 @@ pub enum RunEvent {
 #[derive(Debug, Clone)]
 pub struct RunResult {
     pub metrics: Metrics,
-    /// θ̂ of the law that answered last.
+    /// θ̂ of the law that answered last, or, after a fallback to a law with
+    /// none, the failed law's at its failure ([`ControlCore::theta_hat`]).
     pub theta_hat: Option<Theta>,
     pub series: Vec<SeriesRow>,
     /// The first failure of a law (tick, fault), if any.
@@ -108,7 +133,7 @@ pub fn run(law: &mut dyn Controller, spec: &RunSpec) -> RunResult {
         period_ns: (spec.dt * 1e9).round() as u64,
         residual_from: spec.residual_from,
     };
-    drive(&cfg, Box::new(law), None, spec, Vec::new(), true)
+    drive(&cfg, Box::new(law), None, spec, Vec::new(), true, &[])
 }
 
 /// Runs `law` on the plant as the daemon does: the core with the scenario's
@@ -122,7 +147,20 @@ pub fn run_guarded<'l>(
     spec: &RunSpec,
     commands: Vec<Command<'l>>,
 ) -> RunResult {
-    drive(cfg, law, fallback, spec, commands, false)
+    drive(cfg, law, fallback, spec, commands, false, &[])
+}
+
+/// [`run_guarded`] on a plant that changes during the run: `events` (in
+/// tick order) replace the plant's model at their ticks (see [`PlantEvent`]).
+pub fn run_guarded_with_plant_events<'l>(
+    cfg: &CoreConfig,
+    law: LawBox<'l>,
+    fallback: Option<LawBox<'l>>,
+    spec: &RunSpec,
+    commands: Vec<Command<'l>>,
+    events: &[PlantEvent],
+) -> RunResult {
+    drive(cfg, law, fallback, spec, commands, false, events)
 }
 
 fn drive<'l>(
@@ -132,7 +170,9 @@ fn drive<'l>(
     spec: &RunSpec,
     commands: Vec<Command<'l>>,
     stop_on_fault: bool,
+    plant_events: &[PlantEvent],
 ) -> RunResult {
+    let mut plant_events = plant_events.iter().peekable();
     let mut core = ControlCore::new(cfg, law, fallback, MonotonicClock);
     let mut plant = Plant::new(spec.plant_model, spec.q0, spec.qd0, spec.dt, spec.substeps);
     let mut series = Vec::with_capacity(if spec.record_series {
@@ -217,6 +257,9 @@ fn drive<'l>(
                 tau: out.tau,
             });
         }
+        while let Some(ev) = plant_events.next_if(|e| e.tick <= k) {
+            plant.model = ev.model;
+        }
         if plant.step(&out.tau).is_err() {
             plant_failed = Some(k);
             break;
@@ -229,7 +272,7 @@ fn drive<'l>(
     };
     RunResult {
         metrics: *core.metrics(),
-        theta_hat: core.law().theta_hat(),
+        theta_hat: core.theta_hat(),
         series,
         fault,
         error,
@@ -269,6 +312,59 @@ pub fn closed_form_i(kp: Vector2<f64>, kv: Vector2<f64>, ed0: Vector2<f64>, t: f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An estimating law that fails after 10 ticks.
+    struct FailingEstimator(u64);
+    impl Controller for FailingEstimator {
+        fn name(&self) -> &'static str {
+            "failing-estimator"
+        }
+        fn activate(&mut self, _: &crate::ControlInput) {}
+        fn update(&mut self, _: &crate::ControlInput) -> Result<Vector2<f64>, LawError> {
+            self.0 += 1;
+            if self.0 > 10 {
+                Err(LawError::Diverged)
+            } else {
+                Ok(Vector2::zeros())
+            }
+        }
+        fn theta_hat(&self) -> Option<Theta> {
+            Some(Theta::from([1.0, 2.0, 3.0, 4.0, 5.0]))
+        }
+    }
+
+    /// A run whose estimating law fell back still reports the θ̂ it had, and
+    /// the fallback with its tick.
+    #[test]
+    fn after_a_fallback_the_run_keeps_the_failed_law_s_theta_hat() {
+        let c = crate::testutil::ctx();
+        let cfg = CoreConfig {
+            safety: SafetyCfg::default(),
+            ctx: c,
+            period_ns: 1_000_000,
+            residual_from: 0,
+        };
+        let spec = RunSpec {
+            plant_model: c.true_model,
+            q0: Vector2::zeros(),
+            qd0: Vector2::zeros(),
+            dt: c.dt,
+            substeps: 10,
+            ticks: 100,
+            residual_from: 0,
+            trajectory: trajectory::TrajectorySpec::paper().build().unwrap(),
+            record_series: false,
+        };
+        let fb = crate::build("pd", &toml::Table::new(), &c).unwrap();
+        let r = run_guarded(&cfg, Box::new(FailingEstimator(0)), Some(fb), &spec, vec![]);
+        assert_eq!(r.law, "pd");
+        assert!(
+            matches!(r.events[0], RunEvent::Fallback { tick: 10, .. }),
+            "{:?}",
+            r.events
+        );
+        assert_eq!(r.theta_hat, Some(Theta::from([1.0, 2.0, 3.0, 4.0, 5.0])));
+    }
 
     /// The closed form against a fine numerical integration of the same ODE.
     #[test]

@@ -530,7 +530,9 @@ impl ScenarioConfig {
 
     /// Runs `law` on this scenario in-process for `ticks`, exactly as a
     /// lockstep run through the three processes does: the same core, guard,
-    /// limiter and fallback.
+    /// limiter and fallback, and the plant's `[[events]]` at the same ticks.
+    /// The `[sensor]` and `[actuator]` models live in plant-sim only: with
+    /// either set, the runs differ.
     pub fn run_in_process(
         &self,
         law: Box<dyn control_laws::Controller>,
@@ -538,12 +540,22 @@ impl ScenarioConfig {
         record_series: bool,
     ) -> Result<RunResult, control_laws::ConfigError> {
         let fallback = self.build_fallback()?;
-        Ok(control_laws::closed_loop::run_guarded(
+        // The plant's [[events]] at the same ticks as plant-sim applies them.
+        let events: Vec<_> = self
+            .plant_schedule()
+            .into_iter()
+            .map(|(tick, p)| control_laws::closed_loop::PlantEvent {
+                tick,
+                model: ArmModel::new(p),
+            })
+            .collect();
+        Ok(control_laws::closed_loop::run_guarded_with_plant_events(
             &self.core_config(Some(ticks)),
             law,
             fallback,
             &self.run_spec(ticks, record_series),
             Vec::new(),
+            &events,
         ))
     }
 }
