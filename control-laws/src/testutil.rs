@@ -170,56 +170,5 @@ pub fn assert_weight_guard_trips(name: &str) {
     );
 }
 
-/// The issue-11 envelope trajectories (a copy of
-/// `paper-table/tests/random_sines.rs`'s generator, same seeds, same
-/// trajectories; to be replaced by `trajectory`'s `random-sines` kind).
-pub mod envelope {
-    use trajectory::{SineTerm, TrajectorySpec};
-
-    /// splitmix64: a seeded, portable stream of u64.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-        /// Uniform in [lo, hi).
-        fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-            lo + (hi - lo) * ((self.next() >> 11) as f64 / (1u64 << 53) as f64)
-        }
-    }
-
-    pub const AMPLITUDE_MAX: f64 = 0.8;
-    pub const OMEGA_MAX: f64 = 4.0;
-    pub const TERMS: usize = 3;
-
-    /// A seeded sum of `TERMS` sines per joint inside the envelope: the sum of
-    /// the amplitudes of a joint is at most `AMPLITUDE_MAX` (so |q_d| ≤ 0.8 rad),
-    /// every ω in [0.3, `OMEGA_MAX`] rad/s, zero phase (q_d(0) = 0, the arm
-    /// starts on the trajectory at rest, as on the paper's), random signs.
-    pub fn random_sines(seed: u64) -> TrajectorySpec {
-        let mut rng = Rng(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x1234_5678);
-        let mut joint = || {
-            let total = AMPLITUDE_MAX * rng.uniform(0.6, 1.0);
-            let w: Vec<f64> = (0..TERMS).map(|_| rng.uniform(0.2, 1.0)).collect();
-            let sum: f64 = w.iter().sum();
-            w.iter()
-                .map(|wi| SineTerm {
-                    amplitude: total * wi / sum * if rng.next() & 1 == 0 { 1.0 } else { -1.0 },
-                    omega: rng.uniform(0.3, OMEGA_MAX),
-                    phase: 0.0,
-                })
-                .collect::<Vec<_>>()
-        };
-        let q1 = joint();
-        let q2 = joint();
-        TrajectorySpec::Sines {
-            q1,
-            q2,
-            offset: [0.0, 0.0],
-        }
-    }
-}
+/// The issue-11 envelope trajectories.
+pub use trajectory::envelope;

@@ -9,6 +9,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
+pub mod envelope;
 pub mod rng;
 
 /// Time of control tick `k` at period `dt`. One definition for every process.
