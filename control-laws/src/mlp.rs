@@ -197,6 +197,37 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         self.db2.fill(0.0);
     }
 
+    /// Projection onto the ball ‖w‖ ≤ `r` (all weights and biases as one
+    /// vector): scales them by r/‖w‖ when outside. The Euclidean projection onto
+    /// a closed convex set containing the ideal weights never moves the
+    /// estimate away from them, so it cannot raise V = ½‖w − w*‖²
+    /// (docs/controllers.md). The momentum terms are left alone: they are
+    /// bounded by η‖g‖/(1 − α) and the next projection catches them. Returns
+    /// whether it acted. No allocation.
+    #[inline]
+    pub fn project_ball(&mut self, r: f64) -> bool {
+        let n = self.weight_norm();
+        if n.is_finite() && n > r {
+            let f = r / n;
+            self.w1 *= f;
+            self.b1 *= f;
+            self.w2 *= f;
+            self.b2 *= f;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// Multiplies every weight and bias by `f` (the leakage step). No allocation.
+    #[inline]
+    pub fn scale(&mut self, f: f64) {
+        self.w1 *= f;
+        self.b1 *= f;
+        self.w2 *= f;
+        self.b2 *= f;
+    }
+
     /// Euclidean norm of all weights and biases together.
     pub fn weight_norm(&self) -> f64 {
         (self.w1.norm_squared()

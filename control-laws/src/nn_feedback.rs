@@ -286,8 +286,9 @@ mod tests {
         assert!(x[4].abs() < 1e-6 && x[5].abs() < 1e-6, "{x:?}");
     }
 
-    /// Seed 0 of the envelope (issue 11): without the projection the loop
-    /// through the network's own q̈ input turns unstable at t ≈ 9.4 s (the
+    /// Seed 16 of the envelope (issue 11; 8 of its 20 seeds diverge without
+    /// the projection): the loop through the network's own q̈ input turns
+    /// unstable at t ≈ 9.2 s (the
     /// torque alternates sign tick by tick, the weights run away, the guard
     /// trips); with it the law tracks to the end and the gain never exceeds
     /// its bound.
@@ -295,7 +296,7 @@ mod tests {
     fn the_gain_projection_keeps_the_law_alive_on_a_fast_trajectory_where_plain_eq35_diverges() {
         use crate::closed_loop::{run, RunSpec};
         let c = ctx();
-        let traj = envelope::random_sines(0);
+        let traj = envelope::random_sines(16);
         let go = |gain_max: f64| {
             let mut law = NnFeedback::new(&NnFeedbackParams::default(), &c);
             law.accel_gain_max = gain_max;

@@ -26,6 +26,9 @@ use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
 pub const NAME: &str = "nn-nonmodel";
 pub const INPUTS: usize = 10;
 pub const HIDDEN: usize = 10;
+/// Default projection radius: the weight norm nn-nonmodel reaches on the
+/// trajectories it tracks well, with margin (docs/controllers.md).
+pub const WEIGHT_MAX_DEFAULT: f64 = 400.0;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -49,6 +52,16 @@ pub struct NnNonmodelParams {
     pub out_scale: [f64; 2],
     /// Divergence guard: weight norm above this → `Diverged`.
     pub weight_bound: f64,
+    /// Radius of the weight-norm projection: after every eq-35 step the whole
+    /// weight vector is put back on the ball ‖w‖ ≤ weight_max (docs/controllers.md,
+    /// "nn-nonmodel's weight-norm projection"). Below `weight_bound`, so the
+    /// learning law cannot drift into the divergence guard.
+    pub weight_max: f64,
+    /// σ of the σ-modification (leakage, Ioannou): every step also moves the
+    /// weights by −η σ w, so that a persistent training signal cannot make
+    /// them drift (docs/controllers.md, "nn-nonmodel: a learning law that
+    /// cannot drift").
+    pub leakage: f64,
     /// Add the nominal gravity G(q) (no payload) to the PD; false = plain PD.
     pub gravity: bool,
     /// Keep learning online (false: the loaded/initial weights stay fixed).
@@ -72,6 +85,8 @@ impl Default for NnNonmodelParams {
             scale_ed: 5.0,
             out_scale: [1.0, 1.0],
             weight_bound: 1e3,
+            weight_max: WEIGHT_MAX_DEFAULT,
+            leakage: 0.01,
             gravity: false,
             online: true,
             weights_file: String::new(),
@@ -98,6 +113,29 @@ impl NnNonmodelParams {
             ("scale_ed", self.scale_ed),
         ] {
             validate_scale(NAME, k, v)?;
+        }
+        if !(self.leakage.is_finite() && self.leakage >= 0.0 && self.eta * self.leakage < 1.0) {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.leakage"),
+                self.leakage,
+                format!(
+                    "leakage sigma must be finite, >= 0 and eta * sigma below 1 (eta = {})",
+                    self.eta
+                ),
+            ));
+        }
+        // inf: no projection (plain eq 35, as in the paper)
+        if !(self.weight_max > 0.0
+            && (self.weight_max < self.weight_bound || self.weight_max == f64::INFINITY))
+        {
+            return Err(ConfigError::new(
+                format!("laws.{NAME}.weight_max"),
+                self.weight_max,
+                format!(
+                    "projection radius must be > 0 and below weight_bound = {} (or inf: no projection)",
+                    self.weight_bound
+                ),
+            ));
         }
         if !self.out_scale.iter().all(|c| c.is_finite() && *c > 0.0) {
             return Err(ConfigError::new(
@@ -126,6 +164,8 @@ pub const SPEC: LawSpec = LawSpec {
         ("scale_ed", "input scale of ė, s/rad"),
         ("out_scale", "output scale per joint, N·m (φ_j = c_j y_j)"),
         ("weight_bound", "divergence guard: weight norm above this → Diverged"),
+        ("leakage", "sigma-modification: every step also moves the weights by -eta*sigma*w (0 = plain eq 35)"),
+        ("weight_max", "weight-norm projection radius (< weight_bound; inf = none): after every update ‖w‖ is put back to ≤ weight_max"),
         ("gravity", "add the nominal G(q) (no payload) to the PD (false: plain PD, the network learns gravity)"),
         ("online", "keep learning online (false: weights fixed)"),
         ("weights_file", "TOML file of weights written by save_weights (empty: seeded init)"),
@@ -150,8 +190,12 @@ pub struct NnNonmodel {
     alpha: f64,
     eta_out_bias: f64,
     bound: f64,
+    weight_max: f64,
+    leakage: f64,
     gravity: bool,
     online: bool,
+    /// Ticks on which the weight-norm projection acted (diagnostics, tests).
+    pub(crate) projections: u64,
 }
 
 impl NnNonmodel {
@@ -192,8 +236,11 @@ impl NnNonmodel {
             alpha: p.alpha,
             eta_out_bias: p.eta_out_bias,
             bound: p.weight_bound,
+            weight_max: p.weight_max,
+            leakage: p.leakage,
             gravity: p.gravity,
             online: p.online,
+            projections: 0,
         })
     }
 
@@ -240,6 +287,15 @@ impl Controller for NnNonmodel {
             let g = self.out_scale.component_mul(&servo);
             self.net
                 .train(&self.last, &g, self.eta, self.alpha, self.eta_out_bias);
+            // σ-modification: the leak pulls w toward 0, which bounds it
+            // whenever the training signal is bounded; the projection is the
+            // hard backstop below the divergence guard.
+            if self.leakage > 0.0 {
+                self.net.scale(1.0 - self.eta * self.leakage);
+            }
+            if self.net.project_ball(self.weight_max) {
+                self.projections += 1;
+            }
             self.net.check(self.bound)?;
         }
         finite_or_err(tau)
@@ -446,6 +502,8 @@ mod tests {
     fn pretraining_that_diverges_names_the_tick() {
         let p = NnNonmodelParams {
             eta: 0.05,
+            leakage: 0.0,
+            weight_max: f64::INFINITY,
             ..Default::default()
         };
         let e = pretrain(&p, &ctx(), &TrajectorySpec::paper(), 5.0).unwrap_err();
@@ -474,9 +532,17 @@ mod tests {
         );
     }
 
+    /// Eq 35 as the paper has it: no leak, no projection.
+    fn plain_eq35() -> toml::Table {
+        let mut t = toml::Table::new();
+        t.insert("leakage".into(), 0.0.into());
+        t.insert("weight_max".into(), f64::INFINITY.into());
+        t
+    }
+
     #[test]
     fn too_large_a_learning_rate_trips_the_divergence_guard() {
-        let mut t = toml::Table::new();
+        let mut t = plain_eq35();
         t.insert("eta".into(), 0.05.into());
         let r = run_raw(NAME, &t, 5.0, TrajectorySpec::paper());
         assert!(
@@ -486,8 +552,87 @@ mod tests {
         );
     }
 
+    /// Envelope seed 10 is the fastest of the campaign's 20 (|q̇_d| up to
+    /// 2.7 rad/s): with plain eq 35 the weights drift and trip the guard after
+    /// 97 s; with the σ-modification the law runs 120 s, its weights stay
+    /// small and its residuals stay far below pd's.
+    #[test]
+    fn the_leakage_keeps_the_weights_bounded_where_plain_eq35_drifts_into_the_guard() {
+        let traj = TrajectorySpec::random(10);
+        let r = run_raw(NAME, &plain_eq35(), 120.0, traj.clone());
+        assert!(
+            matches!(r.error, Some((k, LawError::Diverged)) if k > 20_000),
+            "plain eq 35 on seed 10: {:?}",
+            r.error
+        );
+
+        let c = ctx();
+        let mut law = NnNonmodel::new(&NnNonmodelParams::default(), &c).unwrap();
+        let ticks = 120_000;
+        let spec = crate::closed_loop::RunSpec {
+            plant_model: c.true_model,
+            q0: Vector2::zeros(),
+            qd0: Vector2::zeros(),
+            dt: c.dt,
+            substeps: 10,
+            ticks,
+            residual_from: ticks - 5000,
+            trajectory: traj.clone().build().unwrap(),
+            record_series: false,
+        };
+        let r = crate::closed_loop::run(&mut law, &spec);
+        assert!(r.error.is_none(), "{:?}", r.error);
+        let pd = run_law_with("pd", &toml::Table::new(), 120.0, traj);
+        let res = r.metrics.residual();
+        for (j, (law_res, pd_res)) in res.iter().zip(pd.residual).enumerate() {
+            assert!(
+                law_res * 100.0 < pd_res,
+                "joint {}: {law_res:e} vs pd {pd_res:e}",
+                j + 1
+            );
+        }
+        // the leak brought the weights back well inside the ball (the
+        // projection touched only the early transient here)
+        assert!(
+            law.net().weight_norm() < 0.25 * WEIGHT_MAX_DEFAULT,
+            "{}",
+            law.net().weight_norm()
+        );
+    }
+
+    #[test]
+    fn the_projection_is_a_hard_bound_on_the_weight_norm() {
+        // no leak and a learning rate far too large for the data: the
+        // weights stay on the ball, never beyond it
+        let mut t = toml::Table::new();
+        t.insert("leakage".into(), 0.0.into());
+        t.insert("weight_max".into(), 50.0.into());
+        let c = ctx();
+        let p: NnNonmodelParams = crate::spec::parse_params(NAME, &t).unwrap();
+        let mut law = NnNonmodel::new(&p, &c).unwrap();
+        let spec = crate::closed_loop::RunSpec {
+            plant_model: c.true_model,
+            q0: Vector2::zeros(),
+            qd0: Vector2::zeros(),
+            dt: c.dt,
+            substeps: 10,
+            ticks: 120_000,
+            residual_from: 115_000,
+            trajectory: TrajectorySpec::random(10).build().unwrap(),
+            record_series: false,
+        };
+        let r = crate::closed_loop::run(&mut law, &spec);
+        assert!(r.error.is_none(), "{:?}", r.error);
+        assert!(law.projections > 0);
+        assert!(law.net().weight_norm() <= 50.0 * (1.0 + 1e-12));
+    }
+
     #[test]
     fn bad_parameters_are_rejected_with_their_key() {
+        assert_rejected(NAME, "leakage", (-0.1).into());
+        assert_rejected(NAME, "weight_max", 1e3.into());
+        assert_rejected(NAME, "weight_max", f64::NAN.into());
+        assert_rejected(NAME, "weight_max", 0.0.into());
         assert_rejected(NAME, "eta", (-1.0).into());
         assert_rejected(NAME, "alpha", 1.0.into());
         assert_rejected(NAME, "scale_e", 0.0.into());

@@ -6,7 +6,8 @@
 //!
 //! Targets (the "Done means"): no alarm, no safe state and no
 //! fallback for any law; `adaptive-indirect` and the three model-based
-//! networks within 10 % of `ct-exact` on I1 and I2 with residuals ≥ 1000×
+//! networks within 10 % of `ct-exact` on I1 and I2 (read as decided in
+//! `ct_exact_band`; the literal reading is printed) with residuals ≥ 1000×
 //! below `ct-nominal`'s; `adaptive-direct` and `slotine-li` ≥ 10× below
 //! `ct-nominal`; `nn-nonmodel` ≥ 100× below `pd`.
 //!
@@ -17,7 +18,8 @@
 //!
 //! prints the per-law margins of every seed. `RANDOM_SINES_SEEDS=0,3` runs a
 //! subset; `RANDOM_SINES_T=10` another horizon. The generator is
-//! `trajectory::envelope` (also used by the law unit tests).
+//! `trajectory::envelope`, the same family and seeds (1-20) as the
+//! campaign's `random-sines` scenario through the processes.
 
 use scenario::ScenarioConfig;
 use trajectory::TrajectorySpec;
@@ -61,9 +63,22 @@ const MODEL_BASED: [&str; 4] = [
     "nn-feedback-error",
 ];
 
-/// Checks one seed; returns the misses (empty: all targets met) and prints
-/// every law's margins.
-fn check_seed(seed: u64, t: f64) -> Vec<String> {
+/// "Within 10 % of ct-exact on I_j", as decided in docs/controllers.md
+/// ("The envelope check"): a law may be at most 10 % worse than ct-exact,
+/// where the 10 % is of ct-exact's I_j or, for a joint whose share of
+/// ct-exact's I1 + I2 is below 5 %, of 5 % of that total. ct-exact's I_j is
+/// its start-up transient, c_j q̇_dj(0)² (the arm starts at rest, q̇_d(0) ≠ 0),
+/// so on a seed where q̇_dj(0) is near 0 a plain 10 % band is a band on the
+/// trajectory's initial slope, not on tracking. Lower than ct-exact is not a
+/// miss. The literal two-sided reading is printed beside it.
+fn ct_exact_band(ex: [f64; 2], j: usize) -> f64 {
+    0.10 * ex[j].max(0.05 * (ex[0] + ex[1]))
+}
+
+/// Checks one seed; returns the misses (empty: all targets met) and the
+/// misses of the literal two-sided ±10 % reading, and prints every law's
+/// margins.
+fn check_seed(seed: u64, t: f64) -> (Vec<String>, Vec<String>) {
     let mut cfg = ScenarioConfig::load(None).expect("canonical scenario");
     cfg.trajectory = random_sines(seed);
     let laws: Vec<&str> = scenario::law_names()
@@ -73,7 +88,7 @@ fn check_seed(seed: u64, t: f64) -> Vec<String> {
     let rows: Vec<Row> = laws.iter().map(|l| run(&cfg, l, t)).collect();
     let get = |n: &str| rows.iter().find(|r| r.law == n).unwrap();
     let (ex, nom, pd) = (get("ct-exact"), get("ct-nominal"), get("pd"));
-    let mut misses = vec![];
+    let (mut misses, mut literal) = (vec![], vec![]);
     println!("seed {seed}: {:?}", cfg.trajectory);
     for r in &rows {
         let vs_nom = [
@@ -106,11 +121,23 @@ fn check_seed(seed: u64, t: f64) -> Vec<String> {
         for j in 0..2 {
             if MODEL_BASED.contains(&r.law.as_str()) {
                 if vs_ex[j].abs() >= 0.10 {
-                    misses.push(format!(
-                        "seed {seed} {}: I{} {:+.2}% from ct-exact (target ±10 %)",
+                    literal.push(format!(
+                        "seed {seed} {}: I{} {:+.2}% from ct-exact",
                         r.law,
                         j + 1,
                         100.0 * vs_ex[j]
+                    ));
+                }
+                let band = ct_exact_band(ex.i, j);
+                if r.i[j] - ex.i[j] > band {
+                    misses.push(format!(
+                        "seed {seed} {}: I{} = {:.3e}, {:.3e} above ct-exact's {:.3e} (band {:.3e})",
+                        r.law,
+                        j + 1,
+                        r.i[j],
+                        r.i[j] - ex.i[j],
+                        ex.i[j],
+                        band
                     ));
                 }
                 if short_of(vs_nom[j], 1000.0) {
@@ -142,7 +169,7 @@ fn check_seed(seed: u64, t: f64) -> Vec<String> {
             }
         }
     }
-    misses
+    (misses, literal)
 }
 
 /// A ratio that misses its target (NaN misses too).
@@ -153,7 +180,7 @@ fn short_of(ratio: f64, target: f64) -> bool {
 fn seeds() -> Vec<u64> {
     match std::env::var("RANDOM_SINES_SEEDS") {
         Ok(s) => s.split(',').map(|x| x.trim().parse().unwrap()).collect(),
-        Err(_) => (0..20).collect(),
+        Err(_) => (1..=20).collect(),
     }
 }
 
@@ -165,8 +192,10 @@ fn random_sines_stay_in_the_envelope() {
         };
         for terms in [&q1, &q2] {
             let a: f64 = terms.iter().map(|t| t.amplitude.abs()).sum();
-            assert!(a <= AMPLITUDE_MAX && a > 0.4, "seed {s}: {a}");
-            assert!(terms.iter().all(|t| t.omega > 0.0 && t.omega <= OMEGA_MAX));
+            assert!((a - AMPLITUDE_MAX).abs() < 1e-12, "seed {s}: {a}");
+            assert!(terms
+                .iter()
+                .all(|t| t.omega >= 0.1 * OMEGA_MAX && t.omega <= OMEGA_MAX && t.phase == 0.0));
         }
     }
     assert_ne!(random_sines(1), random_sines(2));
@@ -179,9 +208,18 @@ fn every_law_meets_its_target_on_twenty_random_sine_trajectories() {
         .ok()
         .map(|s| s.parse().unwrap())
         .unwrap_or(20.0);
-    let mut misses = vec![];
+    let (mut misses, mut literal) = (vec![], vec![]);
     for s in seeds() {
-        misses.extend(check_seed(s, t));
+        let (m, l) = check_seed(s, t);
+        misses.extend(m);
+        literal.extend(l);
+    }
+    println!(
+        "\n{} outside the literal ±10 % of ct-exact (not asserted, see ct_exact_band):",
+        literal.len()
+    );
+    for m in &literal {
+        println!("  LITERAL {m}");
     }
     println!("\n{} miss(es)", misses.len());
     for m in &misses {

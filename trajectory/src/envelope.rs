@@ -1,38 +1,37 @@
-//! The issue-11 envelope of unseen trajectories for the law tests: seeded
-//! sums of sines with |q_d| ≤ 0.8 rad and ω ≤ 4 rad/s, zero phase. (The
-//! scenario's `kind = "random-sines"` draws another family inside the same
-//! envelope; this one is what the in-process law checks use.)
+//! The issue-11 envelope of unseen trajectories: seeded sums of sines with
+//! |q_d| ≤ 0.8 rad and ω ≤ 4 rad/s. One family for everything that says
+//! "random sines": the scenario's `kind = "random-sines"` with these values,
+//! `--traj-random SEED`, the campaign's seeds, the law unit tests and
+//! paper-table's in-process check all draw the same numbers for a seed.
 
-use crate::rng::SplitMix64;
-use crate::{SineTerm, TrajectorySpec};
+use crate::TrajectorySpec;
 
 pub const AMPLITUDE_MAX: f64 = 0.8;
 pub const OMEGA_MAX: f64 = 4.0;
-pub const TERMS: usize = 3;
+pub const TERMS: u32 = 3;
 
-/// A seeded sum of `TERMS` sines per joint inside the envelope: the sum of
-/// the amplitudes of a joint is at most `AMPLITUDE_MAX` (so |q_d| ≤ 0.8 rad),
-/// every ω in [0.3, `OMEGA_MAX`] rad/s, zero phase (q_d(0) = 0, the arm
-/// starts on the trajectory at rest, as on the paper's), random signs.
+/// The sines `TrajectorySpec::random(seed)` stands for, drawn: per joint
+/// `TERMS` terms A_i sin(ω_i t) with Σ|A_i| = `AMPLITUDE_MAX` (so
+/// |q_d| ≤ 0.8 rad), ω_i ∈ [ω_max/10, ω_max], random signs, zero phase. So
+/// q_d(0) = 0 but q̇_d(0) = Σ A_i ω_i ≠ 0: an arm at rest starts with a
+/// velocity error, and every law's I1, I2 include that start-up transient.
 pub fn random_sines(seed: u64) -> TrajectorySpec {
-    let mut rng = SplitMix64::new(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x1234_5678);
-    let mut joint = || {
-        let total = AMPLITUDE_MAX * rng.range(0.6, 1.0);
-        let w: Vec<f64> = (0..TERMS).map(|_| rng.range(0.2, 1.0)).collect();
-        let sum: f64 = w.iter().sum();
-        w.iter()
-            .map(|wi| SineTerm {
-                amplitude: total * wi / sum * if rng.next_u64() & 1 == 0 { 1.0 } else { -1.0 },
-                omega: rng.range(0.3, OMEGA_MAX),
-                phase: 0.0,
-            })
-            .collect::<Vec<_>>()
-    };
-    let q1 = joint();
-    let q2 = joint();
-    TrajectorySpec::Sines {
-        q1,
-        q2,
-        offset: [0.0, 0.0],
+    TrajectorySpec::draw_sines(TERMS, AMPLITUDE_MAX, OMEGA_MAX, seed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_envelope_family_is_the_scenario_s_random_sines() {
+        for seed in [1, 7, 20] {
+            let a = random_sines(seed).build().unwrap();
+            let b = TrajectorySpec::random(seed).build().unwrap();
+            for k in 0..2000 {
+                let t = k as f64 * 0.01;
+                assert_eq!(a.sample(t), b.sample(t), "seed {seed}, t = {t}");
+            }
+        }
     }
 }

@@ -101,16 +101,16 @@ impl TrajectorySpec {
     /// joint) for `seed`: the `--traj-random SEED` form.
     pub fn random(seed: u64) -> Self {
         Self::RandomSines {
-            terms: 3,
-            amplitude_max: 0.8,
-            omega_max: 4.0,
+            terms: envelope::TERMS,
+            amplitude_max: envelope::AMPLITUDE_MAX,
+            omega_max: envelope::OMEGA_MAX,
             seed,
         }
     }
 
     /// The sum of sines a `random-sines` spec stands for (the same numbers
     /// in every process for the same seed).
-    fn draw_sines(terms: u32, amplitude_max: f64, omega_max: f64, seed: u64) -> Self {
+    pub(crate) fn draw_sines(terms: u32, amplitude_max: f64, omega_max: f64, seed: u64) -> Self {
         let mut r = rng::SplitMix64::new(seed);
         let mut joint = || {
             let w: Vec<f64> = (0..terms).map(|_| r.range(0.2, 1.0)).collect();
