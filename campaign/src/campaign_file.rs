@@ -33,6 +33,9 @@ pub struct ScenarioSpec {
     pub seed: SeedUse,
     #[serde(default)]
     pub seeds: Vec<u64>,
+    /// Check issue 11's targets on this scenario's runs (`targets.rs`).
+    #[serde(default)]
+    pub targets: bool,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -14,6 +14,7 @@
 mod campaign_file;
 mod metrics;
 mod plot;
+mod targets;
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -188,7 +189,12 @@ fn run(cli: Cli) -> Result<bool> {
     }
     results.sort_by_key(|r| r.id);
     let aggs = metrics::aggregate(&c, &results);
-    let table = metrics::table_md(&c, &aggs, &results, wall, cli.jobs.max(1));
+    let mut table = metrics::table_md(&c, &aggs, &results, wall, cli.jobs.max(1));
+    for sc in c.scenarios.iter().filter(|s| s.targets) {
+        let runs: Vec<&metrics::RunResult> =
+            results.iter().filter(|r| r.scenario == sc.name).collect();
+        table.push_str(&targets::section(&sc.name, &targets::check(&runs)));
+    }
     print!("{table}");
     std::fs::write(cli.out_dir.join("table.md"), &table)?;
     std::fs::write(cli.out_dir.join("runs.csv"), metrics::runs_csv(&results))?;
