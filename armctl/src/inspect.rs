@@ -123,6 +123,35 @@ fn print(path: &std::path::Path, rec: &Recording, i: &Inspection) -> anyhow::Res
             ),
             "safe_state_entered" => format!("safe state entered: {}", s("cause")),
             "safe_state_exited" => format!("safe state left: {}", s("cause")),
+            "swap_requested" => format!(
+                "swap requested: {} (running {}) {}",
+                s("law"),
+                s("other"),
+                s("detail")
+            ),
+            "swap_refused" => format!("swap to {} refused: {}", s("law"), s("detail")),
+            "param_changed" => format!(
+                "{} parameter {}: {} -> {}",
+                s("law"),
+                s("param"),
+                e["old"],
+                e["new"]
+            ),
+            "law_fault" => format!(
+                "law {} failed ({}); {} took over",
+                s("law"),
+                s("detail"),
+                s("other")
+            ),
+            "reset" => format!("reset: {} {}", s("key"), s("detail")),
+            "takeover" => format!("takeover of {}: {}", s("key"), s("detail")),
+            "plant_change" => format!(
+                "plant {}: {} -> {} ({})",
+                s("param"),
+                e["old"],
+                e["new"],
+                s("detail")
+            ),
             k => k.to_string(),
         };
         println!(

@@ -11,6 +11,7 @@
 //! listed does not compile either). Adding a `bool`/enum/`char` field to a
 //! message is therefore a compile error here.
 
+use crate::events::*;
 use crate::messages::*;
 
 /// Types for which every bit pattern of `size_of::<Self>()` bytes is a valid
@@ -158,6 +159,23 @@ any_bit_pattern!(LoopStats {
     safe_state: u32,
     _pad: u32,
 });
+any_bit_pattern!(ControlEvent {
+    seq: u64,
+    epoch: u64,
+    tick: u64,
+    stamp_ns: u64,
+    source: u32,
+    kind: u32,
+    law: LawName,
+    other: LawName,
+    key: [u8; EVENT_KEY_LEN],
+    old: f64,
+    new: f64,
+    values: [f64; 2],
+    detail_len: u32,
+    _pad: u32,
+    detail: [u8; EVENT_DETAIL_LEN],
+});
 any_bit_pattern!(GapCounts {
     bridged: u64,
     over_grace: u64,
@@ -217,6 +235,9 @@ mod tests {
             let _ = t.controller.as_str();
         });
         roundtrip::<LoopStats>(|_| {});
+        roundtrip::<ControlEvent>(|e| {
+            let _ = (e.kind_name(), e.key_str(), e.detail_str(), e.law.parse());
+        });
         roundtrip::<ControlRequest>(|r| {
             let _ = (r.kind(), r.text(), r.law.parse());
         });

@@ -11,10 +11,12 @@
 
 pub mod api;
 pub mod bits;
+pub mod events;
 pub mod messages;
 pub mod services;
 
 pub use bits::AnyBitPattern;
+pub use events::*;
 pub use messages::*;
 pub use services::*;
 

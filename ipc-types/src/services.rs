@@ -16,8 +16,8 @@ use iceoryx2::service::builder::request_response::{
 use iceoryx2::service::port_factory::server::ServerCreateError;
 
 use crate::{
-    ControlReply, ControlRequest, JointState, LoopStats, LoopTelemetry, PlantReply, PlantRequest,
-    Setpoint, TorqueCommand,
+    ControlEvent, ControlReply, ControlRequest, JointState, LoopStats, LoopTelemetry, PlantReply,
+    PlantRequest, Setpoint, TorqueCommand,
 };
 
 /// Publisher/subscriber/notifier/listener of the inter-process (`ipc`) flavour.
@@ -330,6 +330,8 @@ pub mod topic {
     pub const TELEMETRY: &str = "telemetry";
     pub const CONTROL: &str = "control";
     pub const STATS: &str = "stats";
+    /// Control events (`ControlEvent`): the daemon's supervisor and plant-sim.
+    pub const EVENTS: &str = "events";
     /// The plant's control service (`armctl plant set`).
     pub const PLANT_CONTROL: &str = "plant_control";
 }
@@ -337,10 +339,11 @@ pub mod topic {
 /// Every service name of a namespace (for cleanup checks and `armctl`).
 pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
     use topic::*;
-    let mut v: Vec<(String, MessagingPattern)> = [JOINT_STATE, SETPOINT, TORQUE, TELEMETRY, STATS]
-        .iter()
-        .map(|t| (ns.service(t), MessagingPattern::PublishSubscribe))
-        .collect();
+    let mut v: Vec<(String, MessagingPattern)> =
+        [JOINT_STATE, SETPOINT, TORQUE, TELEMETRY, STATS, EVENTS]
+            .iter()
+            .map(|t| (ns.service(t), MessagingPattern::PublishSubscribe))
+            .collect();
     for t in [JOINT_STATE, SETPOINT, TORQUE] {
         v.push((ns.service(&format!("{t}/ev")), MessagingPattern::Event));
     }
@@ -848,6 +851,35 @@ pub fn stats_service(
             buffer: 1,
             history: 1,
             max_publishers: 1,
+            max_subscribers: 8,
+        },
+    )
+}
+
+/// Events a subscriber can queue between two drains: far more than a burst
+/// (a `set` of every parameter, a fault with its safe state), so a reader
+/// that drains every few ms loses none; a loss shows as a `seq` gap.
+pub const EVENTS_BUFFER: usize = 1024;
+/// Events a late subscriber gets (`armctl record`, `armctl foxglove`) once a
+/// publisher next sends.
+pub const EVENTS_HISTORY: usize = 64;
+
+/// Control events: buffered (every one counts), publishers: the daemon's
+/// supervisor and plant-sim (with room for a restarted plant's overlap).
+pub fn events_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, ControlEvent, ()>,
+    IpcError,
+> {
+    pubsub::<ControlEvent>(
+        node,
+        &ns.service(topic::EVENTS),
+        Qos {
+            buffer: EVENTS_BUFFER,
+            history: EVENTS_HISTORY,
+            max_publishers: 4,
             max_subscribers: 8,
         },
     )

@@ -119,6 +119,7 @@ struct Sim {
     sensor: scenario::Sensor,
     actuator: scenario::Actuator,
     control: world::Control,
+    events: world::EventsOut,
     /// The tick whose state carries [`FLAG_PLANT_EVENT`].
     event_tick: Option<u64>,
 }
@@ -230,6 +231,7 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         sensor: scenario::Sensor::new(cfg.sensor),
         actuator: scenario::Actuator::new(cfg.actuator),
         control,
+        events: world::EventsOut::open(&node, &ns, cfg.plant),
         event_tick: None,
     };
     let ticks = cli.common.ticks(&cfg);
@@ -329,6 +331,9 @@ impl Sim {
         };
         send(&self.io.state_pub, msg);
         let _ = self.io.state_ev.notifier.notify();
+        if self.event_tick == Some(self.k) {
+            self.events.publish_new(&self.changes, self.state_stamp);
+        }
     }
 
     /// Drains the torque queue; returns true if a command answering state `k`

@@ -8,7 +8,10 @@
 
 use arm_model::ArmParams;
 use iceoryx2::prelude::ipc;
-use ipc_types::{IpcError, IpcNode, Namespace, PlantReply, PlantRequest, PlantRequestKind};
+use ipc_types::{
+    ControlEvent, EventKind, EventSource, IpcError, IpcNode, Namespace, PlantReply, PlantRequest,
+    PlantRequestKind,
+};
 use scenario::{PlantChange, ScenarioConfig};
 use serde_json::json;
 
@@ -265,4 +268,76 @@ fn set(text: &str, next_tick: u64, p: &ArmParams, changes: &mut Changes) -> Plan
         next_tick,
         &format!("plant-sim: {} from tick {next_tick}", change.to_text()),
     )
+}
+
+/// The plant's side of the control-event topic: one `plant_change` event
+/// per parameter of each change applied (`ipc_types::EventKind::PlantChange`),
+/// sent right after the state from which it acts. A change is rare, like a
+/// safe state; nothing is sent on the other ticks.
+pub struct EventsOut {
+    publisher: Option<ipc_types::Pub<ControlEvent>>,
+    epoch: u64,
+    seq: u64,
+    /// Entries of `Changes::applied` already published.
+    sent: usize,
+    /// The arm before the next change to publish (its `old` values).
+    last: ArmParams,
+}
+
+fn param(p: &ArmParams, key: &str) -> f64 {
+    match key {
+        "mp" => p.mp,
+        "m20" => p.m20,
+        "v1" => p.v1,
+        "v2" => p.v2,
+        "c1" => p.c1,
+        "c2" => p.c2,
+        _ => f64::NAN,
+    }
+}
+
+impl EventsOut {
+    /// The plant runs without it (a warning says why).
+    pub fn open(node: &IpcNode, ns: &Namespace, initial: ArmParams) -> Self {
+        let name = ns.service(ipc_types::topic::EVENTS);
+        let publisher = ipc_types::events_service(node, ns)
+            .and_then(|f| ipc_types::publisher(&f, &name))
+            .map_err(|e| tracing::warn!("plant-sim: no plant events published: {e}"))
+            .ok();
+        Self {
+            publisher,
+            epoch: rt_timing::now_ns(),
+            seq: 0,
+            sent: 0,
+            last: initial,
+        }
+    }
+
+    /// Publishes the changes applied since the last call; `stamp_ns`: the
+    /// stamp of the state they act from.
+    pub fn publish_new(&mut self, changes: &Changes, stamp_ns: u64) {
+        for a in changes.applied.iter().skip(self.sent) {
+            let from = match a.source {
+                Source::Scenario(i) => format!("events[{i}]"),
+                Source::Operator => "armctl plant set".to_string(),
+            };
+            for (k, v) in a.change.entries() {
+                self.seq += 1;
+                let mut e =
+                    ControlEvent::new(EventSource::Plant, EventKind::PlantChange, a.tick, stamp_ns)
+                        .key(k)
+                        .change(param(&self.last, k), v)
+                        .detail(&from);
+                e.seq = self.seq;
+                e.epoch = self.epoch;
+                if let Some(p) = &self.publisher {
+                    if !ipc_types::send(p, e) {
+                        tracing::warn!("plant-sim: plant event {} ({k}) not published", e.seq);
+                    }
+                }
+            }
+            self.last = a.after;
+        }
+        self.sent = changes.applied.len();
+    }
 }

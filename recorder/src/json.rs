@@ -210,20 +210,98 @@ pub fn stats(m: &LoopStats) -> Value {
 pub fn event_schema() -> Vec<u8> {
     schema(
         "arm.ControlEvent",
-        "A control event derived from the telemetry: a swap (flag), a safe-state entry or \
-         exit (safe_state transitions), an input takeover (flag)",
+        "A control event from the events topic (ipc-types arm::ControlEvent.v1): published by \
+         the daemon's supervisor (swaps requested, applied, refused; parameter changes; safe \
+         states entered and left; law faults and fallbacks; resets; takeovers) and by plant-sim \
+         (changes of the true arm)",
         &[
             (
                 "kind",
                 Str,
-                "swap | safe_state_entered | safe_state_exited | takeover",
+                "swap_requested | swap | swap_refused | param_changed | safe_state_entered | \
+                 safe_state_exited | law_fault | reset | takeover | plant_change",
             ),
-            ("tick", Int, "the tick it took effect"),
-            ("t", Num, "its time, s"),
+            ("source", Str, "daemon | plant"),
+            ("seq", Int, "per publisher, from 1"),
+            (
+                "tick",
+                Int,
+                "the controller tick (plant: the joint state's seq)",
+            ),
+            ("t", Num, "the tick's simulated time, s (null if unknown)"),
+            (
+                "stamp_ns",
+                Int,
+                "CLOCK_MONOTONIC when the publisher learned of it, ns",
+            ),
+            (
+                "law",
+                Str,
+                "the law concerned (swap: the new one; fault: the failed one)",
+            ),
+            (
+                "other",
+                Str,
+                "swap: the law before; fault: the fallback; request: the running law",
+            ),
             ("from", Str, "swap: the law before"),
             ("to", Str, "swap: the law after"),
             ("torque_step", Pair, "swap: the torque step, N m"),
             ("cause", Str, "safe state: its cause"),
+            (
+                "key",
+                Str,
+                "a parameter, a cause, an input or a reset outcome",
+            ),
+            ("param", Str, "param_changed, plant_change: the parameter"),
+            (
+                "old",
+                Num,
+                "param_changed, plant_change: the value before (null if not a number)",
+            ),
+            ("new", Num, "param_changed, plant_change: the value after"),
+            (
+                "detail",
+                Str,
+                "overrides, the refusal, the fault, where a plant change came from",
+            ),
         ],
     )
+}
+
+/// One control event as JSON; `t`: its tick's simulated time (NaN: unknown).
+pub fn event(e: &ipc_types::ControlEvent, t: f64) -> Vec<u8> {
+    use ipc_types::EventKind as K;
+    let key = e.key_str().unwrap_or("<invalid>");
+    let num = |x: f64| if x.is_finite() { json!(x) } else { Value::Null };
+    let mut v = json!({
+        "kind": e.kind_name(),
+        "source": e.source().map_or("unknown", |s| s.as_str()),
+        "seq": e.seq,
+        "tick": e.tick,
+        "t": num(t),
+        "stamp_ns": e.stamp_ns,
+        "law": e.law.as_str(),
+        "other": e.other.as_str(),
+        "key": key,
+        "detail": e.detail_str().unwrap_or("<invalid>"),
+    });
+    let m = v.as_object_mut().expect("an object");
+    match e.kind() {
+        Some(K::SwapApplied) => {
+            m.insert("from".into(), json!(e.other.as_str()));
+            m.insert("to".into(), json!(e.law.as_str()));
+            m.insert("torque_step".into(), json!(e.values));
+        }
+        Some(K::SafeStateEntered | K::SafeStateExited) => {
+            m.insert("cause".into(), json!(key));
+        }
+        Some(K::ParamChanged | K::PlantChange) => {
+            m.insert("param".into(), json!(key));
+            m.insert("old".into(), num(e.old));
+            m.insert("new".into(), num(e.new));
+        }
+        _ => {}
+    }
+    serde_json::to_vec(&v).expect("a JSON value serialises")
 }

@@ -237,7 +237,14 @@ pub fn inspect(rec: &Recording) -> anyhow::Result<Inspection> {
         channel::TELEMETRY.to_string(),
         gaps_of(tel.iter().map(|t| t.tick).collect()),
     );
-    let events: Vec<Value> = rec.json(channel::EVENTS)?;
+    // In the order they happened: by log time (a daemon event's is its
+    // tick's wake, a plant event's its state's stamp), file order on a tie.
+    let mut raw = rec.raw(channel::EVENTS)?;
+    raw.sort_by_key(|(lt, _)| *lt);
+    let events: Vec<Value> = raw
+        .iter()
+        .map(|(_, d)| serde_json::from_slice(d).context("a /events message"))
+        .collect::<anyhow::Result<_>>()?;
     let controller_summary = rec
         .metadata(record_name::CONTROLLER_SUMMARY)?
         .and_then(|m| m.get("json").and_then(|j| serde_json::from_str(j).ok()));

@@ -34,10 +34,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::port_factory::PortFactory as _;
 use ipc_types::{
-    topic, IpcNode, JointState, LoopStats, LoopTelemetry, Namespace, Setpoint, Sub, TorqueCommand,
-    TELEMETRY_SWAP, TELEMETRY_TAKEOVER,
+    topic, ControlEvent, EventSource, IpcNode, JointState, LoopStats, LoopTelemetry, Namespace,
+    Setpoint, Sub, TorqueCommand,
 };
-use serde_json::json;
 
 use crate::json;
 use crate::meta::{self, RunMeta};
@@ -114,6 +113,7 @@ enum Msg {
     Telemetry(LoopTelemetry, u64),
     /// Boxed: once a second, and the largest by far.
     Stats(Box<LoopStats>, u64),
+    Event(Box<ControlEvent>, u64),
 }
 
 type Factory<T> = PortFactory<ipc::Service, T, ()>;
@@ -218,6 +218,12 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     let ss = open(&node, &s(topic::STATS), q(STATS_BUFFER, 1, 1, 8), || {
         ipc_types::stats_service(&node, &ns)
     })?;
+    let ev = open(
+        &node,
+        &s(topic::EVENTS),
+        q(ipc_types::EVENTS_BUFFER, ipc_types::EVENTS_HISTORY, 4, 8),
+        || ipc_types::events_service(&node, &ns),
+    )?;
     let st_pubs = || st.dynamic_config().number_of_publishers();
     let tm_pubs = || tm.dynamic_config().number_of_publishers();
     let stp = Port::new(&st, topic::JOINT_STATE, REC_BUFFER)?;
@@ -231,6 +237,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     let tq = Port::new(&tq, topic::TORQUE, REC_BUFFER)?;
     let tmp = Port::new(&tm, topic::TELEMETRY, REC_BUFFER)?;
     let ss = Port::new(&ss, topic::STATS, STATS_BUFFER)?;
+    let ev = Port::new(&ev, topic::EVENTS, ipc_types::EVENTS_BUFFER)?;
     let sp_publishers = || sp_factory.dynamic_config().number_of_publishers();
     let publishers = || [st_pubs(), sp_publishers(), tm_pubs()];
     let joined_late = publishers().iter().any(|&n| n > 0);
@@ -243,6 +250,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
         (channel::TORQUE, tq.buffer),
         (channel::TELEMETRY, tmp.buffer),
         (channel::STATS, ss.buffer),
+        (channel::EVENTS, ev.buffer),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v as u64))
@@ -272,6 +280,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
         tq.drain(now, &tx, Msg::Torque);
         tmp.drain(now, &tx, Msg::Telemetry);
         ss.drain(now, &tx, |s, t| Msg::Stats(Box::new(s), t));
+        ev.drain(now, &tx, |e, t| Msg::Event(Box::new(e), t));
         if rt_timing::shutdown::requested() {
             break rt_timing::shutdown::signal_name()
                 .unwrap_or("signal")
@@ -303,6 +312,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     tq.drain(now, &tx, Msg::Torque);
     tmp.drain(now, &tx, Msg::Telemetry);
     ss.drain(now, &tx, |s, t| Msg::Stats(Box::new(s), t));
+    ev.drain(now, &tx, |e, t| Msg::Event(Box::new(e), t));
     drop(tx);
     let mut report = writer
         .join()
@@ -538,14 +548,12 @@ fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow
     let mut tm_lost = 0u64;
     let mut tm_skipped = 0u64;
     let mut last_misses: Option<u64> = None;
-    let mut last_law: Option<String> = None;
-    let mut last_safe = 0u32;
+    let mut ev_log = EventLog::default();
     // Setpoints and stats carry simulated time only: their log time is
     // t on the run's origin, known from the first joint state.
     let mut origin: Option<u64> = None;
     let mut pending: Vec<(u16, f64, Vec<u8>, u64)> = Vec::new();
     let t_ns = |t: f64| (t.max(0.0) * 1e9).round() as u64;
-    let mut events: Vec<(u64, serde_json::Value)> = Vec::new();
 
     for m in rx {
         match m {
@@ -631,42 +639,15 @@ fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow
                     now,
                     &serde_json::to_vec(&json::telemetry(&s))?,
                 )?;
-                let law = s.controller.as_str().to_string();
-                if s.flags & TELEMETRY_SWAP != 0 {
-                    events.push((
-                        s.wake_ns,
-                        json!({"kind": "swap", "tick": s.tick, "t": s.t,
-                        "from": last_law.clone().unwrap_or_default(), "to": law,
-                        "torque_step": s.torque_step}),
-                    ));
+                for (lt, e, pt) in ev_log.tick(s.tick, s.wake_ns, s.t) {
+                    put(&mut w, ids.events, lt, pt, &e)?;
                 }
-                if s.flags & TELEMETRY_TAKEOVER != 0 {
-                    events.push((
-                        s.wake_ns,
-                        json!({"kind": "takeover", "tick": s.tick, "t": s.t}),
-                    ));
+            }
+            Msg::Event(e, now) => {
+                bump(&mut r.received, channel::EVENTS);
+                if let Some((lt, d)) = ev_log.event(&e, now, h.period_ns) {
+                    put(&mut w, ids.events, lt, now, &d)?;
                 }
-                if s.safe_state != last_safe {
-                    if last_safe != 0 {
-                        events.push((
-                            s.wake_ns,
-                            json!({"kind": "safe_state_exited", "tick": s.tick,
-                            "t": s.t, "cause": json::safe_name(last_safe)}),
-                        ));
-                    }
-                    if s.safe_state != 0 {
-                        events.push((
-                            s.wake_ns,
-                            json!({"kind": "safe_state_entered", "tick": s.tick,
-                            "t": s.t, "cause": json::safe_name(s.safe_state)}),
-                        ));
-                    }
-                    last_safe = s.safe_state;
-                }
-                for (lt, e) in events.drain(..) {
-                    put(&mut w, ids.events, lt, now, &serde_json::to_vec(&e)?)?;
-                }
-                last_law = Some(law);
             }
             Msg::Stats(s, now) => {
                 bump(&mut r.received, channel::STATS);
@@ -681,6 +662,9 @@ fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow
     let o = origin.unwrap_or(0);
     for (ch, t, d, pt) in pending.drain(..) {
         put(&mut w, ch, o + t_ns(t), pt, &d)?;
+    }
+    for (lt, e, pt) in ev_log.finish() {
+        put(&mut w, ids.events, lt, pt, &e)?;
     }
 
     let gaps = [
@@ -699,6 +683,8 @@ fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow
         .insert(channel::TORQUE.into(), s_tq.gaps.saturating_sub(tm_skipped));
     r.lost.insert(channel::TELEMETRY.into(), tm_lost);
     r.lost.insert(channel::STATS.into(), 0);
+    r.gaps.insert(channel::EVENTS.into(), ev_log.gaps());
+    r.lost.insert(channel::EVENTS.into(), ev_log.gaps());
 
     let mut m = BTreeMap::new();
     m.insert("received".into(), serde_json::to_string(&r.received)?);
@@ -735,6 +721,81 @@ fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow
     }
     w.finish()?;
     Ok(r)
+}
+
+/// The control events on their way into the file. A daemon event's log
+/// time is the wake of its tick (from the telemetry), so it sits with the
+/// signals in Foxglove; one that arrives before its tick's telemetry waits
+/// for it. A plant event's log time is the stamp of the state it acts from.
+#[derive(Default)]
+struct EventLog {
+    /// The recent ticks' (tick, wake_ns, t), in tick order.
+    ticks: std::collections::VecDeque<(u64, u64, f64)>,
+    /// Daemon events whose tick has not been seen yet: (event, receive time).
+    held: Vec<(ControlEvent, u64)>,
+    /// Per publisher (source, epoch): its sequence numbers.
+    seqs: BTreeMap<(u32, u64), Seq>,
+}
+
+/// Ticks kept for the look-up: a minute at 1 kHz (an event comes within a
+/// supervisor round or two of its tick).
+const EVENT_TICKS: usize = 1 << 16;
+
+impl EventLog {
+    fn gaps(&self) -> u64 {
+        self.seqs.values().map(|s| s.gaps).sum()
+    }
+    fn wake_of(&self, tick: u64) -> Option<(u64, f64)> {
+        let i = self.ticks.binary_search_by_key(&tick, |x| x.0).ok()?;
+        let (_, w, t) = self.ticks[i];
+        Some((w, t))
+    }
+    /// (log time, JSON) if it can be written now.
+    fn event(&mut self, e: &ControlEvent, now: u64, period_ns: u64) -> Option<(u64, Vec<u8>)> {
+        self.seqs.entry((e.source, e.epoch)).or_default().see(e.seq);
+        if e.source() == Some(EventSource::Plant) {
+            let t = e.tick as f64 * period_ns as f64 * 1e-9;
+            return Some((e.stamp_ns, json::event(e, t)));
+        }
+        match self.wake_of(e.tick) {
+            Some((wake, t)) => Some((wake, json::event(e, t))),
+            None if self.ticks.back().is_some_and(|b| b.0 > e.tick) => {
+                // Older than the look-up: its own stamp.
+                Some((e.stamp_ns, json::event(e, f64::NAN)))
+            }
+            None => {
+                self.held.push((*e, now));
+                None
+            }
+        }
+    }
+    /// A tick's telemetry: the held events of this or an earlier tick, ready.
+    fn tick(&mut self, tick: u64, wake_ns: u64, t: f64) -> Vec<(u64, Vec<u8>, u64)> {
+        if self.ticks.len() == EVENT_TICKS {
+            self.ticks.pop_front();
+        }
+        self.ticks.push_back((tick, wake_ns, t));
+        if self.held.is_empty() {
+            return Vec::new();
+        }
+        let (ready, keep): (Vec<_>, Vec<_>) =
+            self.held.drain(..).partition(|(e, _)| e.tick <= tick);
+        self.held = keep;
+        ready
+            .into_iter()
+            .map(|(e, pt)| match self.wake_of(e.tick) {
+                Some((w, t)) => (w, json::event(&e, t), pt),
+                None => (e.stamp_ns, json::event(&e, f64::NAN), pt),
+            })
+            .collect()
+    }
+    /// The events whose tick never came (the run's last ones): their own stamp.
+    fn finish(&mut self) -> Vec<(u64, Vec<u8>, u64)> {
+        self.held
+            .drain(..)
+            .map(|(e, pt)| (e.stamp_ns, json::event(&e, f64::NAN), pt))
+            .collect()
+    }
 }
 
 #[cfg(test)]

@@ -13,6 +13,7 @@
 //! each other), [`service`] (the control service), [`stats`] (histograms,
 //! windows, the stats topic), [`status_line`] and [`series`] (the CSV).
 
+pub mod events;
 pub mod protocol;
 pub mod series;
 pub mod service;
@@ -70,6 +71,9 @@ impl Supervisor {
         let topic = node
             .as_ref()
             .and_then(|n| StatsTopic::open(n, &self.namespace));
+        let mut event_topic = node
+            .as_ref()
+            .and_then(|n| events::Topic::open(n, &self.namespace));
 
         let mut control = Control::new(
             self.cfg,
@@ -102,6 +106,9 @@ impl Supervisor {
                         for (req, reply) in control.stopping(live.tick) {
                             service::answer(req, &reply);
                         }
+                        if let Some(t) = event_topic.as_mut() {
+                            t.publish(&mut control.events);
+                        }
                         if let Some(s) = series.take() {
                             st.outputs_failed.extend(s.finish(Some(live.tick)));
                         }
@@ -123,6 +130,9 @@ impl Supervisor {
                 last_stats = Instant::now();
             }
             server.serve(&mut control, &live, &mut st);
+            if let Some(t) = event_topic.as_mut() {
+                t.publish(&mut control.events);
+            }
             line.maybe_print(&live, &st, &mut std::io::stdout());
         }
     }

@@ -282,6 +282,8 @@ pub struct Control<R> {
     /// Learned states of the laws swapped out, for `--resume`.
     shelf: HashMap<String, Vec<f64>>,
     waiting: HashMap<u64, Waiting<R>>,
+    /// Control events noted here, published by the supervisor's round.
+    pub events: super::events::Outbox,
 }
 
 impl<R> Control<R> {
@@ -301,6 +303,7 @@ impl<R> Control<R> {
             params_in_flight: None,
             shelf: HashMap::new(),
             waiting: HashMap::new(),
+            events: Default::default(),
         }
     }
 
@@ -322,20 +325,35 @@ impl<R> Control<R> {
         live: &Live,
         st: &mut Stats,
     ) -> Option<(R, Reply)> {
-        let handled = decode(r, max_blend_ticks(&self.cfg))
-            .map_err(Refusal::from)
-            .and_then(|(kind, law, text)| {
-                self.handle(kind, &law, &text, r, live, st)
-                    .map(|h| (kind, h))
+        let decoded = decode(r, max_blend_ticks(&self.cfg)).map_err(Refusal::from);
+        // Which law a swap-like request is about, for its event.
+        let asked = decoded
+            .as_ref()
+            .ok()
+            .and_then(|(kind, law, text)| match kind {
+                RequestKind::Swap | RequestKind::LoadState => Some((law.clone(), text.clone())),
+                RequestKind::Set => Some((live.law.clone(), text.clone())),
+                _ => None,
             });
+        let handled = decoded.and_then(|(kind, law, text)| {
+            self.handle(kind, &law, &text, r, live, st)
+                .map(|h| (kind, h))
+        });
         match handled {
             Ok((_, Handled::Now(reply))) => Some((req, reply)),
             Ok((kind, Handled::Wait(id, path))) => {
+                if let Some((law, text)) = &asked {
+                    self.events.swap_requested(live.tick, law, &live.law, text);
+                }
                 self.waiting.insert(id, Waiting { req, kind, path });
                 None
             }
             Err(e) => {
                 st.count_rejected(e.cause());
+                if let Some((law, _)) = &asked {
+                    self.events
+                        .swap_refused(live.tick, law, e.cause(), &e.to_string());
+                }
                 Some((req, Reply::rejected(live.tick, &e)))
             }
         }
@@ -534,7 +552,12 @@ impl<R> Control<R> {
                 });
                 live.law = to.to_string();
                 live.last_swap_tick = Some(tick);
+                self.events.swap_applied(tick, from, to, torque_step);
                 if let Some(params) = self.params_in_flight.take() {
+                    if from == to {
+                        self.events
+                            .param_changes(tick, to, &self.law_params, &params);
+                    }
                     self.law_params = params;
                 }
                 self.settle(
@@ -553,6 +576,8 @@ impl<R> Control<R> {
                 error,
                 new,
             }) => {
+                self.events
+                    .swap_refused(tick, new.name(), "loop_refused", &error.to_string());
                 drop(new);
                 st.count_rejected("refused");
                 self.params_in_flight = None;
@@ -577,6 +602,7 @@ impl<R> Control<R> {
                 }
                 live.safe = Some(cause);
                 st.safe_states.push((tick, cause.as_str()));
+                self.events.safe_state(tick, cause);
                 if cause == SafeCause::StaleState {
                     // A dead plant leaves its resources; clean them here,
                     // off the control thread.
@@ -604,6 +630,8 @@ impl<R> Control<R> {
                     fallback: fallback.into(),
                 });
                 live.alarm = Some(format!("{}: {fault}", law.name()));
+                self.events
+                    .law_fault(tick, law.name(), fallback, &fault.to_string());
                 live.law = fallback.to_string();
                 // A later `set` changes the fallback's parameters, not the failed law's.
                 self.law_params = self.cfg.law_params(fallback);
@@ -618,6 +646,7 @@ impl<R> Control<R> {
             }
             Report::Event(Event::FaultNoFallback { tick, law, fault }) => {
                 tracing::error!("law {law} failed at tick {tick} ({fault}); no fallback: holding");
+                self.events.law_fault(tick, law, "hold", &fault.to_string());
                 st.alarms.push(Alarm {
                     tick,
                     law: law.into(),
@@ -637,6 +666,16 @@ impl<R> Control<R> {
                     Ok(None) => Outcome::NothingLatched { tick },
                     Err(cause) => Outcome::StillHolding { tick, cause },
                 };
+                match &outcome {
+                    Outcome::LeftHold { cause, .. } => {
+                        self.events.reset(tick, "left_hold", Some(*cause));
+                        self.events.left_safe_state(tick, *cause);
+                    }
+                    Outcome::StillHolding { cause, .. } => {
+                        self.events.reset(tick, "still_holding", Some(*cause))
+                    }
+                    _ => self.events.reset(tick, "nothing_latched", None),
+                }
                 if matches!(
                     outcome,
                     Outcome::LeftHold { .. } | Outcome::NothingLatched { .. }
@@ -692,6 +731,7 @@ impl<R> Control<R> {
                     "tick {tick}: input {input} taken over by publisher {to:032x} \
                      (the followed one, {from:032x}, was silent for its latch time)"
                 );
+                self.events.takeover(tick, input, from, to);
                 st.takeovers.push(scenario::TakeoverEntry {
                     tick,
                     input: input.into(),
