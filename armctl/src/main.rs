@@ -1,6 +1,7 @@
 //! armctl: the operator's command line.
 
 mod client;
+mod foxglove;
 mod inspect;
 mod record;
 mod render;
@@ -221,6 +222,9 @@ enum Cmd {
     /// Re-run a recording in lockstep with the same or another law, or
     /// (--open-loop) compare a law's torques with the recorded ones.
     Replay(replay::Args),
+    /// Serve the live topics over the Foxglove WebSocket protocol until
+    /// Ctrl-C (docs/recording.md, "Live in Foxglove").
+    Foxglove(foxglove::Args),
 }
 
 #[derive(Debug, Subcommand)]
@@ -334,6 +338,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Record(a) => record::run(a),
         Cmd::Inspect(a) => inspect::run(a),
         Cmd::Replay(a) => replay::run(a),
+        Cmd::Foxglove(a) => foxglove::run(a),
         Cmd::List {
             namespace: Some(ns),
             json,

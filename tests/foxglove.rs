@@ -1,0 +1,149 @@
+//! `armctl foxglove` through the real processes: a WebSocket client that
+//! speaks the Foxglove protocol (`foxglove.websocket.v1`) sees the channels
+//! advertised with our schema names, subscribes to `/telemetry` and gets at
+//! least 100 live messages of it; SIGINT stops the bridge cleanly.
+
+use std::io::{BufRead, BufReader};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+use system_tests::*;
+use tungstenite::client::IntoClientRequest;
+use tungstenite::stream::MaybeTlsStream;
+use tungstenite::{Message, WebSocket};
+
+/// Reads one frame, or panics at the deadline (the socket has a read timeout).
+fn next(ws: &mut WebSocket<MaybeTlsStream<TcpStream>>, deadline: Instant, what: &str) -> Message {
+    loop {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        match ws.read() {
+            Ok(m) => return m,
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => panic!("{what}: {e}"),
+        }
+    }
+}
+
+fn stop(c: &mut Child, sig: i32) {
+    unsafe {
+        libc::kill(c.id() as i32, sig);
+    }
+}
+
+#[test]
+fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_schema() {
+    let test = "foxglove-live";
+    let dir = Scratch::new(test);
+    let ns = namespace(test);
+    let mut sys = system_builder(&ns, &dir)
+        .mode(launcher::Mode::Realtime)
+        .duration(10.0)
+        .args(launcher::Process::Controller, ["--status-interval", "0"])
+        .spawn()
+        .unwrap_or_else(|e| panic!("start: {e}"));
+    wait_for("tick 100", Duration::from_secs(30), || tick_of(&ns) > 100);
+
+    let mut bridge = Command::new(bin("armctl"))
+        .args(["foxglove", "--namespace", &ns, "--port", "0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.path("foxglove.err")).unwrap())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(bridge.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    let port: u16 = line
+        .split("ws://127.0.0.1:")
+        .nth(1)
+        .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| {
+            stop(&mut bridge, libc::SIGKILL);
+            panic!(
+                "no port in {line:?}: {}",
+                std::fs::read_to_string(dir.path("foxglove.err")).unwrap_or_default()
+            )
+        });
+
+    let mut req = format!("ws://127.0.0.1:{port}")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (mut ws, resp) = tungstenite::connect(req).expect("connect to the bridge");
+    assert_eq!(
+        resp.headers()["Sec-WebSocket-Protocol"],
+        "foxglove.websocket.v1"
+    );
+    if let MaybeTlsStream::Plain(s) = ws.get_mut() {
+        s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    }
+    let deadline = Instant::now() + Duration::from_secs(60);
+
+    // The advertisement: every channel with its schema and encoding.
+    let mut channels: Vec<Value> = Vec::new();
+    while !channels.iter().any(|c| c["topic"] == "/events") {
+        if let Message::Text(t) = next(&mut ws, deadline, "advertise") {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                channels.extend(v["channels"].as_array().unwrap().iter().cloned());
+            }
+        }
+    }
+    let ch = |topic: &str| {
+        channels
+            .iter()
+            .find(|c| c["topic"] == topic)
+            .unwrap_or_else(|| panic!("{topic} not advertised: {channels:?}"))
+            .clone()
+    };
+    let tel = ch("/telemetry");
+    assert_eq!(tel["schemaName"], "arm.LoopTelemetry");
+    assert_eq!(tel["encoding"], "json");
+    assert_eq!(ch("/joint_states")["schemaName"], "foxglove.JointStates");
+    assert_eq!(ch("/events")["schemaName"], "arm.ControlEvent");
+
+    let sub = json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": tel["id"]}]});
+    ws.send(Message::Text(sub.to_string().into())).unwrap();
+    // messageData: opcode 1, subscription id (u32 LE), log time (u64 LE), payload.
+    let mut ticks: Vec<u64> = Vec::new();
+    while ticks.len() < 100 {
+        if let Message::Binary(b) = next(&mut ws, deadline, "messageData") {
+            assert_eq!(b[0], 1, "opcode");
+            assert_eq!(u32::from_le_bytes(b[1..5].try_into().unwrap()), 7);
+            let v: Value = serde_json::from_slice(&b[13..]).expect("a JSON telemetry record");
+            assert!(v["e"].is_array() && v["tau"].is_array(), "{v}");
+            ticks.push(v["tick"].as_u64().unwrap());
+        }
+    }
+    assert!(ticks.windows(2).all(|w| w[0] < w[1]), "live ticks in order");
+    let _ = ws.close(None);
+
+    stop(&mut bridge, libc::SIGINT);
+    let end = Instant::now() + Duration::from_secs(10);
+    let status = loop {
+        if let Some(s) = bridge.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > end {
+            stop(&mut bridge, libc::SIGKILL);
+            let _ = bridge.wait();
+            panic!("armctl foxglove did not stop within 10 s of SIGINT");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut rest = String::new();
+    let _ = std::io::Read::read_to_string(&mut out, &mut rest);
+    assert!(status.success(), "{status}: {rest}");
+    assert!(rest.contains("stopped by SIGINT"), "{rest}");
+    sys.cleanup().unwrap();
+}
