@@ -1,5 +1,5 @@
 //! `armctl foxglove` through the real processes: a WebSocket client that
-//! speaks the Foxglove protocol (`foxglove.websocket.v1`) sees the channels
+//! speaks the Foxglove protocol sees the channels
 //! advertised with our schema names, subscribes to `/telemetry` and gets at
 //! least 100 live messages of it; SIGINT stops the bridge cleanly.
 
@@ -13,6 +13,11 @@ use system_tests::*;
 use tungstenite::client::IntoClientRequest;
 use tungstenite::stream::MaybeTlsStream;
 use tungstenite::{Message, WebSocket};
+
+/// The subprotocol the foxglove crate's server (0.30) speaks: the JSON
+/// advertise with inline schemas (it refuses the older
+/// `foxglove.websocket.v1` name; `foxglove.sdk.v1.1` sends schema tables).
+const SUBPROTOCOL: &str = "foxglove.sdk.v1";
 
 /// Reads one frame, or panics at the deadline (the socket has a read timeout).
 fn next(ws: &mut WebSocket<MaybeTlsStream<TcpStream>>, deadline: Instant, what: &str) -> Message {
@@ -43,7 +48,7 @@ fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_sch
     let ns = namespace(test);
     let mut sys = system_builder(&ns, &dir)
         .mode(launcher::Mode::Realtime)
-        .duration(10.0)
+        .duration(5.0)
         .args(launcher::Process::Controller, ["--status-interval", "0"])
         .spawn()
         .unwrap_or_else(|e| panic!("start: {e}"));
@@ -77,12 +82,12 @@ fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_sch
         .unwrap();
     req.headers_mut().insert(
         "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
+        SUBPROTOCOL.parse().unwrap(),
     );
     let (mut ws, resp) = tungstenite::connect(req).expect("connect to the bridge");
     assert_eq!(
         resp.headers()["Sec-WebSocket-Protocol"],
-        "foxglove.websocket.v1"
+        SUBPROTOCOL
     );
     if let MaybeTlsStream::Plain(s) = ws.get_mut() {
         s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
@@ -145,5 +150,13 @@ fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_sch
     let _ = std::io::Read::read_to_string(&mut out, &mut rest);
     assert!(status.success(), "{status}: {rest}");
     assert!(rest.contains("stopped by SIGINT"), "{rest}");
+    let outcome = sys.run(
+        &launcher::RunOptions {
+            deadline: Some(Instant::now() + Duration::from_secs(60)),
+            ..Default::default()
+        },
+        &mut |_, _| {},
+    );
+    assert_eq!(outcome, launcher::Outcome::Finished);
     sys.cleanup().unwrap();
 }
