@@ -117,6 +117,34 @@ fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_sch
     assert_eq!(ch("/joint_states")["schemaName"], "foxglove.JointStates");
     assert_eq!(ch("/events")["schemaName"], "arm.ControlEvent");
 
+    // docs/foxglove-layout.json plots fields the channels have.
+    let layout: Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/foxglove-layout.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    for panel in layout["configById"].as_object().unwrap().values() {
+        let mut paths: Vec<String> = panel["paths"]
+            .as_array()
+            .map(|v| v.iter().map(|p| p["value"].as_str().unwrap().to_string()).collect())
+            .unwrap_or_default();
+        paths.extend(panel["topicPath"].as_str().map(String::from));
+        for p in paths {
+            let (topic, field) = p.split_once('.').unwrap_or((&p, ""));
+            let c = ch(topic);
+            let field = field.split(['[', '.']).next().unwrap();
+            if !field.is_empty() {
+                let schema: Value = serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
+                assert!(
+                    schema["properties"].get(field).is_some(),
+                    "layout path {p}: {topic} has no field {field}"
+                );
+            }
+        }
+    }
+
     let sub = json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": tel["id"]}]});
     ws.send(Message::Text(sub.to_string().into())).unwrap();
     // messageData: opcode 1, subscription id (u32 LE), log time (u64 LE), payload.
