@@ -80,17 +80,13 @@ fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_sch
     let mut req = format!("ws://127.0.0.1:{port}")
         .into_client_request()
         .unwrap();
-    req.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        SUBPROTOCOL.parse().unwrap(),
-    );
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", SUBPROTOCOL.parse().unwrap());
     let (mut ws, resp) = tungstenite::connect(req).expect("connect to the bridge");
-    assert_eq!(
-        resp.headers()["Sec-WebSocket-Protocol"],
-        SUBPROTOCOL
-    );
+    assert_eq!(resp.headers()["Sec-WebSocket-Protocol"], SUBPROTOCOL);
     if let MaybeTlsStream::Plain(s) = ws.get_mut() {
-        s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
     }
     let deadline = Instant::now() + Duration::from_secs(60);
 
@@ -128,7 +124,11 @@ fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_sch
     for panel in layout["configById"].as_object().unwrap().values() {
         let mut paths: Vec<String> = panel["paths"]
             .as_array()
-            .map(|v| v.iter().map(|p| p["value"].as_str().unwrap().to_string()).collect())
+            .map(|v| {
+                v.iter()
+                    .map(|p| p["value"].as_str().unwrap().to_string())
+                    .collect()
+            })
             .unwrap_or_default();
         paths.extend(panel["topicPath"].as_str().map(String::from));
         for p in paths {

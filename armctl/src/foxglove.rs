@@ -56,7 +56,12 @@ struct Out {
 }
 
 impl Out {
-    fn new(ctx: &Arc<foxglove::Context>, topic: &str, name: &str, schema: Vec<u8>) -> anyhow::Result<Self> {
+    fn new(
+        ctx: &Arc<foxglove::Context>,
+        topic: &str,
+        name: &str,
+        schema: Vec<u8>,
+    ) -> anyhow::Result<Self> {
         let ch = ChannelBuilder::new(topic)
             .context(ctx)
             .message_encoding("json")
@@ -82,7 +87,11 @@ impl Out {
 }
 
 fn sub<T>(
-    f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<iceoryx2::prelude::ipc::Service, T, ()>,
+    f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        iceoryx2::prelude::ipc::Service,
+        T,
+        (),
+    >,
     name: &str,
     want: usize,
 ) -> anyhow::Result<Sub<T>>
@@ -99,10 +108,26 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let ns = Namespace::new(&a.namespace)?;
     let node = ipc_types::create_node("armctl-foxglove")?;
     let s = |t: &str| ns.service(t);
-    let st = sub(&ipc_types::state_service(&node, &ns)?, &s(topic::JOINT_STATE), 1)?;
-    let sp = sub(&ipc_types::setpoint_service(&node, &ns)?, &s(topic::SETPOINT), QUEUE)?;
-    let tq = sub(&ipc_types::torque_service(&node, &ns)?, &s(topic::TORQUE), QUEUE)?;
-    let tm = sub(&ipc_types::telemetry_service(&node, &ns)?, &s(topic::TELEMETRY), QUEUE)?;
+    let st = sub(
+        &ipc_types::state_service(&node, &ns)?,
+        &s(topic::JOINT_STATE),
+        1,
+    )?;
+    let sp = sub(
+        &ipc_types::setpoint_service(&node, &ns)?,
+        &s(topic::SETPOINT),
+        QUEUE,
+    )?;
+    let tq = sub(
+        &ipc_types::torque_service(&node, &ns)?,
+        &s(topic::TORQUE),
+        QUEUE,
+    )?;
+    let tm = sub(
+        &ipc_types::telemetry_service(&node, &ns)?,
+        &s(topic::TELEMETRY),
+        QUEUE,
+    )?;
     let ss = sub(&ipc_types::stats_service(&node, &ns)?, &s(topic::STATS), 1)?;
     let ev = sub(
         &ipc_types::events_service(&node, &ns)?,
@@ -111,12 +136,37 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     )?;
 
     let ctx = foxglove::Context::new();
-    let mut o_state = Out::new(&ctx, channel::JOINT_STATE, "arm.JointState", json::joint_state_schema())?;
-    let mut o_sp = Out::new(&ctx, channel::SETPOINT, "arm.Setpoint", json::setpoint_schema())?;
-    let mut o_tq = Out::new(&ctx, channel::TORQUE, "arm.TorqueCommand", json::torque_schema())?;
-    let mut o_tm = Out::new(&ctx, channel::TELEMETRY, "arm.LoopTelemetry", json::telemetry_schema())?;
+    let mut o_state = Out::new(
+        &ctx,
+        channel::JOINT_STATE,
+        "arm.JointState",
+        json::joint_state_schema(),
+    )?;
+    let mut o_sp = Out::new(
+        &ctx,
+        channel::SETPOINT,
+        "arm.Setpoint",
+        json::setpoint_schema(),
+    )?;
+    let mut o_tq = Out::new(
+        &ctx,
+        channel::TORQUE,
+        "arm.TorqueCommand",
+        json::torque_schema(),
+    )?;
+    let mut o_tm = Out::new(
+        &ctx,
+        channel::TELEMETRY,
+        "arm.LoopTelemetry",
+        json::telemetry_schema(),
+    )?;
     let mut o_ss = Out::new(&ctx, channel::STATS, "arm.LoopStats", json::stats_schema())?;
-    let mut o_ev = Out::new(&ctx, channel::EVENTS, "arm.ControlEvent", json::event_schema())?;
+    let mut o_ev = Out::new(
+        &ctx,
+        channel::EVENTS,
+        "arm.ControlEvent",
+        json::event_schema(),
+    )?;
     let joints = ChannelBuilder::new(channel::JOINT_STATES)
         .context(&ctx)
         .build::<foxglove::messages::JointStates>();
@@ -126,7 +176,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .context(&ctx)
         .bind(a.host.clone(), a.port)
         .start_blocking()
-        .with_context(|| format!("start the Foxglove WebSocket server on {}:{}", a.host, a.port))?;
+        .with_context(|| {
+            format!(
+                "start the Foxglove WebSocket server on {}:{}",
+                a.host, a.port
+            )
+        })?;
     println!(
         "armctl foxglove: namespace {}: listening on ws://{}:{} (Foxglove: Open connection, Foxglove WebSocket); Ctrl-C stops",
         a.namespace,
