@@ -73,7 +73,7 @@ impl Out {
     /// True if this message is to be sent (a client listens, and 1 in `every`).
     fn wants(&mut self, every: u32) -> bool {
         self.n += 1;
-        self.ch.has_sinks() && (self.n - 1) % u64::from(every) == 0
+        self.ch.has_sinks() && (self.n - 1).is_multiple_of(u64::from(every))
     }
     fn send(&self, v: &serde_json::Value, log_time: u64) {
         if let Ok(d) = serde_json::to_vec(v) {
