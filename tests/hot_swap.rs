@@ -193,12 +193,13 @@ fn scheduled_swaps_in_lockstep_give_identical_results_on_every_run() {
         assert_eq!(swaps[0]["tick"], 1000);
         assert_eq!(swaps[1]["tick"], 2500);
         // The loop, swaps included, allocates nothing itself. iceoryx2 0.10's
-        // publish path allocates one small object per sample (torque +
-        // telemetry: two per tick), and a few more when peers (dis)connect.
+        // publish path allocates one small object per sample: the loop
+        // publishes only the torque (the supervisor thread the telemetry), so
+        // one per tick, and a few more when peers (dis)connect.
         assert_eq!(s["loop_allocations"], 0, "{s}");
         let ipc = s["ipc_publish_allocations"].as_u64().unwrap();
         let ticks = s["ticks"].as_u64().unwrap();
-        assert!(ipc >= 2 * ticks && ipc < 2 * ticks + 1000, "{s}");
+        assert!(ipc >= ticks && ipc < ticks + 1000, "{s}");
         results.push((f(&s, "i1").to_bits(), f(&s, "i2").to_bits(), swaps));
     }
     assert_eq!(

@@ -1,6 +1,11 @@
 //! The control loop's pacing and ports: realtime (own absolute deadlines) and
 //! lockstep (one tick per joint state). The tick itself is the
 //! [`ControlCore`]'s; this file only moves messages in and out of it.
+//!
+//! The loop publishes the torque and nothing else: the tick's telemetry goes
+//! to the supervisor thread in its [`TickRecord`], and is published there, so
+//! an observer that attaches to or leaves the telemetry topic (iceoryx2 0.10
+//! connects it on the publisher's next send) costs the control thread nothing.
 
 use control_laws::control_core::{
     ControlCore, MonotonicClock, Offer, SetpointSample, StateSample, TickOutput,
@@ -27,7 +32,6 @@ struct Ports {
     sp_ev: Wake,
     torque_pub: Option<Pub<TorqueCommand>>,
     torque_ev: Wake,
-    telemetry_pub: Pub<LoopTelemetry>,
 }
 
 struct Daemon {
@@ -49,6 +53,10 @@ struct Daemon {
     /// Set by the drain when an input was taken over by another publisher;
     /// the tick ORs it into the telemetry record's flags and clears it.
     takeover_flag: u32,
+    /// Lockstep: a tick record that finds the channel full waits for room
+    /// (at most this long, ns) instead of being dropped. Nothing is late in
+    /// lockstep, and every tick's telemetry must reach the topic.
+    record_wait_ns: Option<u64>,
 }
 const INPUT_STATE: &str = "joint_state";
 const INPUT_SETPOINT: &str = "setpoint";
@@ -203,20 +211,27 @@ impl Daemon {
     }
 
     /// One tick: the core on the newest state and the setpoint for `tick`,
-    /// then the torque and the telemetry out. `deadline` is the tick's
-    /// absolute deadline (lockstep: the wake time itself).
+    /// the torque out, then the bookkeeping and the record for the
+    /// supervisor. `deadline` is the tick's absolute deadline (lockstep: the
+    /// wake time itself).
     #[inline]
     fn tick(&mut self, tick: u64, wake: u64, deadline: u64) {
-        self.flush_events();
+        // Normally empty: events are handed over at the end of each tick;
+        // these are the ones a full channel kept back.
+        if self.core.events_waiting() > 0 {
+            self.flush_events();
+        }
         if self.core.accepts_command() {
             if let Ok(cmd) = self.cmd_rx.try_recv() {
                 let _ = self.core.submit(cmd);
             }
         }
-        let Some(out) = self.core.tick(tick, wake, deadline) else {
+        // The critical path: state and setpoint are in the core; law and
+        // limiter, then the torque out.
+        let Some(out) = self.core.tick_torque(tick, wake, deadline) else {
             return;
         };
-        if out.law != self.law {
+        if !core::ptr::eq(out.law, self.law) {
             self.law = out.law;
             self.law_name = LawName::new(out.law);
         }
@@ -235,13 +250,16 @@ impl Daemon {
             }
             let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
         }
-        self.publish_records(&out, wake, deadline);
+        // Everything below only observes the tick.
+        self.core.finish_tick();
+        self.send_record(&out, wake, deadline);
         self.flush_events();
     }
 
-    /// The tick's telemetry sample and its record for the supervisor.
+    /// The tick's record for the supervisor, which also publishes it as the
+    /// tick's telemetry.
     #[inline]
-    fn publish_records(&mut self, out: &TickOutput, wake: u64, deadline: u64) {
+    fn send_record(&mut self, out: &TickOutput, wake: u64, deadline: u64) {
         let lateness = wake as i64 - deadline as i64;
         let period = if self.last_wake == 0 {
             0
@@ -270,53 +288,39 @@ impl Daemon {
             } else {
                 0
             };
-        let age = wake.saturating_sub(out.state.stamp_ns);
-        let counters = self.core.counters();
-        let record = LoopTelemetry {
+        let record = Report::Tick(TickRecord {
             tick: out.tick,
             wake_ns: wake,
             state_seq: out.state.seq,
             t: out.t,
-            wake_lateness_ns: lateness,
-            period_ns: period,
-            compute_ns: out.compute_ns,
-            state_age_ns: age,
             e: out.e.into(),
             tau: out.tau.into(),
-            controller: self.law_name,
-            safe_state: out.safe_state.map_or(0, |c| c.code()),
-            flags,
-            deadline_misses: self.s.deadline_misses,
-            missing_setpoints: counters.missing_setpoints,
+            lateness_ns: lateness,
+            period_ns: period,
+            compute_ns: out.compute_ns,
+            state_age_ns: wake.saturating_sub(out.state.stamp_ns),
             work_ns: now_ns().saturating_sub(wake),
+            deadline_misses: self.s.deadline_misses,
+            missing_setpoints: self.core.counters().missing_setpoints,
+            swap: f.swap,
+            flags,
+            safe_state: out.safe_state.map_or(0, |c| c.code()),
             torque_step: out.torque_step.into(),
+            law: out.law,
+            dropped_records: self.s.dropped_records,
+            rejected_messages: self.s.rejected_messages,
+            publish_failures: self.s.publish_failures,
+            state_gaps: self.core.state_gaps(),
+            setpoint_gaps: self.core.setpoint_gaps(),
+        });
+        let sent = match self.record_wait_ns {
+            None => self.tx.try_send(record).is_ok(),
+            Some(ns) => self
+                .tx
+                .send_timeout(record, std::time::Duration::from_nanos(ns))
+                .is_ok(),
         };
-        if !crate::alloc_count::ipc(|| send(&self.ports.telemetry_pub, record)) {
-            self.s.publish_failures += 1;
-        }
-        if self
-            .tx
-            .try_send(Report::Tick(TickRecord {
-                tick: out.tick,
-                work_ns: now_ns().saturating_sub(wake),
-                swap: f.swap,
-                t: out.t,
-                e: out.e.into(),
-                tau: out.tau.into(),
-                lateness_ns: lateness,
-                period_ns: period,
-                compute_ns: out.compute_ns,
-                state_age_ns: age,
-                deadline_misses: self.s.deadline_misses,
-                law: out.law,
-                dropped_records: self.s.dropped_records,
-                rejected_messages: self.s.rejected_messages,
-                publish_failures: self.s.publish_failures,
-                state_gaps: self.core.state_gaps(),
-                setpoint_gaps: self.core.setpoint_gaps(),
-            }))
-            .is_err()
-        {
+        if !sent {
             self.s.dropped_records += 1;
         }
     }
@@ -368,7 +372,6 @@ pub fn run(
     let st_svc = state_service(&node, &ns)?;
     let sp_svc = setpoint_service(&node, &ns)?;
     let tq_svc = torque_service(&node, &ns)?;
-    let tm_svc = telemetry_service(&node, &ns)?;
     let mode = cli.common.mode;
     let ports = Ports {
         state_sub: subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)?,
@@ -385,7 +388,6 @@ pub fn run(
         sp_ev: topic_event(&node, &ns, topic::SETPOINT, true)?,
         torque_pub: None,
         torque_ev: topic_event(&node, &ns, topic::TORQUE, false)?,
-        telemetry_pub: publisher(&tm_svc, &ns.service(topic::TELEMETRY))?,
     };
     let ticks = cli.common.ticks(cfg);
     let law_name = law.name();
@@ -409,6 +411,7 @@ pub fn run(
         state_follow: Follow::new(crate::follow::state_latch_ns(cfg)),
         sp_follow: Follow::new(crate::follow::setpoint_latch_ns(cfg)),
         takeover_flag: 0,
+        record_wait_ns: (mode == Mode::Lockstep).then(|| cli.common.peer_timeout_ns()),
     };
     info!(
         "controller-daemon: namespace {ns}, law {law_name}, {} mode, {} Hz, {}",
@@ -554,14 +557,20 @@ fn realtime(
         if d.stop_step() {
             return Ok(());
         }
-        d.drain();
+        // Only the state before the torque: the setpoints were published
+        // ticks ahead and are read after it, unless this tick's is missing.
+        d.drain_states();
         if d.end_seen || last_tick.is_some_and(|n| k >= n) {
             return Ok(());
+        }
+        if !d.core.has_setpoint(k) {
+            d.drain_setpoints();
         }
         if ticks.is_none_or(|n| k < n) {
             d.tick = k;
             d.tick(k, wake, deadline);
         }
+        d.drain_setpoints();
         // Skip periods we can no longer meet rather than bursting to catch up.
         let next = k + 1;
         let now = now_ns();

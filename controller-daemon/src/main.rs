@@ -241,6 +241,8 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         })
         .collect();
     s.rejected_requests = stats.rejected_requests;
+    // The loop's failures (torque) and the supervisor's (telemetry).
+    s.publish_failures += stats.publish_failures;
     s.outputs_failed = stats.outputs_failed.clone();
     s.rejected_requests_by_cause = stats
         .rejected_requests_by_cause

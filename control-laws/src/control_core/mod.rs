@@ -17,7 +17,8 @@
 //! 4. the law runs under `catch_unwind` with its compute budget; if it fails,
 //!    the fallback takes over within the tick, and if there is none (or it
 //!    fails too) the hold;
-//! 5. the limiter bounds the torque, always; the metrics record the tick.
+//! 5. the limiter bounds the torque, always;
+//! 6. after the caller has sent the torque (`finish_tick`), the metrics record the tick.
 //!
 //! Events (swaps, faults, safe states, laws to free) wait in a fixed outbox
 //! for the manager. Nothing here allocates, locks, logs or blocks.
@@ -157,6 +158,8 @@ pub struct ControlCore<'l, C: Clock = MonotonicClock> {
     reentry: Option<Reentry>,
     prev_tau: Option<Vector2<f64>>,
     metrics: Metrics,
+    /// The last tick's (k, e, τ), until `finish_tick` records it.
+    unrecorded: Option<(u64, Vector2<f64>, Vector2<f64>)>,
     counters: CoreCounters,
     /// θ̂ of the last law that failed and was replaced, at its failure: a
     /// run summary's θ̂ must not vanish because the fallback has none.
@@ -184,6 +187,7 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             reentry: None,
             prev_tau: None,
             metrics: Metrics::new(cfg.residual_from),
+            unrecorded: None,
             counters: CoreCounters::default(),
             faulted_theta: None,
             pending: None,
@@ -282,6 +286,7 @@ impl<'l, C: Clock> ControlCore<'l, C> {
     pub fn into_law(self) -> LawBox<'l> {
         self.law
     }
+    /// The metrics of the ticks finished so far (see [`finish_tick`](Self::finish_tick)).
     pub fn metrics(&self) -> &Metrics {
         &self.metrics
     }
@@ -306,8 +311,29 @@ impl<'l, C: Clock> ControlCore<'l, C> {
     /// Tick `tick`, woken at `wake_ns` for a deadline at `deadline_ns`
     /// (lockstep: the wake time itself). `None` before the first state and
     /// the first setpoint: there is nothing to command yet.
+    ///
+    /// [`tick_torque`](Self::tick_torque) then [`finish_tick`](Self::finish_tick):
+    /// for a caller that has nothing to send in between (the in-process runner).
     #[inline]
     pub fn tick(&mut self, tick: u64, wake_ns: u64, deadline_ns: u64) -> Option<TickOutput> {
+        let out = self.tick_torque(tick, wake_ns, deadline_ns);
+        self.finish_tick();
+        out
+    }
+
+    /// The part of the tick the torque depends on: the watchdogs (they decide
+    /// between law and hold), the command, the law and the limiter. What only
+    /// observes the tick (the metrics) waits for [`finish_tick`](Self::finish_tick),
+    /// so a caller can publish the torque first. A `tick_torque` not followed
+    /// by its `finish_tick` before the next one is finished by that one.
+    #[inline]
+    pub fn tick_torque(
+        &mut self,
+        tick: u64,
+        wake_ns: u64,
+        deadline_ns: u64,
+    ) -> Option<TickOutput> {
+        self.finish_tick();
         let st = self.state?;
         // The graded watchdogs (README, "Watchdogs"): a tick that woke more
         // than a period late was stalled itself, and does not count towards
@@ -369,7 +395,7 @@ impl<'l, C: Clock> ControlCore<'l, C> {
                 torque_step: step.into(),
             });
         }
-        self.metrics.record(tick, &e, &tau);
+        self.unrecorded = Some((tick, e, tau));
         Some(TickOutput {
             tick,
             t: input.t,
@@ -554,6 +580,15 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             }
         }
         tau
+    }
+
+    /// The bookkeeping of the last [`tick_torque`](Self::tick_torque) (the
+    /// metrics); does nothing if there is none left to do.
+    #[inline]
+    pub fn finish_tick(&mut self) {
+        if let Some((k, e, tau)) = self.unrecorded.take() {
+            self.metrics.record(k, &e, &tau);
+        }
     }
 
     // ---- the controlled stop ------------------------------------------------

@@ -259,6 +259,34 @@ fn the_metrics_record_every_tick() {
     assert!((m.i()[0] - 0.01).abs() < 1e-12 && (m.i()[1] - 0.04).abs() < 1e-12);
 }
 
+#[test]
+fn tick_torque_leaves_the_metrics_to_finish_tick_and_gives_the_same_torques_as_tick() {
+    let run = |split: bool| {
+        let (mut c, _) = core(Fake::new("a", [3.0, 4.0]), None);
+        let mut taus = Vec::new();
+        for k in 0..10 {
+            c.offer_state(state(k, [0.0, 0.0]), false);
+            c.offer_setpoint(setpoint(k, [0.1, -0.2]));
+            if split {
+                taus.push(c.tick_torque(k, k * MS, k * MS).unwrap().tau);
+                // the torque is out before this tick counts in the metrics
+                assert_eq!(c.metrics().ticks(), k, "tick {k} recorded before finish_tick");
+                if k % 2 == 0 {
+                    c.finish_tick();
+                    assert_eq!(c.metrics().ticks(), k + 1);
+                }
+            } else {
+                taus.push(c.tick(k, k * MS, k * MS).unwrap().tau);
+            }
+        }
+        // an unfinished tick is finished by the next one, or here
+        c.finish_tick();
+        c.finish_tick();
+        (taus, *c.metrics())
+    };
+    assert_eq!(run(true), run(false));
+}
+
 // ---- the input streams --------------------------------------------------------
 
 #[test]

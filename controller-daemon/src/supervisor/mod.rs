@@ -3,7 +3,8 @@
 //! allocation, loading state all happen here), hands them to the loop through a
 //! bounded channel the loop polls with `try_recv`, takes back the laws swapped
 //! out (so they are dropped here, not on the control thread), keeps the timing
-//! histograms, prints the status line and writes the optional series CSV.
+//! histograms, publishes the per-tick telemetry and the stats topic, prints
+//! the status line and writes the optional series CSV.
 //!
 //! The loop feeds it over a bounded channel with `try_send`. This thread never
 //! blocks on that channel (it polls it every few ms), so a send from the loop
@@ -29,7 +30,7 @@ pub use protocol::{state_buf, LoopCmd, Report, SwapCmd, TickRecord};
 pub use stats::Stats;
 
 use service::{Control, Server};
-use stats::{Live, StatsTopic, Window};
+use stats::{Live, StatsTopic, TelemetryTopic, Window};
 use status_line::StatusLine;
 
 pub struct Supervisor {
@@ -70,6 +71,9 @@ impl Supervisor {
         let topic = node
             .as_ref()
             .and_then(|n| StatsTopic::open(n, &self.namespace));
+        let telemetry = node
+            .as_ref()
+            .and_then(|n| TelemetryTopic::open(n, &self.namespace));
 
         let mut control = Control::new(
             self.cfg,
@@ -89,6 +93,9 @@ impl Supervisor {
             loop {
                 match self.rx.try_recv() {
                     Ok(Report::Tick(r)) => {
+                        if let Some(t) = &telemetry {
+                            t.publish(&r, &mut st);
+                        }
                         st.record(&r);
                         window.record(&r);
                         line.record(&r);

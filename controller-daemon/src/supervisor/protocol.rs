@@ -10,10 +10,15 @@ pub use control_laws::control_core::{state_buf, Event};
 pub type LoopCmd = control_laws::control_core::Command<'static>;
 pub type SwapCmd = control_laws::control_core::SwapCmd<'static>;
 
-/// What the loop tells this thread each tick.
+/// What the loop tells this thread each tick: every value of the tick's
+/// telemetry sample too, computed once on the loop; the sample itself is
+/// assembled and published here ([`TickRecord::telemetry`]), so no observer
+/// of the telemetry topic touches the control thread.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct TickRecord {
     pub tick: u64,
+    pub wake_ns: u64,
+    pub state_seq: u64,
     pub t: f64,
     pub e: [f64; 2],
     pub tau: [f64; 2],
@@ -21,9 +26,17 @@ pub struct TickRecord {
     pub period_ns: i64,
     pub compute_ns: u64,
     pub state_age_ns: u64,
+    /// Wake to the end of the tick's work (torque published, bookkeeping done).
     pub work_ns: u64,
     pub deadline_misses: u64,
+    pub missing_setpoints: u64,
     pub swap: bool,
+    /// `TELEMETRY_*` flags.
+    pub flags: u32,
+    /// 0 running; otherwise the safe-state cause code.
+    pub safe_state: u32,
+    /// On a swap tick: new torque minus the previous tick's.
+    pub torque_step: [f64; 2],
     pub law: &'static str,
     /// Records the channel had no room for before this one.
     pub dropped_records: u64,
@@ -33,6 +46,31 @@ pub struct TickRecord {
     /// The input streams' gaps so far (README, "Watchdogs").
     pub state_gaps: rt_timing::watchdog::GapStats,
     pub setpoint_gaps: rt_timing::watchdog::GapStats,
+}
+
+impl TickRecord {
+    /// The tick's sample on the telemetry topic.
+    pub fn telemetry(&self) -> ipc_types::LoopTelemetry {
+        ipc_types::LoopTelemetry {
+            tick: self.tick,
+            wake_ns: self.wake_ns,
+            state_seq: self.state_seq,
+            t: self.t,
+            wake_lateness_ns: self.lateness_ns,
+            period_ns: self.period_ns,
+            compute_ns: self.compute_ns,
+            state_age_ns: self.state_age_ns,
+            e: self.e,
+            tau: self.tau,
+            controller: ipc_types::LawName::new(self.law),
+            safe_state: self.safe_state,
+            flags: self.flags,
+            deadline_misses: self.deadline_misses,
+            missing_setpoints: self.missing_setpoints,
+            work_ns: self.work_ns,
+            torque_step: self.torque_step,
+        }
+    }
 }
 
 pub enum Report {

@@ -35,6 +35,8 @@ pub struct Stats {
     pub final_safe_state: Option<&'static str>,
     /// Outputs that lost data (the series CSV).
     pub outputs_failed: Vec<scenario::output::OutputFailure>,
+    /// Telemetry samples this thread could not publish (the loop counts its own).
+    pub publish_failures: u64,
 }
 
 impl Stats {
@@ -246,6 +248,41 @@ impl StatsTopic {
 
     pub fn publish(&self, s: LoopStats) {
         ipc_types::send(&self.publisher, s);
+    }
+}
+
+/// The per-tick telemetry's publisher, on this thread: the loop only sends
+/// the torque, so a subscriber that connects here (on the next send) or
+/// leaves never costs the control thread anything.
+pub struct TelemetryTopic {
+    _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        iceoryx2::prelude::ipc::Service,
+        ipc_types::LoopTelemetry,
+        (),
+    >,
+    publisher: ipc_types::Pub<ipc_types::LoopTelemetry>,
+}
+
+impl TelemetryTopic {
+    /// `None` (said once in the log) when the topic cannot be served: the
+    /// daemon still controls, only recorders and monitors see no telemetry.
+    pub fn open(node: &ipc_types::IpcNode, ns: &ipc_types::Namespace) -> Option<Self> {
+        ipc_types::telemetry_service(node, ns)
+            .and_then(|f| {
+                ipc_types::publisher(&f, &ns.service(ipc_types::topic::TELEMETRY)).map(|p| Self {
+                    _service: f,
+                    publisher: p,
+                })
+            })
+            .map_err(|e| tracing::warn!("telemetry topic unavailable: {e}"))
+            .ok()
+    }
+
+    /// The tick's telemetry sample; a failed send is counted in `st`.
+    pub fn publish(&self, r: &TickRecord, st: &mut Stats) {
+        if !ipc_types::send(&self.publisher, r.telemetry()) {
+            st.publish_failures += 1;
+        }
     }
 }
 
