@@ -327,12 +327,7 @@ impl<'l, C: Clock> ControlCore<'l, C> {
     /// so a caller can publish the torque first. A `tick_torque` not followed
     /// by its `finish_tick` before the next one is finished by that one.
     #[inline]
-    pub fn tick_torque(
-        &mut self,
-        tick: u64,
-        wake_ns: u64,
-        deadline_ns: u64,
-    ) -> Option<TickOutput> {
+    pub fn tick_torque(&mut self, tick: u64, wake_ns: u64, deadline_ns: u64) -> Option<TickOutput> {
         self.finish_tick();
         let st = self.state?;
         // The graded watchdogs (README, "Watchdogs"): a tick that woke more

@@ -270,7 +270,11 @@ fn tick_torque_leaves_the_metrics_to_finish_tick_and_gives_the_same_torques_as_t
             if split {
                 taus.push(c.tick_torque(k, k * MS, k * MS).unwrap().tau);
                 // the torque is out before this tick counts in the metrics
-                assert_eq!(c.metrics().ticks(), k, "tick {k} recorded before finish_tick");
+                assert_eq!(
+                    c.metrics().ticks(),
+                    k,
+                    "tick {k} recorded before finish_tick"
+                );
                 if k % 2 == 0 {
                     c.finish_tick();
                     assert_eq!(c.metrics().ticks(), k + 1);
