@@ -161,3 +161,46 @@ fn dropped_records_show_in_the_status_line_armctl_stats_and_the_summary() {
     let s = read_json(&dir.path("ctrl.json"));
     assert!(s["dropped_records"].as_u64().unwrap() > 100, "{s}");
 }
+
+#[test]
+fn a_lockstep_run_behind_a_stalled_supervisor_loses_no_telemetry() {
+    // The telemetry is published by the supervisor thread from the loop's
+    // records. A supervisor that sleeps 20 ms a round behind a 64-record
+    // channel cannot keep up with a lockstep loop; the loop then waits for
+    // room (lockstep has no deadline), so every tick still reaches the topic.
+    let test = "lockstall";
+    let ns = namespace(test);
+    let dir = Scratch::new(test);
+    let rec = Recorder::start(&ns);
+    let c = common_args(&ns, "lockstep", 1.0, None);
+    let ctrl_summary = dir.path("ctrl.json").display().to_string();
+    let mut traj = Proc::spawn("trajectory-gen", &c, dir.path("traj.log"));
+    let mut ctrl = Proc::spawn(
+        "controller-daemon",
+        &with_args(
+            &c,
+            &[
+                "--status-interval",
+                "0",
+                "--test-report-capacity",
+                "64",
+                "--test-supervisor-stall-ms",
+                "20",
+                "--summary-json",
+                &ctrl_summary,
+            ],
+        ),
+        dir.path("ctrl.log"),
+    );
+    let mut plant = Proc::spawn("plant-sim", &c, dir.path("plant.log"));
+    for p in [&mut plant, &mut ctrl, &mut traj] {
+        assert!(p.wait_ok(T).success(), "{}", p.log_text());
+    }
+    let (_, tele) = rec.finish();
+    let s = read_json(&dir.path("ctrl.json"));
+    assert_eq!(s["dropped_records"], 0, "{s}");
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert_eq!(tele.len() as u64, ticks, "telemetry samples vs ticks: {s}");
+    let gaps = tele.windows(2).filter(|w| w[1].tick != w[0].tick + 1).count();
+    assert_eq!(gaps, 0, "telemetry out of order or with gaps");
+}

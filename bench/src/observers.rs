@@ -138,7 +138,7 @@ impl StatsReader {
         }
         let node = ipc_types::create_node("bench-observers")?;
         let f = ipc_types::stats_service(&node, ns)?;
-        let sub = ipc_types::subscriber(&f, "stats", 4).context("the stats topic")?;
+        let sub = ipc_types::subscriber(&f, "stats", 1).context("the stats topic")?;
         Ok(Self {
             _node: node,
             sub,
@@ -213,7 +213,7 @@ impl Observer {
 
     /// SIGINT, at most `timeout` for it to exit, then SIGKILL. Returns false
     /// if it had ended by itself before or had to be killed.
-    fn stop(mut self, timeout: Duration) -> bool {
+    fn stop(mut self, timeout: Duration, stats: &mut StatsReader) -> bool {
         let was_running = self.running();
         if was_running {
             // SAFETY: kill(2) on our own child's pid.
@@ -226,6 +226,8 @@ impl Observer {
             if !self.running() {
                 return was_running;
             }
+            // a stats sample must not be overwritten while we wait (buffer 1)
+            stats.poll();
             std::thread::sleep(Duration::from_millis(2));
         }
         let _ = self.child.kill();
@@ -434,7 +436,7 @@ fn measure(
             let log = scratch.join(format!("observer-{}.log", i % 4));
             let mut o = Observer::start(&cmd, bins, &log)?;
             sleep_until(o.started + hold, stats);
-            Ok(o.running() && o.stop(stop_timeout))
+            Ok(o.running() && o.stop(stop_timeout, stats))
         };
         if cli.churn == 0 {
             let ok = run(n_attach, phase, &mut stats)?;

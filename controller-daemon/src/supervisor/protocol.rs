@@ -86,3 +86,58 @@ pub enum Report {
     },
     Done,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every value of the telemetry sample comes from the record, in its own
+    /// field (a field left out or crossed would show here).
+    #[test]
+    fn the_telemetry_sample_carries_every_value_of_the_record() {
+        let r = TickRecord {
+            tick: 7,
+            wake_ns: 8,
+            state_seq: 9,
+            t: 0.25,
+            e: [1.0, 2.0],
+            tau: [3.0, 4.0],
+            lateness_ns: -5,
+            period_ns: 1_000_001,
+            compute_ns: 11,
+            state_age_ns: 12,
+            work_ns: 13,
+            deadline_misses: 14,
+            missing_setpoints: 15,
+            swap: true,
+            flags: ipc_types::TELEMETRY_SWAP | ipc_types::TELEMETRY_TAKEOVER,
+            safe_state: 3,
+            torque_step: [0.5, 0.75],
+            law: "ct-nominal",
+            ..Default::default()
+        };
+        let m = r.telemetry();
+        assert_eq!(
+            m,
+            ipc_types::LoopTelemetry {
+                tick: 7,
+                wake_ns: 8,
+                state_seq: 9,
+                t: 0.25,
+                wake_lateness_ns: -5,
+                period_ns: 1_000_001,
+                compute_ns: 11,
+                state_age_ns: 12,
+                e: [1.0, 2.0],
+                tau: [3.0, 4.0],
+                controller: ipc_types::LawName::new("ct-nominal"),
+                safe_state: 3,
+                flags: ipc_types::TELEMETRY_SWAP | ipc_types::TELEMETRY_TAKEOVER,
+                deadline_misses: 14,
+                missing_setpoints: 15,
+                work_ns: 13,
+                torque_step: [0.5, 0.75],
+            }
+        );
+    }
+}
