@@ -201,6 +201,9 @@ fn a_lockstep_run_behind_a_stalled_supervisor_loses_no_telemetry() {
     assert_eq!(s["dropped_records"], 0, "{s}");
     let ticks = s["ticks"].as_u64().unwrap();
     assert_eq!(tele.len() as u64, ticks, "telemetry samples vs ticks: {s}");
-    let gaps = tele.windows(2).filter(|w| w[1].tick != w[0].tick + 1).count();
+    let gaps = tele
+        .windows(2)
+        .filter(|w| w[1].tick != w[0].tick + 1)
+        .count();
     assert_eq!(gaps, 0, "telemetry out of order or with gaps");
 }

@@ -1,11 +1,11 @@
 //! `bench-loan`: what iceoryx2 0.10's per-loan allocation costs a tick, and
 //! whether a path within its API avoids it. Every pub-sub send (`loan_uninit`
-//! + `send`, `loan`, `send_copy`) creates the sample's shared state with
-//! `ArcThreadSafetyPolicy::new` (`Rc` for `ipc::Service`, `Arc` + mutex for
-//! `ipc_threadsafe::Service`), so each is timed here with the same payload
-//! (a `TorqueCommand`, one subscriber attached with a buffer of 1 and safe
-//! overflow, as the torque topic), its heap allocations counted, next to a
-//! bare allocation of the same size and a blackboard entry update (a
+//! then `send`, `loan`, `send_copy`) creates the sample's shared state with
+//! `ArcThreadSafetyPolicy::new` (`Rc` for `ipc::Service`, `Arc` and a mutex
+//! for `ipc_threadsafe::Service`), so each is timed here with the same
+//! payload (a `TorqueCommand`, one subscriber attached with a buffer of 1 and
+//! safe overflow, as the torque topic), its heap allocations counted, next to
+//! a bare allocation of the same size and a blackboard entry update (a
 //! latest-value store whose writer handle is reused: no per-update object).
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -72,13 +72,13 @@ fn time(n: u64, mut f: impl FnMut(u64)) -> (f64, f64) {
     (ns, a)
 }
 
-fn pubsub<S: iceoryx2::service::Service>(
-    node: &Node<S>,
-    name: &str,
-) -> Result<(
+/// A publisher and its one subscriber.
+type Ports<S> = (
     iceoryx2::port::publisher::Publisher<S, TorqueCommand, ()>,
     iceoryx2::port::subscriber::Subscriber<S, TorqueCommand, ()>,
-)> {
+);
+
+fn pubsub<S: iceoryx2::service::Service>(node: &Node<S>, name: &str) -> Result<Ports<S>> {
     let svc = node
         .service_builder(&name.try_into()?)
         .publish_subscribe::<TorqueCommand>()

@@ -297,7 +297,7 @@ fn uptime_load() -> Option<String> {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    if cli.pairs == 0 || !(cli.phase_s > 1.5) {
+    if cli.pairs == 0 || cli.phase_s.is_nan() || cli.phase_s <= 1.5 {
         bail!(
             "--pairs {} / --phase-s {}: want at least one pair and phases over 1.5 s (the stats windows are 1 s)",
             cli.pairs,
