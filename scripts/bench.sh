@@ -57,6 +57,9 @@ if [ "$quick" = 1 ]; then
   LOCK_SIM=5     # simulated seconds per lockstep run
   LOCK_REP=3     # lockstep runs per row (median reported)
   LOCK_LAWS=0    # lockstep row per law: no
+  PAIRS=5        # floor/system alternations per interleaved ratio
+  PAIR_T=1       # seconds per system row of a pair
+  PAIR_TIMER_T=0.5   # seconds per bare-timer row of a pair
 else
   N_PP=200000
   N_EV=50000
@@ -65,8 +68,11 @@ else
   LAW_T=3
   LAWS_MAX=100
   LOCK_SIM=20
-  LOCK_REP=3
+  LOCK_REP=5
   LOCK_LAWS=1
+  PAIRS=5
+  PAIR_T=3
+  PAIR_TIMER_T=3
 fi
 
 # ------------------------------------------------------------------ machine header
@@ -118,29 +124,60 @@ laws() {
     | awk '{print $1}' | head -n "$LAWS_MAX"
 }
 
+# pair_tag I [PREFIX]: no tag for the first pair (its rows keep the names of
+# the single rows they replace), else --tag [PREFIX-]pairI.
+pair_tag() {
+  if [ "$1" = 1 ] && [ -z "${2:-}" ]; then return; fi
+  if [ "$1" = 1 ]; then echo "--tag $2"; return; fi
+  echo "--tag ${2:+$2-}pair$1"
+}
+
 system_rows() {
-  # Wake lateness of the daemon's clock-paced loop, interleaved with the bare
-  # timer loop of the same wait mode, so each pair is measured side by side.
+  # Interleaved pairs, floor then system, A B A B ...: each ratio is the median
+  # of the per-pair ratios, so a floor that drifts during the run moves both
+  # sides of a pair together (docs/benchmarks.md, "Interleaved ratios").
+  # Wake lateness of the daemon's clock-paced loop against the bare timer of
+  # the same wait mode:
+  local m i
   for m in sleep hybrid spin; do
-    floor bare-timer --rate-hz 1000 --wait "$m" --seconds "$T"
-    sys --row "wake-lateness-1khz-$m" --seconds "$SYS_T"
+    for i in $(seq 1 "$PAIRS"); do
+      # shellcheck disable=SC2046
+      floor bare-timer --rate-hz 1000 --wait "$m" --seconds "$PAIR_TIMER_T" $(pair_tag "$i")
+      # shellcheck disable=SC2046
+      sys --row "wake-lateness-1khz-$m" --seconds "$PAIR_T" $(pair_tag "$i")
+    done
+  done
+  # e2e spin against the iceoryx2 spin ping-pong, for ct-nominal (the default
+  # law) and pd (the cheapest): e2e - floor - compute is the loop's overhead.
+  for i in $(seq 1 "$PAIRS"); do
+    # shellcheck disable=SC2046
+    floor iceoryx2-pingpong --mode spin --n "$N_PP" $(pair_tag "$i")
+    # shellcheck disable=SC2046
+    sys --row e2e-1khz-spin --seconds "$PAIR_T" $(pair_tag "$i")
+    # shellcheck disable=SC2046
+    floor iceoryx2-pingpong --mode spin --n "$N_PP" $(pair_tag "$i" for-pd)
+    # shellcheck disable=SC2046
+    sys --row e2e-1khz-spin-pd --seconds "$PAIR_T" $(pair_tag "$i")
   done
   # End to end: plant publishes state k -> plant holds the torque for k.
   sys --row e2e-1khz-sleep --seconds "$SYS_T"
   sys --row e2e-1khz-hybrid --seconds "$SYS_T"
-  sys --row e2e-1khz-spin --seconds "$SYS_T"
   sys --row e2e-10khz-spin --seconds "$SYS_T"
   sys --row e2e-100hz-sleep --seconds "$SYS_T"
   local law
   for law in $(laws); do
     sys --row "e2e-1khz-sleep-$law" --seconds "$LAW_T"
   done
-  # Lockstep throughput, the paper scenario (the compiled-in canonical one).
-  # plant and daemon on CPU 0 (trajectory-gen then on CPU 1): see docs/benchmarks.md
-  sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP" --pin 0,0
+  # Lockstep throughput, the paper scenario (the compiled-in canonical one),
+  # with the default hand-over (auto: hybrid on 2+ CPUs, plant on CPU 0 and
+  # daemon on CPU 1), then the event hand-over it replaced, placed as it was
+  # (plant and daemon on CPU 0, trajectory-gen on CPU 1): docs/benchmarks.md
+  sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP" --pin 0,1
+  sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP" --pin 0,0 \
+    --handshake event --tag event-handshake
   if [ "$LOCK_LAWS" = 1 ]; then
     for law in $(laws); do
-      sys --row "lockstep-sim-seconds-per-second-$law" --seconds "$LOCK_SIM" --repeats 1 --pin 0,0
+      sys --row "lockstep-sim-seconds-per-second-$law" --seconds "$LOCK_SIM" --repeats 1 --pin 0,1
     done
   fi
 }
@@ -148,7 +185,7 @@ system_rows() {
 # ------------------------------------------------------------------ the run, in order
 run_all() {
   floor crossbeam-pingpong --n "$N_PP"
-  floor iceoryx2-pingpong --mode spin --n "$N_PP"
+  # (iceoryx2-pingpong-spin runs in system_rows, interleaved with e2e-1khz-spin)
   floor iceoryx2-pingpong --mode event --n "$N_EV"
   floor udp-pingpong --n "$N_PP"
   floor uds-pingpong --n "$N_PP"
@@ -225,16 +262,93 @@ for m in ("sleep", "hybrid", "spin"):
         ratios[f"{w} / {t} missed"] = {"system_frac": round(fa, 5), "floor_frac": round(fb, 5),
                                       "target": "system <= floor + 0.01",
                                       "met": fa <= fb + 0.01}
+# Interleaved ratios: each system row is paired with the floor row run just
+# before it (A B A B ...); the ratio is the median of the per-pair ratios,
+# with its spread. The rows' order in the file is the order of the run.
+import re, statistics
+def quartiles(v):
+    s = sorted(v)
+    if len(s) < 2:
+        return s[0], s[0]
+    q = statistics.quantiles(s, n=4, method="inclusive")
+    return q[0], q[2]
+
+def pairs(sys_re, floor_re):
+    out, floor = [], None
+    for r in rows:
+        if re.fullmatch(floor_re, r["name"]):
+            floor = r
+        elif re.fullmatch(sys_re, r["name"]) and floor is not None:
+            out.append((r, floor))
+            floor = None
+    return out
+
+def spread(vals, digits=3):
+    q1, q3 = quartiles(vals)
+    return {"median": round(statistics.median(vals), digits), "min": round(min(vals), digits),
+            "max": round(max(vals), digits), "iqr": [round(q1, digits), round(q3, digits)],
+            "pairs": [round(v, digits) for v in vals], "n_pairs": len(vals)}
+
+def paired_ratio(key, sys_re, floor_re, field, target, ok):
+    ps = [(a, b) for a, b in pairs(sys_re, floor_re) if b.get(field)]
+    if not ps:
+        return
+    vals = [a[field] / b[field] for a, b in ps]
+    d = spread(vals)
+    d.update({"value": d["median"], "method": "median of per-pair ratios, floor run just before system",
+              "system_ns": [a[field] for a, _ in ps], "floor_ns": [b[field] for _, b in ps],
+              "target": target,
+              "met": bool(ok(d["median"], statistics.median([a[field] for a, _ in ps]),
+                             statistics.median([b[field] for _, b in ps])))})
+    ratios[key] = d
+
+paired_ratio("e2e_spin_over_floor", r"e2e-1khz-spin(-pair\d+)?", r"iceoryx2-pingpong-spin(-pair\d+)?",
+             "p50_ns", "<= 1.5", lambda v, a, b: v <= 1.5)
+for m in ("sleep", "hybrid", "spin"):
+    sre, fre = rf"wake-lateness-1khz-{m}(-pair\d+)?", rf"bare-timer-1khz-{m}(-pair\d+)?"
+    paired_ratio(f"wake_lateness_{m}_p50_over_floor", sre, fre, "p50_ns", "<= 1.1 or within 2 us",
+                 lambda v, a, b: v <= 1.1 or a - b <= 2000)
+    paired_ratio(f"wake_lateness_{m}_p99_over_floor", sre, fre, "p99_ns", "<= 1.5",
+                 lambda v, a, b: v <= 1.5)
+
+# The loop's own overhead: e2e - floor round trip - the law's compute, per pair.
+overhead = {}
+for law, sre, fre in (("ct-nominal", r"e2e-1khz-spin(-pair\d+)?", r"iceoryx2-pingpong-spin(-pair\d+)?"),
+                      ("pd", r"e2e-1khz-spin-pd(-pair\d+)?", r"iceoryx2-pingpong-spin-for-pd(-pair\d+)?")):
+    ps = [(a, b) for a, b in pairs(sre, fre) if a.get("compute_p50_ns") is not None]
+    if ps:
+        vals = [a["p50_ns"] - b["p50_ns"] - a["compute_p50_ns"] for a, b in ps]
+        d = spread(vals, 0)
+        d.update({"value": d["median"], "target": "<= 200",
+                  "met": d["median"] <= 200,
+                  "e2e_p50_ns": [a["p50_ns"] for a, _ in ps],
+                  "floor_p50_ns": [b["p50_ns"] for _, b in ps],
+                  "compute_p50_ns": [a["compute_p50_ns"] for a, _ in ps],
+                  "method": "e2e p50 - floor round-trip p50 (run just before) - the law's compute_ns p50, per pair; median"})
+        overhead[law] = d
+
 if ratios:
     print()
     print("ratios (system / floor, same run)")
     kw = max(len(k) for k in ratios)
     for k, r in ratios.items():
-        if "value" in r:
+        if "pairs" in r:
+            val = (f'{r["value"]:.2f}x  median of {r["n_pairs"]} interleaved pairs, '
+                   f'min {r["min"]:.2f} / IQR {r["iqr"][0]:.2f}-{r["iqr"][1]:.2f} / max {r["max"]:.2f}')
+        elif "value" in r:
             val = f'{r["value"]:.2f}x  ({r["system_ns"] / 1000:.2f} / {r["floor_ns"] / 1000:.2f} us)'
         else:
             val = f'{100 * r["system_frac"]:.2f} % vs {100 * r["floor_frac"]:.2f} % of periods'
         print(f'  {k.ljust(kw)}  {val}  target {r["target"]}: {"met" if r["met"] else "NOT met"}')
+
+if overhead:
+    print()
+    print("loop overhead (e2e-1khz-spin[-law] p50 - iceoryx2-pingpong-spin p50 - law compute p50, per pair)")
+    for law, d in overhead.items():
+        print(f'  {law.ljust(12)} {d["value"] / 1000:.2f} us  median of {d["n_pairs"]} pairs, '
+              f'min {d["min"] / 1000:.2f} / IQR {d["iqr"][0] / 1000:.2f}-{d["iqr"][1] / 1000:.2f} / max {d["max"] / 1000:.2f} us; '
+              f'compute p50 {statistics.median(d["compute_p50_ns"]) / 1000:.2f} us  '
+              f'target {d["target"]} ns: {"met" if d["met"] else "NOT met"}')
 
 if json_path:
     doc = {
@@ -246,6 +360,7 @@ if json_path:
         },
         "rows": rows,
         "ratios": ratios,
+        "overhead_ns": overhead,
     }
     with open(json_path, "w") as f:
         json.dump(doc, f, indent=2)

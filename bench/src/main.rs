@@ -116,6 +116,12 @@ enum Cmd {
         /// Wall time allowed past the expected end before all three are killed.
         #[arg(long, default_value_t = 20.0)]
         grace_seconds: f64,
+        /// Suffix for the row name (`<row>-<tag>`), for a row measured again in one run.
+        #[arg(long)]
+        tag: Option<String>,
+        /// Lockstep rows: the hand-over of the three (auto, hybrid, event).
+        #[arg(long)]
+        handshake: Option<String>,
     },
     /// (internal) echo side of iceoryx2-pingpong.
     #[command(hide = true)]
@@ -186,6 +192,8 @@ fn main() -> ExitCode {
             pin,
             hybrid_margin_us,
             grace_seconds,
+            tag,
+            handshake,
         } => {
             let pin = match pin.as_deref().map(system::parse_pin).transpose() {
                 Ok(p) => p,
@@ -202,6 +210,8 @@ fn main() -> ExitCode {
                 pin,
                 hybrid_margin_us,
                 grace_seconds,
+                tag,
+                handshake,
             };
             return match system::run(&cfg) {
                 Ok(line) => {

@@ -21,6 +21,10 @@ pub struct Row {
     pub unit: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+    /// System rows: the law's own compute time per tick, p50 (the daemon's
+    /// `compute_ns`), so that the loop's overhead can be taken out of e2e.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub compute_p50_ns: Option<u64>,
 }
 
 impl Row {
@@ -42,6 +46,7 @@ impl Row {
             missed,
             unit: None,
             note: None,
+            compute_p50_ns: None,
         }
     }
 
@@ -148,6 +153,7 @@ mod tests {
             missed: 0,
             unit: None,
             note: None,
+            compute_p50_ns: None,
         };
         assert_eq!(
             r.to_json(),

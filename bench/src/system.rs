@@ -146,10 +146,15 @@ pub fn parse_pin(s: &str) -> Result<Pin, PinError> {
 /// - sleep/hybrid e2e: both on CPU 0, like the `iceoryx2-pingpong-event` floor:
 ///   on this VM a wake across vCPUs costs ~35-40 µs per hop, and unpinned the
 ///   result swings between the one-core and the two-core figure.
-/// - wake lateness and lockstep: not pinned, as the bare-timer floor and the
-///   system by default.
+/// - wake lateness: not pinned, as the bare-timer floor.
+/// - lockstep: plant on CPU 0, daemon on CPU 1, as the launcher places them for
+///   the hybrid hand-over (they poll each other).
 pub fn default_pin(kind: &Kind) -> Pin {
     match kind {
+        Kind::Lockstep { .. } => Pin {
+            plant: Some(0),
+            daemon: Some(1),
+        },
         Kind::E2e {
             mode: WaitMode::Spin,
             ..
@@ -178,6 +183,11 @@ pub struct SysConfig {
     pub hybrid_margin_us: u64,
     /// Extra wall time allowed past the expected end before everything is killed.
     pub grace_seconds: f64,
+    /// Suffix of the row's name (`<row>-<tag>`): the same row measured again
+    /// in one run, e.g. the pairs of an interleaved ratio.
+    pub tag: Option<String>,
+    /// Lockstep rows: the three processes' `--handshake` (default: theirs, auto).
+    pub handshake: Option<String>,
 }
 
 /// Where `bench-floor` lives is where cargo put the other binaries too.
@@ -373,6 +383,7 @@ fn row_from(name: &str, d: [u64; 5], cpu_pct: f64, missed: u64) -> Row {
         missed,
         unit: None,
         note: None,
+        compute_p50_ns: None,
     }
 }
 
@@ -516,7 +527,9 @@ fn realtime(
                 "; --trigger state has no deadline to sleep to, so the daemon's hybrid waits like sleep (blocks on the event)",
             );
         }
-        row_from(&cfg.row, e, sum, late)
+        let mut r = row_from(&cfg.row, e, sum, late);
+        r.compute_p50_ns = Some(compute[1]);
+        r
     } else {
         let w = dist(&d, "wake_lateness_ns")?;
         note.push_str(&format!(
@@ -532,7 +545,7 @@ fn realtime(
         }
         row_from(&cfg.row, w, sum, misses)
     };
-    Ok(row.with_note(note))
+    Ok(row.with_note(note).tagged(cfg.tag.as_deref()))
 }
 
 /// Median of a non-empty slice (the mean of the middle two for an even count).
@@ -575,7 +588,11 @@ fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String> {
             }
         }
         let t0 = now_ns();
-        let mut sys = builder(cfg, &ns, &dir)
+        let mut b = builder(cfg, &ns, &dir);
+        if let Some(h) = &cfg.handshake {
+            b = b.handshake(h);
+        }
+        let mut sys = b
             .mode(Mode::Lockstep)
             .duration(cfg.seconds)
             .controller(law_s)
@@ -615,7 +632,7 @@ fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String> {
     let note = format!(
         "higher is faster; {} s simulated ({ticks} ticks) per run, {repeats} run(s): {} sim-s/s \
          (min {:.2}); wall = the daemon's first to last tick (loop_wall_s, no start-up); law {law_s}; \
-         the three hand over by events (no clock): plant {}, controller-daemon {}, trajectory-gen on the other CPU when both are on one",
+         hand-over {}: plant {}, controller-daemon {}, trajectory-gen on the other CPU when both are on one, else unpinned",
         cfg.seconds,
         rates
             .iter()
@@ -623,13 +640,21 @@ fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String> {
             .collect::<Vec<_>>()
             .join(", "),
         min,
+        match cfg.handshake.as_deref().unwrap_or("auto") {
+            "auto" => "auto (hybrid with 2+ CPUs: poll up to 50 us, then block on the event; a notify only to a blocked peer)",
+            "hybrid" => "hybrid (poll up to 50 us, then block on the event; a notify only to a blocked peer)",
+            _ => "event (block on the iceoryx2 event, every sample notified)",
+        },
         pinned(pin.plant),
         pinned(pin.daemon),
     );
     // Values are not ns and a fraction matters, so this row has float values
     // (p99 = p99.9 = max = the fastest run: the nearest rank of a few samples).
     let row = FloatRow {
-        name: cfg.row.clone(),
+        name: match cfg.tag.as_deref().filter(|t| !t.is_empty()) {
+            Some(t) => format!("{}-{t}", cfg.row),
+            None => cfg.row.clone(),
+        },
         n: repeats as u64,
         p50_ns: r2(p50),
         p99_ns: r2(max),

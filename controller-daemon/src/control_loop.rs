@@ -9,6 +9,7 @@ use crossbeam_channel::{Receiver, Sender};
 use ipc_types::*;
 use rt_timing::{now_ns, shutdown, wait_until};
 use scenario::cli::Mode;
+use scenario::handshake::Waiter;
 use scenario::{ControllerSummary, ScenarioConfig};
 use tracing::info;
 
@@ -49,6 +50,8 @@ struct Daemon {
     /// Set by the drain when an input was taken over by another publisher;
     /// the tick ORs it into the telemetry record's flags and clears it.
     takeover_flag: u32,
+    /// Lockstep hand-over (realtime: always the event, every torque notified).
+    handshake: Waiter,
 }
 const INPUT_STATE: &str = "joint_state";
 const INPUT_SETPOINT: &str = "setpoint";
@@ -233,7 +236,7 @@ impl Daemon {
             if !crate::alloc_count::ipc(|| send(p, cmd)) {
                 self.s.publish_failures += 1;
             }
-            let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
+            self.notify_torque(out.state.stamp_ns);
         }
         self.publish_records(&out, wake, deadline);
         self.flush_events();
@@ -409,6 +412,11 @@ pub fn run(
         state_follow: Follow::new(crate::follow::state_latch_ns(cfg)),
         sp_follow: Follow::new(crate::follow::setpoint_latch_ns(cfg)),
         takeover_flag: 0,
+        handshake: if mode == Mode::Lockstep {
+            cli.common.waiter()
+        } else {
+            Waiter::event()
+        },
     };
     info!(
         "controller-daemon: namespace {ns}, law {law_name}, {} mode, {} Hz, {}",
@@ -468,6 +476,35 @@ fn wait_event(w: &Wake, timeout_ns: u64) {
     crate::alloc_count::ipc(|| w.wait_until(now_ns() + timeout_ns));
 }
 
+impl Daemon {
+    /// The torque's notify, skipped when the plant (which began waiting for
+    /// it once its state, stamped `state_stamp`, was out) is certainly still
+    /// polling: then the hand-over costs no syscall.
+    #[inline]
+    fn notify_torque(&self, state_stamp: u64) {
+        if !self.handshake.peer_polling(state_stamp, now_ns()) {
+            let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
+        }
+    }
+
+    /// Lockstep: waits for a state newer than the last one used, polling
+    /// while the hand-over allows (`since`: when this wait began), then
+    /// blocking on the state event for at most one slice of `block_ns`.
+    #[inline]
+    fn await_state(&mut self, since: u64, block_ns: u64) {
+        if self.handshake.spinning(since, now_ns()) {
+            core::hint::spin_loop();
+            return;
+        }
+        // One more look after the spin ran out: a plant that skipped its
+        // notify did so well before this instant, so its state is visible now.
+        self.drain_states();
+        if !self.core.has_fresh_state() {
+            wait_event(&self.ports.state_ev, self.handshake.block_slice(block_ns));
+        }
+    }
+}
+
 fn lockstep(
     d: &mut Daemon,
     tq_svc: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<
@@ -497,6 +534,7 @@ fn lockstep(
     }
     d.ports.torque_pub = Some(publisher(tq_svc, &ns.service(topic::TORQUE))?);
     let _ = d.ports.torque_ev.notifier.notify();
+    info!("controller-daemon: lockstep hand-over {}", d.handshake.name());
     let mut last_progress = now_ns();
     crate::alloc_count::enter_loop();
     loop {
@@ -512,7 +550,7 @@ fn lockstep(
             if now_ns() - last_progress > peer_timeout {
                 anyhow::bail!("the plant published no new state within --peer-timeout");
             }
-            wait_event(&d.ports.state_ev, 100_000_000);
+            d.await_state(last_progress, 100_000_000);
             continue;
         }
         let seq = d.core.state().map_or(0, |s| s.seq);

@@ -45,9 +45,13 @@ usage: scripts/launch.sh [options] [-- extra controller-daemon options]
                         for quick failures in a row up to 3.2 s). Realtime only. A
                         restarted plant leaves the controller in hold (stale_state)
                         until `armctl reset --namespace NS`
-  --no-pin              lockstep: do not pin (by default plant and controller share CPU 0
-                        and trajectory-gen takes CPU 1: twice the throughput on this VM,
-                        where a wake-up on another, halted vCPU costs ~35 us per hop)
+  --handshake H         lockstep hand-over: auto (default: hybrid with two or more CPUs),
+                        hybrid (poll up to 50 us, then block on the event) or event
+                        (block at once); docs/benchmarks.md, "Lockstep hand-over"
+  --no-pin              lockstep: do not pin (by default, hybrid: plant on CPU 0 and
+                        controller on CPU 1, polling each other; event: plant and
+                        controller share CPU 0 and trajectory-gen takes CPU 1, since a
+                        wake-up on another, halted vCPU costs ~35 us per hop on this VM)
   --bin-dir DIR         where the binaries are (default: next to this launcher, else
                         $CARGO_TARGET_DIR/release, else target/release)
   --no-build            launch.sh: do not run `cargo build --release` first
@@ -79,6 +83,7 @@ struct Options {
     restart: Vec<String>,
     bin_dir: Option<PathBuf>,
     no_pin: bool,
+    handshake: Option<String>,
     no_probe: bool,
     help: bool,
     extra: Vec<OsString>,
@@ -138,6 +143,7 @@ fn parse(args: Vec<OsString>) -> Result<Options, UsageError> {
             "--bin-dir" => o.bin_dir = Some(value()?.into()),
             "--no-build" => {}
             "--no-pin" => o.no_pin = true,
+            "--handshake" => o.handshake = Some(value()?.to_string_lossy().into()),
             "--no-probe" => o.no_probe = true,
             "-h" | "--help" => {
                 o.help = true;
@@ -305,6 +311,9 @@ fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, U
     b = b.args(Process::Controller, o.extra.iter().cloned());
     if o.no_pin {
         b = b.pinning(Pinning::Off);
+    }
+    if let Some(h) = &o.handshake {
+        b = b.handshake(h);
     }
     if let Some(r) = &o.record {
         b = b.record(r);

@@ -41,10 +41,14 @@ impl Mode {
 /// CPU placement of the three.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Pinning {
-    /// As launch.sh always did: in lockstep on a machine with two or more
-    /// CPUs, plant and controller share CPU 0 and trajectory-gen takes CPU 1
-    /// (a wake-up on another, halted vCPU costs ~35 µs per hop on the
-    /// project's VM); realtime runs are not pinned.
+    /// In lockstep on a machine with two or more CPUs: with the hybrid
+    /// hand-over (the default there) the plant takes CPU 0 and the
+    /// controller CPU 1, so the two poll each other without sharing a CPU,
+    /// and trajectory-gen (a nap every 200 µs) is not pinned; with
+    /// `--handshake event`, as launch.sh always did, plant and controller
+    /// share CPU 0 and trajectory-gen takes CPU 1 (a wake-up on another,
+    /// halted vCPU costs ~35 µs per hop on the project's VM). Realtime runs
+    /// are not pinned.
     #[default]
     Auto,
     /// No `--cpu` from the launcher (a caller may still pass its own through
@@ -87,6 +91,8 @@ pub struct SystemBuilder {
     stdout: Stdout,
     die_with_parent: bool,
     record: Option<PathBuf>,
+    handshake: Option<String>,
+    handshake_spin_us: Option<u64>,
 }
 
 impl SystemBuilder {
@@ -112,6 +118,8 @@ impl SystemBuilder {
             stdout: Stdout::Inherit,
             die_with_parent: true,
             record: None,
+            handshake: None,
+            handshake_spin_us: None,
         }
     }
 
@@ -198,6 +206,19 @@ impl SystemBuilder {
     /// Ask each process for its `--summary-json` in the out dir (default on).
     pub fn summaries(mut self, yes: bool) -> Self {
         self.summaries = yes;
+        self
+    }
+
+    /// Lockstep hand-over of all three (`--handshake auto|event|hybrid`;
+    /// default: the processes' own, `auto`).
+    pub fn handshake(mut self, h: impl Into<String>) -> Self {
+        self.handshake = Some(h.into());
+        self
+    }
+
+    /// Bound of the hybrid hand-over's poll, µs (`--handshake-spin-us`).
+    pub fn handshake_spin_us(mut self, us: u64) -> Self {
+        self.handshake_spin_us = Some(us);
         self
     }
 
@@ -305,15 +326,26 @@ impl SystemBuilder {
             common.extend(["--config".into(), c.clone().into_os_string()]);
         }
         common.extend(["--start-at-ns".into(), start_at.to_string().into()]);
+        if let Some(h) = &self.handshake {
+            common.extend(["--handshake".into(), h.into()]);
+        }
+        if let Some(us) = self.handshake_spin_us {
+            common.extend(["--handshake-spin-us".into(), us.to_string().into()]);
+        }
         let two_cpus = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
-        let (pair_cpu, traj_cpu): (Vec<OsString>, Vec<OsString>) =
+        let cpu = |c: &str| -> Vec<OsString> { vec!["--cpu".into(), c.into()] };
+        // The processes resolve `auto` to hybrid on two or more CPUs too.
+        let event = matches!(self.handshake.as_deref(), Some("event"))
+            || self.handshake_spin_us == Some(0);
+        let (plant_cpu, ctl_cpu, traj_cpu): (Vec<OsString>, Vec<OsString>, Vec<OsString>) =
             if self.pinning == Pinning::Auto && self.mode == Mode::Lockstep && two_cpus {
-                (
-                    vec!["--cpu".into(), "0".into()],
-                    vec!["--cpu".into(), "1".into()],
-                )
+                if event {
+                    (cpu("0"), cpu("0"), cpu("1"))
+                } else {
+                    (cpu("0"), cpu("1"), vec![])
+                }
             } else {
-                (vec![], vec![])
+                (vec![], vec![], vec![])
             };
         Process::ALL.map(|p| {
             let mut a = common.clone();
@@ -323,13 +355,13 @@ impl SystemBuilder {
                     a.extend(self.traj.iter().cloned());
                 }
                 Process::Controller => {
-                    a.extend(pair_cpu.iter().cloned());
+                    a.extend(ctl_cpu.iter().cloned());
                     if let Some(c) = &self.controller {
                         a.extend(["--controller".into(), c.into()]);
                     }
                     a.extend(self.swaps.iter().cloned());
                 }
-                Process::Plant => a.extend(pair_cpu.iter().cloned()),
+                Process::Plant => a.extend(plant_cpu.iter().cloned()),
             }
             a.extend(self.extra[p.index()].iter().cloned());
             if self.summaries {

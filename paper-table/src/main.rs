@@ -220,6 +220,7 @@ fn real_main() -> Result<ExitCode> {
                     .record_dir
                     .as_ref()
                     .map(|d| d.join(format!("{tag}.mcap"))),
+                pin: cli.jobs <= 1,
             });
         }
     }

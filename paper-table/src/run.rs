@@ -47,6 +47,8 @@ pub struct RunSpec {
     pub timeout: Duration,
     /// Record the run into this MCAP file (`--record-dir`).
     pub record: Option<PathBuf>,
+    /// Let the launcher place the three (only when runs go one at a time).
+    pub pin: bool,
 }
 
 /// A finished run.
@@ -78,9 +80,10 @@ pub fn run_one(spec: &RunSpec) -> Result<RunOutcome> {
         .bin_dir(BinDir::unchecked(&spec.bin_dir))
         .out_dir(&spec.dir)
         .stdout(launcher::Stdout::Log)
-        // several runs side by side (--jobs): the launcher's pinning would
-        // put them all on the same two CPUs
-        .pinning(Pinning::Off)
+        // One run at a time: the launcher's placement (plant and controller
+        // on CPUs of their own for the hybrid hand-over). Several side by
+        // side (--jobs): it would put them all on the same two CPUs.
+        .pinning(if spec.pin { Pinning::Auto } else { Pinning::Off })
         .args(
             Process::Controller,
             [

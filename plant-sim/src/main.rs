@@ -30,6 +30,7 @@ use nalgebra::Vector2;
 use rt_timing::watchdog::{Gap, GapWatch};
 use rt_timing::{now_ns, shutdown, sleep_until, Histogram};
 use scenario::cli::{init_logging, CommonArgs, Mode};
+use scenario::handshake::Waiter;
 use scenario::{PlantSimCfg, PlantSummary};
 use tracing::{error, info, warn};
 
@@ -121,6 +122,10 @@ struct Sim {
     control: world::Control,
     /// The tick whose state carries [`FLAG_PLANT_EVENT`].
     event_tick: Option<u64>,
+    /// Lockstep hand-over, and the stamp of the last torque answering our state
+    /// (its sender began waiting for the next state after it).
+    handshake: Waiter,
+    torque_stamp: u64,
 }
 
 /// Why the simulation stopped before the end of the run (the summary's
@@ -231,6 +236,8 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         actuator: scenario::Actuator::new(cfg.actuator),
         control,
         event_tick: None,
+        handshake: cli.common.waiter(),
+        torque_stamp: 0,
     };
     let ticks = cli.common.ticks(&cfg);
     info!(
@@ -328,7 +335,11 @@ impl Sim {
             epoch: self.epoch,
         };
         send(&self.io.state_pub, msg);
-        let _ = self.io.state_ev.notifier.notify();
+        // Lockstep hybrid: the controller began waiting once its torque for the
+        // previous state was out; while it is certainly still polling, no wake.
+        if !(self.lockstep && self.handshake.peer_polling(self.torque_stamp, now_ns())) {
+            let _ = self.io.state_ev.notifier.notify();
+        }
     }
 
     /// Drains the torque queue; returns true if a command answering state `k`
@@ -415,6 +426,7 @@ impl Sim {
         self.held_state_seq = Some(c.state_seq);
         self.held_since = self.k;
         self.held_arrival_ns = now;
+        self.torque_stamp = c.stamp_ns;
         // After the commander's final (zero-torque) command, silence is expected:
         // the missing answers are not late commands.
         self.commander_done = c.flags & FLAG_FINAL_COMMAND != 0;
@@ -557,15 +569,26 @@ impl Sim {
         while self.k < ticks {
             self.poll_control(self.k);
             self.publish_state(false);
-            let since = now_ns();
+            // The wait began when the state went out (its stamp).
+            let since = self.state_stamp;
             while !self.take_torques()? {
+                let now = now_ns();
+                if self.handshake.spinning(since, now) {
+                    core::hint::spin_loop();
+                    continue;
+                }
                 if shutdown::requested() {
                     return Ok(());
                 }
-                if now_ns() - since > peer_timeout_ns {
+                if now - since > peer_timeout_ns {
                     return Err(SimError::NoAnswer { state: self.k });
                 }
-                self.wait_torque_event(100_000_000);
+                // One more look after the spin ran out (a controller that
+                // skipped its notify did so well before now), then block.
+                if self.take_torques()? {
+                    break;
+                }
+                self.wait_torque_event(self.handshake.block_slice(100_000_000));
             }
             let tau = if self.f.safe == Some(SafeCause::JointLimit) {
                 self.actuator.through(Vector2::zeros());

@@ -71,6 +71,17 @@ pub struct CommonArgs {
     /// mlockall the process so the loop never page-faults; fails if not permitted.
     #[arg(long)]
     pub lock_memory: bool,
+
+    /// Lockstep: how the three hand a tick over (docs/benchmarks.md, "Lockstep
+    /// hand-over"): hybrid = poll up to --handshake-spin-us, then block on the
+    /// event; event = block at once; auto = hybrid with two or more CPUs.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub handshake: crate::handshake::Handshake,
+
+    /// Lockstep hybrid hand-over: how long a waiter polls before it blocks, µs
+    /// (at most 1000).
+    #[arg(long, default_value_t = crate::handshake::DEFAULT_SPIN_US, value_name = "US")]
+    pub handshake_spin_us: u64,
 }
 
 impl CommonArgs {
@@ -106,6 +117,9 @@ impl CommonArgs {
         if !(self.peer_timeout.is_finite() && self.peer_timeout > 0.0) {
             return Err(ArgError::PeerTimeout(self.peer_timeout));
         }
+        if self.handshake_spin_us > crate::handshake::MAX_SPIN_US {
+            return Err(ArgError::HandshakeSpin(self.handshake_spin_us));
+        }
         Ok(())
     }
 
@@ -115,6 +129,11 @@ impl CommonArgs {
             cpu: self.cpu,
             lock_memory: self.lock_memory,
         }
+    }
+
+    /// The lockstep hand-over of this process, `auto` resolved here.
+    pub fn waiter(&self) -> crate::handshake::Waiter {
+        crate::handshake::Waiter::resolve(self.handshake, self.handshake_spin_us)
     }
 
     pub fn peer_timeout_ns(&self) -> u64 {

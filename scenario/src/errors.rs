@@ -159,4 +159,6 @@ pub enum ArgError {
     LockstepNeedsDuration,
     #[error("--peer-timeout {0}: must be > 0")]
     PeerTimeout(f64),
+    #[error("--handshake-spin-us {0}: at most 1000 (a spin is a bounded wait)")]
+    HandshakeSpin(u64),
 }

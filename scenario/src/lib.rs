@@ -3,6 +3,7 @@
 //! the processes write at the end of a run.
 
 pub mod cli;
+pub mod handshake;
 mod config;
 mod errors;
 pub mod output;

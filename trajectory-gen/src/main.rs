@@ -161,6 +161,15 @@ impl Gen {
     }
 }
 
+/// Lockstep hybrid: how far ahead of the plant's state the setpoints go, in
+/// ticks: the controller's setpoint buffer less a margin (its subscriber and
+/// its ring hold `SETPOINT_BUFFER`; more would overwrite unread ones).
+const FAR_LEAD: u64 = SETPOINT_BUFFER as u64 - 16;
+/// Lockstep hybrid: the nap between two looks at the plant's state. At a few
+/// µs per tick the controller uses ~100 setpoints per nap (with the timer
+/// slack), well inside [`FAR_LEAD`].
+const HYBRID_NAP_NS: u64 = 200_000;
+
 /// Why serving a lockstep run ended early (the summary's `exit` is "error: "
 /// and this text).
 #[derive(Debug, thiserror::Error)]
@@ -213,7 +222,21 @@ fn run(cli: &Cli) -> anyhow::Result<TrajectorySummary> {
             // Serve the tick the plant is at: wake on its joint states.
             let st_svc = state_service(&node, &ns)?;
             let st_sub = subscriber(&st_svc, &ns.service(topic::JOINT_STATE), 1)?;
-            let st_ev = topic_event(&node, &ns, topic::JOINT_STATE, true)?;
+            // Hybrid hand-over: the plant notifies its states only when the
+            // controller has blocked, so this process cannot wait for them; it
+            // naps instead and keeps the controller's whole setpoint buffer
+            // filled, far ahead, so it is needed only every ~100 ticks.
+            let hybrid = cli.common.waiter().is_hybrid();
+            let st_ev = topic_event(&node, &ns, topic::JOINT_STATE, !hybrid)?;
+            let (lead, nap) = if hybrid {
+                (lead.max(FAR_LEAD), HYBRID_NAP_NS)
+            } else {
+                (lead, 100_000_000)
+            };
+            info!(
+                "trajectory-gen: lockstep hand-over {}, lead {lead} ticks",
+                if hybrid { "hybrid" } else { "event" }
+            );
             // Wait for the controller to subscribe: setpoints sent before would be lost.
             let t0 = now_ns();
             let mut res = Ok(());
@@ -226,6 +249,9 @@ fn run(cli: &Cli) -> anyhow::Result<TrajectorySummary> {
                     break;
                 }
                 st_ev.wait_until(now_ns() + 10_000_000);
+                if hybrid {
+                    sleep_until(now_ns() + 1_000_000);
+                }
             }
             if res.is_ok() {
                 g.top_up(lead);
@@ -234,7 +260,11 @@ fn run(cli: &Cli) -> anyhow::Result<TrajectorySummary> {
                     if shutdown::requested() {
                         break;
                     }
-                    st_ev.wait_until(now_ns() + 100_000_000);
+                    if hybrid {
+                        sleep_until(now_ns() + nap);
+                    } else {
+                        st_ev.wait_until(now_ns() + nap);
+                    }
                     let mut newest = None;
                     while let Ok(Some(s)) = st_sub.receive() {
                         newest = Some(*s);
