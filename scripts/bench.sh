@@ -169,15 +169,17 @@ system_rows() {
     sys --row "e2e-1khz-sleep-$law" --seconds "$LAW_T"
   done
   # Lockstep throughput, the paper scenario (the compiled-in canonical one),
-  # with the default hand-over (auto: hybrid on 2+ CPUs, plant on CPU 0 and
-  # daemon on CPU 1), then the event hand-over it replaced, placed as it was
+  # with the launcher's default hand-over on 2+ CPUs (hybrid, plant on CPU 0
+  # and daemon on CPU 1), then the event hand-over it replaced, placed as it was
   # (plant and daemon on CPU 0, trajectory-gen on CPU 1): docs/benchmarks.md
-  sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP" --pin 0,1
+  sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP" --pin 0,1 \
+    --handshake hybrid
   sys --row lockstep-sim-seconds-per-second --seconds "$LOCK_SIM" --repeats "$LOCK_REP" --pin 0,0 \
     --handshake event --tag event-handshake
   if [ "$LOCK_LAWS" = 1 ]; then
     for law in $(laws); do
-      sys --row "lockstep-sim-seconds-per-second-$law" --seconds "$LOCK_SIM" --repeats 1 --pin 0,1
+      sys --row "lockstep-sim-seconds-per-second-$law" --seconds "$LOCK_SIM" --repeats 1 --pin 0,1 \
+        --handshake hybrid
     done
   fi
 }

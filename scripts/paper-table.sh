@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the paper's Table 1 on the real three-process system: builds the
-# release binaries, then runs every law in lockstep (two systems at a time) on
+# release binaries, then runs every law in lockstep (one system at a time, --jobs) on
 # the canonical scenario at T = 5 s and T = 20 s and prints, per law, I1 and I2
 # next to the paper's values, the residuals over the last 5 s, max |e|, RMS
 # torque and the adaptive laws' final θ̂ against the true θ. Writes table.txt,

@@ -8,11 +8,27 @@ const T: Duration = Duration::from_secs(60);
 
 #[test]
 fn lockstep_across_processes_is_bit_identical_to_the_in_process_runner() {
-    for law in ["ct-nominal", "pd"] {
-        let mut sys = Run::new(&format!("bitident-{law}"), "lockstep", 3.0, law).start();
+    // Both hand-overs: how a tick is handed over must change only the speed.
+    for (law, handshake) in [
+        ("ct-nominal", "event"),
+        ("pd", "event"),
+        ("ct-nominal", "hybrid"),
+        ("pd", "hybrid"),
+    ] {
+        let name = format!("bitident-{law}-{handshake}");
+        let mut run = Run::new(&name, "lockstep", 3.0, law);
+        run.common
+            .extend(["--handshake".to_string(), handshake.to_string()]);
+        let mut sys = run.start();
         sys.finish(T);
         let s = sys.controller_summary();
+        let log = sys.ctrl.log_text();
+        assert!(
+            log.contains(&format!("lockstep hand-over {handshake}")),
+            "{law}: the controller did not use the {handshake} hand-over:\n{log}"
+        );
         let r = in_process(law, 3.0);
+        let law = &format!("{law} ({handshake})");
         let i = r.metrics.i();
         assert_eq!(s["ticks"].as_u64().unwrap(), r.metrics.ticks(), "{law}");
         // exact equality: same code, same operations, same order

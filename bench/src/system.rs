@@ -641,7 +641,6 @@ fn lockstep(cfg: &SysConfig, law: Option<&str>, pin: Pin) -> Result<String> {
             .join(", "),
         min,
         match cfg.handshake.as_deref().unwrap_or("auto") {
-            "auto" => "auto (hybrid with 2+ CPUs: poll up to 50 us, then block on the event; a notify only to a blocked peer)",
             "hybrid" => "hybrid (poll up to 50 us, then block on the event; a notify only to a blocked peer)",
             _ => "event (block on the iceoryx2 event, every sample notified)",
         },

@@ -534,7 +534,10 @@ fn lockstep(
     }
     d.ports.torque_pub = Some(publisher(tq_svc, &ns.service(topic::TORQUE))?);
     let _ = d.ports.torque_ev.notifier.notify();
-    info!("controller-daemon: lockstep hand-over {}", d.handshake.name());
+    info!(
+        "controller-daemon: lockstep hand-over {}",
+        d.handshake.name()
+    );
     let mut last_progress = now_ns();
     crate::alloc_count::enter_loop();
     loop {

@@ -47,7 +47,7 @@ usage: scripts/launch.sh [options] [-- extra controller-daemon options]
                         until `armctl reset --namespace NS`
   --handshake H         lockstep hand-over: auto (default: hybrid with two or more CPUs),
                         hybrid (poll up to 50 us, then block on the event) or event
-                        (block at once); docs/benchmarks.md, "Lockstep hand-over"
+                        (block at once); see docs/benchmarks.md, Lockstep hand-over
   --no-pin              lockstep: do not pin (by default, hybrid: plant on CPU 0 and
                         controller on CPU 1, polling each other; event: plant and
                         controller share CPU 0 and trajectory-gen takes CPU 1, since a

@@ -326,26 +326,27 @@ impl SystemBuilder {
             common.extend(["--config".into(), c.clone().into_os_string()]);
         }
         common.extend(["--start-at-ns".into(), start_at.to_string().into()]);
-        if let Some(h) = &self.handshake {
+        let two_cpus = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
+        let placed = self.pinning == Pinning::Auto && self.mode == Mode::Lockstep && two_cpus;
+        // `auto` is resolved here, for the three together: hybrid only when
+        // plant and controller get CPUs of their own (a process alone would
+        // take `auto` as the event hand-over).
+        let handshake = match self.handshake.as_deref() {
+            None | Some("auto") if placed && self.handshake_spin_us != Some(0) => Some("hybrid"),
+            h => h,
+        };
+        if let Some(h) = handshake {
             common.extend(["--handshake".into(), h.into()]);
         }
         if let Some(us) = self.handshake_spin_us {
             common.extend(["--handshake-spin-us".into(), us.to_string().into()]);
         }
-        let two_cpus = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
         let cpu = |c: &str| -> Vec<OsString> { vec!["--cpu".into(), c.into()] };
-        // The processes resolve `auto` to hybrid on two or more CPUs too.
-        let event = matches!(self.handshake.as_deref(), Some("event"))
-            || self.handshake_spin_us == Some(0);
         let (plant_cpu, ctl_cpu, traj_cpu): (Vec<OsString>, Vec<OsString>, Vec<OsString>) =
-            if self.pinning == Pinning::Auto && self.mode == Mode::Lockstep && two_cpus {
-                if event {
-                    (cpu("0"), cpu("0"), cpu("1"))
-                } else {
-                    (cpu("0"), cpu("1"), vec![])
-                }
-            } else {
-                (vec![], vec![], vec![])
+            match (placed, handshake) {
+                (true, Some("hybrid")) => (cpu("0"), cpu("1"), vec![]),
+                (true, _) => (cpu("0"), cpu("0"), cpu("1")),
+                _ => (vec![], vec![], vec![]),
             };
         Process::ALL.map(|p| {
             let mut a = common.clone();

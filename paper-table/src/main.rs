@@ -4,8 +4,11 @@
 //! `controller.residual_window_s`, max |e|, RMS torque and the final θ̂; writes
 //! the rows as JSON, the per-tick series as CSV and PNG plots.
 //!
-//! Runs go two at a time by default (`--jobs`): each one is three processes, and
-//! lockstep runs as fast as the machine allows.
+//! Runs go one at a time by default (`--jobs`): each one is three processes
+//! whose plant and controller poll each other on CPUs of their own (the hybrid
+//! lockstep hand-over), so a second run at the same time on a 2-CPU machine
+//! only makes both wait (measured: 20 runs in 6.8 s with one job, 18.2 s with
+//! two, under load).
 
 mod plot;
 mod run;
@@ -56,8 +59,9 @@ struct Cli {
     /// Also write the rows as JSON here ({"rows": [...]}).
     #[arg(long, value_name = "PATH")]
     json: Option<PathBuf>,
-    /// Systems (three processes each) run at the same time.
-    #[arg(long, default_value_t = 2, value_name = "N")]
+    /// Systems (three processes each) run at the same time (one: the
+    /// launcher then places plant and controller on CPUs of their own).
+    #[arg(long, default_value_t = 1, value_name = "N")]
     jobs: usize,
     /// Folder of trajectory-gen, controller-daemon, plant-sim and armctl
     /// (default: this executable's folder).

@@ -83,7 +83,11 @@ pub fn run_one(spec: &RunSpec) -> Result<RunOutcome> {
         // One run at a time: the launcher's placement (plant and controller
         // on CPUs of their own for the hybrid hand-over). Several side by
         // side (--jobs): it would put them all on the same two CPUs.
-        .pinning(if spec.pin { Pinning::Auto } else { Pinning::Off })
+        .pinning(if spec.pin {
+            Pinning::Auto
+        } else {
+            Pinning::Off
+        })
         .args(
             Process::Controller,
             [

@@ -74,7 +74,8 @@ pub struct CommonArgs {
 
     /// Lockstep: how the three hand a tick over (docs/benchmarks.md, "Lockstep
     /// hand-over"): hybrid = poll up to --handshake-spin-us, then block on the
-    /// event; event = block at once; auto = hybrid with two or more CPUs.
+    /// event; event = block at once; auto = event for a process on its own (the
+    /// launcher resolves it: hybrid when it pins plant and controller apart).
     #[arg(long, value_enum, default_value = "auto")]
     pub handshake: crate::handshake::Handshake,
 
@@ -131,9 +132,9 @@ impl CommonArgs {
         }
     }
 
-    /// The lockstep hand-over of this process, `auto` resolved here.
+    /// The lockstep hand-over of this process.
     pub fn waiter(&self) -> crate::handshake::Waiter {
-        crate::handshake::Waiter::resolve(self.handshake, self.handshake_spin_us)
+        crate::handshake::Waiter::new(self.handshake, self.handshake_spin_us)
     }
 
     pub fn peer_timeout_ns(&self) -> u64 {

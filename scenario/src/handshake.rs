@@ -19,7 +19,10 @@ use clap::ValueEnum;
 /// The lockstep hand-over (`--handshake`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
 pub enum Handshake {
-    /// `hybrid` when this process may run on two or more CPUs, else `event`.
+    /// For a process started on its own: `event`. The launcher resolves it
+    /// for the three together (it knows their placement): `hybrid` when it
+    /// pins plant and controller to CPUs of their own, `event` otherwise
+    /// (e.g. several systems side by side, unpinned).
     #[default]
     Auto,
     /// Block on the iceoryx2 event at once; every sample is notified.
@@ -60,23 +63,18 @@ pub struct Waiter {
 }
 
 impl Waiter {
-    /// Resolves `auto` with the number of CPUs this process may run on.
-    pub fn new(h: Handshake, spin_us: u64, cpus: usize) -> Self {
-        let hybrid = match h {
-            Handshake::Auto => cpus >= 2,
-            Handshake::Event => false,
-            Handshake::Hybrid => true,
-        };
+    /// A process cannot see where its peers run, and all three must agree
+    /// (the trajectory generator's pace depends on it), so `auto` is the
+    /// event hand-over here: a process spins only when told to.
+    pub fn new(h: Handshake, spin_us: u64) -> Self {
+        let hybrid = h == Handshake::Hybrid;
         Self {
-            spin_ns: if hybrid { spin_us.min(MAX_SPIN_US) * 1000 } else { 0 },
+            spin_ns: if hybrid {
+                spin_us.min(MAX_SPIN_US) * 1000
+            } else {
+                0
+            },
         }
-    }
-
-    /// `auto` resolved on this machine (before the process pins itself:
-    /// `--cpu` places the process, it does not say where its peer is).
-    pub fn resolve(h: Handshake, spin_us: u64) -> Self {
-        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-        Self::new(h, spin_us, cpus)
     }
 
     pub fn event() -> Self {
@@ -129,18 +127,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn auto_spins_only_with_two_cpus() {
-        assert!(!Waiter::new(Handshake::Auto, 50, 1).is_hybrid());
-        assert!(Waiter::new(Handshake::Auto, 50, 2).is_hybrid());
-        assert!(!Waiter::new(Handshake::Event, 50, 8).is_hybrid());
-        assert!(Waiter::new(Handshake::Hybrid, 50, 1).is_hybrid());
+    fn a_process_spins_only_when_told() {
+        assert!(!Waiter::new(Handshake::Auto, 50).is_hybrid());
+        assert!(!Waiter::new(Handshake::Event, 50).is_hybrid());
+        assert!(Waiter::new(Handshake::Hybrid, 50).is_hybrid());
         // a zero bound is the event hand-over
-        assert!(!Waiter::new(Handshake::Hybrid, 0, 2).is_hybrid());
+        assert!(!Waiter::new(Handshake::Hybrid, 0).is_hybrid());
     }
 
     #[test]
     fn spin_is_bounded() {
-        let w = Waiter::new(Handshake::Hybrid, 1_000_000, 2);
+        let w = Waiter::new(Handshake::Hybrid, 1_000_000);
         assert!(w.spinning(0, MAX_SPIN_US * 1000 - 1));
         assert!(!w.spinning(0, MAX_SPIN_US * 1000));
         assert_eq!(w.block_slice(100_000_000), HYBRID_BLOCK_SLICE_NS);
@@ -149,7 +146,7 @@ mod tests {
 
     #[test]
     fn notify_is_skipped_only_well_inside_the_peers_spin() {
-        let w = Waiter::new(Handshake::Hybrid, 50, 2);
+        let w = Waiter::new(Handshake::Hybrid, 50);
         assert!(w.peer_polling(1_000, 1_000 + 24_999));
         assert!(!w.peer_polling(1_000, 1_000 + 25_000));
         // a stamp from the future (another clock) never skips by accident of

@@ -3,9 +3,9 @@
 //! the processes write at the end of a run.
 
 pub mod cli;
-pub mod handshake;
 mod config;
 mod errors;
+pub mod handshake;
 pub mod output;
 mod summary;
 mod world;
