@@ -5,6 +5,7 @@
 pub mod cli;
 mod config;
 mod errors;
+pub mod handshake;
 pub mod output;
 mod summary;
 mod world;
