@@ -1,8 +1,10 @@
 //! armctl: the operator's command line.
 
 mod client;
+mod gateway_cmd;
 mod inspect;
 mod record;
+mod remote;
 mod render;
 mod replay;
 
@@ -87,6 +89,13 @@ fn local_list(cfg: &scenario::ScenarioConfig) -> api::List {
     about = "Operate the robot-arm control system"
 )]
 struct Cli {
+    /// Go through the zenoh gateway at this endpoint (status, list, swap,
+    /// set, reset, stats, monitor, telemetry, plant); docs/remote.md.
+    #[arg(long, global = true, value_name = "ENDPOINT")]
+    remote: Option<String>,
+    /// Credentials for --remote (TOML: user, password, [tls]).
+    #[arg(long, global = true, value_name = "FILE", requires = "remote")]
+    remote_auth: Option<PathBuf>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -221,6 +230,10 @@ enum Cmd {
     /// Re-run a recording in lockstep with the same or another law, or
     /// (--open-loop) compare a law's torques with the recorded ones.
     Replay(replay::Args),
+    /// Expose this host's system over zenoh to other machines (docs/remote.md).
+    Gateway(gateway_cmd::Args),
+    /// A gateway's telemetry stream, one JSON object per line (needs --remote).
+    Telemetry(remote::TelemetryArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -329,7 +342,12 @@ fn plant(cmd: PlantCmd) -> anyhow::Result<ExitCode> {
 }
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    if let Some(endpoint) = &cli.remote {
+        return remote::run(endpoint, cli.remote_auth.as_deref(), cli.cmd);
+    }
     match cli.cmd {
+        Cmd::Gateway(a) => gateway_cmd::run(a),
+        Cmd::Telemetry(a) => remote::local_telemetry(a),
         Cmd::Plant { cmd } => plant(cmd),
         Cmd::Record(a) => record::run(a),
         Cmd::Inspect(a) => inspect::run(a),
