@@ -1,0 +1,233 @@
+//! Two hosts on one machine: the system and its zenoh gateway on one side,
+//! a remote `armctl` on the other that reaches the system only through zenoh
+//! over loopback TLS (it creates no iceoryx2 node). The gateway requires
+//! both a client certificate (mTLS) and a user/password.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use system_tests::*;
+
+const T: Duration = Duration::from_secs(30);
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A CA, the gateway's certificate (for 127.0.0.1) and a client's
+/// (`operator-alice`), written as PEM into `dir`.
+fn make_certs(dir: &Path) {
+    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
+    let ca_key = KeyPair::generate().unwrap();
+    let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca.distinguished_name.push(DnType::CommonName, "remote-test CA");
+    let ca_cert = ca.self_signed(&ca_key).unwrap();
+    std::fs::write(dir.join("ca.pem"), ca_cert.pem()).unwrap();
+    let issuer = Issuer::new(ca, ca_key);
+    for (name, sans, cn) in [
+        ("gateway", vec!["127.0.0.1".to_string(), "localhost".into()], "gateway"),
+        ("alice", vec!["alice.example".to_string()], "operator-alice"),
+    ] {
+        let key = KeyPair::generate().unwrap();
+        let mut p = CertificateParams::new(sans).unwrap();
+        p.distinguished_name.push(DnType::CommonName, cn);
+        let cert = p.signed_by(&key, &issuer).unwrap();
+        std::fs::write(dir.join(format!("{name}.pem")), cert.pem()).unwrap();
+        std::fs::write(dir.join(format!("{name}-key.pem")), key.serialize_pem()).unwrap();
+    }
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn controller(ns: &str) -> String {
+    status(ns)["controller"].as_str().unwrap_or_default().to_string()
+}
+
+#[test]
+fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated() {
+    let mut sys = Run::new("remote", "realtime", 0.0, "pd").start();
+    let ns = sys.ns.clone();
+    let dir = sys.dir.0.clone();
+    make_certs(&dir);
+    write(&dir, "users.txt", "alice:correct-horse\n");
+    let auth = write(
+        &dir,
+        "gateway-auth.toml",
+        "users_file = \"users.txt\"\n[tls]\nca = \"ca.pem\"\ncert = \"gateway.pem\"\nkey = \"gateway-key.pem\"\nrequire_client_cert = true\n",
+    );
+    let tls = "[tls]\nca = \"ca.pem\"\ncert = \"alice.pem\"\nkey = \"alice-key.pem\"\n";
+    let good = write(&dir, "good.toml", &format!("user = \"alice\"\npassword = \"correct-horse\"\n{tls}"));
+    let no_creds = write(&dir, "no-creds.toml", tls);
+    let wrong_pw = write(&dir, "wrong-pw.toml", &format!("user = \"alice\"\npassword = \"battery\"\n{tls}"));
+    let no_cert = write(
+        &dir,
+        "no-cert.toml",
+        "user = \"alice\"\npassword = \"correct-horse\"\n[tls]\nca = \"ca.pem\"\n",
+    );
+    wait_for_daemon(&ns, Duration::from_secs(15));
+
+    let port = free_port();
+    let ep = format!("tls/127.0.0.1:{port}");
+    let mut gw = Proc::spawn(
+        "armctl",
+        &[
+            "gateway", "--namespace", &ns, "--listen", &ep, "--allow-control", "--auth",
+            auth.to_str().unwrap(),
+        ]
+        .map(String::from),
+        dir.join("gateway.log"),
+    );
+    let remote = |auth: Option<&Path>, args: &[&str]| {
+        let mut a = vec!["--remote", ep.as_str()];
+        if let Some(f) = auth {
+            a.extend(["--remote-auth", f.to_str().unwrap()]);
+        }
+        a.extend(args);
+        a.extend(["--namespace", ns.as_str(), "--timeout", "3"]);
+        armctl(&a)
+    };
+    // the gateway attaches within a second of the daemon's services
+    let t0 = Instant::now();
+    let status_json = loop {
+        let (code, out, err) = remote(Some(&good), &["status", "--json"]);
+        if code == 0 {
+            break out;
+        }
+        assert!(t0.elapsed() < T, "no remote status: {code} {err}\n{}", gw.log_text());
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let st: serde_json::Value = serde_json::from_str(&status_json).unwrap();
+    assert_eq!(st["controller"], "pd", "{st}");
+    // same output as the local command (the text form, not only the JSON)
+    let (code, out, _) = remote(Some(&good), &["status"]);
+    assert_eq!(code, 0);
+    assert!(out.starts_with("controller   pd\n"), "{out}");
+
+    // ≥100 telemetry samples, from a process with no iceoryx2 node
+    let mut tele = Proc::spawn(
+        "armctl",
+        &[
+            "--remote", &ep, "--remote-auth", good.to_str().unwrap(), "telemetry", "--count",
+            "150", "--namespace", &ns, "--timeout", "5",
+        ]
+        .map(String::from),
+        dir.join("telemetry.log"),
+    );
+    let tele_pid = tele.pid() as u32;
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        !ipc_types::alive_nodes().iter().any(|(_, pid)| *pid == tele_pid),
+        "the remote armctl created an iceoryx2 node: {:?}",
+        ipc_types::alive_nodes()
+    );
+    assert!(tele.wait_ok(T).success(), "{}", tele.log_text());
+    let ticks: Vec<u64> = tele
+        .log_text()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| v["tick"].as_u64())
+        .collect();
+    assert!(ticks.len() >= 100, "{} samples", ticks.len());
+    assert!(ticks.windows(2).all(|w| w[0] < w[1]), "ticks not increasing");
+
+    // refusals: nothing changes
+    let swaps_before = status(&ns)["swaps"].as_array().unwrap().len();
+    for (what, creds) in [
+        ("no credentials at all", None),
+        ("a certificate but no password", Some(no_creds.as_path())),
+        ("a wrong password", Some(wrong_pw.as_path())),
+        ("no client certificate", Some(no_cert.as_path())),
+    ] {
+        let (code, out, err) = remote(creds, &["swap", "ct-nominal"]);
+        assert_eq!(code, 1, "{what}: not refused: {out} {err}");
+        assert!(err.contains("refused"), "{what}: {err}");
+        assert_eq!(controller(&ns), "pd", "{what} changed the law");
+    }
+    assert_eq!(status(&ns)["swaps"].as_array().unwrap().len(), swaps_before);
+
+    // nothing listening: exit 2, as without a daemon
+    let (code, _, err) = armctl(&[
+        "--remote",
+        &format!("tcp/127.0.0.1:{}", free_port()),
+        "status",
+        "--namespace",
+        &ns,
+        "--timeout",
+        "1",
+    ]);
+    assert_eq!(code, 2, "{err}");
+
+    // authenticated: the swap goes through and shows locally
+    let (code, out, err) = remote(Some(&good), &["swap", "ct-nominal"]);
+    assert_eq!(code, 0, "{out} {err}\n{}", gw.log_text());
+    assert!(out.contains("accepted"), "{out}");
+    let t0 = Instant::now();
+    while controller(&ns) != "ct-nominal" {
+        assert!(t0.elapsed() < T, "the swap does not show locally");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // a request the daemon refuses is refused remotely the same way
+    let (code, _, err) = remote(Some(&good), &["swap", "no-such-law"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("rejected"), "{err}");
+
+    gw.signal(libc::SIGINT);
+    assert!(gw.wait_ok(T).success(), "{}", gw.log_text());
+    let log = gw.log_text();
+    assert!(
+        log.lines()
+            .any(|l| l.contains("ACCEPTED swap ct-nominal") && l.contains("cert_cn=operator-alice")),
+        "{log}"
+    );
+    assert!(log.contains("stopped"), "{log}");
+
+    // a read-only gateway (the default) answers status and refuses changes
+    let port = free_port();
+    let ro_ep = format!("tcp/127.0.0.1:{port}");
+    let mut ro = Proc::spawn(
+        "armctl",
+        &["gateway", "--namespace", &ns, "--listen", &ro_ep].map(String::from),
+        dir.join("gateway-ro.log"),
+    );
+    let t0 = Instant::now();
+    loop {
+        let (code, _, err) =
+            armctl(&["--remote", &ro_ep, "status", "--namespace", &ns, "--timeout", "2"]);
+        if code == 0 {
+            break;
+        }
+        assert!(t0.elapsed() < T, "read-only gateway: {err}\n{}", ro.log_text());
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let (code, _, err) = armctl(&["--remote", &ro_ep, "swap", "pd", "--namespace", &ns]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("read-only"), "{err}");
+    assert_eq!(controller(&ns), "ct-nominal");
+    ro.signal(libc::SIGTERM);
+    assert!(ro.wait_ok(T).success(), "{}", ro.log_text());
+    assert!(ro.log_text().contains("REFUSED swap pd"), "{}", ro.log_text());
+
+    for p in [&mut sys.ctrl, &mut sys.plant, &mut sys.traj] {
+        p.signal(libc::SIGTERM);
+    }
+    for p in [&mut sys.ctrl, &mut sys.plant, &mut sys.traj] {
+        assert!(p.wait_ok(T).success(), "{}", p.log_text());
+    }
+    let summary = sys.controller_summary();
+    assert!(
+        summary["swaps"]
+            .as_array()
+            .is_some_and(|a| a.iter().any(|s| s["to"] == "ct-nominal")),
+        "{}",
+        summary["swaps"]
+    );
+}
