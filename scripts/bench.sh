@@ -159,6 +159,10 @@ run_all() {
   floor bare-timer --rate-hz 1000 --wait sleep --seconds "$T" --tag after
   floor iceoryx2-pingpong --mode spin --n "$N_PP" --tag after
   floor iceoryx2-pingpong --mode event --n "$N_EV" --tag after
+  # remote rows (docs/remote.md): a system + read-only zenoh gateway on
+  # loopback TCP, measured from a zenoh client session (bench/src/remote.rs)
+  row "$bindir/bench-remote" --row remote-status-rtt --bin-dir "$bindir" --n "${N_REMOTE:-500}"
+  row "$bindir/bench-remote" --row remote-telemetry-latency --bin-dir "$bindir" --n "${N_REMOTE:-500}"
 }
 
 run_all

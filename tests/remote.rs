@@ -25,12 +25,17 @@ fn make_certs(dir: &Path) {
     let ca_key = KeyPair::generate().unwrap();
     let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
     ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    ca.distinguished_name.push(DnType::CommonName, "remote-test CA");
+    ca.distinguished_name
+        .push(DnType::CommonName, "remote-test CA");
     let ca_cert = ca.self_signed(&ca_key).unwrap();
     std::fs::write(dir.join("ca.pem"), ca_cert.pem()).unwrap();
     let issuer = Issuer::new(ca, ca_key);
     for (name, sans, cn) in [
-        ("gateway", vec!["127.0.0.1".to_string(), "localhost".into()], "gateway"),
+        (
+            "gateway",
+            vec!["127.0.0.1".to_string(), "localhost".into()],
+            "gateway",
+        ),
         ("alice", vec!["alice.example".to_string()], "operator-alice"),
     ] {
         let key = KeyPair::generate().unwrap();
@@ -38,18 +43,24 @@ fn make_certs(dir: &Path) {
         p.distinguished_name.push(DnType::CommonName, cn);
         let cert = p.signed_by(&key, &issuer).unwrap();
         std::fs::write(dir.join(format!("{name}.pem")), cert.pem()).unwrap();
-        std::fs::write(dir.join(format!("{name}-key.pem")), key.serialize_pem()).unwrap();
+        write(dir, &format!("{name}-key.pem"), &key.serialize_pem());
     }
 }
 
+/// Writes a file only its owner reads (they hold secrets).
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
     p
 }
 
 fn controller(ns: &str) -> String {
-    status(ns)["controller"].as_str().unwrap_or_default().to_string()
+    status(ns)["controller"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string()
 }
 
 #[test]
@@ -65,9 +76,17 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
         "users_file = \"users.txt\"\n[tls]\nca = \"ca.pem\"\ncert = \"gateway.pem\"\nkey = \"gateway-key.pem\"\nrequire_client_cert = true\n",
     );
     let tls = "[tls]\nca = \"ca.pem\"\ncert = \"alice.pem\"\nkey = \"alice-key.pem\"\n";
-    let good = write(&dir, "good.toml", &format!("user = \"alice\"\npassword = \"correct-horse\"\n{tls}"));
+    let good = write(
+        &dir,
+        "good.toml",
+        &format!("user = \"alice\"\npassword = \"correct-horse\"\n{tls}"),
+    );
     let no_creds = write(&dir, "no-creds.toml", tls);
-    let wrong_pw = write(&dir, "wrong-pw.toml", &format!("user = \"alice\"\npassword = \"battery\"\n{tls}"));
+    let wrong_pw = write(
+        &dir,
+        "wrong-pw.toml",
+        &format!("user = \"alice\"\npassword = \"battery\"\n{tls}"),
+    );
     let no_cert = write(
         &dir,
         "no-cert.toml",
@@ -80,7 +99,13 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     let mut gw = Proc::spawn(
         "armctl",
         &[
-            "gateway", "--namespace", &ns, "--listen", &ep, "--allow-control", "--auth",
+            "gateway",
+            "--namespace",
+            &ns,
+            "--listen",
+            &ep,
+            "--allow-control",
+            "--auth",
             auth.to_str().unwrap(),
         ]
         .map(String::from),
@@ -102,7 +127,11 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
         if code == 0 {
             break out;
         }
-        assert!(t0.elapsed() < T, "no remote status: {code} {err}\n{}", gw.log_text());
+        assert!(
+            t0.elapsed() < T,
+            "no remote status: {code} {err}\n{}",
+            gw.log_text()
+        );
         std::thread::sleep(Duration::from_millis(200));
     };
     let st: serde_json::Value = serde_json::from_str(&status_json).unwrap();
@@ -116,8 +145,17 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     let mut tele = Proc::spawn(
         "armctl",
         &[
-            "--remote", &ep, "--remote-auth", good.to_str().unwrap(), "telemetry", "--count",
-            "150", "--namespace", &ns, "--timeout", "5",
+            "--remote",
+            &ep,
+            "--remote-auth",
+            good.to_str().unwrap(),
+            "telemetry",
+            "--count",
+            "150",
+            "--namespace",
+            &ns,
+            "--timeout",
+            "5",
         ]
         .map(String::from),
         dir.join("telemetry.log"),
@@ -125,7 +163,9 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     let tele_pid = tele.pid() as u32;
     std::thread::sleep(Duration::from_millis(300));
     assert!(
-        !ipc_types::alive_nodes().iter().any(|(_, pid)| *pid == tele_pid),
+        !ipc_types::alive_nodes()
+            .iter()
+            .any(|(_, pid)| *pid == tele_pid),
         "the remote armctl created an iceoryx2 node: {:?}",
         ipc_types::alive_nodes()
     );
@@ -137,7 +177,10 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
         .filter_map(|v| v["tick"].as_u64())
         .collect();
     assert!(ticks.len() >= 100, "{} samples", ticks.len());
-    assert!(ticks.windows(2).all(|w| w[0] < w[1]), "ticks not increasing");
+    assert!(
+        ticks.windows(2).all(|w| w[0] < w[1]),
+        "ticks not increasing"
+    );
 
     // refusals: nothing changes
     let swaps_before = status(&ns)["swaps"].as_array().unwrap().len();
@@ -200,12 +243,23 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     );
     let t0 = Instant::now();
     loop {
-        let (code, _, err) =
-            armctl(&["--remote", &ro_ep, "status", "--namespace", &ns, "--timeout", "2"]);
+        let (code, _, err) = armctl(&[
+            "--remote",
+            &ro_ep,
+            "status",
+            "--namespace",
+            &ns,
+            "--timeout",
+            "2",
+        ]);
         if code == 0 {
             break;
         }
-        assert!(t0.elapsed() < T, "read-only gateway: {err}\n{}", ro.log_text());
+        assert!(
+            t0.elapsed() < T,
+            "read-only gateway: {err}\n{}",
+            ro.log_text()
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
     let (code, _, err) = armctl(&["--remote", &ro_ep, "swap", "pd", "--namespace", &ns]);
@@ -214,7 +268,11 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     assert_eq!(controller(&ns), "ct-nominal");
     ro.signal(libc::SIGTERM);
     assert!(ro.wait_ok(T).success(), "{}", ro.log_text());
-    assert!(ro.log_text().contains("REFUSED swap pd"), "{}", ro.log_text());
+    assert!(
+        ro.log_text().contains("REFUSED swap pd"),
+        "{}",
+        ro.log_text()
+    );
 
     for p in [&mut sys.ctrl, &mut sys.plant, &mut sys.traj] {
         p.signal(libc::SIGTERM);

@@ -41,7 +41,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     rt_timing::shutdown::install();
     gateway::init_logging();
     if !(a.request_timeout.is_finite() && a.request_timeout > 0.0 && a.request_timeout <= 60.0) {
-        bail!("--request-timeout {}: must be in (0, 60]", a.request_timeout);
+        bail!(
+            "--request-timeout {}: must be in (0, 60]",
+            a.request_timeout
+        );
     }
     let auth = match &a.auth {
         Some(f) => Some(gateway::auth::GatewayAuth::load(f).context("--auth")?),

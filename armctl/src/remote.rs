@@ -241,7 +241,10 @@ fn telemetry(endpoint: &str, auth: Option<&Path>, a: &TelemetryArgs) -> anyhow::
     use std::io::Write as _;
     rt_timing::shutdown::install();
     let c = Conn::open(endpoint, auth, &a.target)?;
-    let sub = c.remote.subscribe(wire::topic::TELEMETRY).map_err(no_answer)?;
+    let sub = c
+        .remote
+        .subscribe(wire::topic::TELEMETRY)
+        .map_err(no_answer)?;
     let wait = check_timeout(&a.target)?;
     let mut out = std::io::stdout().lock();
     let mut n = 0;

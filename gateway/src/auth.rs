@@ -147,9 +147,14 @@ impl GatewayAuth {
         }
         if let Some(u) = &a.users_file {
             let p = resolve(file, "users_file", u)?;
-            let text = std::fs::read_to_string(&p).map_err(|e| bad(file, "users_file", u, e.to_string()))?;
+            let text = std::fs::read_to_string(&p)
+                .map_err(|e| bad(file, "users_file", u, e.to_string()))?;
             let users = text.lines().filter(|l| !l.trim().is_empty()).count();
-            for (i, l) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            for (i, l) in text
+                .lines()
+                .enumerate()
+                .filter(|(_, l)| !l.trim().is_empty())
+            {
                 match l.split_once(':') {
                     Some((u, pw)) if !u.is_empty() && !pw.is_empty() => {}
                     _ => {
@@ -183,13 +188,29 @@ impl GatewayAuth {
             crate::set(c, "transport/auth/usrpwd/dictionary_file", &json_path(u))?;
         }
         if let Some(t) = &self.tls {
-            crate::set(c, "transport/link/tls/root_ca_certificate", &json_path(&t.ca))?;
-            crate::set(c, "transport/link/tls/listen_certificate", &json_path(&t.cert))?;
-            crate::set(c, "transport/link/tls/listen_private_key", &json_path(&t.key))?;
+            crate::set(
+                c,
+                "transport/link/tls/root_ca_certificate",
+                &json_path(&t.ca),
+            )?;
+            crate::set(
+                c,
+                "transport/link/tls/listen_certificate",
+                &json_path(&t.cert),
+            )?;
+            crate::set(
+                c,
+                "transport/link/tls/listen_private_key",
+                &json_path(&t.key),
+            )?;
             crate::set(
                 c,
                 "transport/link/tls/enable_mtls",
-                if t.require_client_cert { "true" } else { "false" },
+                if t.require_client_cert {
+                    "true"
+                } else {
+                    "false"
+                },
             )?;
         }
         Ok(())
@@ -225,7 +246,8 @@ impl ClientAuth {
         if let Some(pf) = &a.password_file {
             let p = resolve(file, "password_file", pf)?;
             warn_if_readable_by_others(&p);
-            let text = std::fs::read_to_string(&p).map_err(|e| bad(file, "password_file", pf, e.to_string()))?;
+            let text = std::fs::read_to_string(&p)
+                .map_err(|e| bad(file, "password_file", pf, e.to_string()))?;
             a.password = Some(text.lines().next().unwrap_or_default().to_string());
         }
         if a.password.is_some() != a.user.is_some() {
@@ -239,7 +261,12 @@ impl ClientAuth {
         if let Some(t) = &mut a.tls {
             t.ca = resolve(file, "tls.ca", &t.ca)?;
             if t.cert.is_some() != t.key.is_some() {
-                return Err(bad(file, "tls.cert", Path::new(""), "tls.cert and tls.key go together".into()));
+                return Err(bad(
+                    file,
+                    "tls.cert",
+                    Path::new(""),
+                    "tls.cert and tls.key go together".into(),
+                ));
             }
             if let Some(c) = &t.cert {
                 t.cert = Some(resolve(file, "tls.cert", c)?);
@@ -259,9 +286,17 @@ impl ClientAuth {
             crate::set(c, "transport/auth/usrpwd/password", &json_str(p))?;
         }
         if let Some(t) = &self.tls {
-            crate::set(c, "transport/link/tls/root_ca_certificate", &json_path(&t.ca))?;
+            crate::set(
+                c,
+                "transport/link/tls/root_ca_certificate",
+                &json_path(&t.ca),
+            )?;
             if let (Some(cert), Some(key)) = (&t.cert, &t.key) {
-                crate::set(c, "transport/link/tls/connect_certificate", &json_path(cert))?;
+                crate::set(
+                    c,
+                    "transport/link/tls/connect_certificate",
+                    &json_path(cert),
+                )?;
                 crate::set(c, "transport/link/tls/connect_private_key", &json_path(key))?;
                 // zenoh sends the client certificate only in mTLS mode
                 crate::set(c, "transport/link/tls/enable_mtls", "true")?;

@@ -89,7 +89,9 @@ impl Remote {
         if let Some(p) = payload {
             b = b.payload(p);
         }
-        let replies = b.wait().map_err(|e| RemoteError::Other(format!("query {key}: {e}")))?;
+        let replies = b
+            .wait()
+            .map_err(|e| RemoteError::Other(format!("query {key}: {e}")))?;
         // the channel closes when the query is finished (answered or timed out)
         match replies.recv() {
             Ok(r) => match r.result() {

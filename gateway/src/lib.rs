@@ -25,7 +25,9 @@ pub enum GatewayError {
         value: String,
         detail: String,
     },
-    #[error("endpoint {endpoint:?}: {detail} (expected e.g. tcp/192.168.1.10:7447 or tls/host:7447)")]
+    #[error(
+        "endpoint {endpoint:?}: {detail} (expected e.g. tcp/192.168.1.10:7447 or tls/host:7447)"
+    )]
     Endpoint { endpoint: String, detail: String },
     #[error("zenoh: {0}")]
     Zenoh(String),
@@ -38,11 +40,12 @@ pub enum GatewayError {
 }
 
 pub(crate) fn set(c: &mut zenoh::Config, key: &str, value: &str) -> Result<(), GatewayError> {
-    c.insert_json5(key, value).map_err(|e| GatewayError::Config {
-        key: key.to_string(),
-        value: value.to_string(),
-        detail: e.to_string(),
-    })
+    c.insert_json5(key, value)
+        .map_err(|e| GatewayError::Config {
+            key: key.to_string(),
+            value: value.to_string(),
+            detail: e.to_string(),
+        })
 }
 
 /// An endpoint as zenoh parses it, checked early so a typo is named.
@@ -125,7 +128,9 @@ mod tests {
 
     #[test]
     fn a_bad_endpoint_is_named() {
-        let e = client_config("tcp:127.0.0.1", None).unwrap_err().to_string();
+        let e = client_config("tcp:127.0.0.1", None)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("tcp:127.0.0.1"), "{e}");
         assert!(client_config("tcp/127.0.0.1:7447", None).is_ok());
     }

@@ -7,7 +7,9 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::{ControlReply, ControlRequest, LoopStats, LoopTelemetry, Namespace, PlantReply, PlantRequest};
+use ipc_types::{
+    ControlReply, ControlRequest, LoopStats, LoopTelemetry, Namespace, PlantReply, PlantRequest,
+};
 use zenoh::Wait as _;
 
 use crate::auth::GatewayAuth;
@@ -31,7 +33,10 @@ pub struct Options {
 impl Options {
     /// Refuses a gateway that would let changes in without authentication.
     pub fn check(&self) -> Result<(), GatewayError> {
-        if !(self.telemetry_hz.is_finite() && self.telemetry_hz > 0.0 && self.telemetry_hz <= 1000.0) {
+        if !(self.telemetry_hz.is_finite()
+            && self.telemetry_hz > 0.0
+            && self.telemetry_hz <= 1000.0)
+        {
             return Err(GatewayError::Usage(format!(
                 "--telemetry-hz {}: must be in (0, 1000]",
                 self.telemetry_hz
@@ -60,7 +65,11 @@ fn log(line: &str) {
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or_default();
-    eprintln!("gateway [{}.{:03}] {line}", now.as_secs(), now.subsec_millis());
+    eprintln!(
+        "gateway [{}.{:03}] {line}",
+        now.as_secs(),
+        now.subsec_millis()
+    );
 }
 
 type Rr<Q, R> = iceoryx2::port::client::Client<iceoryx2::prelude::ipc::Service, Q, (), R, ()>;
@@ -138,7 +147,10 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
         },
         opts.auth
             .as_ref()
-            .map_or("no authentication".to_string(), |a| format!("authentication: {}", a.describe()))
+            .map_or("no authentication".to_string(), |a| format!(
+                "authentication: {}",
+                a.describe()
+            ))
     ));
 
     let period = Duration::from_secs_f64(1.0 / opts.telemetry_hz);
@@ -156,20 +168,35 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
         // Block on the queries: a request is handled at once; otherwise wake
         // for the next telemetry period (or soon, while replies are pending).
         let wait = if jobs.is_empty() {
-            next_pub.saturating_duration_since(Instant::now()).max(Duration::from_millis(1))
+            next_pub
+                .saturating_duration_since(Instant::now())
+                .max(Duration::from_millis(1))
         } else {
             Duration::from_millis(1)
         };
         let mut got = queries.recv_timeout(wait).ok().flatten();
         while let Some(q) = got.take() {
-            handle(&q, &opts, &ns, &session, attached.as_ref(), latest_stats.as_deref(), &node, &mut jobs);
+            handle(
+                &q,
+                &opts,
+                &ns,
+                &session,
+                attached.as_ref(),
+                latest_stats.as_deref(),
+                &node,
+                &mut jobs,
+            );
             got = queries.try_recv().ok().flatten();
         }
         while let Ok(Some(ev)) = links.try_recv() {
             let l = ev.link();
             log(&format!(
                 "session {} zid={} addr={} cert_cn={}",
-                if ev.kind() == zenoh::sample::SampleKind::Put { "opened" } else { "closed" },
+                if ev.kind() == zenoh::sample::SampleKind::Put {
+                    "opened"
+                } else {
+                    "closed"
+                },
                 l.zid(),
                 l.dst(),
                 l.auth_identifier().unwrap_or("-")
@@ -188,7 +215,9 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
         while let Ok(Some(s)) = a.telemetry.receive() {
             let t = *s;
             for e in wire::events_of(&t, last_safe) {
-                let _ = events_pub.put(serde_json::to_vec(&e).unwrap_or_default()).wait();
+                let _ = events_pub
+                    .put(serde_json::to_vec(&e).unwrap_or_default())
+                    .wait();
             }
             last_safe = t.safe_state;
             newest = Some(t);
@@ -199,7 +228,8 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
         }
         if let Some(s) = st.filter(|s| last_stats_tick != Some(s.tick)) {
             last_stats_tick = Some(s.tick);
-            let json = serde_json::to_string(&ipc_types::api::StatsSnapshot::from(&s)).unwrap_or_default();
+            let json =
+                serde_json::to_string(&ipc_types::api::StatsSnapshot::from(&s)).unwrap_or_default();
             let _ = stats_pub.put(json.clone()).wait();
             latest_stats = Some(json);
         }
@@ -212,18 +242,27 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
             if let Some(t) = newest.filter(|t| last_sent_tick != Some(t.tick)) {
                 last_sent_tick = Some(t.tick);
                 let w = wire::Telemetry::from_loop(&t, rt_timing::now_ns());
-                let _ = telemetry_pub.put(serde_json::to_vec(&w).unwrap_or_default()).wait();
+                let _ = telemetry_pub
+                    .put(serde_json::to_vec(&w).unwrap_or_default())
+                    .wait();
             }
         }
         use iceoryx2::prelude::PortFactory as _;
         if a.telemetry_svc.dynamic_config().number_of_publishers() == 0 {
-            log(&format!("the daemon of namespace {ns} is gone; waiting for another"));
+            log(&format!(
+                "the daemon of namespace {ns} is gone; waiting for another"
+            ));
             attached = None;
             latest_stats = None;
         }
     }
     for j in jobs.drain(..) {
-        reply(&j.query, &Reply::NoAnswer { reason: "the gateway is stopping".into() });
+        reply(
+            &j.query,
+            &Reply::NoAnswer {
+                reason: "the gateway is stopping".into(),
+            },
+        );
     }
     drop(attached);
     let _ = queries.undeclare().wait();
@@ -235,28 +274,34 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
 fn attach(node: &ipc_types::IpcNode, ns: &Namespace) -> Option<Attached> {
     let left = ipc_types::services_left(ns);
     let has = |t| left.contains(&ns.service(t));
-    if !(has(ipc_types::topic::TELEMETRY) && has(ipc_types::topic::STATS) && has(ipc_types::topic::CONTROL)) {
+    if !(has(ipc_types::topic::TELEMETRY)
+        && has(ipc_types::topic::STATS)
+        && has(ipc_types::topic::CONTROL))
+    {
         return None;
     }
-    let try_ = || -> Result<Attached, ipc_types::IpcError> {
-        let telemetry_svc = ipc_types::telemetry_service(node, ns)?;
-        // a poll per telemetry period at 1 kHz finds at most a few dozen
-        let telemetry = ipc_types::subscriber(&telemetry_svc, "telemetry", 256)?;
-        let stats_svc = ipc_types::stats_service(node, ns)?;
-        let stats = ipc_types::subscriber(&stats_svc, "stats", 1)?;
-        let control_svc = ipc_types::control_service(node, ns)?;
-        let control = control_svc.client_builder().create().map_err(|e| ipc_types::IpcError::Iceoryx {
-            what: "create client".into(),
-            service: ns.service(ipc_types::topic::CONTROL),
-            detail: format!("{e:?}"),
-        })?;
-        Ok(Attached {
-            telemetry_svc,
-            telemetry,
-            stats,
-            control,
-        })
-    };
+    let try_ =
+        || -> Result<Attached, ipc_types::IpcError> {
+            let telemetry_svc = ipc_types::telemetry_service(node, ns)?;
+            // a poll per telemetry period at 1 kHz finds at most a few dozen
+            let telemetry = ipc_types::subscriber(&telemetry_svc, "telemetry", 256)?;
+            let stats_svc = ipc_types::stats_service(node, ns)?;
+            let stats = ipc_types::subscriber(&stats_svc, "stats", 1)?;
+            let control_svc = ipc_types::control_service(node, ns)?;
+            let control = control_svc.client_builder().create().map_err(|e| {
+                ipc_types::IpcError::Iceoryx {
+                    what: "create client".into(),
+                    service: ns.service(ipc_types::topic::CONTROL),
+                    detail: format!("{e:?}"),
+                }
+            })?;
+            Ok(Attached {
+                telemetry_svc,
+                telemetry,
+                stats,
+                control,
+            })
+        };
     match try_() {
         Ok(a) => Some(a),
         Err(e) => {
@@ -281,7 +326,14 @@ fn identify(session: &zenoh::Session, zid: &str) -> Option<String> {
     let mine: Vec<String> = links
         .into_iter()
         .filter(|l| l.zid().to_string() == zid)
-        .map(|l| format!("zid={} addr={} cert_cn={}", l.zid(), l.dst(), l.auth_identifier().unwrap_or("-")))
+        .map(|l| {
+            format!(
+                "zid={} addr={} cert_cn={}",
+                l.zid(),
+                l.dst(),
+                l.auth_identifier().unwrap_or("-")
+            )
+        })
         .collect();
     (!mine.is_empty()).then(|| mine.join(", "))
 }
@@ -297,7 +349,13 @@ fn handle(
     node: &ipc_types::IpcNode,
     jobs: &mut Vec<Job>,
 ) {
-    let topic = q.key_expr().as_str().rsplit('/').next().unwrap_or_default().to_string();
+    let topic = q
+        .key_expr()
+        .as_str()
+        .rsplit('/')
+        .next()
+        .unwrap_or_default()
+        .to_string();
     match topic.as_str() {
         wire::topic::STATS => {
             match latest_stats {
@@ -307,7 +365,10 @@ fn handle(
                 None => reply(
                     q,
                     &Reply::NoAnswer {
-                        reason: format!("no stats from namespace {:?} yet (is the daemon running?)", ns.as_str()),
+                        reason: format!(
+                            "no stats from namespace {:?} yet (is the daemon running?)",
+                            ns.as_str()
+                        ),
                     },
                 ),
             }
@@ -323,15 +384,21 @@ fn handle(
         Some(Ok(r)) => r,
         Some(Err(e)) => {
             log(&format!("REFUSED an unreadable request ({e})"));
-            return reply(q, &refusal(&format!("the request is not JSON the gateway reads: {e}")));
+            return reply(
+                q,
+                &refusal(&format!("the request is not JSON the gateway reads: {e}")),
+            );
         }
         None => return reply(q, &refusal("the request has no payload")),
     };
     let what = describe(&req);
     let verified = identify(session, &req.zid);
-    let who = verified
-        .clone()
-        .unwrap_or_else(|| format!("unverified peer (claims zid={:?}, not one of our links)", req.zid));
+    let who = verified.clone().unwrap_or_else(|| {
+        format!(
+            "unverified peer (claims zid={:?}, not one of our links)",
+            req.zid
+        )
+    });
     if req.changes_the_system() {
         if !opts.allow_control {
             log(&format!("REFUSED {what} from {who}: read-only gateway"));
@@ -342,7 +409,10 @@ fn handle(
         }
         if verified.is_none() {
             log(&format!("REFUSED {what} from {who}: sender not identified"));
-            return reply(q, &refusal("the sender is not one of the gateway's authenticated sessions"));
+            return reply(
+                q,
+                &refusal("the sender is not one of the gateway's authenticated sessions"),
+            );
         }
     }
     let local = match req.to_local() {
@@ -360,7 +430,10 @@ fn handle(
                 return reply(
                     q,
                     &Reply::NoAnswer {
-                        reason: format!("no controller daemon is running in namespace {:?}", ns.as_str()),
+                        reason: format!(
+                            "no controller daemon is running in namespace {:?}",
+                            ns.as_str()
+                        ),
                     },
                 );
             };
@@ -370,11 +443,21 @@ fn handle(
                     return reply(
                         q,
                         &Reply::NoAnswer {
-                            reason: format!("the controller daemon of namespace {:?} is not serving", ns.as_str()),
+                            reason: format!(
+                                "the controller daemon of namespace {:?} is not serving",
+                                ns.as_str()
+                            ),
                         },
                     )
                 }
-                Err(e) => return reply(q, &Reply::NoAnswer { reason: format!("cannot send: {e:?}") }),
+                Err(e) => {
+                    return reply(
+                        q,
+                        &Reply::NoAnswer {
+                            reason: format!("cannot send: {e:?}"),
+                        },
+                    )
+                }
             }
         }
         Local::Plant(r) => match plant_send(node, ns, r) {
@@ -400,13 +483,24 @@ fn plant_send(
 ) -> Result<Pending<PlantRequest, PlantReply>, String> {
     let name = ns.service(ipc_types::topic::PLANT_CONTROL);
     if !ipc_types::services_left(ns).contains(&name) {
-        return Err(format!("no plant is running in namespace {:?} (no {name} service)", ns.as_str()));
+        return Err(format!(
+            "no plant is running in namespace {:?} (no {name} service)",
+            ns.as_str()
+        ));
     }
     let svc = ipc_types::plant_control_service(node, ns).map_err(|e| e.to_string())?;
-    let client = svc.client_builder().create().map_err(|e| format!("cannot create client: {e:?}"))?;
-    let p = client.send_copy(r).map_err(|e| format!("cannot send: {e:?}"))?;
+    let client = svc
+        .client_builder()
+        .create()
+        .map_err(|e| format!("cannot create client: {e:?}"))?;
+    let p = client
+        .send_copy(r)
+        .map_err(|e| format!("cannot send: {e:?}"))?;
     if p.number_of_server_connections() == 0 {
-        return Err(format!("no plant is serving in namespace {:?}", ns.as_str()));
+        return Err(format!(
+            "no plant is serving in namespace {:?}",
+            ns.as_str()
+        ));
     }
     Ok(p)
 }
@@ -418,12 +512,16 @@ fn poll_jobs(jobs: &mut Vec<Job>) {
             InFlight::Control(p) => match p.receive() {
                 Ok(Some(r)) => Some(answer(r.ok == 1, r.tick, r.text().map(str::to_string))),
                 Ok(None) => None,
-                Err(e) => Some(Reply::NoAnswer { reason: format!("receiving the reply failed: {e:?}") }),
+                Err(e) => Some(Reply::NoAnswer {
+                    reason: format!("receiving the reply failed: {e:?}"),
+                }),
             },
             InFlight::Plant(p) => match p.receive() {
                 Ok(Some(r)) => Some(answer(r.ok == 1, r.tick, r.text().map(str::to_string))),
                 Ok(None) => None,
-                Err(e) => Some(Reply::NoAnswer { reason: format!("receiving the reply failed: {e:?}") }),
+                Err(e) => Some(Reply::NoAnswer {
+                    reason: format!("receiving the reply failed: {e:?}"),
+                }),
             },
         };
         let got = got.or_else(|| {
@@ -436,7 +534,9 @@ fn poll_jobs(jobs: &mut Vec<Job>) {
                 let j = jobs.swap_remove(i);
                 let verdict = match &r {
                     Reply::Answer { ok: true, .. } => "ACCEPTED".to_string(),
-                    Reply::Answer { ok: false, text, .. } => format!("REFUSED by the system ({text})"),
+                    Reply::Answer {
+                        ok: false, text, ..
+                    } => format!("REFUSED by the system ({text})"),
                     Reply::NoAnswer { reason } => format!("NO ANSWER ({reason})"),
                 };
                 log(&format!("{verdict} {} from {}", j.what, j.who));

@@ -120,7 +120,9 @@ impl Request {
                 let kind = RequestKind::ALL
                     .into_iter()
                     .find(|k| k.as_str() == self.kind)
-                    .ok_or_else(|| RequestDecodeError::UnknownKind(self.kind.clone(), self.service))?;
+                    .ok_or_else(|| {
+                        RequestDecodeError::UnknownKind(self.kind.clone(), self.service)
+                    })?;
                 check_len("text", &self.text, ipc_types::messages::REQUEST_TEXT)?;
                 check_len("law", &self.law, ipc_types::messages::LAW_NAME_LEN - 1)?;
                 let mut r = ControlRequest::new(kind, &self.law, &self.text);
@@ -132,7 +134,9 @@ impl Request {
                 let kind = PlantRequestKind::ALL
                     .into_iter()
                     .find(|k| k.as_str() == self.kind)
-                    .ok_or_else(|| RequestDecodeError::UnknownKind(self.kind.clone(), self.service))?;
+                    .ok_or_else(|| {
+                        RequestDecodeError::UnknownKind(self.kind.clone(), self.service)
+                    })?;
                 check_len("text", &self.text, ipc_types::messages::PLANT_REQUEST_TEXT)?;
                 Ok(Local::Plant(PlantRequest::new(kind, &self.text)))
             }
@@ -290,7 +294,11 @@ mod tests {
         ));
         let mut bad = back;
         bad.kind = "launch-missiles".into();
-        assert!(bad.to_local().unwrap_err().to_string().contains("launch-missiles"));
+        assert!(bad
+            .to_local()
+            .unwrap_err()
+            .to_string()
+            .contains("launch-missiles"));
     }
 
     #[test]
