@@ -109,8 +109,7 @@ fn measure(cli: &Cli) -> anyhow::Result<row::Row> {
     let mut missed = 0;
     let cpu0 = cpu_ns();
     let w0 = Instant::now();
-    let note;
-    match cli.row.as_str() {
+    let note = match cli.row.as_str() {
         "remote-status-rtt" => {
             for _ in 0..cli.n {
                 let t = now_ns();
@@ -119,7 +118,7 @@ fn measure(cli: &Cli) -> anyhow::Result<row::Row> {
                     _ => missed += 1,
                 }
             }
-            note = "remote `status` over loopback TCP: zenoh client → read-only gateway → daemon control service (answered at its next tick) → back; JSON both ways".to_string();
+            "remote `status` over loopback TCP: zenoh client → read-only gateway → daemon control service (answered at its next tick) → back; JSON both ways".to_string()
         }
         "remote-telemetry-latency" => {
             let sub = remote.subscribe(wire::topic::TELEMETRY)?;
@@ -136,13 +135,13 @@ fn measure(cli: &Cli) -> anyhow::Result<row::Row> {
                 }
             }
             let w = wake.summary();
-            note = format!(
+            format!(
                 "gateway put (sent_ns) → remote receive, loopback TCP, 100 Hz decimated JSON; daemon wake → remote receive p50 {} p99 {} ns (adds the gateway's poll period)",
                 w.p50, w.p99
-            );
+            )
         }
         other => bail!("--row {other}: remote-status-rtt or remote-telemetry-latency"),
-    }
+    };
     let cpu = (cpu_ns() - cpu0) as f64 / w0.elapsed().as_nanos() as f64 * 100.0;
     remote.close();
     let _ = std::fs::remove_dir_all(&out);

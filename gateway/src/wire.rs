@@ -70,8 +70,10 @@ pub enum RequestDecodeError {
     },
 }
 
-/// A request decoded for one of the two local services.
+/// A request decoded for one of the two local services (both are sent by
+/// copy into a loaned sample, so the size difference is not worth a box).
 #[derive(Debug, Clone, Copy)]
+#[allow(clippy::large_enum_variant)]
 pub enum Local {
     Control(ControlRequest),
     Plant(PlantRequest),
