@@ -46,6 +46,11 @@ struct PingArgs {
     /// Suffix for the row name (`<name>-<tag>`), for a floor measured twice in one run.
     #[arg(long)]
     tag: Option<String>,
+    /// One round trip every this many µs, busy-waiting in between (0: back
+    /// to back). At the system's rate (1000 = 1 kHz) the floor pays the same
+    /// cold caches as the system's one message per period.
+    #[arg(long, default_value_t = 0)]
+    interval_us: u64,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -275,6 +280,7 @@ fn check(a: &PingArgs) -> anyhow::Result<PingConfig> {
         warmup: a.warmup,
         n: a.n,
         max_seconds: a.max_seconds,
+        interval_ns: a.interval_us * 1000,
     })
 }
 
@@ -363,7 +369,18 @@ fn iceoryx2_pingpong(mode: IoxMode, a: &PingArgs) -> anyhow::Result<Row> {
     let r = run_pinger(&mut link, &cfg, Some(&mut child))?;
     child.finish(Duration::from_secs(2));
     drop(link);
-    Ok(to_row(name, r, note, a.tag.as_deref()))
+    let (name, note) = if a.interval_us > 0 {
+        (
+            format!("{name}-every-{}us", a.interval_us),
+            format!(
+                "{note}; one round trip every {} us, the pinger busy-waits in between",
+                a.interval_us
+            ),
+        )
+    } else {
+        (name.to_string(), note)
+    };
+    Ok(to_row(&name, r, note, a.tag.as_deref()))
 }
 
 fn iceoryx2_echo(

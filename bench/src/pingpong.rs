@@ -74,6 +74,8 @@ pub struct PingConfig {
     pub warmup: u64,
     pub n: u64,
     pub max_seconds: f64,
+    /// Round trips start this far apart (busy-waiting in between); 0: back to back.
+    pub interval_ns: u64,
 }
 
 pub struct PingResult {
@@ -153,6 +155,12 @@ pub fn run_pinger<L: Link>(
             window = Some(CpuWindow::start(child_pid));
         }
         seq += 1;
+        if cfg.interval_ns > 0 {
+            let next = start + (i + 1) * cfg.interval_ns;
+            while now_ns() < next {
+                core::hint::spin_loop();
+            }
+        }
         let t0 = now_ns();
         if t0 > deadline {
             stopped_early = true;

@@ -31,7 +31,7 @@ struct Ports {
     state_ev: Wake,
     sp_sub: Sub<Setpoint>,
     sp_ev: Wake,
-    torque_pub: Option<Pub<TorqueCommand>>,
+    torque_pub: Option<Outbox<TorqueCommand>>,
     torque_ev: Wake,
 }
 
@@ -61,6 +61,8 @@ struct Daemon {
     /// Lockstep hand-over (realtime: always the event, every torque notified).
     handshake: Waiter,
 }
+/// Busy-wait polls between two refreshes of the torque port (~10 µs).
+const REFRESH_POLLS: u32 = 64;
 const INPUT_STATE: &str = "joint_state";
 const INPUT_SETPOINT: &str = "setpoint";
 
@@ -238,7 +240,7 @@ impl Daemon {
             self.law = out.law;
             self.law_name = LawName::new(out.law);
         }
-        if let Some(p) = &self.ports.torque_pub {
+        if let Some(p) = self.ports.torque_pub.as_mut() {
             let cmd = TorqueCommand {
                 seq: tick,
                 state_seq: out.state.seq,
@@ -248,10 +250,14 @@ impl Daemon {
                 flags: 0,
                 _pad: 0,
             };
-            if !crate::alloc_count::ipc(|| send(p, cmd)) {
+            if !crate::alloc_count::ipc(|| p.send(cmd)) {
                 self.s.publish_failures += 1;
             }
             self.notify_torque(out.state.stamp_ns);
+            // The next tick's sample, loaned now that the torque is out.
+            if let Some(p) = self.ports.torque_pub.as_mut() {
+                crate::alloc_count::ipc(|| p.prepare());
+            }
         }
         // Everything below only observes the tick.
         self.core.finish_tick();
@@ -346,7 +352,7 @@ impl Daemon {
     /// The last command of a run: zero torque (IEC 60204-1 category 0 after
     /// the controlled stop), flagged so the plant knows the commander is gone.
     fn final_zero_torque(&mut self) {
-        if let Some(p) = &self.ports.torque_pub {
+        if let Some(p) = self.ports.torque_pub.as_mut() {
             let cmd = TorqueCommand {
                 seq: self.tick + 1,
                 state_seq: self.core.state().map_or(0, |s| s.seq),
@@ -356,7 +362,7 @@ impl Daemon {
                 flags: FLAG_FINAL_COMMAND,
                 _pad: 0,
             };
-            crate::alloc_count::ipc(|| send(p, cmd));
+            crate::alloc_count::ipc(|| p.send(cmd));
             let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
         }
     }
@@ -434,7 +440,7 @@ pub fn run(
     let res = match mode {
         Mode::Lockstep => lockstep(&mut d, &tq_svc, &ns, peer_timeout),
         Mode::Realtime => {
-            d.ports.torque_pub = Some(publisher(&tq_svc, &ns.service(topic::TORQUE))?);
+            d.ports.torque_pub = Some(Outbox::new(publisher(&tq_svc, &ns.service(topic::TORQUE))?));
             match cli.trigger {
                 crate::Trigger::Clock => realtime(&mut d, cli, cfg, ticks),
                 crate::Trigger::State => realtime_on_state(&mut d, cli, cfg, ticks),
@@ -480,6 +486,16 @@ fn wait_event(w: &Wake, timeout_ns: u64) {
 }
 
 impl Daemon {
+    /// While busy-waiting for a state: keeps the torque publisher's
+    /// bookkeeping warm and connects new subscribers now rather than inside
+    /// the next tick's send (measured: docs/benchmarks.md, "Cold at 1 kHz").
+    #[inline]
+    fn refresh_torque_port(&self) {
+        if let Some(p) = &self.ports.torque_pub {
+            crate::alloc_count::ipc(|| p.refresh());
+        }
+    }
+
     /// The torque's notify, skipped when the plant (which began waiting for
     /// it once its state, stamped `state_stamp`, was out) is certainly still
     /// polling: then the hand-over costs no syscall.
@@ -494,9 +510,12 @@ impl Daemon {
     /// while the hand-over allows (`since`: when this wait began), then
     /// blocking on the state event for at most one slice of `block_ns`.
     #[inline]
-    fn await_state(&mut self, since: u64, block_ns: u64) {
+    fn await_state(&mut self, since: u64, block_ns: u64, polls: u32) {
         if self.handshake.spinning(since, now_ns()) {
             core::hint::spin_loop();
+            if polls % REFRESH_POLLS == 0 {
+                self.refresh_torque_port();
+            }
             return;
         }
         // One more look after the spin ran out: a plant that skipped its
@@ -535,13 +554,14 @@ fn lockstep(
         }
         wait_event(&d.ports.sp_ev, 10_000_000);
     }
-    d.ports.torque_pub = Some(publisher(tq_svc, &ns.service(topic::TORQUE))?);
+    d.ports.torque_pub = Some(Outbox::new(publisher(tq_svc, &ns.service(topic::TORQUE))?));
     let _ = d.ports.torque_ev.notifier.notify();
     info!(
         "controller-daemon: lockstep hand-over {}",
         d.handshake.name()
     );
     let mut last_progress = now_ns();
+    let mut polls = 0u32;
     crate::alloc_count::enter_loop();
     loop {
         if shutdown::requested() {
@@ -556,7 +576,8 @@ fn lockstep(
             if now_ns() - last_progress > peer_timeout {
                 anyhow::bail!("the plant published no new state within --peer-timeout");
             }
-            d.await_state(last_progress, 100_000_000);
+            polls = polls.wrapping_add(1);
+            d.await_state(last_progress, 100_000_000, polls);
             continue;
         }
         let seq = d.core.state().map_or(0, |s| s.seq);
@@ -647,6 +668,7 @@ fn realtime_on_state(
         // watchdog and the controlled stop keep running.
         let give_up = now_ns() + period + period / 2;
         let mut fresh = false;
+        let mut polls = 0u32;
         while now_ns() < give_up {
             // Poll only the state queue while waiting: the setpoints are read
             // once the state is here (they were published ticks ahead).
@@ -657,6 +679,10 @@ fn realtime_on_state(
             }
             if spin {
                 core::hint::spin_loop();
+                polls = polls.wrapping_add(1);
+                if polls % REFRESH_POLLS == 0 {
+                    d.refresh_torque_port();
+                }
             } else {
                 crate::alloc_count::ipc(|| d.ports.state_ev.wait_until(give_up));
             }

@@ -658,7 +658,79 @@ pub fn subscriber<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
         .map_err(|e| err("create subscriber on", name, e))
 }
 
-/// Sends one value by copy into a loaned sample (no allocation).
+/// A publisher whose next sample is already loaned.
+///
+/// In iceoryx2 0.10 a loan takes the publisher's shared-state lock, allocates
+/// a chunk from the data segment and the sample's shared state (`Rc::new`);
+/// at one message per period all of that runs on cold caches. An `Outbox`
+/// loans the next sample right after a send, so the path from a fresh input
+/// to the published output only writes the payload and delivers it. Same
+/// count of allocations (one per message), none on the critical path.
+pub struct Outbox<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug + 'static> {
+    // Declared first, so dropped before the publisher it was loaned from.
+    held: Option<
+        iceoryx2::sample_mut_uninit::SampleMutUninit<ipc::Service, core::mem::MaybeUninit<T>, ()>,
+    >,
+    publisher: Pub<T>,
+}
+
+impl<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug + 'static> Outbox<T> {
+    /// Wraps `publisher` and loans its first sample.
+    pub fn new(publisher: Pub<T>) -> Self {
+        let mut o = Self {
+            held: None,
+            publisher,
+        };
+        o.prepare();
+        o
+    }
+
+    /// Sends `value` in the prepared sample (or a fresh loan if none is
+    /// held). Does not prepare the next one: call [`Outbox::prepare`] once
+    /// the output's consumer has been told.
+    #[inline]
+    pub fn send(&mut self, value: T) -> bool {
+        let sample = match self.held.take() {
+            Some(s) => s,
+            None => match self.publisher.loan_uninit() {
+                Ok(s) => s,
+                Err(_) => return false,
+            },
+        };
+        sample.write_payload(value).send().is_ok()
+    }
+
+    /// Loans the next sample, if none is held (a failed loan is retried on
+    /// the next send).
+    #[inline]
+    pub fn prepare(&mut self) {
+        if self.held.is_none() {
+            self.held = self.publisher.loan_uninit().ok();
+        }
+    }
+
+    /// Whether a sample is loaned and waiting.
+    pub fn is_prepared(&self) -> bool {
+        self.held.is_some()
+    }
+
+    /// Connects subscribers that arrived since the last send, and keeps the
+    /// publisher's bookkeeping in cache: meant for a busy-wait, so the next
+    /// send neither finds it cold nor does a newcomer's connection work.
+    /// Does not allocate unless the subscriber list changed.
+    #[inline]
+    pub fn refresh(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let _ = self.publisher.update_connections();
+    }
+
+    pub fn publisher(&self) -> &Pub<T> {
+        &self.publisher
+    }
+}
+
+/// Sends one value by copy into a freshly loaned sample (iceoryx2 0.10
+/// allocates the sample's shared state in the loan; see [`Outbox`]).
 #[inline]
 pub fn send<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(p: &Pub<T>, value: T) -> bool {
     match p.loan_uninit() {

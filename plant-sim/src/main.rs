@@ -69,7 +69,7 @@ fn main() -> ExitCode {
 
 /// The plant's side of the ports.
 struct Io {
-    state_pub: Pub<JointState>,
+    state_pub: Outbox<JointState>,
     state_ev: Wake,
     torque_sub: Sub<TorqueCommand>,
     torque_ev: Wake,
@@ -174,7 +174,7 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
     let state_svc = state_service(&node, &ns)?;
     let torque_svc = torque_service(&node, &ns)?;
     let io = Io {
-        state_pub: publisher(&state_svc, &ns.service(topic::JOINT_STATE))?,
+        state_pub: Outbox::new(publisher(&state_svc, &ns.service(topic::JOINT_STATE))?),
         state_ev: topic_event(&node, &ns, topic::JOINT_STATE, false)?,
         // Not latest-value: a second publisher (a broken or rogue peer) must not be
         // able to overwrite the controller's command in our queue; every command
@@ -336,12 +336,14 @@ impl Sim {
             flags,
             epoch: self.epoch,
         };
-        send(&self.io.state_pub, msg);
+        self.io.state_pub.send(msg);
         // Lockstep hybrid: the controller began waiting once its torque for the
         // previous state was out; while it is certainly still polling, no wake.
         if !(self.lockstep && self.handshake.peer_polling(self.torque_stamp, now_ns())) {
             let _ = self.io.state_ev.notifier.notify();
         }
+        // The next state's sample, loaned while the controller computes.
+        self.io.state_pub.prepare();
         if self.event_tick == Some(self.k) {
             self.events.publish_new(&self.changes, self.state_stamp);
         }
@@ -576,10 +578,15 @@ impl Sim {
             self.publish_state(false);
             // The wait began when the state went out (its stamp).
             let since = self.state_stamp;
+            let mut polls = 0u32;
             while !self.take_torques()? {
                 let now = now_ns();
                 if self.handshake.spinning(since, now) {
                     core::hint::spin_loop();
+                    polls = polls.wrapping_add(1);
+                    if polls % REFRESH_POLLS == 0 {
+                        self.io.state_pub.refresh();
+                    }
                     continue;
                 }
                 if shutdown::requested() {
@@ -656,9 +663,14 @@ impl Sim {
             };
             let wait_end = deadline.saturating_sub(margin);
             let mut answered = self.take_torques()?;
+            let mut polls = 0u32;
             while !answered && now_ns() < wait_end && !shutdown::requested() {
                 if self.spin {
                     core::hint::spin_loop();
+                    polls = polls.wrapping_add(1);
+                    if polls % REFRESH_POLLS == 0 {
+                        self.io.state_pub.refresh();
+                    }
                 } else {
                     self.io.torque_ev.wait_until(wait_end);
                 }
@@ -668,7 +680,14 @@ impl Sim {
                 self.s.late_commands += 1;
             }
             if self.spin {
-                rt_timing::wait_until(deadline, rt_timing::WaitMode::Spin, 0);
+                // Busy-wait to the deadline, keeping the state port warm.
+                while now_ns() < deadline {
+                    core::hint::spin_loop();
+                    polls = polls.wrapping_add(1);
+                    if polls % REFRESH_POLLS == 0 {
+                        self.io.state_pub.refresh();
+                    }
+                }
             } else {
                 sleep_until(deadline);
             }
@@ -695,6 +714,10 @@ impl Sim {
         }
     }
 }
+
+/// Busy-wait polls between two refreshes of the state port (~10 µs; see
+/// `Outbox::refresh`).
+const REFRESH_POLLS: u32 = 64;
 
 /// Lockstep: how long the plant stays after its end-of-run state for the
 /// controller to take it and leave.
