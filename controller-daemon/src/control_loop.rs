@@ -513,7 +513,7 @@ impl Daemon {
     fn await_state(&mut self, since: u64, block_ns: u64, polls: u32) {
         if self.handshake.spinning(since, now_ns()) {
             core::hint::spin_loop();
-            if polls % REFRESH_POLLS == 0 {
+            if polls.is_multiple_of(REFRESH_POLLS) {
                 self.refresh_torque_port();
             }
             return;
@@ -680,7 +680,7 @@ fn realtime_on_state(
             if spin {
                 core::hint::spin_loop();
                 polls = polls.wrapping_add(1);
-                if polls % REFRESH_POLLS == 0 {
+                if polls.is_multiple_of(REFRESH_POLLS) {
                     d.refresh_torque_port();
                 }
             } else {

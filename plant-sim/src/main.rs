@@ -584,7 +584,7 @@ impl Sim {
                 if self.handshake.spinning(since, now) {
                     core::hint::spin_loop();
                     polls = polls.wrapping_add(1);
-                    if polls % REFRESH_POLLS == 0 {
+                    if polls.is_multiple_of(REFRESH_POLLS) {
                         self.io.state_pub.refresh();
                     }
                     continue;
@@ -668,7 +668,7 @@ impl Sim {
                 if self.spin {
                     core::hint::spin_loop();
                     polls = polls.wrapping_add(1);
-                    if polls % REFRESH_POLLS == 0 {
+                    if polls.is_multiple_of(REFRESH_POLLS) {
                         self.io.state_pub.refresh();
                     }
                 } else {
@@ -684,7 +684,7 @@ impl Sim {
                 while now_ns() < deadline {
                     core::hint::spin_loop();
                     polls = polls.wrapping_add(1);
-                    if polls % REFRESH_POLLS == 0 {
+                    if polls.is_multiple_of(REFRESH_POLLS) {
                         self.io.state_pub.refresh();
                     }
                 }
