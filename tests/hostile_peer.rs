@@ -167,7 +167,7 @@ fn fuzzing_every_service_with_raw_bytes_leaves_all_three_alive_tracking_and_ever
     );
     // Nothing from the foreign publisher was followed.
     assert_eq!(c["takeovers"].as_array().map(Vec::len), Some(0), "{c}");
-    // Each foreign setpoint is read (the queue holds 256); each foreign state
+    // Each foreign setpoint is read (the queue holds SETPOINT_BUFFER); each foreign state
     // is read unless a newer one overwrote it in the latest-value queue.
     let sp = c["rejected_setpoints"]["other_stream"].as_u64().unwrap();
     let stt = c["rejected_states"]["other_stream"].as_u64().unwrap();

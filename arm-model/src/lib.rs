@@ -165,6 +165,43 @@ impl ArmModel {
         qd: &Vector2<f64>,
         tau: &Vector2<f64>,
     ) -> Option<Vector2<f64>> {
+        // The terms of inertia(), coriolis_torque(), gravity() and friction()
+        // written out with sin q2 and cos q2 taken once (one sincos): the
+        // plant's hot loop (41 calls per period). Same operations in the same
+        // order, so bit for bit the same result (tested).
+        let p = &self.p;
+        let m2 = self.m2();
+        let (s2, c2) = q[1].sin_cos();
+        let j11 = p.l1 * p.l1 * (p.m1 + m2)
+            + m2 * p.l2 * p.l2
+            + 2.0 * m2 * p.l1 * p.l2 * c2
+            + p.jm1 * p.n1 * p.n1;
+        let j12 = m2 * p.l2 * p.l2 + m2 * p.l1 * p.l2 * c2;
+        let j22 = m2 * p.l2 * p.l2 + p.jm2 * p.n2 * p.n2;
+        let h = m2 * p.l1 * p.l2 * s2;
+        let coriolis = Vector2::new(
+            -h * (2.0 * qd[0] * qd[1] + qd[1] * qd[1]),
+            h * qd[0] * qd[0],
+        );
+        let s1 = q[0].sin();
+        let s12 = (q[0] + q[1]).sin();
+        let gravity = Vector2::new(
+            (p.m1 + m2) * p.g * p.l1 * s1 + m2 * p.g * p.l2 * s12,
+            m2 * p.g * p.l2 * s12,
+        );
+        let hv = coriolis + gravity + self.friction(qd);
+        solve2(&Matrix2::new(j11, j12, j12, j22), &(tau - hv))
+    }
+
+    /// [`Self::forward_dynamics`] as the composition of the named terms (the
+    /// reference the written-out version is tested against).
+    #[inline]
+    pub fn forward_dynamics_reference(
+        &self,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+        tau: &Vector2<f64>,
+    ) -> Option<Vector2<f64>> {
         solve2(&self.inertia(q), &(tau - self.h_vec(q, qd)))
     }
 

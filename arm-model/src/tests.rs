@@ -24,6 +24,19 @@ prop_compose! {
 }
 
 proptest! {
+    /// The plant's written-out forward dynamics is the composition of the
+    /// named terms bit for bit (lockstep runs and their recordings stay
+    /// identical), for any state, torque and θ.
+    #[test]
+    fn forward_dynamics_is_bit_identical_to_its_reference((q, qd, qdd) in state(), th in theta()) {
+        let m = arm().with_theta(&th);
+        let tau = qdd * 10.0;
+        let a = m.forward_dynamics(&q, &qd, &tau).unwrap();
+        let b = m.forward_dynamics_reference(&q, &qd, &tau).unwrap();
+        prop_assert_eq!(a[0].to_bits(), b[0].to_bits());
+        prop_assert_eq!(a[1].to_bits(), b[1].to_bits());
+    }
+
     /// eq 8: T(θ) = T_C + R θ for every θ.
     #[test]
     fn regressor_times_theta_is_inverse_dynamics_minus_theta_free_part((q, qd, qdd) in state(), th in theta()) {

@@ -28,7 +28,7 @@ pub type Listen = Listener<ipc::Service>;
 pub type IpcNode = Node<ipc::Service>;
 
 /// Most setpoints a subscriber can hold: the trajectory's lead must stay below.
-pub const SETPOINT_BUFFER: usize = 256;
+pub const SETPOINT_BUFFER: usize = 1024;
 /// Telemetry a recording subscriber can hold between two drains.
 pub const TELEMETRY_BUFFER: usize = 4096;
 
@@ -280,8 +280,20 @@ fn open_failed(
 /// The iceoryx2 configuration every process of ours uses. Passing it explicitly
 /// keeps iceoryx2 from searching for config files (and warning when none is found).
 pub fn iox_config() -> Config {
-    Config::default()
+    let mut c = Config::default();
+    // iceoryx2's static files (service and node descriptions) go to tmpfs,
+    // next to the shared memory itself, instead of /tmp on disk: iceoryx2
+    // fsyncs each one it writes (~80 per lockstep run of the three
+    // processes), and on a disk that is most of a short run's start-up.
+    if let Ok(root) = Path::new(IOX_ROOT.as_bytes()) {
+        c.global.set_root_path(&root);
+    }
+    c
 }
+
+/// Where iceoryx2 keeps its static files (every process of the system uses
+/// [`iox_config`], so all of them find each other's services here).
+pub const IOX_ROOT: &str = "/dev/shm/iceoryx2/";
 
 /// A validated service-name prefix: several systems and parallel tests each get
 /// their own and never see each other's services.

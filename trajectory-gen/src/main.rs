@@ -165,10 +165,13 @@ impl Gen {
 /// ticks: the controller's setpoint buffer less a margin (its subscriber and
 /// its ring hold `SETPOINT_BUFFER`; more would overwrite unread ones).
 const FAR_LEAD: u64 = SETPOINT_BUFFER as u64 - 16;
-/// Lockstep hybrid: the nap between two looks at the plant's state. At a few
-/// µs per tick the controller uses ~100 setpoints per nap (with the timer
-/// slack), well inside [`FAR_LEAD`].
-const HYBRID_NAP_NS: u64 = 200_000;
+/// Lockstep hybrid: the nap between two looks at the plant's state. At 3-5
+/// µs per tick the controller uses 200-350 setpoints per nap (with the timer
+/// slack), well inside [`FAR_LEAD`]. Every wake preempts the plant or the
+/// controller, whichever CPU it lands on, and a context switch costs about
+/// as much as 30 setpoints here (`perf sched`, docs/benchmarks.md): so few,
+/// long top-ups.
+const HYBRID_NAP_NS: u64 = 1_000_000;
 
 /// Why serving a lockstep run ended early (the summary's `exit` is "error: "
 /// and this text).

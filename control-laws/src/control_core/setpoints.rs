@@ -6,7 +6,7 @@ use trajectory::Setpoint;
 /// Ticks of setpoints the ring holds: more than any lead the trajectory
 /// generator keeps over the loop (the daemon checks it against its
 /// subscriber's buffer at build time).
-pub const SETPOINT_SLOTS: usize = 256;
+pub const SETPOINT_SLOTS: usize = 1024;
 
 /// The setpoint of one tick, as it arrives.
 #[derive(Debug, Clone, Copy, PartialEq)]

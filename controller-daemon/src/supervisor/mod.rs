@@ -93,11 +93,12 @@ impl Supervisor {
         let mut last_stats = Instant::now();
         loop {
             std::thread::sleep(Duration::from_millis(5) + self.test_stall);
+            let read = telemetry.as_ref().filter(|t| t.has_subscribers());
             // Reports from the loop first, so replies name the newest tick.
             loop {
                 match self.rx.try_recv() {
                     Ok(Report::Tick(r)) => {
-                        if let Some(t) = &telemetry {
+                        if let Some(t) = read {
                             t.publish(&r, &mut st);
                         }
                         st.record(&r);

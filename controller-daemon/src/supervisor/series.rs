@@ -17,12 +17,22 @@ impl Series {
         Self(w)
     }
 
+    /// One row per tick, each number the shortest text that parses back to
+    /// the same f64 (ryu: in lockstep this thread formats a row every few
+    /// µs, next to the loop, and core's `{:e}` took ~15 % of a CPU there).
     pub fn record(&mut self, r: &TickRecord) {
+        let mut b = [ryu::Buffer::new(); 5];
+        let [b0, b1, b2, b3, b4] = &mut b;
         self.0.line(
             Some(r.tick),
             format_args!(
-                "{},{:e},{:e},{:e},{:e},{}",
-                r.t, r.e[0], r.e[1], r.tau[0], r.tau[1], r.law
+                "{},{},{},{},{},{}",
+                b0.format(r.t),
+                b1.format(r.e[0]),
+                b2.format(r.e[1]),
+                b3.format(r.tau[0]),
+                b4.format(r.tau[1]),
+                r.law
             ),
         );
     }
@@ -58,9 +68,12 @@ mod tests {
         assert_eq!(lines[0], HEADER);
         assert_eq!(
             lines[1],
-            "0.001,3.333333333333333e-1,-2e-7,4.5e0,-0e0,ct-nominal"
+            "0.001,0.3333333333333333,-2e-7,4.5,-0.0,ct-nominal"
         );
         assert_eq!(lines.len(), 3, "{text}");
+        // Every number reads back to the same f64.
+        let e1: f64 = lines[1].split(',').nth(1).unwrap().parse().unwrap();
+        assert_eq!(e1.to_bits(), (1.0f64 / 3.0).to_bits());
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! tick ([`Live`]), and the last second's distributions published once a
 //! second on the stats topic ([`Window`]).
 
+use iceoryx2::service::port_factory::PortFactory as _;
 use ipc_types::api;
 use ipc_types::{DistNs, GapCounts, LawName, LoopStats, SafeCause};
 use rt_timing::watchdog::GapStats;
@@ -276,6 +277,13 @@ impl TelemetryTopic {
             })
             .map_err(|e| tracing::warn!("telemetry topic unavailable: {e}"))
             .ok()
+    }
+
+    /// Whether anyone reads the topic now. Asked once per round: with no
+    /// subscriber a sample would only replace the history's last one, and in
+    /// lockstep this thread's work is taken from the loop's two CPUs.
+    pub fn has_subscribers(&self) -> bool {
+        self._service.dynamic_config().number_of_subscribers() > 0
     }
 
     /// The tick's telemetry sample; a failed send is counted in `st`.
