@@ -60,6 +60,7 @@ if [ "$quick" = 1 ]; then
   PAIRS=5        # floor/system alternations per interleaved ratio
   PAIR_T=1       # seconds per system row of a pair
   PAIR_TIMER_T=0.5   # seconds per bare-timer row of a pair
+  N_PACED=1000   # round trips of the 1 kHz-paced ping-pong (one second)
 else
   N_PP=200000
   N_EV=50000
@@ -73,6 +74,7 @@ else
   PAIRS=5
   PAIR_T=3
   PAIR_TIMER_T=3
+  N_PACED=3000
 fi
 
 # ------------------------------------------------------------------ machine header
@@ -149,9 +151,15 @@ system_rows() {
   done
   # e2e spin against the iceoryx2 spin ping-pong, for ct-nominal (the default
   # law) and pd (the cheapest): e2e - floor - compute is the loop's overhead.
+  # Each pair also runs the same ping-pong paced at the system's rate (one
+  # round trip per 1 ms, busy-waiting in between): at 1 kHz the publish path
+  # runs on cold caches, and this is the floor at the rate the loop runs at
+  # (docs/benchmarks.md, "Cold at 1 kHz").
   for i in $(seq 1 "$PAIRS"); do
     # shellcheck disable=SC2046
     floor iceoryx2-pingpong --mode spin --n "$N_PP" $(pair_tag "$i")
+    # shellcheck disable=SC2046
+    floor iceoryx2-pingpong --mode spin --interval-us 1000 --warmup 100 --n "$N_PACED" $(pair_tag "$i")
     # shellcheck disable=SC2046
     sys --row e2e-1khz-spin --seconds "$PAIR_T" $(pair_tag "$i")
     # shellcheck disable=SC2046
@@ -310,6 +318,11 @@ def paired_ratio(key, sys_re, floor_re, field, target, ok):
 
 paired_ratio("e2e_spin_over_floor", r"e2e-1khz-spin(-pair\d+)?", r"iceoryx2-pingpong-spin(-pair\d+)?",
              "p50_ns", "<= 1.5", lambda v, a, b: v <= 1.5)
+# The same e2e against the ping-pong paced at 1 kHz (the rate of the row):
+# what the loop adds to iceoryx2 at the rate it runs.
+PACED = r"iceoryx2-pingpong-spin-every-1000us(-pair\d+)?"
+paired_ratio("e2e_spin_over_paced_floor", r"e2e-1khz-spin(-pair\d+)?", PACED,
+             "p50_ns", "<= 1.5", lambda v, a, b: v <= 1.5)
 for m in ("sleep", "hybrid", "spin"):
     sre, fre = rf"wake-lateness-1khz-{m}(-pair\d+)?", rf"bare-timer-1khz-{m}(-pair\d+)?"
     paired_ratio(f"wake_lateness_{m}_p50_over_floor", sre, fre, "p50_ns", "<= 1.1 or within 2 us",
@@ -332,6 +345,17 @@ for law, sre, fre in (("ct-nominal", r"e2e-1khz-spin(-pair\d+)?", r"iceoryx2-pin
                   "compute_p50_ns": [a["compute_p50_ns"] for a, _ in ps],
                   "method": "e2e p50 - floor round-trip p50 (run just before) - the law's compute_ns p50, per pair; median"})
         overhead[law] = d
+# ct-nominal's overhead over the paced floor (the pd pairs have none of their own).
+ps = [(a, b) for a, b in pairs(r"e2e-1khz-spin(-pair\d+)?", PACED) if a.get("compute_p50_ns") is not None]
+if ps:
+    vals = [a["p50_ns"] - b["p50_ns"] - a["compute_p50_ns"] for a, b in ps]
+    d = spread(vals, 0)
+    d.update({"value": d["median"], "target": "<= 200", "met": d["median"] <= 200,
+              "e2e_p50_ns": [a["p50_ns"] for a, _ in ps],
+              "floor_p50_ns": [b["p50_ns"] for _, b in ps],
+              "compute_p50_ns": [a["compute_p50_ns"] for a, _ in ps],
+              "method": "e2e p50 - 1 kHz-paced ping-pong p50 (same pair) - the law's compute_ns p50, per pair; median"})
+    overhead["ct-nominal-vs-paced-floor"] = d
 
 if ratios:
     print()
@@ -349,9 +373,9 @@ if ratios:
 
 if overhead:
     print()
-    print("loop overhead (e2e-1khz-spin[-law] p50 - iceoryx2-pingpong-spin p50 - law compute p50, per pair)")
+    print("loop overhead (e2e-1khz-spin[-law] p50 - iceoryx2-pingpong-spin[-every-1000us] p50 - law compute p50, per pair)")
     for law, d in overhead.items():
-        print(f'  {law.ljust(12)} {d["value"] / 1000:.2f} us  median of {d["n_pairs"]} pairs, '
+        print(f'  {law.ljust(26)} {d["value"] / 1000:.2f} us  median of {d["n_pairs"]} pairs, '
               f'min {d["min"] / 1000:.2f} / IQR {d["iqr"][0] / 1000:.2f}-{d["iqr"][1] / 1000:.2f} / max {d["max"] / 1000:.2f} us; '
               f'compute p50 {statistics.median(d["compute_p50_ns"]) / 1000:.2f} us  '
               f'target {d["target"]} ns: {"met" if d["met"] else "NOT met"}')

@@ -567,7 +567,9 @@ fn lockstep(
         if shutdown::requested() {
             return Ok(());
         }
-        d.drain();
+        // Only the state queue while waiting for the plant: the setpoints
+        // are read after the torque (and here only if this tick's is missing).
+        d.drain_states();
         let fresh = d.core.has_fresh_state();
         if d.end_seen {
             return Ok(());
@@ -581,6 +583,9 @@ fn lockstep(
             continue;
         }
         let seq = d.core.state().map_or(0, |s| s.seq);
+        if !d.core.has_setpoint(seq) {
+            d.drain_setpoints();
+        }
         // The setpoint for this state's tick must be here before we answer.
         while !d.core.has_setpoint(seq) {
             if shutdown::requested() {
@@ -595,6 +600,8 @@ fn lockstep(
         let wake = now_ns();
         d.tick(seq, wake, wake);
         d.tick = seq + 1;
+        // the setpoints of the coming ticks, while the plant steps
+        d.drain_setpoints();
         last_progress = now_ns();
     }
 }
