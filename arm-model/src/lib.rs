@@ -60,9 +60,14 @@ impl ArmModel {
     /// Inertia matrix J(q), eq 41 (including the reflected motor inertias J_i n_i²).
     #[inline]
     pub fn inertia(&self, q: &Vector2<f64>) -> Matrix2<f64> {
+        self.inertia_at(q[1].cos())
+    }
+
+    /// J(q) from c2 = cos q2 (its only dependence on q).
+    #[inline]
+    fn inertia_at(&self, c2: f64) -> Matrix2<f64> {
         let p = &self.p;
         let m2 = self.m2();
-        let c2 = q[1].cos();
         let j11 = p.l1 * p.l1 * (p.m1 + m2)
             + m2 * p.l2 * p.l2
             + 2.0 * m2 * p.l1 * p.l2 * c2
@@ -83,7 +88,21 @@ impl ArmModel {
     /// h = m2 l1 l2 sin q2, the factor of every Coriolis/centrifugal term.
     #[inline]
     fn h(&self, q: &Vector2<f64>) -> f64 {
-        self.m2() * self.p.l1 * self.p.l2 * q[1].sin()
+        self.h_at(q[1].sin())
+    }
+
+    #[inline]
+    fn h_at(&self, s2: f64) -> f64 {
+        self.m2() * self.p.l1 * self.p.l2 * s2
+    }
+
+    /// V q̇ from h (see [`Self::coriolis_torque`]).
+    #[inline]
+    fn coriolis_torque_at(h: f64, qd: &Vector2<f64>) -> Vector2<f64> {
+        Vector2::new(
+            -h * (2.0 * qd[0] * qd[1] + qd[1] * qd[1]),
+            h * qd[0] * qd[0],
+        )
     }
 
     /// V(q, q̇) exactly as printed in eq 42. Its product V q̇ is the right
@@ -107,20 +126,20 @@ impl ArmModel {
     /// The Coriolis/centrifugal torque V(q, q̇) q̇ (eq 42 times q̇).
     #[inline]
     pub fn coriolis_torque(&self, q: &Vector2<f64>, qd: &Vector2<f64>) -> Vector2<f64> {
-        let h = self.h(q);
-        Vector2::new(
-            -h * (2.0 * qd[0] * qd[1] + qd[1] * qd[1]),
-            h * qd[0] * qd[0],
-        )
+        Self::coriolis_torque_at(self.h(q), qd)
     }
 
     /// Gravity G(q), eq 43.
     #[inline]
     pub fn gravity(&self, q: &Vector2<f64>) -> Vector2<f64> {
+        self.gravity_at(q[0].sin(), (q[0] + q[1]).sin())
+    }
+
+    /// G from s1 = sin q1 and s12 = sin(q1 + q2).
+    #[inline]
+    fn gravity_at(&self, s1: f64, s12: f64) -> Vector2<f64> {
         let p = &self.p;
         let m2 = self.m2();
-        let s1 = q[0].sin();
-        let s12 = (q[0] + q[1]).sin();
         Vector2::new(
             (p.m1 + m2) * p.g * p.l1 * s1 + m2 * p.g * p.l2 * s12,
             m2 * p.g * p.l2 * s12,
@@ -165,32 +184,15 @@ impl ArmModel {
         qd: &Vector2<f64>,
         tau: &Vector2<f64>,
     ) -> Option<Vector2<f64>> {
-        // The terms of inertia(), coriolis_torque(), gravity() and friction()
-        // written out with sin q2 and cos q2 taken once (one sincos): the
-        // plant's hot loop (41 calls per period). Same operations in the same
-        // order, so bit for bit the same result (tested).
-        let p = &self.p;
-        let m2 = self.m2();
+        // The plant's hot loop (41 calls per period): the same terms as
+        // inertia(), h_vec(), with sin q2 and cos q2 taken once (one
+        // sincos). Same operations in the same order, so bit for bit the
+        // result of the composition (tested against the reference below).
         let (s2, c2) = q[1].sin_cos();
-        let j11 = p.l1 * p.l1 * (p.m1 + m2)
-            + m2 * p.l2 * p.l2
-            + 2.0 * m2 * p.l1 * p.l2 * c2
-            + p.jm1 * p.n1 * p.n1;
-        let j12 = m2 * p.l2 * p.l2 + m2 * p.l1 * p.l2 * c2;
-        let j22 = m2 * p.l2 * p.l2 + p.jm2 * p.n2 * p.n2;
-        let h = m2 * p.l1 * p.l2 * s2;
-        let coriolis = Vector2::new(
-            -h * (2.0 * qd[0] * qd[1] + qd[1] * qd[1]),
-            h * qd[0] * qd[0],
-        );
-        let s1 = q[0].sin();
-        let s12 = (q[0] + q[1]).sin();
-        let gravity = Vector2::new(
-            (p.m1 + m2) * p.g * p.l1 * s1 + m2 * p.g * p.l2 * s12,
-            m2 * p.g * p.l2 * s12,
-        );
-        let hv = coriolis + gravity + self.friction(qd);
-        solve2(&Matrix2::new(j11, j12, j12, j22), &(tau - hv))
+        let hv = Self::coriolis_torque_at(self.h_at(s2), qd)
+            + self.gravity_at(q[0].sin(), (q[0] + q[1]).sin())
+            + self.friction(qd);
+        solve2(&self.inertia_at(c2), &(tau - hv))
     }
 
     /// [`Self::forward_dynamics`] as the composition of the named terms (the
