@@ -163,6 +163,15 @@ fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing()
     assert!(max_e < 0.2, "max |e| {max_e} rad");
     let s = sys.controller_summary();
     assert_eq!(s["swaps"].as_array().unwrap().len(), valid.len());
+    // Each armctl request woke the supervisor (ipc_types::control_wake)
+    // instead of waiting for its next 5 ms round; there were more requests
+    // than valid swaps.
+    let woken = s["control_wakeups"].as_u64().unwrap();
+    assert!(
+        woken >= valid.len() as u64,
+        "{woken} wake-ups for {} swaps",
+        valid.len()
+    );
     assert_eq!(final_status["swaps"].as_array().unwrap().len(), valid.len());
     eprintln!(
         "swap ticks: median work {} ns, max {} ns; normal ticks p50 {} ns; largest torque step {:?}",

@@ -47,6 +47,9 @@ fn server_gone(svc: &ipc_types::ControlService) -> bool {
     svc.dynamic_config().number_of_servers() == 0
 }
 
+/// How often a client looks for its reply.
+const REPLY_POLL: Duration = Duration::from_micros(200);
+
 /// Sends one request and waits (bounded) for the reply.
 pub fn request(t: &Target, req: ControlRequest) -> Result<Answer, NoAnswer> {
     let fail = |m: String| NoAnswer(m);
@@ -81,11 +84,17 @@ pub fn request(t: &Target, req: ControlRequest) -> Result<Answer, NoAnswer> {
             Err(e) => return Err(fail(format!("cannot create client: {e:?}"))),
         }
     };
+    // Best effort: without the wake-up the request waits for the
+    // supervisor's next round (at most 5 ms).
+    let wake = ipc_types::control_wake(&node, &ns, false).ok();
     // A request sent while no server is connected is never delivered: wait for one.
     loop {
         let pending = client
             .send_copy(req)
             .map_err(|e| fail(format!("cannot send: {e:?}")))?;
+        if let Some(w) = &wake {
+            let _ = w.notifier.notify();
+        }
         if pending.number_of_server_connections() > 0 {
             let mut last_check = Instant::now();
             loop {
@@ -122,7 +131,9 @@ pub fn request(t: &Target, req: ControlRequest) -> Result<Answer, NoAnswer> {
                         t.namespace, t.timeout
                     )));
                 }
-                std::thread::sleep(Duration::from_millis(2));
+                // A status is answered within the woken round; swaps and
+                // sets at the loop's next tick (1 ms at 1 kHz).
+                std::thread::sleep(REPLY_POLL);
             }
         }
         if Instant::now() >= deadline {

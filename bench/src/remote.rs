@@ -118,7 +118,7 @@ fn measure(cli: &Cli) -> anyhow::Result<row::Row> {
                     _ => missed += 1,
                 }
             }
-            "remote `status` over loopback TCP: zenoh client → read-only gateway → daemon control service (answered at its next tick) → back; JSON both ways".to_string()
+            "remote `status` over loopback TCP: zenoh client → read-only gateway → daemon control service (its supervisor woken by the request, `ipc_types::control_wake`) → back; JSON both ways".to_string()
         }
         "remote-telemetry-latency" => {
             let sub = remote.subscribe(wire::topic::TELEMETRY)?;

@@ -241,6 +241,7 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         })
         .collect();
     s.rejected_requests = stats.rejected_requests;
+    s.control_wakeups = stats.control_wakeups;
     // The loop's failures (torque) and the supervisor's (telemetry).
     s.publish_failures += stats.publish_failures;
     s.outputs_failed = stats.outputs_failed.clone();

@@ -88,6 +88,8 @@ struct Attached {
     telemetry: ipc_types::Sub<LoopTelemetry>,
     stats: ipc_types::Sub<LoopStats>,
     control: Rr<ControlRequest, ControlReply>,
+    /// Notified after each request (`ipc_types::control_wake`, best effort).
+    wake: Option<ipc_types::Wake>,
 }
 
 enum InFlight {
@@ -172,7 +174,8 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
                 .saturating_duration_since(Instant::now())
                 .max(Duration::from_millis(1))
         } else {
-            Duration::from_millis(1)
+            // the daemon answers a status within its woken round (~0.1 ms)
+            Duration::from_micros(100)
         };
         let mut got = queries.recv_timeout(wait).ok().flatten();
         while let Some(q) = got.take() {
@@ -296,6 +299,7 @@ fn attach(node: &ipc_types::IpcNode, ns: &Namespace) -> Option<Attached> {
                 }
             })?;
             Ok(Attached {
+                wake: ipc_types::control_wake(node, ns, false).ok(),
                 telemetry_svc,
                 telemetry,
                 stats,
@@ -437,7 +441,11 @@ fn handle(
                     },
                 );
             };
-            match a.control.send_copy(r) {
+            let sent = a.control.send_copy(r);
+            if let Some(w) = &a.wake {
+                let _ = w.notifier.notify();
+            }
+            match sent {
                 Ok(p) if p.number_of_server_connections() > 0 => InFlight::Control(p),
                 Ok(_) => {
                     return reply(

@@ -356,7 +356,7 @@ pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
             .iter()
             .map(|t| (ns.service(t), MessagingPattern::PublishSubscribe))
             .collect();
-    for t in [JOINT_STATE, SETPOINT, TORQUE] {
+    for t in [JOINT_STATE, SETPOINT, TORQUE, CONTROL] {
         v.push((ns.service(&format!("{t}/ev")), MessagingPattern::Event));
     }
     v.push((ns.service(CONTROL), MessagingPattern::RequestResponse));
@@ -646,6 +646,15 @@ pub fn topic_event(
         None
     };
     Ok(Wake { notifier, listener })
+}
+
+/// The control service's wake-up: a client notifies it after sending a
+/// request, so the daemon's supervisor, which blocks on it between its
+/// rounds (at most 5 ms), serves the request at once instead of at its next
+/// round. Best effort on the client's side: without it (e.g. every notifier
+/// slot taken) the request is still served at the next round.
+pub fn control_wake(node: &IpcNode, ns: &Namespace, listen: bool) -> Result<Wake, IpcError> {
+    topic_event(node, ns, topic::CONTROL, listen)
 }
 
 /// Creates a publisher, naming the service on failure.

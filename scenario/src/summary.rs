@@ -68,6 +68,10 @@ pub struct ControllerSummary {
     pub swaps: Vec<SwapEntry>,
     /// Control requests refused (unknown law, bad parameter, busy...).
     pub rejected_requests: u64,
+    /// Supervisor rounds started early by a client's wake-up
+    /// (`ipc_types::control_wake`) rather than by the 5 ms round timer.
+    #[serde(default)]
+    pub control_wakeups: u64,
     /// The safe state latched at the end of the run (None: running normally).
     pub safe_state: Option<String>,
     /// Every safe state entered, in order.

@@ -34,6 +34,10 @@ use service::{Control, Server};
 use stats::{Live, StatsTopic, TelemetryTopic, Window};
 use status_line::StatusLine;
 
+/// Longest time between two rounds of the supervisor (loop reports,
+/// telemetry, stats, status line); a request ends the wait early.
+const ROUND: Duration = Duration::from_millis(5);
+
 pub struct Supervisor {
     pub cfg: ScenarioConfig,
     pub rx: Receiver<Report>,
@@ -78,6 +82,17 @@ impl Supervisor {
         let telemetry = node
             .as_ref()
             .and_then(|n| TelemetryTopic::open(n, &self.namespace));
+        // Requests wake this thread (clients notify after sending); without
+        // the event it still serves them every round.
+        let wake = node.as_ref().and_then(|n| {
+            ipc_types::control_wake(n, &self.namespace, true)
+                .map_err(|e| {
+                    tracing::warn!(
+                        "control wake-up unavailable (requests wait up to one round): {e}"
+                    )
+                })
+                .ok()
+        });
 
         let mut control = Control::new(
             self.cfg,
@@ -92,7 +107,17 @@ impl Supervisor {
         let mut series = self.series.map(series::Series::new);
         let mut last_stats = Instant::now();
         loop {
-            std::thread::sleep(Duration::from_millis(5) + self.test_stall);
+            match &wake {
+                Some(w) => {
+                    if w.wait_until(rt_timing::now_ns() + ROUND.as_nanos() as u64) {
+                        st.control_wakeups += 1;
+                    }
+                }
+                None => std::thread::sleep(ROUND),
+            }
+            if !self.test_stall.is_zero() {
+                std::thread::sleep(self.test_stall);
+            }
             let read = telemetry.as_ref().filter(|t| t.has_subscribers());
             // Reports from the loop first, so replies name the newest tick.
             loop {

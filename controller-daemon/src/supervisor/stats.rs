@@ -38,6 +38,8 @@ pub struct Stats {
     pub outputs_failed: Vec<scenario::output::OutputFailure>,
     /// Telemetry samples this thread could not publish (the loop counts its own).
     pub publish_failures: u64,
+    /// Rounds a client's wake-up started early.
+    pub control_wakeups: u64,
 }
 
 impl Stats {
