@@ -881,17 +881,6 @@ pub fn plant_control_service(
         })
 }
 
-/// CLOCK_MONOTONIC now, ns (the clock every process shares).
-fn mono_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out-pointer; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 impl Wake {
     /// Blocks until this event is notified or until `deadline_ns`
     /// (CLOCK_MONOTONIC), whichever is first, then consumes the notifications.
@@ -913,7 +902,7 @@ impl Wake {
             events: libc::POLLIN,
             revents: 0,
         };
-        let now = mono_ns();
+        let now = rt_timing::now_ns();
         if deadline_ns > now {
             let left = deadline_ns - now;
             let ts = libc::timespec {
