@@ -170,6 +170,15 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
     // reset: accepted, then the arm re-enters the trajectory without a jump
     let rec = Recorder::start(&ns);
     std::thread::sleep(Duration::from_millis(200));
+    // Reset only while the trajectory is far from the held position: how far
+    // it is at a given moment depends on when the steps above finished (the
+    // machine's load), and a reset close to it would prove nothing. |q2_d| =
+    // 0.5 |sin(pi t / 2)| alone is above 0.25 rad two thirds of the time.
+    wait_for(
+        "the trajectory 0.25 rad away from the held position",
+        Duration::from_secs(10),
+        || rec.latest_error() > 0.25,
+    );
     let (code, out, err) = armctl(&["reset", "--namespace", &ns]);
     assert_eq!(code, 0, "{out} {err}");
     assert!(out.contains("left hold"), "{out}");
@@ -226,7 +235,7 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
          (largest while holding {hold_steps:.2}, over the recording {max_step:.2}); max |e| {max_e:.3} rad"
     );
     assert!(
-        e_before > 0.05,
+        e_before > 0.15,
         "the trajectory was only {e_before} rad away: this reset proves nothing"
     );
     // The reset tick starts from the hold's reference (the held position, at
@@ -240,9 +249,14 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
         step_at < 1.0,
         "the torque jumped by {step_at} N m at the reset (holding: {hold_steps} N m per tick)"
     );
+    // After the reset tick the error may only grow as the trajectory moves on
+    // (20 ms of it), never by a sizeable part of the distance to it. Measured
+    // from the reset tick's own error, which is the hold's sag (about 0.03 rad
+    // for ct-nominal with the payload), not part of any jump.
     assert!(
-        e_after < 0.25 * e_before,
-        "the error jumped after the reset: {e_after} rad (the trajectory was {e_before} rad away)"
+        e_after - e_at < 0.25 * e_before,
+        "the error jumped after the reset: {e_at} -> {e_after} rad within 20 ticks (the \
+         trajectory was {e_before} rad away)"
     );
 }
 

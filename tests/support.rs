@@ -476,6 +476,8 @@ pub fn wait_for_daemon(ns: &str, timeout: Duration) {
 /// Records every torque command and telemetry record of a namespace in a thread.
 pub struct Recorder {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// max(|e1|, |e2|) of the newest telemetry record, as f64 bits (NaN before any).
+    latest_e: std::sync::Arc<std::sync::atomic::AtomicU64>,
     handle: Option<
         std::thread::JoinHandle<(Vec<ipc_types::TorqueCommand>, Vec<ipc_types::LoopTelemetry>)>,
     >,
@@ -486,6 +488,8 @@ impl Recorder {
         let ns = ipc_types::Namespace::new(ns).unwrap();
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let s2 = stop.clone();
+        let latest_e = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(f64::NAN.to_bits()));
+        let latest2 = latest_e.clone();
         let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         let handle = std::thread::spawn(move || {
             let node = ipc_types::create_node("test-recorder").unwrap();
@@ -503,6 +507,8 @@ impl Recorder {
                     torques.push(*s);
                 }
                 while let Ok(Some(s)) = tm_sub.receive() {
+                    let e = s.e[0].abs().max(s.e[1].abs());
+                    latest2.store(e.to_bits(), std::sync::atomic::Ordering::Relaxed);
                     tele.push(*s);
                 }
             };
@@ -518,8 +524,14 @@ impl Recorder {
             .expect("recorder started");
         Recorder {
             stop,
+            latest_e,
             handle: Some(handle),
         }
+    }
+    /// max(|e1|, |e2|) of the newest telemetry record so far (NaN before any);
+    /// at most one drain period (20 ms) old.
+    pub fn latest_error(&self) -> f64 {
+        f64::from_bits(self.latest_e.load(std::sync::atomic::Ordering::Relaxed))
     }
     pub fn finish(mut self) -> (Vec<ipc_types::TorqueCommand>, Vec<ipc_types::LoopTelemetry>) {
         self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
