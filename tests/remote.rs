@@ -209,6 +209,56 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     ]);
     assert_eq!(code, 2, "{err}");
 
+    // The control events, through the gateway and locally: the same JSON.
+    // A zenoh subscription reaches the gateway a moment after it is
+    // declared, so refused swaps (an event of their own) are sent until one
+    // shows in both streams; after that nothing may be missing.
+    let events_proc = |args: &[&str], log: &str| {
+        let mut a: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        a.extend(["events", "--namespace", &ns, "--duration", "60"].map(String::from));
+        Proc::spawn("armctl", &a, dir.join(log))
+    };
+    let mut ev_remote = events_proc(
+        &["--remote", &ep, "--remote-auth", good.to_str().unwrap()],
+        "events-remote.log",
+    );
+    let mut ev_local = events_proc(&[], "events-local.log");
+    let events_of = |p: &Proc| -> Vec<serde_json::Value> {
+        p.log_text()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .collect()
+    };
+    let has = |p: &Proc, kind: &str, law: &str| {
+        events_of(p)
+            .iter()
+            .any(|e| e["kind"] == kind && e["law"] == law)
+    };
+    let t0 = Instant::now();
+    loop {
+        let (code, _, err) = remote(Some(&good), &["swap", "no-such-law"]);
+        assert_eq!(code, 1, "{err}");
+        let t1 = Instant::now();
+        while t1.elapsed() < Duration::from_secs(1)
+            && !(has(&ev_remote, "swap_refused", "no-such-law")
+                && has(&ev_local, "swap_refused", "no-such-law"))
+        {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if has(&ev_remote, "swap_refused", "no-such-law")
+            && has(&ev_local, "swap_refused", "no-such-law")
+        {
+            break;
+        }
+        assert!(
+            t0.elapsed() < T,
+            "no swap_refused event within {T:?}\nremote:\n{}\nlocal:\n{}\ngateway:\n{}",
+            ev_remote.log_text(),
+            ev_local.log_text(),
+            gw.log_text()
+        );
+    }
+
     // authenticated: the swap goes through and shows locally
     let (code, out, err) = remote(Some(&good), &["swap", "ct-nominal"]);
     assert_eq!(code, 0, "{out} {err}\n{}", gw.log_text());
@@ -222,6 +272,37 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     let (code, _, err) = remote(Some(&good), &["swap", "no-such-law"]);
     assert_eq!(code, 1);
     assert!(err.contains("rejected"), "{err}");
+    // the swap's two events, in order, in both streams, and the same objects
+    let t0 = Instant::now();
+    let applied = |p: &Proc| {
+        events_of(p)
+            .into_iter()
+            .filter(|e| e["kind"] == "swap_requested" || e["kind"] == "swap")
+            .filter(|e| e["law"] == "ct-nominal")
+            .collect::<Vec<_>>()
+    };
+    while !(applied(&ev_remote).len() >= 2 && applied(&ev_local).len() >= 2) {
+        assert!(
+            t0.elapsed() < T,
+            "the swap's events are missing\nremote:\n{}\nlocal:\n{}",
+            ev_remote.log_text(),
+            ev_local.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (r, l) = (applied(&ev_remote), applied(&ev_local));
+    assert_eq!(r, l, "remote and local events differ");
+    assert_eq!(r.len(), 2, "{r:?}");
+    assert_eq!(r[0]["kind"], "swap_requested", "{r:?}");
+    assert_eq!(r[1]["kind"], "swap", "{r:?}");
+    assert_eq!(r[1]["from"], "pd", "{r:?}");
+    assert_eq!(r[1]["to"], "ct-nominal", "{r:?}");
+    assert!(r[1]["tick"].as_u64().unwrap() >= r[0]["tick"].as_u64().unwrap());
+    for p in [&ev_remote, &ev_local] {
+        p.signal(libc::SIGINT);
+    }
+    assert!(ev_remote.wait_ok(T).success(), "{}", ev_remote.log_text());
+    assert!(ev_local.wait_ok(T).success(), "{}", ev_local.log_text());
 
     gw.signal(libc::SIGINT);
     assert!(gw.wait_ok(T).success(), "{}", gw.log_text());

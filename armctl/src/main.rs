@@ -1,6 +1,7 @@
 //! armctl: the operator's command line.
 
 mod client;
+mod events;
 mod foxglove;
 mod gateway_cmd;
 mod inspect;
@@ -91,7 +92,7 @@ fn local_list(cfg: &scenario::ScenarioConfig) -> api::List {
 )]
 struct Cli {
     /// Go through the zenoh gateway at this endpoint (status, list, swap,
-    /// set, reset, stats, monitor, telemetry, plant); docs/remote.md.
+    /// set, reset, stats, monitor, telemetry, events, plant); docs/remote.md.
     #[arg(long, global = true, value_name = "ENDPOINT")]
     remote: Option<String>,
     /// Credentials for --remote (TOML: user, password, [tls]).
@@ -238,6 +239,10 @@ enum Cmd {
     Gateway(gateway_cmd::Args),
     /// A gateway's telemetry stream, one JSON object per line (needs --remote).
     Telemetry(remote::TelemetryArgs),
+    /// Control events as they happen (swaps, parameter changes, safe states,
+    /// faults, resets, plant changes), one JSON object per line, as in a
+    /// recording's /events; locally or through a gateway (--remote).
+    Events(events::EventsArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -352,6 +357,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.cmd {
         Cmd::Gateway(a) => gateway_cmd::run(a),
         Cmd::Telemetry(a) => remote::local_telemetry(a),
+        Cmd::Events(a) => events::local(a),
         Cmd::Plant { cmd } => plant(cmd),
         Cmd::Record(a) => record::run(a),
         Cmd::Inspect(a) => inspect::run(a),

@@ -147,6 +147,7 @@ pub fn run(endpoint: &str, auth: Option<&Path>, cmd: Cmd) -> anyhow::Result<Exit
         }
         Cmd::Monitor { count, target } => monitor(endpoint, auth, count, &target)?,
         Cmd::Telemetry(a) => telemetry(endpoint, auth, &a)?,
+        Cmd::Events(a) => events(endpoint, auth, &a)?,
         Cmd::Plant { cmd } => {
             let (target, kind, text) = match cmd {
                 PlantCmd::Set { set, target } => {
@@ -264,6 +265,41 @@ fn telemetry(endpoint: &str, auth: Option<&Path>, a: &TelemetryArgs) -> anyhow::
         n += 1;
     }
     out.flush()?;
+    drop(out);
+    c.remote.close();
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `armctl --remote E events`: the gateway's forward of the namespace's
+/// control events. Silence is normal (nothing happens), so no timeout
+/// applies to it: `--timeout` bounds only reaching the gateway.
+fn events(
+    endpoint: &str,
+    auth: Option<&Path>,
+    a: &crate::events::EventsArgs,
+) -> anyhow::Result<ExitCode> {
+    use std::io::Write as _;
+    rt_timing::shutdown::install();
+    let until = a.until()?;
+    let c = Conn::open(endpoint, auth, &a.target)?;
+    let sub = c.remote.subscribe(wire::topic::EVENTS).map_err(no_answer)?;
+    eprintln!(
+        "armctl events: namespace {:?} through {endpoint}, waiting for events (Ctrl-C stops)",
+        a.target.namespace
+    );
+    let mut out = std::io::stdout().lock();
+    let mut n = 0;
+    while !a.done(n, until) {
+        let step = until.map_or(Duration::from_secs(1), |u| {
+            u.saturating_duration_since(std::time::Instant::now())
+        });
+        if let Some(s) = recv_until(&sub, step) {
+            out.write_all(&s.payload().to_bytes())?;
+            out.write_all(b"\n")?;
+            out.flush()?;
+            n += 1;
+        }
+    }
     drop(out);
     c.remote.close();
     Ok(ExitCode::SUCCESS)

@@ -8,7 +8,8 @@
 use std::time::{Duration, Instant};
 
 use ipc_types::{
-    ControlReply, ControlRequest, LoopStats, LoopTelemetry, Namespace, PlantReply, PlantRequest,
+    ControlEvent, ControlReply, ControlRequest, LoopStats, LoopTelemetry, Namespace, PlantReply,
+    PlantRequest,
 };
 use zenoh::Wait as _;
 
@@ -87,6 +88,8 @@ struct Attached {
     >,
     telemetry: ipc_types::Sub<LoopTelemetry>,
     stats: ipc_types::Sub<LoopStats>,
+    /// The namespace's control events (daemon and plant), forwarded as they are.
+    events: ipc_types::Sub<ControlEvent>,
     control: Rr<ControlRequest, ControlReply>,
     /// Notified after each request (`ipc_types::control_wake`, best effort).
     wake: Option<ipc_types::Wake>,
@@ -162,7 +165,6 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
     let mut next_pub = Instant::now();
     let mut newest: Option<LoopTelemetry> = None;
     let mut last_sent_tick = None;
-    let mut last_safe = 0u32;
     let mut latest_stats: Option<String> = None;
     let mut last_stats_tick = None;
 
@@ -216,14 +218,13 @@ pub fn run(opts: Options, stop: &dyn Fn() -> bool) -> Result<(), GatewayError> {
         }
         let Some(a) = &attached else { continue };
         while let Ok(Some(s)) = a.telemetry.receive() {
-            let t = *s;
-            for e in wire::events_of(&t, last_safe) {
-                let _ = events_pub
-                    .put(serde_json::to_vec(&e).unwrap_or_default())
-                    .wait();
-            }
-            last_safe = t.safe_state;
-            newest = Some(t);
+            newest = Some(*s);
+        }
+        // Every event, not decimated: the same JSON as a recording's /events
+        // channel and `armctl events` (t unknown here: null; tick and
+        // stamp_ns place it).
+        while let Ok(Some(e)) = a.events.receive() {
+            let _ = events_pub.put(recorder::json::event(&e, f64::NAN)).wait();
         }
         let mut st = None;
         while let Ok(Some(s)) = a.stats.receive() {
@@ -290,6 +291,8 @@ fn attach(node: &ipc_types::IpcNode, ns: &Namespace) -> Option<Attached> {
             let telemetry = ipc_types::subscriber(&telemetry_svc, "telemetry", 256)?;
             let stats_svc = ipc_types::stats_service(node, ns)?;
             let stats = ipc_types::subscriber(&stats_svc, "stats", 1)?;
+            let events_svc = ipc_types::events_service(node, ns)?;
+            let events = ipc_types::subscriber(&events_svc, "events", ipc_types::EVENTS_BUFFER)?;
             let control_svc = ipc_types::control_service(node, ns)?;
             let control = control_svc.client_builder().create().map_err(|e| {
                 ipc_types::IpcError::Iceoryx {
@@ -303,6 +306,7 @@ fn attach(node: &ipc_types::IpcNode, ns: &Namespace) -> Option<Attached> {
                 telemetry_svc,
                 telemetry,
                 stats,
+                events,
                 control,
             })
         };

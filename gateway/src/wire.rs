@@ -23,7 +23,8 @@ pub mod topic {
     pub const TELEMETRY: &str = "telemetry";
     /// Publication and queryable (latest), `api::StatsSnapshot`.
     pub const STATS: &str = "stats";
-    /// Publication, [`super::Event`].
+    /// Publication: every control event of the namespace (daemon and
+    /// plant), the JSON of `recorder::json::event`, one sample per event.
     pub const EVENTS: &str = "events";
 }
 
@@ -209,56 +210,6 @@ impl Telemetry {
     }
 }
 
-/// A swap or a safe-state change, seen in the telemetry stream.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
-pub enum Event {
-    Swap {
-        tick: u64,
-        t: f64,
-        to: String,
-        torque_step: [f64; 2],
-    },
-    SafeState {
-        tick: u64,
-        t: f64,
-        cause: String,
-    },
-    Running {
-        tick: u64,
-        t: f64,
-    },
-}
-
-/// The events one telemetry sample carries, given the safe state of the
-/// previous sample. This belongs on the daemon's own events topic once it
-/// exists: move it there, and forward that topic instead.
-pub fn events_of(t: &LoopTelemetry, previous_safe_state: u32) -> Vec<Event> {
-    let mut v = Vec::new();
-    if t.flags & ipc_types::messages::TELEMETRY_SWAP != 0 {
-        v.push(Event::Swap {
-            tick: t.tick,
-            t: t.t,
-            to: t.controller.as_str().to_string(),
-            torque_step: t.torque_step,
-        });
-    }
-    if t.safe_state != previous_safe_state {
-        v.push(match ipc_types::api::SafeState::from_code(t.safe_state) {
-            Some(s) => Event::SafeState {
-                tick: t.tick,
-                t: t.t,
-                cause: s.name(),
-            },
-            None => Event::Running {
-                tick: t.tick,
-                t: t.t,
-            },
-        });
-    }
-    v
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -301,24 +252,5 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("launch-missiles"));
-    }
-
-    #[test]
-    fn a_swap_flag_and_safe_state_changes_are_events() {
-        let mut t = LoopTelemetry {
-            tick: 5,
-            flags: ipc_types::messages::TELEMETRY_SWAP,
-            controller: ipc_types::LawName::new("pd"),
-            ..Default::default()
-        };
-        assert!(matches!(&events_of(&t, 0)[..], [Event::Swap { to, .. }] if to == "pd"));
-        t.flags = 0;
-        assert!(events_of(&t, 0).is_empty());
-        t.safe_state = ipc_types::SafeCause::StaleState as u32;
-        assert!(
-            matches!(&events_of(&t, 0)[..], [Event::SafeState { cause, .. }] if cause == "stale_state")
-        );
-        t.safe_state = 0;
-        assert!(matches!(&events_of(&t, 3)[..], [Event::Running { .. }]));
     }
 }
