@@ -385,6 +385,17 @@ fn controller_and_traj(test: &str, extra: &[&str]) -> (System, u64) {
     run.ctrl_extra = extra.iter().map(|s| s.to_string()).collect();
     run.plant_extra = vec!["--peer-timeout".into(), "0.01".into()];
     let mut sys = run.start();
+    // Not before its node and services are complete: a process killed while
+    // iceoryx2 creates them leaves their files half made (e.g. write-only
+    // node monitor files), which no later cleanup tells from a live node's,
+    // so they would stay in /dev/shm for good. The plant logs its
+    // "namespace ..." line once everything is open; killed after it, and
+    // before tick 0 (it publishes nothing before its start time, 500 ms
+    // after the spawn), it leaves a dead node, which the next node created
+    // cleans with its services.
+    wait_for("the plant set up", Duration::from_secs(10), || {
+        sys.plant.log_text().contains("plant-sim: namespace ")
+    });
     sys.plant.signal(libc::SIGKILL);
     sys.plant.wait_ok(Duration::from_secs(5));
     let start: u64 = std::fs::read_to_string(format!("/proc/{}/cmdline", sys.ctrl.pid()))
