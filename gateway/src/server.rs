@@ -2,8 +2,9 @@
 //! `Send`), and a zenoh session whose queries it takes from a channel.
 //!
 //! Nothing here touches the control loop: the daemon sees one more
-//! telemetry subscriber, one more stats subscriber and one more control
-//! client, exactly what `armctl record` and `armctl monitor` add.
+//! telemetry subscriber, one more stats subscriber, one more control client
+//! and one more subscriber of the events its supervisor publishes, exactly
+//! what `armctl record` and `armctl monitor` add.
 
 use std::time::{Duration, Instant};
 
