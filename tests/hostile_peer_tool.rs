@@ -345,7 +345,7 @@ fn gen_torque(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<TorqueCommand>
 const LAWS: [&str; 4] = ["nn-feedforwardx", "PD", "ct_exact", "no-such-law"];
 
 fn gen_request(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<ControlRequest>()] {
-    let mut req = match c {
+    let req = match c {
         Class::RandomBytes => {
             let mut out = [0u8; core::mem::size_of::<ControlRequest>()];
             r.fill(&mut out);
@@ -355,7 +355,7 @@ fn gen_request(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<ControlReques
             // A valid kind and flags, so the request reaches the later checks
             // (law name, text, blend window).
             let mut q = ControlRequest::new(RequestKind::Status, "", "");
-            q.kind = r.below(RequestKind::ALL.len() as u64) as u32;
+            q.kind = RequestKind::ALL[r.below(RequestKind::ALL.len() as u64) as usize] as u32;
             q.flags = r.below(2) as u32;
             q.blend_ticks = r.below(100) as u32;
             if r.below(2) == 0 {
@@ -380,7 +380,7 @@ fn gen_request(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<ControlReques
             let mut q = ControlRequest::new(RequestKind::Swap, "nn-feedforward", "");
             q.kind = match r.below(3) {
                 0 => r.boundary_u32(),
-                _ => r.below(RequestKind::ALL.len() as u64) as u32,
+                _ => RequestKind::ALL[r.below(RequestKind::ALL.len() as u64) as usize] as u32,
             };
             q.flags = r.boundary_u32();
             q.blend_ticks = r.boundary_u32();
@@ -401,12 +401,6 @@ fn gen_request(r: &mut Rng, c: Class) -> [u8; core::mem::size_of::<ControlReques
             q
         }
     };
-    // Never a save-state with a usable path: a fuzzer must not write files
-    // wherever the daemon runs. (Load-state only reads, and is refused.)
-    if req.kind == RequestKind::SaveState as u32 && req.text().is_ok() {
-        req.text_len = req.text_len.max(1);
-        req.text[0] = 0xff;
-    }
     bytes_of(&req)
 }
 
@@ -484,7 +478,7 @@ struct ControlCounts {
 
 fn reason_of(text: &str) -> String {
     let t = text.trim_start_matches("rejected: ");
-    const KNOWN: [(&str, &str); 12] = [
+    const KNOWN: [(&str, &str); 11] = [
         ("unknown request kind", "unknown request kind"),
         ("unknown request flag", "unknown request flags"),
         ("law name", "bad law name"),
@@ -493,7 +487,6 @@ fn reason_of(text: &str) -> String {
         ("blend_ticks", "blend too long"),
         ("unknown law", "unknown law"),
         ("override", "override not key=value"),
-        ("load-state", "load-state failed"),
         ("--resume", "nothing to resume"),
         ("a swap is already pending", "swap pending"),
         ("the loop is busy", "loop busy"),

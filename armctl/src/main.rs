@@ -9,6 +9,7 @@ mod record;
 mod remote;
 mod render;
 mod replay;
+mod state_file;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -47,6 +48,41 @@ fn failure_code(e: &anyhow::Error) -> u8 {
 /// the exit code.
 fn answer(t: &Target, req: ControlRequest) -> anyhow::Result<ExitCode> {
     let a = request(t, req)?;
+    say(&a);
+    Ok(exit(a.ok))
+}
+
+/// `armctl save-state`: the daemon's state, written here.
+fn save_state(path: &Path, force: bool, t: &Target) -> anyhow::Result<ExitCode> {
+    let (a, state) = client::state_request(t, &ipc_types::StateRequest::save())?;
+    let Some(state) = state.filter(|_| a.ok) else {
+        say(&a);
+        return Ok(exit(false));
+    };
+    let saved = api::SavedState::from_message(&state)
+        .map_err(|e| anyhow!("the daemon's state does not decode: {e}"))?;
+    state_file::write(path, &saved, force)?;
+    println!(
+        "saved {} numbers of {}'s learned state at tick {} to {}",
+        saved.state.len(),
+        saved.law,
+        saved.tick,
+        path.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `armctl load-state`: the file read here, the state sent to the daemon.
+fn load_state(path: &Path, blend_ticks: u32, t: &Target) -> anyhow::Result<ExitCode> {
+    let saved = state_file::read(path)?;
+    let mut req = Box::new(ipc_types::StateRequest::load(
+        ipc_types::LearnedState::empty(),
+        blend_ticks,
+    ));
+    saved
+        .to_message(&mut req.state)
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let (a, _) = client::state_request(t, &req)?;
     say(&a);
     Ok(exit(a.ok))
 }
@@ -148,15 +184,24 @@ enum Cmd {
         #[command(flatten)]
         target: Target,
     },
-    /// Save the running law's learned state (θ̂, Γ, network weights) to a file.
+    /// Save the running law's learned state (θ̂, Γ, network weights) and its
+    /// parameters to a JSON file. The daemon sends the state; this command
+    /// writes the file (the daemon opens no file).
     SaveState {
         path: PathBuf,
+        /// Replace the file if it exists (atomically).
+        #[arg(long)]
+        force: bool,
         #[command(flatten)]
         target: Target,
     },
-    /// Swap to the law and learned state saved in a file.
+    /// Swap to the law and learned state saved in a file (read here, at most
+    /// 1 MiB, a regular file; sent to the daemon in the request).
     LoadState {
         path: PathBuf,
+        /// Blend the torque over this many ticks (0: the daemon's default).
+        #[arg(long, default_value_t = 0, value_name = "TICKS")]
+        blend_ticks: u32,
         #[command(flatten)]
         target: Target,
     },
@@ -426,20 +471,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(exit(a.ok))
         }
-        Cmd::SaveState { path, target } => {
-            let abs = std::path::absolute(&path).with_context(|| path.display().to_string())?;
-            answer(
-                &target,
-                ControlRequest::new(RequestKind::SaveState, "", &abs.display().to_string()),
-            )
-        }
-        Cmd::LoadState { path, target } => {
-            let abs = std::path::absolute(&path).with_context(|| path.display().to_string())?;
-            answer(
-                &target,
-                ControlRequest::new(RequestKind::LoadState, "", &abs.display().to_string()),
-            )
-        }
+        Cmd::SaveState {
+            path,
+            force,
+            target,
+        } => save_state(&path, force, &target),
+        Cmd::LoadState {
+            path,
+            blend_ticks,
+            target,
+        } => load_state(&path, blend_ticks, &target),
         Cmd::Reset { target } => answer(&target, ControlRequest::new(RequestKind::Reset, "", "")),
         Cmd::Stats { json, target } => {
             let mut sub = StatsSub::new(&target)?;

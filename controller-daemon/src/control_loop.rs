@@ -362,7 +362,7 @@ impl Daemon {
                 flags: FLAG_FINAL_COMMAND,
                 _pad: 0,
             };
-            crate::alloc_count::ipc(|| p.send(cmd));
+            self.s.final_zero_torque = crate::alloc_count::ipc(|| p.send(cmd));
             let _ = crate::alloc_count::ipc(|| self.ports.torque_ev.notifier.notify());
         }
     }
@@ -448,6 +448,14 @@ pub fn run(
         }
     };
     crate::alloc_count::leave_loop();
+    // A bounded realtime run ends like a stopped one: the last command the
+    // plant gets is zero torque, flagged, not the last tick's torque held.
+    if res.is_ok() && !d.s.final_zero_torque && mode == Mode::Realtime {
+        d.final_zero_torque();
+    }
+    // What the loop itself knows (the supervisor's record, when it answers,
+    // is the same and replaces it).
+    d.s.safe_state = d.core.latched().map(|c| c.as_str().to_string());
     d.s.loop_allocations = crate::alloc_count::loop_allocations();
     d.s.loop_wall_s = d.last_wake.saturating_sub(d.first_wake) as f64 * 1e-9;
     d.s.ipc_publish_allocations = crate::alloc_count::ipc_allocations();

@@ -89,6 +89,31 @@ pub struct Cli {
     /// loop's records overflow the channel (dropped records).
     #[arg(long, hide = true, default_value_t = 0)]
     pub test_supervisor_stall_ms: u64,
+    /// Test hook: after this many seconds the supervisor thread blocks for
+    /// good (as it would on a read that never returns), so that the tests see
+    /// the run end, stop and summarise without it.
+    #[arg(long, hide = true, value_name = "S")]
+    pub test_supervisor_wedge_after_s: Option<f64>,
+}
+
+/// How long the end of a run waits for the supervisor thread (its last
+/// round, the replies to waiting requests, the series CSV) before the
+/// summary is written without its figures.
+const SUPERVISOR_STOP_GRACE: Duration = Duration::from_secs(2);
+
+/// Waits at most `grace` for the thread to end; `None` if it did not.
+fn join_within<T>(
+    h: std::thread::JoinHandle<T>,
+    grace: Duration,
+) -> Option<std::thread::Result<T>> {
+    let until = std::time::Instant::now() + grace;
+    while !h.is_finished() {
+        if std::time::Instant::now() >= until {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Some(h.join())
 }
 
 #[global_allocator]
@@ -192,6 +217,9 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         series,
         default_blend_ticks: cli.blend_ticks,
         test_stall: Duration::from_millis(cli.test_supervisor_stall_ms),
+        test_wedge_after: cli
+            .test_supervisor_wedge_after_s
+            .map(Duration::from_secs_f64),
         next_id,
         law: law_name.clone(),
         ready: ready_tx,
@@ -218,12 +246,33 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         ),
     };
     let result = control_loop::run(cli, &cfg, law, fallback, tx.clone(), cmd_rx);
-    let _ = tx.send(supervisor::Report::Done);
+    // The control thread has made its stop; a supervisor that does not take
+    // the news (wedged, or slow past the grace) costs the summary its
+    // figures, never the stop or the summary itself.
+    let _ = tx.send_timeout(supervisor::Report::Done, SUPERVISOR_STOP_GRACE);
     drop(tx);
-    let stats = supervisor
-        .join()
-        .map_err(|_| anyhow::anyhow!("supervisor thread panicked"))?;
     let mut s = result?;
+    let stats = match join_within(supervisor, SUPERVISOR_STOP_GRACE) {
+        Some(Ok(stats)) => stats,
+        Some(Err(_)) => {
+            s.unresponsive_threads.push("supervisor".into());
+            s.exit = "error: the supervisor thread panicked".into();
+            return Ok(s);
+        }
+        None => {
+            tracing::error!(
+                "the supervisor thread did not answer within {} s after the run; \
+                 the summary has no timing figures, swaps or requests from it",
+                SUPERVISOR_STOP_GRACE.as_secs_f64()
+            );
+            s.unresponsive_threads.push("supervisor".into());
+            s.exit = format!(
+                "error: the supervisor thread did not answer within {} s after the run",
+                SUPERVISOR_STOP_GRACE.as_secs_f64()
+            );
+            return Ok(s);
+        }
+    };
     s.wake_lateness_ns = stats.wake_lateness.summary();
     s.period_ns = stats.period.summary();
     s.compute_ns = stats.compute.summary();
@@ -251,7 +300,9 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         .map(|(k, v)| (k.to_string(), *v))
         .collect();
     s.takeovers = stats.takeovers.clone();
-    s.safe_state = stats.final_safe_state.map(str::to_string);
+    if stats.final_safe_state.is_some() {
+        s.safe_state = stats.final_safe_state.map(str::to_string);
+    }
     s.safe_states = stats
         .safe_states
         .iter()

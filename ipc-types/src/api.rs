@@ -18,6 +18,49 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::messages::{DistNs, GapCounts, LoopStats, SafeCause};
+use crate::state::{LearnedState, LearnedStateError, LearnedStateTooBig};
+
+/// A learned state as `armctl save-state` writes it to a file and
+/// `armctl load-state` reads it back (JSON). On the bus it is a
+/// [`LearnedState`]: the parameters as TOML text, the numbers as they are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SavedState {
+    pub law: String,
+    pub tick: u64,
+    pub params: toml::Table,
+    pub state: Vec<f64>,
+}
+
+/// Why a [`LearnedState`] from the bus is not a [`SavedState`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SavedStateError {
+    #[error(transparent)]
+    Message(#[from] LearnedStateError),
+    #[error("the parameters are not a TOML table: {0}")]
+    Params(String),
+}
+
+impl SavedState {
+    /// The message's state, each field checked.
+    pub fn from_message(m: &LearnedState) -> Result<Self, SavedStateError> {
+        let (law, params, state) = m.parts()?;
+        let params: toml::Table =
+            toml::from_str(params).map_err(|e| SavedStateError::Params(e.to_string()))?;
+        Ok(Self {
+            law: law.to_string(),
+            tick: m.tick,
+            params,
+            state: state.to_vec(),
+        })
+    }
+
+    /// Into a message (refused, never cut, if it does not fit).
+    pub fn to_message(&self, out: &mut LearnedState) -> Result<(), LearnedStateTooBig> {
+        let params = toml::to_string(&self.params).unwrap_or_default();
+        out.fill(&self.law, self.tick, &params, &self.state)
+    }
+}
 
 /// A latched hold, by its cause's name on the wire (`"stale_state"`).
 ///

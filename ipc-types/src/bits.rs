@@ -13,6 +13,7 @@
 
 use crate::events::*;
 use crate::messages::*;
+use crate::state::*;
 
 /// Types for which every bit pattern of `size_of::<Self>()` bytes is a valid
 /// value (bytemuck's `AnyBitPattern`, without the dependency).
@@ -109,6 +110,28 @@ any_bit_pattern!(PlantReply {
     text_len: u32,
     tick: u64,
     text: [u8; PLANT_REPLY_TEXT],
+});
+any_bit_pattern!(LearnedState {
+    law: LawName,
+    tick: u64,
+    n: u32,
+    params_len: u32,
+    params: [u8; STATE_PARAMS_TEXT],
+    state: [f64; STATE_NUMBERS],
+});
+any_bit_pattern!(StateRequest {
+    kind: u32,
+    flags: u32,
+    blend_ticks: u32,
+    _pad: u32,
+    state: LearnedState,
+});
+any_bit_pattern!(StateReply {
+    ok: u32,
+    text_len: u32,
+    tick: u64,
+    text: [u8; STATE_REPLY_TEXT],
+    state: LearnedState,
 });
 any_bit_pattern!(DistNs {
     count: u64,
@@ -243,6 +266,12 @@ mod tests {
         });
         roundtrip::<ControlReply>(|r| {
             let _ = r.text();
+        });
+        roundtrip::<StateRequest>(|r| {
+            let _ = (r.kind(), r.state.parts());
+        });
+        roundtrip::<StateReply>(|r| {
+            let _ = (r.text(), r.state.parts());
         });
     }
 

@@ -14,13 +14,17 @@ pub mod bits;
 pub mod events;
 pub mod messages;
 pub mod services;
+pub mod state;
 
 pub use bits::AnyBitPattern;
 pub use events::*;
 pub use messages::*;
 pub use services::*;
+pub use state::*;
 
 /// Bump when any message layout (or the meaning of its bytes) changes; each
 /// type name carries its own `.vN`, bumped with it (v2: the control request's
-/// kind became a plain u32, `arm::ControlRequest.v2`/`arm::ControlReply.v2`).
-pub const LAYOUT_VERSION: u32 = 2;
+/// kind became a plain u32, `arm::ControlRequest.v2`/`arm::ControlReply.v2`;
+/// v3: save-state and load-state left the control request for the state
+/// service, `arm::ControlRequest.v3`, `arm::StateRequest.v1`).
+pub const LAYOUT_VERSION: u32 = 3;

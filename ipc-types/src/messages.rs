@@ -185,7 +185,7 @@ pub struct GapCounts {
     pub latched: u64,
 }
 
-/// Bytes of free text in a control request (parameter overrides, file paths).
+/// Bytes of free text in a control request (parameter overrides).
 pub const REQUEST_TEXT: usize = 1024;
 /// Bytes of free text in a control reply (a message, or JSON for status/list).
 pub const REPLY_TEXT: usize = 16384;
@@ -209,32 +209,22 @@ pub enum RequestKind {
     Set = 2,
     /// Status (reply: JSON).
     Status = 3,
-    /// Save the running law's learned state to the file `text`.
-    SaveState = 4,
-    /// Swap to the law saved in the file `text` (learned state restored).
-    LoadState = 5,
+    // 4 and 5 were save-state and load-state with a file path in `text`;
+    // a learned state now travels in the messages of the state service
+    // (`crate::state`), and the daemon opens no path a peer names.
     /// Leave a latched safe state.
     Reset = 6,
 }
 
 impl RequestKind {
-    pub const ALL: [RequestKind; 7] = [
-        Self::List,
-        Self::Swap,
-        Self::Set,
-        Self::Status,
-        Self::SaveState,
-        Self::LoadState,
-        Self::Reset,
-    ];
+    pub const ALL: [RequestKind; 5] =
+        [Self::List, Self::Swap, Self::Set, Self::Status, Self::Reset];
     pub fn as_str(self) -> &'static str {
         match self {
             Self::List => "list",
             Self::Swap => "swap",
             Self::Set => "set",
             Self::Status => "status",
-            Self::SaveState => "save-state",
-            Self::LoadState => "load-state",
             Self::Reset => "reset",
         }
     }
@@ -269,7 +259,7 @@ pub enum TextError {
 /// Why a control request is refused before it is looked at further.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum RequestError {
-    #[error("unknown request kind {0} (known: 0 list, 1 swap, 2 set, 3 status, 4 save-state, 5 load-state, 6 reset)")]
+    #[error("unknown request kind {0} (known: 0 list, 1 swap, 2 set, 3 status, 6 reset; save-state and load-state are requests of the state service)")]
     UnknownKind(u32),
     #[error("unknown request flag bits 0x{0:x} (known: 0x1 resume)")]
     UnknownFlags(u32),
@@ -296,7 +286,7 @@ impl RequestError {
 }
 
 /// Validates a length-prefixed UTF-8 text field.
-fn checked_text(bytes: &[u8], len: u32) -> Result<&str, TextError> {
+pub(crate) fn checked_text(bytes: &[u8], len: u32) -> Result<&str, TextError> {
     let n = len as usize;
     if n > bytes.len() {
         return Err(TextError::TooLong {
@@ -318,7 +308,7 @@ pub const REQUEST_FLAGS: u32 = REQUEST_RESUME;
 /// every bit pattern a peer can send is a valid value (see [`crate::bits`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("arm::ControlRequest.v2")]
+#[type_name("arm::ControlRequest.v3")]
 pub struct ControlRequest {
     /// A [`RequestKind`] discriminant (any other value is refused by name).
     pub kind: u32,
@@ -357,7 +347,7 @@ impl ControlRequest {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("arm::ControlReply.v2")]
+#[type_name("arm::ControlReply.v3")]
 pub struct ControlReply {
     /// 1 accepted, 0 rejected.
     pub ok: u32,

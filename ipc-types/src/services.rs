@@ -17,7 +17,7 @@ use iceoryx2::service::port_factory::server::ServerCreateError;
 
 use crate::{
     ControlEvent, ControlReply, ControlRequest, JointState, LoopStats, LoopTelemetry, PlantReply,
-    PlantRequest, Setpoint, TorqueCommand,
+    PlantRequest, Setpoint, StateReply, StateRequest, TorqueCommand,
 };
 
 /// Publisher/subscriber/notifier/listener of the inter-process (`ipc`) flavour.
@@ -346,6 +346,8 @@ pub mod topic {
     pub const EVENTS: &str = "events";
     /// The plant's control service (`armctl plant set`).
     pub const PLANT_CONTROL: &str = "plant_control";
+    /// The daemon's learned-state service (`armctl save-state|load-state`).
+    pub const LEARNED_STATE: &str = "learned_state";
 }
 
 /// Every service name of a namespace (for cleanup checks and `armctl`).
@@ -361,6 +363,7 @@ pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
     }
     v.push((ns.service(CONTROL), MessagingPattern::RequestResponse));
     v.push((ns.service(PLANT_CONTROL), MessagingPattern::RequestResponse));
+    v.push((ns.service(LEARNED_STATE), MessagingPattern::RequestResponse));
     for role in [ROLE_PLANT, ROLE_TRAJECTORY] {
         v.push((
             instance_service_name(ns, role),
@@ -840,6 +843,41 @@ pub fn control_service(node: &IpcNode, ns: &Namespace) -> Result<ControlService,
                     "ControlRequest/ControlReply ({}/{} bytes)",
                     core::mem::size_of::<ControlRequest>(),
                     core::mem::size_of::<ControlReply>()
+                )
+            };
+            open_failed(&name, classify_rr(&e), ours, e)
+        })
+}
+
+pub type LearnedStateService = iceoryx2::service::port_factory::request_response::PortFactory<
+    ipc::Service,
+    StateRequest,
+    (),
+    StateReply,
+    (),
+>;
+
+/// The daemon's learned-state service (request-response): one server (the
+/// daemon's supervisor), a few operator clients, one request in flight per
+/// client (a state is ~37 KiB; a client saves or loads one at a time).
+pub fn learned_state_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<LearnedStateService, IpcError> {
+    let name = ns.service(topic::LEARNED_STATE);
+    node.service_builder(&service_name(&name)?)
+        .request_response::<StateRequest, StateReply>()
+        .max_servers(1)
+        .max_clients(8)
+        .max_nodes(64)
+        .max_active_requests_per_client(1)
+        .open_or_create()
+        .map_err(|e| {
+            let ours = || {
+                format!(
+                    "StateRequest/StateReply ({}/{} bytes)",
+                    core::mem::size_of::<StateRequest>(),
+                    core::mem::size_of::<StateReply>()
                 )
             };
             open_failed(&name, classify_rr(&e), ours, e)

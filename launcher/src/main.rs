@@ -394,9 +394,14 @@ fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, U
     ));
     let mut status = 0u8;
     let mut interrupted = false;
+    // Whether tick 0 had come when the stop began, and who had to be killed:
+    // what the final message says when no controller summary was written.
+    let mut stopped_before_tick0 = false;
+    let mut killed: Vec<Process> = Vec::new();
     let outcome = sys.run(&RunOptions::default(), &mut |e, s| match e {
         Event::Signal(_) => {
             interrupted = true;
+            stopped_before_tick0 = rt_timing::now_ns() < s.start_at_ns();
             err(&format!("{prog}: stopping (signal)"));
         }
         Event::Restarting {
@@ -438,9 +443,12 @@ fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, U
         Event::RestartFailed { process, error } => {
             err(&format!("{prog}: restarting {process} failed: {error}; stopping the system"))
         }
-        Event::Killed { pid, .. } => {
+        Event::Killed { process, pid } => {
             status = 1;
-            err(&format!("{prog}: killing {pid} (did not stop in 5 s)"));
+            killed.push(*process);
+            err(&format!(
+                "{prog}: killing {process} (pid {pid}): it did not stop in time after the stop request"
+            ));
         }
         Event::TimedOut | Event::Wake(_) => {}
     });
@@ -514,7 +522,15 @@ fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, U
             Ok(Some(e)) if e.success() => {}
             _ => status = 1,
         }
-    } else if interrupted {
+    } else if killed.contains(&Process::Controller) {
+        err(&format!(
+            "{prog}: no controller summary: controller-daemon did not stop in time after the {} \
+             and was killed (see {})",
+            if interrupted { "stop request" } else { "run" },
+            sys.log_path(Process::Controller).display()
+        ));
+        status = 1;
+    } else if interrupted && stopped_before_tick0 {
         out(&format!("{prog}: stopped before the run started"));
     } else {
         err(&format!(

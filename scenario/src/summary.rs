@@ -90,6 +90,13 @@ pub struct ControllerSummary {
     /// Final θ̂ for laws that estimate θ.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub theta_hat: Option<Vec<f64>>,
+    /// Threads of the daemon that did not answer at the end of the run (the
+    /// summary then lacks their figures; the run fails).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub unresponsive_threads: Vec<String>,
+    /// The last command was the final zero torque (flagged for the plant).
+    #[serde(default)]
+    pub final_zero_torque: bool,
     /// Why the run ended ("completed", "SIGTERM", an error...).
     pub exit: String,
 }

@@ -48,6 +48,8 @@ pub struct Supervisor {
     pub default_blend_ticks: u32,
     /// Test hook (`--test-supervisor-stall-ms`): extra sleep per round.
     pub test_stall: Duration,
+    /// Test hook (`--test-supervisor-wedge-after-s`): block for good then.
+    pub test_wedge_after: Option<Duration>,
     /// The first `next_id` ids were used by scheduled swaps.
     pub next_id: u64,
     /// The law running at start.
@@ -106,7 +108,17 @@ impl Supervisor {
         let mut line = StatusLine::new(self.status_interval);
         let mut series = self.series.map(series::Series::new);
         let mut last_stats = Instant::now();
+        let started = Instant::now();
         loop {
+            if self
+                .test_wedge_after
+                .is_some_and(|w| started.elapsed() >= w)
+            {
+                tracing::warn!("test hook: the supervisor thread blocks for good now");
+                loop {
+                    std::thread::park();
+                }
+            }
             match &wake {
                 Some(w) => {
                     if w.wait_until(rt_timing::now_ns() + ROUND.as_nanos() as u64) {

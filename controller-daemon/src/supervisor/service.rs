@@ -6,6 +6,12 @@
 //!
 //! [`Control`] is the logic, generic over the handle of a waiting request so
 //! that it runs in unit tests without iceoryx2; [`Server`] is the port.
+//!
+//! Two services: `control` (swap, set, reset, status, list) and
+//! `learned_state` (save-state and load-state), whose messages carry the
+//! state itself. Nothing a peer sends names a file: the supervisor opens no
+//! path on anyone's behalf, so no request can make it read, write or wait on
+//! one (docs/remote.md, "What a peer can make the daemon do").
 
 use std::collections::HashMap;
 
@@ -16,24 +22,18 @@ use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::server::ServerCreateError;
 use ipc_types::api;
 use ipc_types::{
-    ControlReply, ControlRequest, ControlService, IpcError, IpcNode, Namespace, RequestError,
-    RequestKind, SafeCause, REQUEST_FLAGS, REQUEST_RESUME,
+    ControlReply, ControlRequest, ControlService, IpcError, IpcNode, LearnedState,
+    LearnedStateError, LearnedStateService, Namespace, RequestError, RequestKind, SafeCause,
+    StateReply, StateRequest, StateRequestKind, REQUEST_FLAGS, REQUEST_RESUME,
 };
 use scenario::ScenarioConfig;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use super::protocol::{state_buf, Event, LoopCmd, Report, SwapCmd};
 use super::stats::{self, Alarm, Live, Stats, SwapRecord};
 
-/// A learned state saved to a file (`armctl save-state`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SavedState {
-    pub law: String,
-    pub tick: u64,
-    pub params: toml::Table,
-    pub state: Vec<f64>,
-}
+// The state service's numbers are the laws' preallocated state buffer.
+const _: () = assert!(ipc_types::STATE_NUMBERS == control_laws::MAX_STATE);
 
 /// Why a request is refused before anything changes. The reply is
 /// `rejected: <this>`, and the refusal is counted by [`Refusal::cause`].
@@ -61,10 +61,16 @@ pub enum Refusal {
     NothingToResume(String),
     #[error("--resume {law}: {error}")]
     Resume { law: String, error: LawError },
-    #[error("load-state {path}: {error}")]
-    LoadState { path: String, error: LoadError },
-    #[error("save-state needs a file path")]
-    NoPath,
+    /// A state request of a kind this daemon does not know.
+    #[error("unknown state request kind {0} (known: 0 save-state, 1 load-state)")]
+    StateKind(u32),
+    #[error("unknown state request flag bits 0x{0:x} (none is defined)")]
+    StateFlags(u32),
+    /// The state's bytes do not decode.
+    #[error("load-state: {0}")]
+    BadState(LearnedStateError),
+    #[error("load-state {law}: {error}")]
+    LoadState { law: String, error: LoadError },
     /// One swap at a time: the others are told to come back.
     #[error("a swap is already pending; try again when it has taken effect")]
     SwapPending,
@@ -81,6 +87,9 @@ impl Refusal {
     pub fn cause(&self) -> &'static str {
         match self {
             Self::Malformed(e) => e.cause(),
+            Self::StateKind(_) => "unknown_kind",
+            Self::StateFlags(_) => "unknown_flags",
+            Self::BadState(e) => e.cause(),
             _ => "refused",
         }
     }
@@ -89,23 +98,21 @@ impl Refusal {
 /// Why `load-state` could not build the saved law.
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
-    #[error("{0}")]
-    Read(std::io::Error),
-    #[error("{0}")]
-    Parse(serde_json::Error),
+    #[error("the parameters are not a TOML table: {0}")]
+    Params(String),
     #[error("{0}")]
     Build(ConfigError),
     #[error("{0}")]
     State(LawError),
 }
 
-/// Why `save-state` could not write the file.
+/// Why `save-state` could not send the state.
 #[derive(Debug, thiserror::Error)]
 pub enum SaveError {
-    #[error("{0}")]
-    Encode(serde_json::Error),
-    #[error("{path}: {error}")]
-    Write { path: String, error: std::io::Error },
+    #[error("the parameters do not encode as TOML: {0}")]
+    Params(String),
+    #[error(transparent)]
+    TooBig(ipc_types::LearnedStateTooBig),
 }
 
 /// What came of a request the loop had to act on.
@@ -138,7 +145,7 @@ pub enum Outcome {
         tick: u64,
         n: usize,
         law: &'static str,
-        path: String,
+        state: Box<LearnedState>,
     },
     SaveFailed {
         tick: u64,
@@ -161,10 +168,15 @@ impl Outcome {
             | Self::SaveFailed { tick, .. }
             | Self::Stopping { tick } => (false, tick),
         };
+        let state = match self {
+            Self::Saved { state, .. } => Some(state.clone()),
+            _ => None,
+        };
         Reply {
             ok,
             tick,
             text: self.to_string(),
+            state,
         }
     }
 }
@@ -199,9 +211,9 @@ impl std::fmt::Display for Outcome {
                 "rejected at tick {tick}: the cause {} is still present; still holding",
                 cause.as_str()
             ),
-            Self::Saved { tick, n, law, path } => write!(
+            Self::Saved { tick, n, law, .. } => write!(
                 f,
-                "saved {n} numbers of {law}'s learned state at tick {tick} to {path}"
+                "sent {n} numbers of {law}'s learned state at tick {tick}"
             ),
             Self::SaveFailed { error, .. } => write!(f, "cannot save: {error}"),
             Self::Stopping { .. } => write!(f, "the daemon is stopping"),
@@ -215,6 +227,8 @@ pub struct Reply {
     pub ok: bool,
     pub tick: u64,
     pub text: String,
+    /// A save-state's learned state (state service only).
+    pub state: Option<Box<LearnedState>>,
 }
 
 impl Reply {
@@ -223,6 +237,7 @@ impl Reply {
             ok: false,
             tick,
             text: format!("rejected: {why}"),
+            state: None,
         }
     }
 
@@ -233,11 +248,13 @@ impl Reply {
                 ok: true,
                 tick,
                 text,
+                state: None,
             },
             Err(e) => Self {
                 ok: false,
                 tick,
                 text: format!("cannot encode the reply: {e}"),
+                state: None,
             },
         }
     }
@@ -253,18 +270,23 @@ fn max_blend_ticks(cfg: &ScenarioConfig) -> u32 {
     (cfg.timing.rate_hz * 60.0).min(u32::MAX as f64) as u32
 }
 
+/// What a waiting request asked the loop for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Asked {
+    Control(RequestKind),
+    State(StateRequestKind),
+}
+
 /// A request the loop has yet to act on, with the handle to answer it by.
 struct Waiting<R> {
     req: R,
-    kind: RequestKind,
-    /// save-state's file.
-    path: String,
+    asked: Asked,
 }
 
 enum Handled {
     Now(Reply),
     /// Sent to the loop as command `id`; answered when its report comes.
-    Wait(u64, String),
+    Wait(u64),
 }
 
 /// The control service's logic: requests in, commands to the loop and
@@ -310,8 +332,9 @@ impl<R> Control<R> {
     pub fn swap_pending(&self) -> bool {
         self.waiting.values().any(|w| {
             matches!(
-                w.kind,
-                RequestKind::Swap | RequestKind::Set | RequestKind::LoadState
+                w.asked,
+                Asked::Control(RequestKind::Swap | RequestKind::Set)
+                    | Asked::State(StateRequestKind::Load)
             )
         })
     }
@@ -331,7 +354,7 @@ impl<R> Control<R> {
             .as_ref()
             .ok()
             .and_then(|(kind, law, text)| match kind {
-                RequestKind::Swap | RequestKind::LoadState => Some((law.clone(), text.clone())),
+                RequestKind::Swap => Some((law.clone(), text.clone())),
                 RequestKind::Set => Some((live.law.clone(), text.clone())),
                 _ => None,
             });
@@ -341,11 +364,12 @@ impl<R> Control<R> {
         });
         match handled {
             Ok((_, Handled::Now(reply))) => Some((req, reply)),
-            Ok((kind, Handled::Wait(id, path))) => {
+            Ok((kind, Handled::Wait(id))) => {
                 if let Some((law, text)) = &asked {
                     self.events.swap_requested(live.tick, law, &live.law, text);
                 }
-                self.waiting.insert(id, Waiting { req, kind, path });
+                let asked = Asked::Control(kind);
+                self.waiting.insert(id, Waiting { req, asked });
                 None
             }
             Err(e) => {
@@ -377,11 +401,9 @@ impl<R> Control<R> {
                     .try_send(LoopCmd::Reset { id })
                     .map_err(|_| Refusal::LoopBusy)?;
                 self.next_id += 1;
-                Ok(Handled::Wait(id, String::new()))
+                Ok(Handled::Wait(id))
             }
-            RequestKind::Swap | RequestKind::Set | RequestKind::LoadState
-                if self.swap_pending() =>
-            {
+            RequestKind::Swap | RequestKind::Set if self.swap_pending() => {
                 Err(Refusal::SwapPending)
             }
             RequestKind::Swap => {
@@ -393,10 +415,58 @@ impl<R> Control<R> {
                 let (built, params) = self.prepare(&live.law, text, false, live)?;
                 self.send_swap(built, params, true, 0)
             }
-            RequestKind::SaveState => {
-                if text.is_empty() {
-                    return Err(Refusal::NoPath);
+        }
+    }
+
+    /// Serves one request of the state service, as [`Control::request`]
+    /// does one of the control service.
+    pub fn state_request(
+        &mut self,
+        r: &StateRequest,
+        req: R,
+        live: &Live,
+        st: &mut Stats,
+    ) -> Option<(R, Reply)> {
+        let kind = r.kind().ok();
+        let loaded =
+            (kind == Some(StateRequestKind::Load)).then(|| r.state.law.as_str().to_string());
+        match self.handle_state(r) {
+            Ok(Handled::Now(reply)) => Some((req, reply)),
+            Ok(Handled::Wait(id)) => {
+                if let Some(law) = &loaded {
+                    self.events
+                        .swap_requested(live.tick, law, &live.law, "(load-state)");
                 }
+                let asked = Asked::State(kind.unwrap_or(StateRequestKind::Save));
+                self.waiting.insert(id, Waiting { req, asked });
+                None
+            }
+            Err(e) => {
+                st.count_rejected(e.cause());
+                if let Some(law) = &loaded {
+                    self.events
+                        .swap_refused(live.tick, law, e.cause(), &e.to_string());
+                }
+                Some((req, Reply::rejected(live.tick, &e)))
+            }
+        }
+    }
+
+    fn handle_state(&mut self, r: &StateRequest) -> Result<Handled, Refusal> {
+        let kind = r.kind().map_err(Refusal::StateKind)?;
+        if r.flags != 0 {
+            return Err(Refusal::StateFlags(r.flags));
+        }
+        let max = max_blend_ticks(&self.cfg);
+        if r.blend_ticks > max {
+            return Err(RequestError::BlendTooLong {
+                got: r.blend_ticks,
+                max,
+            }
+            .into());
+        }
+        match kind {
+            StateRequestKind::Save => {
                 let id = self.next_id;
                 self.cmd_tx
                     .try_send(LoopCmd::SaveState {
@@ -405,10 +475,11 @@ impl<R> Control<R> {
                     })
                     .map_err(|_| Refusal::LoopBusy)?;
                 self.next_id += 1;
-                Ok(Handled::Wait(id, text.to_string()))
+                Ok(Handled::Wait(id))
             }
-            RequestKind::LoadState => {
-                let (built, params) = self.load(text)?;
+            StateRequestKind::Load if self.swap_pending() => Err(Refusal::SwapPending),
+            StateRequestKind::Load => {
+                let (built, params) = self.load(&r.state)?;
                 self.send_swap(built, params, false, r.blend_ticks)
             }
         }
@@ -478,20 +549,28 @@ impl<R> Control<R> {
         Ok((built, params))
     }
 
-    fn load(&self, path: &str) -> Result<(Box<dyn Controller>, toml::Table), Refusal> {
+    /// Builds the law of a state that came in a message (every field of it
+    /// checked first) and restores its learned state.
+    fn load(&self, m: &LearnedState) -> Result<(Box<dyn Controller>, toml::Table), Refusal> {
+        let (law, params, numbers) = m.parts().map_err(Refusal::BadState)?;
+        if control_laws::find(law).is_none() {
+            return Err(Refusal::UnknownLaw {
+                law: law.to_string(),
+                known: scenario::law_names().join(", "),
+            });
+        }
         let fail = |error| Refusal::LoadState {
-            path: path.to_string(),
+            law: law.to_string(),
             error,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| fail(LoadError::Read(e)))?;
-        let saved: SavedState =
-            serde_json::from_str(&text).map_err(|e| fail(LoadError::Parse(e)))?;
-        let mut built = control_laws::build(&saved.law, &saved.params, &self.cfg.law_context())
+        let params: toml::Table =
+            toml::from_str(params).map_err(|e| fail(LoadError::Params(e.to_string())))?;
+        let mut built = control_laws::build(law, &params, &self.cfg.law_context())
             .map_err(|e| fail(LoadError::Build(e)))?;
         built
-            .read_state(&saved.state)
+            .read_state(numbers)
             .map_err(|e| fail(LoadError::State(e)))?;
-        Ok((built, saved.params))
+        Ok((built, params))
     }
 
     fn send_swap(
@@ -521,7 +600,7 @@ impl<R> Control<R> {
             .map_err(|_| Refusal::LoopBusyWithSwaps)?;
         self.next_id += 1;
         self.params_in_flight = Some(params);
-        Ok(Handled::Wait(id, String::new()))
+        Ok(Handled::Wait(id))
     }
 
     /// Takes in one report of the loop (all but `Tick` and `Done`, which the
@@ -696,26 +775,20 @@ impl<R> Control<R> {
                 buf,
             }) => {
                 let w = self.waiting.remove(&id)?;
-                let saved = SavedState {
-                    law: law.into(),
-                    tick,
-                    params: self.law_params.clone(),
-                    state: buf[..n].to_vec(),
-                };
-                let written = serde_json::to_string_pretty(&saved)
-                    .map_err(SaveError::Encode)
-                    .and_then(|t| {
-                        std::fs::write(&w.path, t + "\n").map_err(|error| SaveError::Write {
-                            path: w.path.clone(),
-                            error,
-                        })
+                let mut state = Box::new(LearnedState::empty());
+                let packed = toml::to_string(&self.law_params)
+                    .map_err(|e| SaveError::Params(e.to_string()))
+                    .and_then(|params| {
+                        state
+                            .fill(law, tick, &params, &buf[..n])
+                            .map_err(SaveError::TooBig)
                     });
-                let outcome = match written {
+                let outcome = match packed {
                     Ok(()) => Outcome::Saved {
                         tick,
                         n,
                         law,
-                        path: w.path,
+                        state,
                     },
                     Err(error) => Outcome::SaveFailed { tick, error },
                 };
@@ -843,13 +916,21 @@ pub enum ServeError {
     Serve(ServerCreateError),
 }
 
-/// A request held until the loop has acted on it.
-pub type Active = ActiveRequest<ipc::Service, ControlRequest, (), ControlReply, ()>;
+/// A request held until the loop has acted on it, of either service.
+pub enum Active {
+    Control(ActiveRequest<ipc::Service, ControlRequest, (), ControlReply, ()>),
+    State(ActiveRequest<ipc::Service, StateRequest, (), StateReply, ()>),
+}
 
-/// The control service's server port (the namespace has one: its daemon).
+type ServerPort<Q, A> = iceoryx2::port::server::Server<ipc::Service, Q, (), A, ()>;
+
+/// The daemon's server ports: the control service and the learned-state
+/// service (the namespace has one server of each: its daemon).
 pub struct Server {
     _service: ControlService,
-    port: iceoryx2::port::server::Server<ipc::Service, ControlRequest, (), ControlReply, ()>,
+    port: ServerPort<ControlRequest, ControlReply>,
+    _state_service: LearnedStateService,
+    state_port: ServerPort<StateRequest, StateReply>,
 }
 
 impl Server {
@@ -863,9 +944,19 @@ impl Server {
             }
             Err(e) => return Err(ServeError::Serve(e)),
         };
+        let state_service = ipc_types::learned_state_service(node, ns).map_err(ServeError::Open)?;
+        let state_port = match state_service.server_builder().create() {
+            Ok(p) => p,
+            Err(ServerCreateError::ExceedsMaxSupportedServers) => {
+                return Err(ServeError::AnotherCommander(ns.as_str().to_string()))
+            }
+            Err(e) => return Err(ServeError::Serve(e)),
+        };
         Ok(Self {
             _service: service,
             port,
+            _state_service: state_service,
+            state_port,
         })
     }
 
@@ -875,7 +966,15 @@ impl Server {
             // A copy of plain integers and bytes: any bit pattern a peer
             // wrote is a valid ControlRequest; `decode` judges it.
             let r = *req;
-            if let Some((req, reply)) = control.request(&r, req, live, st) {
+            if let Some((req, reply)) = control.request(&r, Active::Control(req), live, st) {
+                answer(req, &reply);
+            }
+        }
+        while let Ok(Some(req)) = self.state_port.receive() {
+            // ~37 KiB of plain integers, floats and bytes; `handle_state` judges it.
+            let r: &StateRequest = &req;
+            let r = Box::new(*r);
+            if let Some((req, reply)) = control.state_request(&r, Active::State(req), live, st) {
                 answer(req, &reply);
             }
         }
@@ -884,7 +983,21 @@ impl Server {
 
 /// A client that went away meanwhile just misses its reply.
 pub fn answer(req: Active, reply: &Reply) {
-    let _ = req.send_copy(reply.wire());
+    match req {
+        Active::Control(req) => {
+            let _ = req.send_copy(reply.wire());
+        }
+        Active::State(req) => {
+            if let Ok(sample) = req.loan_uninit() {
+                let mut sample =
+                    sample.write_payload(StateReply::new(reply.ok, reply.tick, &reply.text));
+                if let Some(state) = &reply.state {
+                    sample.state = **state;
+                }
+                let _ = sample.send();
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -986,14 +1099,7 @@ mod tests {
         r.flags = REQUEST_RESUME;
         let t = rejected(ask(&mut c, r, &live, &mut st));
         assert!(t.contains("has not run before"), "{t}");
-        let t = rejected(ask(
-            &mut c,
-            ControlRequest::new(RequestKind::SaveState, "", ""),
-            &live,
-            &mut st,
-        ));
-        assert!(t.contains("save-state needs a file path"), "{t}");
-        assert_eq!(st.rejected_requests_by_cause["refused"], 6);
+        assert_eq!(st.rejected_requests_by_cause["refused"], 5);
         assert!(rx.is_empty());
     }
 
@@ -1044,7 +1150,8 @@ mod tests {
                 ok: true,
                 tick: 1234,
                 text: "accepted at tick 1234: ct-nominal -> pd, torque step [0.500, 0.062] N m"
-                    .into()
+                    .into(),
+                state: None,
             }
         );
         assert_eq!(live.law, "pd");
@@ -1093,7 +1200,8 @@ mod tests {
             Reply {
                 ok: false,
                 tick: 55,
-                text: "the daemon is stopping".into()
+                text: "the daemon is stopping".into(),
+                state: None,
             }
         );
         assert!(c.stopping(56).is_empty());
@@ -1234,5 +1342,128 @@ mod tests {
         assert!(
             matches!(rx.try_recv(), Ok(LoopCmd::Swap(cmd)) if cmd.law.name() == "pd" && cmd.transfer)
         );
+    }
+
+    fn ask_state(
+        c: &mut Control<u32>,
+        r: &StateRequest,
+        live: &Live,
+        st: &mut Stats,
+    ) -> Option<(u32, Reply)> {
+        c.state_request(r, 7, live, st)
+    }
+
+    /// What `armctl load-state` sends for a state of `law`.
+    fn load_of(law: &str, params: &str, numbers: &[f64]) -> Box<StateRequest> {
+        let mut r = Box::new(StateRequest::save());
+        r.kind = StateRequestKind::Load as u32;
+        r.state.fill(law, 0, params, numbers).unwrap();
+        r
+    }
+
+    #[test]
+    fn save_state_sends_the_running_law_s_state_and_parameters_in_the_reply() {
+        let (mut c, rx) = control(4);
+        let (mut live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        assert!(ask_state(&mut c, &StateRequest::save(), &live, &mut st).is_none());
+        let Ok(LoopCmd::SaveState { id, mut buf }) = rx.try_recv() else {
+            panic!("no save command sent to the loop")
+        };
+        buf[..3].copy_from_slice(&[1.5, -2.0, 3.25]);
+        let (handle, reply) = c
+            .on_report(
+                Report::Event(Event::StateSaved {
+                    id,
+                    tick: 900,
+                    law: "ct-nominal",
+                    n: 3,
+                    buf,
+                }),
+                &mut live,
+                &mut st,
+            )
+            .expect("the save is answered");
+        assert_eq!(handle, 7);
+        assert!(reply.ok, "{reply:?}");
+        let saved =
+            ipc_types::api::SavedState::from_message(reply.state.as_ref().expect("a state"))
+                .unwrap();
+        assert_eq!(saved.law, "ct-nominal");
+        assert_eq!(saved.tick, 900);
+        assert_eq!(saved.state, vec![1.5, -2.0, 3.25]);
+        assert_eq!(saved.params, c.cfg.law_params("ct-nominal"));
+    }
+
+    #[test]
+    fn load_state_builds_the_law_from_the_message_and_refuses_bad_states_by_cause() {
+        let (mut c, rx) = control(4);
+        let (live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        // adaptive-indirect's own state, as a save would give it
+        let spec = control_laws::find("adaptive-indirect").unwrap();
+        let law = control_laws::build(
+            "adaptive-indirect",
+            &(spec.defaults)(),
+            &c.cfg.law_context(),
+        )
+        .unwrap();
+        let mut buf = vec![0.0; control_laws::MAX_STATE];
+        let n = law.write_state(&mut buf);
+        let params = toml::to_string(&(spec.defaults)()).unwrap();
+        let good = load_of("adaptive-indirect", &params, &buf[..n]);
+        assert!(ask_state(&mut c, &good, &live, &mut st).is_none());
+        assert!(
+            matches!(rx.try_recv(), Ok(LoopCmd::Swap(cmd)) if cmd.law.name() == "adaptive-indirect")
+        );
+        assert!(c.swap_pending());
+        let t = rejected(ask_state(&mut c, &good, &live, &mut st));
+        assert!(t.contains("a swap is already pending"), "{t}");
+
+        let (mut c, rx) = control(4);
+        let mut nan = load_of("adaptive-indirect", &params, &buf[..n]);
+        nan.state.state[2] = f64::NAN;
+        let t = rejected(ask_state(&mut c, &nan, &live, &mut st));
+        assert!(t.contains("number 2 of the state is not finite"), "{t}");
+        let short = load_of("adaptive-indirect", &params, &buf[..n - 1]);
+        let t = rejected(ask_state(&mut c, &short, &live, &mut st));
+        assert!(t.contains("load-state adaptive-indirect"), "{t}");
+        let t = rejected(ask_state(
+            &mut c,
+            &load_of("no-such", "", &[]),
+            &live,
+            &mut st,
+        ));
+        assert!(t.contains("unknown law \"no-such\""), "{t}");
+        let t = rejected(ask_state(
+            &mut c,
+            &load_of("pd", "kp = [", &[]),
+            &live,
+            &mut st,
+        ));
+        assert!(t.contains("not a TOML table"), "{t}");
+        let mut odd = load_of("pd", "", &[]);
+        odd.kind = 7;
+        let t = rejected(ask_state(&mut c, &odd, &live, &mut st));
+        assert!(t.contains("unknown state request kind 7"), "{t}");
+        let mut odd = load_of("pd", "", &[]);
+        odd.flags = 2;
+        let t = rejected(ask_state(&mut c, &odd, &live, &mut st));
+        assert!(t.contains("flag bits 0x2"), "{t}");
+        let mut odd = load_of("pd", "", &[]);
+        odd.state.n = u32::MAX;
+        let t = rejected(ask_state(&mut c, &odd, &live, &mut st));
+        assert!(t.contains("beyond the 4096-number state field"), "{t}");
+        let by = &st.rejected_requests_by_cause;
+        assert_eq!(
+            (
+                by["non_finite"],
+                by["refused"],
+                by["unknown_kind"],
+                by["unknown_flags"],
+                by["state_too_long"]
+            ),
+            (1, 3 + 1, 1, 1, 1),
+            "{by:?}"
+        );
+        assert!(rx.is_empty(), "a refused state reached the loop");
     }
 }
