@@ -3,58 +3,16 @@
 //! over loopback TLS (it creates no iceoryx2 node). The gateway requires
 //! both a client certificate (mTLS) and a user/password.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use system_tests::*;
 
 const T: Duration = Duration::from_secs(30);
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// A CA, the gateway's certificate (for 127.0.0.1) and a client's
-/// (`operator-alice`), written as PEM into `dir`.
-fn make_certs(dir: &Path) {
-    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
-    let ca_key = KeyPair::generate().unwrap();
-    let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
-    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    ca.distinguished_name
-        .push(DnType::CommonName, "remote-test CA");
-    let ca_cert = ca.self_signed(&ca_key).unwrap();
-    std::fs::write(dir.join("ca.pem"), ca_cert.pem()).unwrap();
-    let issuer = Issuer::new(ca, ca_key);
-    for (name, sans, cn) in [
-        (
-            "gateway",
-            vec!["127.0.0.1".to_string(), "localhost".into()],
-            "gateway",
-        ),
-        ("alice", vec!["alice.example".to_string()], "operator-alice"),
-    ] {
-        let key = KeyPair::generate().unwrap();
-        let mut p = CertificateParams::new(sans).unwrap();
-        p.distinguished_name.push(DnType::CommonName, cn);
-        let cert = p.signed_by(&key, &issuer).unwrap();
-        std::fs::write(dir.join(format!("{name}.pem")), cert.pem()).unwrap();
-        write(dir, &format!("{name}-key.pem"), &key.serialize_pem());
-    }
-}
-
-/// Writes a file only its owner reads (they hold secrets).
-fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
-    use std::os::unix::fs::PermissionsExt;
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
-    p
-}
+#[path = "remote_common.rs"]
+mod remote_common;
+use remote_common::*;
 
 fn controller(ns: &str) -> String {
     status(ns)["controller"]
@@ -309,7 +267,8 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     let log = gw.log_text();
     assert!(
         log.lines()
-            .any(|l| l.contains("ACCEPTED swap ct-nominal") && l.contains("cert_cn=operator-alice")),
+            .any(|l| l.contains("ACCEPTED \"swap\" \"ct-nominal\"")
+                && l.contains("from operator \"alice\"")),
         "{log}"
     );
     assert!(log.contains("stopped"), "{log}");
@@ -350,7 +309,7 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     ro.signal(libc::SIGTERM);
     assert!(ro.wait_ok(T).success(), "{}", ro.log_text());
     assert!(
-        ro.log_text().contains("REFUSED swap pd"),
+        ro.log_text().contains("REFUSED \"swap\" \"pd\""),
         "{}",
         ro.log_text()
     );

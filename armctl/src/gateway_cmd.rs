@@ -13,7 +13,9 @@ pub struct Args {
     /// Namespace of the system to expose.
     #[arg(long, default_value = "default", value_name = "NS")]
     namespace: String,
-    /// Listen for remote peers here (a tls/ endpoint when the auth file has [tls]).
+    /// Listen for remote peers here (a tls/ endpoint when the auth file has
+    /// [tls]). Default: tcp/127.0.0.1:7447, this host only; name another
+    /// address (e.g. tls/0.0.0.0:7447) to be reached from other machines.
     #[arg(long, value_name = "ENDPOINT", conflicts_with = "connect")]
     listen: Option<String>,
     /// Connect to a zenoh router instead of listening.
@@ -26,6 +28,10 @@ pub struct Args {
     /// Authentication file (TOML: users_file, [tls]); see docs/remote.md.
     #[arg(long, value_name = "FILE")]
     auth: Option<PathBuf>,
+    /// Accept control with user/password over plain tcp/ (authenticated, not
+    /// encrypted; a warning is logged). Without it such a gateway refuses to start.
+    #[arg(long)]
+    insecure_plaintext: bool,
     /// Telemetry samples forwarded per second (the newest at each period).
     #[arg(long, default_value_t = 100.0, value_name = "HZ")]
     telemetry_hz: f64,
@@ -34,8 +40,9 @@ pub struct Args {
     request_timeout: f64,
 }
 
-/// The default: every interface, zenoh's usual port.
-const DEFAULT_LISTEN: &str = "tcp/0.0.0.0:7447";
+/// This host only, zenoh's usual port: reaching the gateway from another
+/// machine is a decision, named with --listen.
+const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     rt_timing::shutdown::install();
@@ -60,6 +67,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         reach,
         allow_control: a.allow_control,
         auth,
+        insecure_plaintext: a.insecure_plaintext,
         telemetry_hz: a.telemetry_hz,
         request_timeout: Duration::from_secs_f64(a.request_timeout),
     };

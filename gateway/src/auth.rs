@@ -47,6 +47,11 @@ pub struct ServerTls {
     /// mTLS: refuse any client without a certificate signed by `ca`.
     #[serde(default = "yes")]
     pub require_client_cert: bool,
+    /// Certificate common names that may change the system (`--allow-control`
+    /// without a users file needs them: zenoh's access control admits a
+    /// change only from the session whose certificate carries that name).
+    #[serde(default)]
+    pub operators: Vec<String>,
 }
 
 fn yes() -> bool {
@@ -60,6 +65,24 @@ pub struct GatewayAuth {
     /// zenoh usrpwd dictionary: one `user:password` per line.
     pub users_file: Option<PathBuf>,
     pub tls: Option<ServerTls>,
+    /// The user names of `users_file` (read at load).
+    #[serde(skip)]
+    pub users: Vec<String>,
+}
+
+/// What may name an operator: it becomes one chunk of a zenoh key
+/// (`arm/NS/control/op/NAME`) and a subject of zenoh's access control.
+pub fn check_operator_name(name: &str) -> Result<(), String> {
+    if name.is_empty() || name.len() > 64 {
+        return Err("must be 1 to 64 characters".into());
+    }
+    if !name
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+    {
+        return Err("only ASCII letters, digits, '-', '_' and '.' are allowed".into());
+    }
+    Ok(())
 }
 
 /// TLS settings of a client.
@@ -156,7 +179,17 @@ impl GatewayAuth {
                 .filter(|(_, l)| !l.trim().is_empty())
             {
                 match l.split_once(':') {
-                    Some((u, pw)) if !u.is_empty() && !pw.is_empty() => {}
+                    Some((u, pw)) if !u.is_empty() && !pw.is_empty() => {
+                        check_operator_name(u).map_err(|why| {
+                            bad(
+                                file,
+                                "users_file",
+                                &p,
+                                format!("line {}: user {u:?}: {why}", i + 1),
+                            )
+                        })?;
+                        a.users.push(u.to_string());
+                    }
                     _ => {
                         return Err(bad(
                             file,
@@ -178,8 +211,26 @@ impl GatewayAuth {
             t.cert = resolve(file, "tls.cert", &t.cert)?;
             t.key = resolve(file, "tls.key", &t.key)?;
             warn_if_readable_by_others(&t.key);
+            for n in &t.operators {
+                check_operator_name(n)
+                    .map_err(|why| bad(file, "tls.operators", Path::new(n), why))?;
+            }
         }
         Ok(a)
+    }
+
+    /// Can every session be told apart by who it is? usrpwd names every
+    /// session's user; mTLS names its certificate.
+    pub fn every_session_has_an_identity(&self) -> bool {
+        !self.users.is_empty() || self.tls.as_ref().is_some_and(|t| t.require_client_cert)
+    }
+
+    /// The certificate names allowed to control (empty without mTLS).
+    pub fn cert_operators(&self) -> &[String] {
+        match &self.tls {
+            Some(t) if t.require_client_cert => &t.operators,
+            _ => &[],
+        }
     }
 
     /// Applies it to the gateway's zenoh configuration.
@@ -233,6 +284,27 @@ impl GatewayAuth {
 }
 
 impl ClientAuth {
+    /// The name this client controls under (`arm/NS/control/op/NAME`): its
+    /// user, else its certificate's common name. The gateway's access
+    /// control lets the request through only if the session really is that.
+    pub fn operator(&self) -> Option<String> {
+        if let Some(u) = &self.user {
+            return Some(u.clone());
+        }
+        let cert = self.tls.as_ref()?.cert.as_ref()?;
+        let pem = std::fs::read(cert).ok()?;
+        let (_, pem) = x509_parser::pem::parse_x509_pem(&pem).ok()?;
+        let x509 = pem.parse_x509().ok()?;
+        let cn = x509
+            .subject()
+            .iter_common_name()
+            .next()?
+            .as_str()
+            .ok()?
+            .to_string();
+        Some(cn)
+    }
+
     pub fn load(file: &Path) -> Result<Self, AuthError> {
         let mut a: Self = read_toml(file)?;
         if a.password.is_some() && a.password_file.is_some() {

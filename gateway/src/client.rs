@@ -32,6 +32,9 @@ pub struct Remote {
     endpoint: String,
     namespace: String,
     timeout: Duration,
+    /// Who this session controls as (its user, else its certificate's
+    /// common name): changes go to that operator's key.
+    operator: Option<String>,
 }
 
 /// True if a TCP connection to the endpoint's address opens: something
@@ -63,6 +66,7 @@ impl Remote {
                 endpoint: endpoint.to_string(),
                 namespace: namespace.to_string(),
                 timeout,
+                operator: auth.and_then(ClientAuth::operator),
             }),
             Err(e) if something_listens(endpoint, timeout) => Err(RemoteError::Refused(format!(
                 "the gateway at {endpoint} refused this session (credentials, certificate or \
@@ -82,10 +86,9 @@ impl Remote {
         wire::key(&self.namespace, topic)
     }
 
-    /// The first reply to a query on `topic`, as bytes.
-    fn get(&self, topic: &str, payload: Option<Vec<u8>>) -> Result<Vec<u8>, RemoteError> {
-        let key = self.key(topic);
-        let mut b = self.session.get(&key).timeout(self.timeout);
+    /// The first reply to a query on `key`, as bytes.
+    fn get(&self, key: &str, payload: Option<Vec<u8>>) -> Result<Vec<u8>, RemoteError> {
+        let mut b = self.session.get(key).timeout(self.timeout);
         if let Some(p) = payload {
             b = b.payload(p);
         }
@@ -93,15 +96,28 @@ impl Remote {
             .wait()
             .map_err(|e| RemoteError::Other(format!("query {key}: {e}")))?;
         // the channel closes when the query is finished (answered or timed out)
-        match replies.recv() {
-            Ok(r) => match r.result() {
+        // zenoh itself ends an unanswered query with the error "Timeout"
+        let answered = replies.recv().ok().filter(
+            |r| !matches!(r.result(), Err(e) if e.payload().to_bytes().as_ref() == b"Timeout"),
+        );
+        match answered {
+            Some(r) => match r.result() {
                 Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
                 Err(e) => Err(RemoteError::Other(format!(
                     "the gateway answered {key} with an error: {}",
                     String::from_utf8_lossy(&e.payload().to_bytes())
                 ))),
             },
-            Err(_) => Err(RemoteError::NoAnswer(format!(
+            None if key.contains(crate::acl::OP_TOPIC) => Err(RemoteError::NoAnswer(format!(
+                "no gateway of namespace {:?} answered at {} within {} s (a gateway drops a \
+                 change sent as an operator the session did not authenticate as: this one is \
+                 {:?}, the user or the certificate name of --remote-auth)",
+                self.namespace,
+                self.endpoint,
+                self.timeout.as_secs_f64(),
+                self.operator.as_deref().unwrap_or("-"),
+            ))),
+            None => Err(RemoteError::NoAnswer(format!(
                 "no gateway of namespace {:?} answered at {} within {} s",
                 self.namespace,
                 self.endpoint,
@@ -110,18 +126,23 @@ impl Remote {
         }
     }
 
-    /// One control (or plant) request through the gateway.
+    /// One control (or plant) request through the gateway: a change on this
+    /// operator's own key, anything else on the shared one.
     pub fn request(&self, mut req: Request) -> Result<Reply, RemoteError> {
         req.zid = self.zid();
         let body = serde_json::to_vec(&req).map_err(|e| RemoteError::Other(e.to_string()))?;
-        let bytes = self.get(wire::topic::CONTROL, Some(body))?;
+        let key = match (&self.operator, req.changes_the_system()) {
+            (Some(op), true) => crate::acl::op_key(&self.namespace, op),
+            _ => self.key(wire::topic::CONTROL),
+        };
+        let bytes = self.get(&key, Some(body))?;
         serde_json::from_slice(&bytes)
             .map_err(|e| RemoteError::Other(format!("the gateway's reply does not parse: {e}")))
     }
 
     /// The gateway's latest stats snapshot (JSON of `api::StatsSnapshot`).
     pub fn stats(&self) -> Result<String, RemoteError> {
-        let bytes = self.get(wire::topic::STATS, None)?;
+        let bytes = self.get(&self.key(wire::topic::STATS), None)?;
         // the gateway says NoAnswer as a Reply when it has no stats yet
         if let Ok(Reply::NoAnswer { reason }) = serde_json::from_slice::<Reply>(&bytes) {
             return Err(RemoteError::NoAnswer(reason));

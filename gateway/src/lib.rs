@@ -8,7 +8,9 @@
 //!   iceoryx2 node, so it shares nothing with the controller host but a socket.
 //! - [`auth`]: the files that lock both ends down (zenoh usrpwd, mTLS).
 //! - [`wire`]: key expressions and JSON payloads.
+//! - [`acl`]: zenoh's access control, which keys each session may reach.
 
+pub mod acl;
 pub mod auth;
 pub mod client;
 pub mod server;
@@ -74,14 +76,27 @@ pub enum Reach {
     Connect(String),
 }
 
-/// The gateway's zenoh configuration.
+/// The largest message the gateway takes from a peer (zenoh drops larger
+/// ones before they are reassembled; its default is 1 GiB). A request is a
+/// few hundred bytes of JSON.
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
+
+/// The gateway's zenoh configuration: closed, bounded, and with the access
+/// control of [`acl::config`].
 pub fn gateway_config(
     reach: &Reach,
     auth: Option<&auth::GatewayAuth>,
+    acl: &serde_json::Value,
 ) -> Result<zenoh::Config, GatewayError> {
     let mut c = zenoh::Config::default();
     set(&mut c, "mode", "\"peer\"")?;
     closed(&mut c)?;
+    set(
+        &mut c,
+        "transport/link/rx/max_message_size",
+        &MAX_MESSAGE_BYTES.to_string(),
+    )?;
+    set(&mut c, "access_control", &acl.to_string())?;
     match reach {
         Reach::Listen(ep) => set(&mut c, "listen/endpoints", &endpoint_json(ep)?)?,
         Reach::Connect(ep) => {

@@ -58,6 +58,33 @@ pub struct Request {
     pub zid: String,
 }
 
+/// Every request kind the gateway forwards, by service. Learned-state
+/// transfers (`save-state`, `load-state`) are not among them: they move a
+/// law's whole state and stay on the controller host.
+/// (`stats` is not a request: the gateway answers it from the daemon's
+/// stats topic on its own key.)
+pub const FORWARDED: [(Service, &str); 7] = [
+    (Service::Control, "status"),
+    (Service::Control, "list"),
+    (Service::Control, "swap"),
+    (Service::Control, "set"),
+    (Service::Control, "reset"),
+    (Service::Plant, "get"),
+    (Service::Plant, "set"),
+];
+
+/// `status, list, ..., plant get, plant set`: for messages.
+pub fn forwarded_kinds() -> String {
+    FORWARDED
+        .iter()
+        .map(|(svc, k)| match svc {
+            Service::Control => k.to_string(),
+            Service::Plant => format!("plant {k}"),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Why a [`Request`] cannot be put on the local bus.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RequestDecodeError {
@@ -104,6 +131,14 @@ impl Request {
             blend_ticks: 0,
             zid: zid.to_string(),
         }
+    }
+
+    /// Is it one of the kinds the gateway forwards ([`FORWARDED`])? Anything
+    /// else is refused at the gateway, whatever the daemon would say.
+    pub fn on_allow_list(&self) -> bool {
+        FORWARDED
+            .iter()
+            .any(|(svc, kind)| *svc == self.service && *kind == self.kind)
     }
 
     /// Would this request change the system (a swap, set, reset, plant set)?
@@ -213,6 +248,21 @@ impl Telemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_allow_list_is_explicit_and_state_transfers_are_not_on_it() {
+        let mut r = Request::plant(PlantRequestKind::Get, "", "");
+        assert!(r.on_allow_list());
+        for kind in ["save-state", "load-state", "launch-missiles", "STATUS", ""] {
+            r.service = Service::Control;
+            r.kind = kind.into();
+            assert!(!r.on_allow_list(), "{kind:?}");
+        }
+        for k in RequestKind::ALL {
+            let r = Request::control(&ControlRequest::new(k, "", ""), "");
+            assert!(r.on_allow_list(), "{k:?}");
+        }
+    }
 
     #[test]
     fn only_status_list_and_plant_get_are_read_only() {

@@ -13,12 +13,14 @@ pub mod api;
 pub mod bits;
 pub mod events;
 pub mod messages;
+pub mod root;
 pub mod services;
 pub mod state;
 
 pub use bits::AnyBitPattern;
 pub use events::*;
 pub use messages::*;
+pub use root::{ensure_root, iox_prefix, iox_root, RootError};
 pub use services::*;
 pub use state::*;
 

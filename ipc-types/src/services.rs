@@ -64,6 +64,9 @@ pub enum IpcError {
         namespace: String,
         pids: Vec<u32>,
     },
+    /// iceoryx2's root for this user is not safe to use.
+    #[error(transparent)]
+    Root(#[from] crate::root::RootError),
     /// Anything else iceoryx2 refused, with its own error text.
     #[error("{what} {service:?}: {detail}")]
     Iceoryx {
@@ -285,15 +288,15 @@ pub fn iox_config() -> Config {
     // next to the shared memory itself, instead of /tmp on disk: iceoryx2
     // fsyncs each one it writes (~80 per lockstep run of the three
     // processes), and on a disk that is most of a short run's start-up.
-    if let Ok(root) = Path::new(IOX_ROOT.as_bytes()) {
+    // One root and one prefix per user (`crate::root`).
+    if let Ok(root) = Path::new(crate::iox_root().as_bytes()) {
         c.global.set_root_path(&root);
+    }
+    if let Ok(prefix) = FileName::new(crate::iox_prefix().as_bytes()) {
+        c.global.prefix = prefix;
     }
     c
 }
-
-/// Where iceoryx2 keeps its static files (every process of the system uses
-/// [`iox_config`], so all of them find each other's services here).
-pub const IOX_ROOT: &str = "/dev/shm/iceoryx2/";
 
 /// A validated service-name prefix: several systems and parallel tests each get
 /// their own and never see each other's services.
@@ -449,6 +452,7 @@ fn live_pids_of(svc: &impl PortFactory<Service = ipc::Service>, ours: &IpcNode) 
 /// Node with our config and our own signal handling (the processes install a
 /// handler themselves, so iceoryx2's lazy one never races it).
 pub fn create_node(name: &str) -> Result<IpcNode, IpcError> {
+    crate::ensure_root().map_err(IpcError::Root)?;
     let node_name = NodeName::new(name).map_err(|e| err("node name", name, e))?;
     NodeBuilder::new()
         .name(&node_name)
@@ -781,6 +785,9 @@ pub fn services_left(ns: &Namespace) -> Vec<String> {
 /// Removes the resources of every dead node of our iceoryx2 domain (a process
 /// that was killed before it could clean up). Returns (removed, failed).
 pub fn cleanup_dead_nodes() -> (usize, usize) {
+    if crate::ensure_root().is_err() {
+        return (0, 0);
+    }
     let cfg = iox_config();
     let mut dead = Vec::new();
     let _ = Node::<ipc::Service>::list(&cfg, |state| {
