@@ -333,7 +333,7 @@ impl ScenarioConfig {
             ));
         }
         self.validate_safety()?;
-        crate::world::validate(&self.plant, &self.events, &self.sensor, &self.actuator)?;
+        crate::world::validate(self)?;
         self.trajectory.build()?;
         control_laws::find(&c.law).ok_or_else(|| {
             InvalidConfig::value(

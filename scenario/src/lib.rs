@@ -2,6 +2,7 @@
 //! that a bad value stops everything before anything starts; and the summaries
 //! the processes write at the end of a run.
 
+mod bounds;
 pub mod cli;
 mod config;
 mod errors;
@@ -10,6 +11,7 @@ pub mod output;
 mod summary;
 mod world;
 
+pub use bounds::*;
 pub use config::*;
 pub use errors::*;
 pub use summary::*;

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use trajectory::rng::SplitMix64;
 
 use crate::errors::InvalidConfig;
+use crate::{show, BoundError, WorldBounds};
 
 /// A change of the true arm's parameters; only the keys given change.
 /// The keys are θ's (payload and friction, eq 44) and the link-2 mass: what
@@ -35,6 +36,38 @@ pub struct PlantChange {
 
 /// The keys a [`PlantChange`] may name, in order.
 pub const PLANT_CHANGE_KEYS: [&str; 6] = ["mp", "m20", "v1", "v2", "c1", "c2"];
+
+/// Why a change cannot be applied to the arm: it would be unphysical, or
+/// outside what the plant can simulate or hold. Names the key and the value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ChangeError {
+    #[error("{0}")]
+    Param(arm_model::ParamError),
+    #[error("{0}")]
+    Bound(BoundError),
+}
+
+impl ChangeError {
+    pub fn key(&self) -> &'static str {
+        match self {
+            Self::Param(e) => e.key,
+            Self::Bound(e) => e.key,
+        }
+    }
+    pub fn value(&self) -> f64 {
+        match self {
+            Self::Param(e) => e.value,
+            Self::Bound(e) => e.value,
+        }
+    }
+    /// The rule without the key and the value.
+    pub fn rule(&self) -> String {
+        match self {
+            Self::Param(e) => e.reason.to_string(),
+            Self::Bound(e) => e.rule.clone(),
+        }
+    }
+}
 
 /// Why a `KEY=VALUE` plant change is refused; names the key and the value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -105,6 +138,21 @@ impl PlantChange {
         let q = self.applied_to(p);
         // a change must not make the arm unphysical
         q.validate()?;
+        Ok(q)
+    }
+
+    /// Applies the change to `p` if the result is a physical arm the plant
+    /// can simulate and its drives can hold ([`WorldBounds`]): what every
+    /// source of a change is checked with. A key this change names is
+    /// reported before one it left as it was.
+    pub fn check_within(
+        &self,
+        p: &ArmParams,
+        bounds: &WorldBounds,
+    ) -> Result<ArmParams, ChangeError> {
+        let q = self.check_on(p).map_err(ChangeError::Param)?;
+        let named: Vec<&str> = self.entries().iter().map(|(k, _)| *k).collect();
+        bounds.check(&q, &named).map_err(ChangeError::Bound)?;
         Ok(q)
     }
 
@@ -202,12 +250,25 @@ pub struct ActuatorCfg {
 /// allocated once at start).
 pub const MAX_DELAY_TICKS: u32 = 1000;
 
-pub(crate) fn validate(
-    plant: &ArmParams,
-    events: &[WorldEvent],
-    sensor: &SensorCfg,
-    actuator: &ActuatorCfg,
-) -> Result<(), InvalidConfig> {
+pub(crate) fn validate(cfg: &crate::ScenarioConfig) -> Result<(), InvalidConfig> {
+    let (plant, events, sensor, actuator) = (&cfg.plant, &cfg.events, &cfg.sensor, &cfg.actuator);
+    if let Some(t) = actuator.tau_max {
+        for (j, x) in t.iter().enumerate() {
+            if !(x.is_finite() && *x > 0.0) {
+                return Err(InvalidConfig::value(
+                    format!("actuator.tau_max[{j}]"),
+                    x,
+                    "must be > 0, N·m",
+                ));
+            }
+        }
+    }
+    // The ranges of what the plant can simulate and hold: the arm at the
+    // start, and after every event, as plant-sim checks an operator's change.
+    let bounds = WorldBounds::of(cfg);
+    bounds.check(plant, &[]).map_err(|e| {
+        InvalidConfig::value(format!("plant.{}", e.key), show(e.value), e.rule)
+    })?;
     let mut p = *plant;
     let mut last = 0.0;
     for (i, e) in events.iter().enumerate() {
@@ -233,11 +294,11 @@ pub(crate) fn validate(
                 format!("names no key (keys: {})", PLANT_CHANGE_KEYS.join(", ")),
             ));
         }
-        p = e.plant.check_on(&p).map_err(|err| {
+        p = e.plant.check_within(&p, &bounds).map_err(|err| {
             InvalidConfig::value(
-                format!("events[{i}].plant.{}", err.key),
-                err.value,
-                err.reason,
+                format!("events[{i}].plant.{}", err.key()),
+                show(err.value()),
+                err.rule(),
             )
         })?;
     }
@@ -264,17 +325,6 @@ pub(crate) fn validate(
                 d,
                 format!("must be in [0, {MAX_DELAY_TICKS}]"),
             ));
-        }
-    }
-    if let Some(t) = actuator.tau_max {
-        for (j, x) in t.iter().enumerate() {
-            if !(x.is_finite() && *x > 0.0) {
-                return Err(InvalidConfig::value(
-                    format!("actuator.tau_max[{j}]"),
-                    x,
-                    "must be > 0, N·m",
-                ));
-            }
         }
     }
     Ok(())
