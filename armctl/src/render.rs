@@ -67,14 +67,16 @@ pub fn list(l: &api::List) -> String {
     o
 }
 
-/// "state: 12 bridged (0 past the grace, longest 4.1 ms), 0 latched".
+/// "state: 12 bridged (0 past the grace), 0 latched, longest 4.1 ms": the
+/// longest gap after the latched count, since a gap that latched is not a
+/// bridged one ("0 past the grace, longest 1005 ms" read as a contradiction).
 pub fn gaps(what: &str, g: &api::Gaps) -> String {
     format!(
-        "{what}: {} bridged ({} past the grace, longest {:.1} ms), {} latched",
+        "{what}: {} bridged ({} past the grace), {} latched, longest {:.1} ms",
         g.bridged,
         g.over_grace,
-        g.max_ns as f64 * 1e-6,
-        g.latched
+        g.latched,
+        g.max_ns as f64 * 1e-6
     )
 }
 
@@ -290,6 +292,20 @@ pub fn summary(s: &Value) -> String {
             field(p, "zero_torque_steps"),
             summary_gaps("command", p.get("command_gaps"))
         );
+        if let Some(ss) = p.get("safe_state").and_then(Value::as_str) {
+            let _ = writeln!(o, "plant safe state at the end: {ss}");
+        }
+        // a failed integration (issue 31): what failed, where, and how it ended
+        if let Some(f) = p.get("plant_fault").filter(|f| !f.is_null()) {
+            let _ = writeln!(
+                o,
+                "PLANT FAULT at step {}: {}; the plant kept its last finite state (q = {}) and stopped; exit: {}",
+                field(f, "tick"),
+                field(f, "detail"),
+                field(f, "q"),
+                field(p, "exit")
+            );
+        }
         // the world's changes (issue 11): one line each, only when there were any
         for e in p
             .get("plant_events")
@@ -335,7 +351,7 @@ mod tests {
         assert!(t.contains("since swap   no swap yet\n"), "{t}");
         assert!(
             t.contains(
-                "state gaps   state: 3 bridged (1 past the grace, longest 251.0 ms), 1 latched"
+                "state gaps   state: 3 bridged (1 past the grace), 1 latched, longest 251.0 ms"
             ),
             "{t}"
         );
@@ -413,7 +429,7 @@ mod tests {
             "{t}"
         );
         assert!(
-            t.contains("state: 2 bridged (0 past the grace, longest 3.0 ms)"),
+            t.contains("state: 2 bridged (0 past the grace), 0 latched, longest 3.0 ms"),
             "{t}"
         );
         assert!(t.contains("setpoint: -"), "{t}");

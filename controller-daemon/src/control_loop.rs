@@ -174,6 +174,8 @@ impl Daemon {
                 continue;
             }
             self.state_follow.accepted(origin, now);
+            // The plant says its integration failed: hold from the next tick.
+            self.core.plant_fault(st.flags & FLAG_PLANT_FAULT != 0);
             // The end-of-run flag, too, counts only from the followed stream.
             if st.flags & FLAG_END_OF_RUN != 0 {
                 self.end_seen = true;

@@ -71,6 +71,12 @@ pub const FLAG_FINAL_COMMAND: u32 = 2;
 /// from this state on.
 pub const FLAG_PLANT_EVENT: u32 = 4;
 
+/// Set on every state the plant publishes after its integration failed
+/// (non-finite or runaway): the state is the last finite one, frozen, and
+/// the plant is in its safe state (zero torque or the brake). The
+/// controller holds (`plant_fault`); the plant stops once it has answered.
+pub const FLAG_PLANT_FAULT: u32 = 8;
+
 /// The plant's joint state after integrating up to `t`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]

@@ -15,6 +15,9 @@ pub enum SafeCause {
     CommandTimeout,
     /// A joint left its position or speed limits: latched for the rest of the run.
     JointLimit,
+    /// The integration failed (non-finite or runaway state): the state stays
+    /// the last finite one and the run stops in order.
+    PlantFault,
 }
 
 impl SafeCause {
@@ -22,8 +25,59 @@ impl SafeCause {
         match self {
             Self::CommandTimeout => "command_timeout",
             Self::JointLimit => "joint_limit",
+            Self::PlantFault => "plant_fault",
         }
     }
+}
+
+/// Why the integration failed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FaultCause {
+    /// The step produced a non-finite state (arm-model's `IntegrationError`).
+    NonFinite,
+    /// The step was finite but created this much energy (J) beyond the
+    /// torque's work (`scenario::WorldBounds::runaway`).
+    Runaway(f64),
+}
+
+impl FaultCause {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::NonFinite => "non_finite",
+            Self::Runaway(_) => "runaway",
+        }
+    }
+}
+
+impl core::fmt::Display for FaultCause {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::NonFinite => f.write_str("integration produced a non-finite state"),
+            Self::Runaway(e) => write!(
+                f,
+                "integration ran away: the step created {e:.3e} J the torque did not put in"
+            ),
+        }
+    }
+}
+
+/// The step that failed, and the state the plant kept.
+#[derive(Debug, Clone, Copy)]
+pub struct PlantFault {
+    /// The tick whose step failed (its state is the one kept).
+    pub tick: u64,
+    pub cause: FaultCause,
+    /// The torque held over that step.
+    pub tau: [f64; 2],
+    /// The last finite state, kept and published from then on.
+    pub q: [f64; 2],
+    pub qd: [f64; 2],
+    /// Forced by `--test-nonfinite-at-tick` (tests only).
+    pub forced: bool,
+    /// The first state published flagged, and whether a command answering
+    /// it (or a later one) arrived before the plant stopped.
+    pub flagged_from: Option<u64>,
+    pub answered: bool,
 }
 
 /// Why a torque command was dropped before reaching the integrator.
@@ -138,6 +192,8 @@ pub struct Faults {
     pub limit_violations: u64,
     /// The first limit hit (the one that latched the safe state).
     pub joint_limit: Option<LimitHit>,
+    /// The integration's failure, if it failed.
+    pub plant_fault: Option<PlantFault>,
     cfg: PlantSimCfg,
     period_ns: u64,
 }
@@ -153,6 +209,7 @@ impl Faults {
             events_dropped: 0,
             limit_violations: 0,
             joint_limit: None,
+            plant_fault: None,
             cfg: *cfg,
             period_ns,
         }
@@ -243,6 +300,23 @@ impl Faults {
                 "limit": num(h.limit),
             })
         });
+        let plant_fault = self.plant_fault.as_ref().map(|f| {
+            json!({
+                "tick": f.tick,
+                "cause": f.cause.as_str(),
+                "detail": f.cause.to_string(),
+                "energy_excess_j": match f.cause {
+                    FaultCause::Runaway(e) => num(e),
+                    FaultCause::NonFinite => serde_json::Value::Null,
+                },
+                "tau": f.tau.map(num),
+                "q": f.q.map(num),
+                "qd": f.qd.map(num),
+                "forced": f.forced,
+                "flagged_from": f.flagged_from,
+                "answered": f.answered,
+            })
+        });
         let r = &self.rejected;
         let v = json!({
             "safe_state": self.safe.map(|c| c.as_str()),
@@ -251,6 +325,7 @@ impl Faults {
             "events_dropped": self.events_dropped,
             "joint_limit_violations": self.limit_violations,
             "joint_limit": joint_limit,
+            "plant_fault": plant_fault,
             "accepted_commands": self.accepted_commands,
             "rejected": {
                 "non_finite": r.non_finite,

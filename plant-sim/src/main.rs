@@ -18,6 +18,15 @@
 //! (`plant_sim.q_min/q_max/qd_max`) latches the safe state for the rest of the
 //! run. State changes are logged once each and listed in the summary; nothing
 //! is logged or allocated per tick.
+//!
+//! Every change of the true arm is checked against the ranges the plant can
+//! simulate and hold (`scenario::WorldBounds`). A step that fails anyway
+//! (non-finite, or creating energy no torque put in) stops the plant in
+//! order: it keeps its last finite state, stops integrating, applies its
+//! safe state (`plant_fault`: zero torque, or the brake), publishes that
+//! state flagged (`FLAG_PLANT_FAULT`) until the controller has answered it
+//! (at most the command latch), logs cause and tick once, and ends the run
+//! with an error at a tick boundary; the launcher's policy does the rest.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -58,6 +67,11 @@ struct Cli {
     /// Write the plant's run summary here (JSON).
     #[arg(long, value_name = "PATH")]
     summary_json: Option<PathBuf>,
+    /// Test only (tests/world_bounds.rs): the step that starts at this tick
+    /// integrates a NaN torque, so it fails as a non-finite integration
+    /// does, to exercise the ordered stop. Not for use in a run.
+    #[arg(long, value_name = "TICK", hide = true)]
+    test_nonfinite_at_tick: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -127,6 +141,8 @@ struct Sim {
     /// (its sender began waiting for the next state after it).
     handshake: Waiter,
     torque_stamp: u64,
+    /// `--test-nonfinite-at-tick`.
+    test_nonfinite_at: Option<u64>,
 }
 
 /// Why the simulation stopped before the end of the run (the summary's
@@ -142,13 +158,17 @@ enum SimError {
     /// Lockstep: the controller stopped answering.
     #[error("no torque answered state {state} within --peer-timeout")]
     NoAnswer { state: u64 },
-    /// The integrator failed (non-finite state).
-    #[error("step {tick}: {error} under torque {tau:?}")]
-    Integration {
+    /// The integration failed; the plant stopped in order (see the module doc).
+    #[error(
+        "plant fault: step {tick}: {cause} under torque {tau:?}; the plant kept its last finite \
+         state and stopped{}",
+        if *.answered { " once the controller had answered it" } else { " (no controller answered the flagged state within the command latch)" }
+    )]
+    PlantFault {
         tick: u64,
-        tau: Vector2<f64>,
-        /// arm-model's `IntegrationError` (not exported by name).
-        error: Box<dyn std::error::Error + Send + Sync>,
+        cause: faults::FaultCause,
+        tau: [f64; 2],
+        answered: bool,
     },
 }
 
@@ -240,6 +260,7 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         event_tick: None,
         handshake: cli.common.waiter(),
         torque_stamp: 0,
+        test_nonfinite_at: cli.test_nonfinite_at_tick,
     };
     let ticks = cli.common.ticks(&cfg);
     info!(
@@ -257,6 +278,9 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         Mode::Lockstep => sim.lockstep(ticks.unwrap_or(u64::MAX), cli.common.peer_timeout_ns()),
         Mode::Realtime => sim.realtime(ticks, cli.common.start_ns(), cfg.period_ns()),
     };
+    // A run whose integration failed ends in error however it ended (the end
+    // of its duration or a signal may come first).
+    let exit = exit.and_then(|()| sim.fault_error().map_or(Ok(()), Err));
     sim.s.exit = match exit {
         Ok(()) => shutdown::signal_name().unwrap_or("completed").to_string(),
         Err(e) => {
@@ -269,12 +293,13 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
     sim.s.rejected_messages = sim.f.rejected.total();
     sim.s.command_gaps = sim.command_watch.stats;
     info!(
-        "plant-sim: {} steps, {} late commands, command gaps bridged {} ({} past the grace, longest {:.1} ms), \
+        "plant-sim: {} steps, {} late commands, command gaps: {} bridged ({} past the grace), {} latched, longest {:.1} ms, \
          {} zero-torque steps, {} rejected messages, safe state {}, e2e p50 {} ns ({})",
         sim.s.steps,
         sim.s.late_commands,
         sim.s.command_gaps.bridged,
         sim.s.command_gaps.over_grace,
+        sim.s.command_gaps.latched,
         sim.s.command_gaps.max_ns as f64 * 1e-6,
         sim.s.zero_torque_steps,
         sim.s.rejected_messages,
@@ -325,6 +350,10 @@ impl Sim {
         let mut flags = if end { FLAG_END_OF_RUN } else { 0 };
         if self.event_tick == Some(self.k) {
             flags |= FLAG_PLANT_EVENT;
+        }
+        if let Some(f) = self.f.plant_fault.as_mut() {
+            flags |= FLAG_PLANT_FAULT;
+            f.flagged_from.get_or_insert(self.k);
         }
         let msg = JointState {
             seq: self.k,
@@ -465,7 +494,7 @@ impl Sim {
         let never = self.held_state_seq.is_none()
             && self.s.steps as f64 * self.period_ns as f64 >= self.command_watch.latch_ns() as f64;
         match self.f.safe {
-            Some(SafeCause::JointLimit) => self.brake(),
+            Some(SafeCause::JointLimit | SafeCause::PlantFault) => self.brake(),
             Some(SafeCause::CommandTimeout) if fresh && self.held_state_seq.is_some() => {
                 self.f.leave(self.k, SafeCause::CommandTimeout);
                 info!(
@@ -503,16 +532,99 @@ impl Sim {
         }
     }
 
-    fn step(&mut self, tau: Vector2<f64>) -> Result<(), SimError> {
-        self.plant.step(&tau).map_err(|e| SimError::Integration {
-            tick: self.k,
-            tau,
-            error: e.into(),
-        })?;
+    /// Integrates one period under `tau`. After a plant fault nothing is
+    /// integrated any more: the state stays the last finite one.
+    fn step(&mut self, tau: Vector2<f64>) {
+        if self.f.safe != Some(SafeCause::PlantFault) {
+            let before = self.plant.state;
+            // the test hook makes this step's integration non-finite for real
+            let held = if self.test_nonfinite_at == Some(self.k) {
+                Vector2::repeat(f64::NAN)
+            } else {
+                tau
+            };
+            let failed = match self.plant.step(&held) {
+                Err(_) => Some(faults::FaultCause::NonFinite),
+                Ok(()) => self
+                    .changes
+                    .bounds
+                    .runaway(&self.plant.model, &before, &self.plant.state, &tau)
+                    .map(faults::FaultCause::Runaway),
+            };
+            match failed {
+                None => {}
+                Some(cause) => {
+                    self.plant.state = before;
+                    self.plant_fault(cause, tau);
+                }
+            }
+        }
         self.k += 1;
         self.s.steps += 1;
-        self.check_limits();
-        Ok(())
+        if self.f.safe != Some(SafeCause::PlantFault) {
+            self.check_limits();
+        }
+    }
+
+    /// The step of tick `self.k` failed: keep the state, latch the safe
+    /// state, log once. The state goes out flagged from the next publication.
+    fn plant_fault(&mut self, cause: faults::FaultCause, tau: Vector2<f64>) {
+        if let Some(c) = self.f.safe {
+            self.f.leave(self.k, c);
+        }
+        self.f.enter(self.k, now_ns(), SafeCause::PlantFault);
+        let st = self.plant.state;
+        self.f.plant_fault = Some(faults::PlantFault {
+            tick: self.k,
+            cause,
+            tau: tau.into(),
+            q: st.q.into(),
+            qd: st.qd.into(),
+            forced: self.test_nonfinite_at == Some(self.k),
+            flagged_from: None,
+            answered: false,
+        });
+        error!(
+            "plant-sim: step {}: {cause} under torque {:?}{}: the plant keeps its last finite state \
+             (q = {:?}, qd = {:?}), stops integrating and applies its safe state (plant_fault: torque = -{}·qd); \
+             the state is published flagged until the controller has answered it, then the run stops",
+            self.k,
+            <[f64; 2]>::from(tau),
+            if self.test_nonfinite_at == Some(self.k) {
+                " (forced by --test-nonfinite-at-tick)"
+            } else {
+                ""
+            },
+            <[f64; 2]>::from(st.q),
+            <[f64; 2]>::from(st.qd),
+            self.limits.brake_damping
+        );
+    }
+
+    /// After a plant fault: true once a command answering a flagged state
+    /// has arrived (the controller has seen it), or the command latch has
+    /// passed since the first flagged state without one.
+    fn fault_done(&mut self) -> bool {
+        let latch = self.latch_periods;
+        let (k, held) = (self.k, self.held_state_seq);
+        let Some(f) = self.f.plant_fault.as_mut() else {
+            return false;
+        };
+        let Some(from) = f.flagged_from else {
+            return false;
+        };
+        f.answered = held.is_some_and(|s| s >= from);
+        f.answered || k >= from + latch
+    }
+
+    /// The run's error if the integration failed.
+    fn fault_error(&self) -> Option<SimError> {
+        self.f.plant_fault.map(|f| SimError::PlantFault {
+            tick: f.tick,
+            cause: f.cause,
+            tau: f.tau,
+            answered: f.answered,
+        })
     }
 
     /// Joint position and speed limits, after every step: leaving them latches
@@ -602,13 +714,21 @@ impl Sim {
                 }
                 self.wait_torque_event(self.handshake.block_slice(100_000_000));
             }
-            let tau = if self.f.safe == Some(SafeCause::JointLimit) {
+            // A plant fault ends the run here, at a tick boundary, once the
+            // controller has answered the flagged state.
+            if self.fault_done() {
+                return self.fault_error().map_or(Ok(()), Err);
+            }
+            let tau = if matches!(
+                self.f.safe,
+                Some(SafeCause::JointLimit | SafeCause::PlantFault)
+            ) {
                 self.actuator.through(Vector2::zeros());
                 self.brake()
             } else {
                 self.actuator.through(self.held)
             };
-            self.step(tau)?;
+            self.step(tau);
         }
         self.publish_state(true);
         // A sample leaves with its publisher: stay until the commander has
@@ -679,6 +799,11 @@ impl Sim {
             if !answered && self.held_state_seq.is_some() && !self.commander_done {
                 self.s.late_commands += 1;
             }
+            // A plant fault ends the run here, at a tick boundary, once the
+            // controller has answered the flagged state (or the latch passed).
+            if self.fault_done() {
+                return self.fault_error().map_or(Ok(()), Err);
+            }
             if self.spin {
                 // Busy-wait to the deadline, keeping the state port warm.
                 while now_ns() < deadline {
@@ -703,7 +828,7 @@ impl Sim {
                 self.actuator.through(Vector2::zeros());
                 tau
             };
-            self.step(tau)?;
+            self.step(tau);
             let end = end_tick.is_some_and(|n| self.k >= n);
             self.publish_state(end);
             if end {

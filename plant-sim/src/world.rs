@@ -12,7 +12,7 @@ use ipc_types::{
     ControlEvent, EventKind, EventSource, IpcError, IpcNode, Namespace, PlantReply, PlantRequest,
     PlantRequestKind,
 };
-use scenario::{PlantChange, ScenarioConfig};
+use scenario::{PlantChange, ScenarioConfig, WorldBounds};
 use serde_json::json;
 
 /// Where a change of the true arm came from.
@@ -49,6 +49,9 @@ pub struct Changes {
     pub unlisted: u64,
     /// Requests refused, by cause.
     pub refused: std::collections::BTreeMap<&'static str, u64>,
+    /// What the plant can simulate and hold (the scenario's rate, substeps,
+    /// drives): every change is checked against it, whatever its source.
+    pub bounds: WorldBounds,
 }
 
 impl Changes {
@@ -65,6 +68,7 @@ impl Changes {
             applied: Vec::with_capacity(cfg.events.len().min(APPLIED_MAX) + PENDING_MAX),
             unlisted: 0,
             refused: Default::default(),
+            bounds: WorldBounds::of(cfg),
         }
     }
 
@@ -97,15 +101,15 @@ impl Changes {
         source: Source,
     ) -> bool {
         // checked at load (events) or when accepted (operator) against the
-        // arm as it then was; a later change may still make it unphysical
-        let after = match change.check_on(p) {
+        // arm as it then was; a later change may still take it out of range
+        let after = match change.check_within(p, &self.bounds) {
             Ok(a) => a,
             Err(e) => {
                 tracing::warn!(
                     "plant-sim: tick {k}: change {} not applied: {e}",
                     change.to_text()
                 );
-                *self.refused.entry("unphysical_at_tick").or_default() += 1;
+                *self.refused.entry("out_of_range_at_tick").or_default() += 1;
                 return false;
             }
         };
@@ -251,8 +255,13 @@ fn set(text: &str, next_tick: u64, p: &ArmParams, changes: &mut Changes) -> Plan
             return PlantReply::new(false, 0, &format!("plant-sim: refused: {e}"));
         }
     };
-    if let Err(e) = change.check_on(p) {
-        *changes.refused.entry("bad_change").or_default() += 1;
+    // the same ranges as [plant] and [[events]] at load (scenario::WorldBounds)
+    if let Err(e) = change.check_within(p, &changes.bounds) {
+        let cause = match e {
+            scenario::ChangeError::Param(_) => "bad_change",
+            scenario::ChangeError::Bound(_) => "out_of_range",
+        };
+        *changes.refused.entry(cause).or_default() += 1;
         return PlantReply::new(false, 0, &format!("plant-sim: refused: {e}"));
     }
     if !changes.submit(change) {

@@ -116,7 +116,10 @@ impl WorldBounds {
         let p = &cfg.plant;
         let substeps = cfg.timing.substeps.max(1);
         let h = 1.0 / (cfg.timing.rate_hz * substeps as f64);
-        let inertia_floor = [p.m1 * p.l1 * p.l1 + p.jm1 * p.n1 * p.n1, p.jm2 * p.n2 * p.n2];
+        let inertia_floor = [
+            p.m1 * p.l1 * p.l1 + p.jm1 * p.n1 * p.n1,
+            p.jm2 * p.n2 * p.n2,
+        ];
         let b = cfg.plant_sim.brake_damping;
         let viscous_max = inertia_floor.map(|j0| RK4_REAL_AXIS_LIMIT * j0 / h);
         let mut drive_limit = cfg.safety.tau_max;
@@ -317,7 +320,8 @@ impl WorldBounds {
         after: &PlantState,
         tau: &Vector2<f64>,
     ) -> Option<f64> {
-        let energy = |s: &PlantState| model.kinetic_energy(&s.q, &s.qd) + model.potential_energy(&s.q);
+        let energy =
+            |s: &PlantState| model.kinetic_energy(&s.q, &s.qd) + model.potential_energy(&s.q);
         let (e0, e1) = (energy(before), energy(after));
         let work = tau.dot(&(after.q - before.q));
         let excess = e1 - e0 - work;

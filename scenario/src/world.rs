@@ -266,9 +266,9 @@ pub(crate) fn validate(cfg: &crate::ScenarioConfig) -> Result<(), InvalidConfig>
     // The ranges of what the plant can simulate and hold: the arm at the
     // start, and after every event, as plant-sim checks an operator's change.
     let bounds = WorldBounds::of(cfg);
-    bounds.check(plant, &[]).map_err(|e| {
-        InvalidConfig::value(format!("plant.{}", e.key), show(e.value), e.rule)
-    })?;
+    bounds
+        .check(plant, &[])
+        .map_err(|e| InvalidConfig::value(format!("plant.{}", e.key), show(e.value), e.rule))?;
     let mut p = *plant;
     let mut last = 0.0;
     for (i, e) in events.iter().enumerate() {

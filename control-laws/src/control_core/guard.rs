@@ -121,10 +121,13 @@ pub enum SafeCause {
     Shutdown = 6,
     /// The law failed and so did the fallback (or the fallback is `hold`).
     LawFault = 7,
+    /// The plant's integration failed: its states are flagged
+    /// (`FLAG_PLANT_FAULT`), frozen at the last finite one.
+    PlantFault = 8,
 }
 
 impl SafeCause {
-    pub const ALL: [SafeCause; 7] = [
+    pub const ALL: [SafeCause; 8] = [
         Self::StaleState,
         Self::SetpointTimeout,
         Self::NonFiniteInput,
@@ -132,6 +135,7 @@ impl SafeCause {
         Self::TrackingError,
         Self::Shutdown,
         Self::LawFault,
+        Self::PlantFault,
     ];
     pub fn as_str(self) -> &'static str {
         match self {
@@ -142,6 +146,7 @@ impl SafeCause {
             Self::TrackingError => "tracking_error",
             Self::Shutdown => "shutdown",
             Self::LawFault => "law_fault",
+            Self::PlantFault => "plant_fault",
         }
     }
     /// The telemetry code (0 is "running").
@@ -195,6 +200,8 @@ pub struct Guard {
     pub budget_ns: u64,
     /// Ticks left of the controlled stop.
     pub stopping: Option<u64>,
+    /// The newest state says the plant's integration failed.
+    pub plant_fault: bool,
 }
 
 impl Guard {
@@ -216,6 +223,7 @@ impl Guard {
             overruns: 0,
             budget_ns: (cfg.compute_budget_us * 1e3).min(u64::MAX as f64) as u64,
             stopping: None,
+            plant_fault: false,
         }
     }
 
@@ -223,6 +231,11 @@ impl Guard {
     #[inline]
     pub fn check(&self, i: &ControlInput) -> Option<SafeCause> {
         let c = &self.cfg;
+        // The plant's own failure first: everything else it causes (a frozen
+        // state, an error that grows) follows from it.
+        if self.plant_fault {
+            return Some(SafeCause::PlantFault);
+        }
         // Non-finite first: a stream of NaN states also stops fresh states, and
         // the cause should name the NaNs.
         if self.nonfinite >= c.nonfinite_limit {
@@ -268,7 +281,9 @@ impl Guard {
         }
         // An input still missing keeps the hold; otherwise the conditions
         // must trip afresh.
-        let still = if self.state.in_gap() {
+        let still = if self.plant_fault {
+            Some(SafeCause::PlantFault)
+        } else if self.state.in_gap() {
             Some(SafeCause::StaleState)
         } else if self.nonfinite > 0 {
             Some(SafeCause::NonFiniteInput)

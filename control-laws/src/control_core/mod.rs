@@ -222,6 +222,14 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         Offer::Accepted
     }
 
+    /// What the newest accepted state says of the plant: `true` while its
+    /// states carry the plant-fault flag (its integration failed). The next
+    /// tick holds (`plant_fault`); a reset is refused while it lasts.
+    #[inline]
+    pub fn plant_fault(&mut self, faulted: bool) {
+        self.guard.plant_fault = faulted;
+    }
+
     /// Stores the setpoint of a tick; false (dropped) if a number is not finite.
     #[inline]
     pub fn offer_setpoint(&mut self, s: SetpointSample) -> bool {

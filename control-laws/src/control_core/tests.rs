@@ -740,6 +740,32 @@ fn a_reset_is_refused_while_a_joint_is_out_of_limits() {
     assert_eq!(reset_result(&mut c), Err(SafeCause::JointLimit));
 }
 
+/// A state flagged by the plant as a failed integration holds on the tick
+/// that uses it, with its own cause, before anything else it leads to; a
+/// reset is refused while the states stay flagged and works once they do not
+/// (a restarted plant).
+#[test]
+fn a_plant_fault_flag_holds_at_once_and_a_reset_waits_for_unflagged_states() {
+    let (mut c, _) = core(Fake::new("a", [0.0, 0.0]), None);
+    good_tick(&mut c, 0);
+    assert!(good_tick(&mut c, 1).safe_state.is_none());
+    c.offer_state(state(2, [0.0, 0.0]), false);
+    c.plant_fault(true);
+    c.offer_setpoint(setpoint(2, [0.0, 0.0]));
+    let out = c.tick(2, 2 * MS, 2 * MS).unwrap();
+    assert_eq!(out.safe_state, Some(SafeCause::PlantFault));
+    assert_eq!(safe_states(&events(&mut c)), [SafeCause::PlantFault]);
+    c.submit(Command::Reset { id: 1 }).ok().unwrap();
+    good_tick(&mut c, 3);
+    assert_eq!(reset_result(&mut c), Err(SafeCause::PlantFault));
+    c.plant_fault(false);
+    c.submit(Command::Reset { id: 2 }).ok().unwrap();
+    good_tick(&mut c, 4);
+    assert_eq!(reset_result(&mut c), Ok(Some(SafeCause::PlantFault)));
+    assert_eq!(SafeCause::from_code(8), Some(SafeCause::PlantFault));
+    assert_eq!(SafeCause::PlantFault.as_str(), "plant_fault");
+}
+
 #[test]
 fn a_reset_without_a_safe_state_changes_nothing() {
     let law = Fake::new("a", [0.0, 0.0]);

@@ -88,14 +88,21 @@ fn drops_text(s: &Live) -> String {
     t
 }
 
-/// The watchdog part: gaps bridged (and past the grace) per input.
+/// The watchdog part: gaps bridged (and past the grace) per input, and the
+/// ones that latched, so that the longest gap is never left unexplained
+/// ("0 past the grace, longest 1005 ms" for a gap that latched).
 fn gaps_text(state: &GapStats, setpoint: &GapStats) -> String {
+    let one = |g: &GapStats| {
+        let mut t = format!("{}/{}>grace", g.bridged, g.over_grace);
+        if g.latched > 0 {
+            t += &format!("/{}latched", g.latched);
+        }
+        t
+    };
     format!(
-        "gaps state={}/{}>grace setpoint={}/{}>grace max={:.1}ms",
-        state.bridged,
-        state.over_grace,
-        setpoint.bridged,
-        setpoint.over_grace,
+        "gaps state={} setpoint={} max={:.1}ms",
+        one(state),
+        one(setpoint),
         state.max_ns.max(setpoint.max_ns) as f64 * 1e-6
     )
 }
@@ -134,6 +141,24 @@ mod tests {
         );
         assert!(l.ends_with("swaps=0"), "{l}");
         assert!(!l.contains("DROPPED") && !l.contains("SAFE STATE"), "{l}");
+    }
+
+    /// A gap that latched is not a bridged one, so it is not "past the
+    /// grace" either; the line says it latched, or its length would stand
+    /// unexplained beside "0 past the grace".
+    #[test]
+    fn a_latched_gap_is_named_beside_the_longest_gap() {
+        let mut live = Live::new("ct-nominal");
+        live.state_gaps = GapStats {
+            latched: 1,
+            max_ns: 1_005_000_000,
+            ..Default::default()
+        };
+        let l = line(&live, &ran_once(), [0.0; 2]);
+        assert!(
+            l.contains("gaps state=0/0>grace/1latched setpoint=0/0>grace max=1005.0ms"),
+            "{l}"
+        );
     }
 
     #[test]

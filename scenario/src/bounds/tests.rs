@@ -177,7 +177,11 @@ fn coulomb_friction_above_the_drive_limit_holds_a_joint_the_drive_pushes_at_its_
         assert!(moved > 0.1, "joint {}: 1 % below: moved {moved} rad", j + 1);
         // the sgn(q̇) chatter of an explicit integrator at rest creeps a little
         assert!(held < 5e-2, "joint {}: 1 % above: moved {held} rad", j + 1);
-        assert!(moved > 30.0 * held, "joint {}: {moved} against {held} rad", j + 1);
+        assert!(
+            moved > 30.0 * held,
+            "joint {}: {moved} against {held} rad",
+            j + 1
+        );
     }
 }
 
@@ -186,7 +190,10 @@ fn the_canonical_arm_is_inside_every_range_with_margin() {
     let b = WorldBounds::of(&canonical());
     let p = ArmParams::canonical_true();
     assert!(b.check(&p, &[]).is_ok());
-    assert!(p.v1 < 1e-3 * b.v_max(0) && p.v2 < 1e-3 * b.v_max(1), "{b:?}");
+    assert!(
+        p.v1 < 1e-3 * b.v_max(0) && p.v2 < 1e-3 * b.v_max(1),
+        "{b:?}"
+    );
     assert!(p.m20 + p.mp < 0.25 * b.m2_max().0, "{b:?}");
     assert!(p.c1 < 1e-2 * b.drive_limit[0] && p.c2 < 1e-2 * b.drive_limit[1]);
     // and so are the shipped scenarios' payload steps (5 kg, 0 kg)
@@ -209,7 +216,11 @@ fn the_bounds_follow_the_rate_substeps_drives_and_brake() {
     let mut cfg = canonical();
     cfg.actuator.tau_max = Some([1000.0, 50.0]);
     let a = WorldBounds::of(&cfg);
-    assert_eq!(a.drive_limit, [400.0, 50.0], "the smaller of the two per joint");
+    assert_eq!(
+        a.drive_limit,
+        [400.0, 50.0],
+        "the smaller of the two per joint"
+    );
     assert_eq!(a.drive_source, ["safety.tau_max[0]", "actuator.tau_max[1]"]);
     assert!(a.m2_max().0 < base.m2_max().0);
     assert_eq!(a.m2_max().1, 1, "a weak joint-2 drive binds");
@@ -228,10 +239,16 @@ fn a_refusal_names_the_key_the_value_and_the_bound() {
     let e = refuse("mp=1e308");
     assert_eq!(e.key(), "mp");
     let m = e.to_string();
-    assert!(m.starts_with("mp = 1.0000e308: above its bound 18.0165 kg"), "{m}");
+    assert!(
+        m.starts_with("mp = 1.0000e308: above its bound 18.0165 kg"),
+        "{m}"
+    );
     assert!(m.contains("400 N·m (safety.tau_max[0])"), "{m}");
     let m = refuse("v1=1e9").to_string();
-    assert!(m.starts_with("v1 = 1.0000e9: must be below 2.9594e5 N·m·s/rad"), "{m}");
+    assert!(
+        m.starts_with("v1 = 1.0000e9: must be below 2.9594e5 N·m·s/rad"),
+        "{m}"
+    );
     assert!(m.contains("1000 Hz × 10 substeps"), "{m}");
     let m = refuse("v2=20000").to_string();
     assert!(m.contains("below 17408.0848 N·m·s/rad"), "{m}");
@@ -265,19 +282,31 @@ fn a_scenario_outside_the_ranges_is_refused_at_load_naming_the_event() {
     };
     let m = msg("[[events]]\nat = 1.0\nplant = { mp = 3.0 }\n[[events]]\nat = 2.0\nplant = { mp = 1e308 }\n");
     assert!(
-        m.contains("w.toml") && m.contains("events[1].plant.mp = 1.0000e308: above its bound 18.0165 kg"),
+        m.contains("w.toml")
+            && m.contains("events[1].plant.mp = 1.0000e308: above its bound 18.0165 kg"),
         "{m}"
     );
     let m = msg("[[events]]\nat = 1.0\nplant = { v2 = 1e9 }\n");
-    assert!(m.contains("events[0].plant.v2 = 1.0000e9: must be below 17408.0848"), "{m}");
+    assert!(
+        m.contains("events[0].plant.v2 = 1.0000e9: must be below 17408.0848"),
+        "{m}"
+    );
     let m = msg("[plant]\nc2 = 200.0\n");
     assert!(m.contains("plant.c2 = 200: must be below 150 N·m"), "{m}");
     // the brake adds to the friction RK4 must carry
     let m = msg("[plant_sim]\nbrake_damping = 17407.0\n");
-    assert!(m.contains("plant.v2 = 2: must be below 1.08") && m.contains("brake_damping 17407"), "{m}");
+    assert!(
+        m.contains("plant.v2 = 2: must be below 1.08") && m.contains("brake_damping 17407"),
+        "{m}"
+    );
     // fewer substeps, smaller range
-    let m = msg("[timing]\nrate_hz = 1000.0\nsubsteps = 1\n[[events]]\nat = 1.0\nplant = { v2 = 2000.0 }\n");
-    assert!(m.contains("events[0].plant.v2 = 2000: must be below 1740.8"), "{m}");
+    let m = msg(
+        "[timing]\nrate_hz = 1000.0\nsubsteps = 1\n[[events]]\nat = 1.0\nplant = { v2 = 2000.0 }\n",
+    );
+    assert!(
+        m.contains("events[0].plant.v2 = 2000: must be below 1740.8"),
+        "{m}"
+    );
 }
 
 /// A healthy run never looks like a runaway: the canonical arm under a large
@@ -310,7 +339,8 @@ fn a_healthy_plant_never_trips_the_runaway_test() {
             let tau = Vector2::new(390.0 * (3.0 * t).sin(), 140.0 * (5.0 * t).cos());
             let before = plant.state;
             plant.step(&tau).unwrap();
-            let e = |s: &PlantState| model.kinetic_energy(&s.q, &s.qd) + model.potential_energy(&s.q);
+            let e =
+                |s: &PlantState| model.kinetic_energy(&s.q, &s.qd) + model.potential_energy(&s.q);
             worst = worst.max(e(&plant.state) - e(&before) - tau.dot(&(plant.state.q - before.q)));
             assert_eq!(
                 b.runaway(&model, &before, &plant.state, &tau),
@@ -318,8 +348,14 @@ fn a_healthy_plant_never_trips_the_runaway_test() {
                 "C = {c:?}: tick {k} looks like a runaway"
             );
         }
-        eprintln!("C = {c:?}: worst energy excess of a step {worst:.3e} J (runaway slack floor {:.3} J)", b.runaway_energy_j);
-        assert!(worst < 0.1 * b.runaway_energy_j, "C = {c:?}: worst excess {worst} J");
+        eprintln!(
+            "C = {c:?}: worst energy excess of a step {worst:.3e} J (runaway slack floor {:.3} J)",
+            b.runaway_energy_j
+        );
+        assert!(
+            worst < 0.1 * b.runaway_energy_j,
+            "C = {c:?}: worst excess {worst} J"
+        );
     }
 }
 
@@ -344,7 +380,10 @@ fn an_unstable_integration_is_a_runaway_before_it_is_non_finite() {
         let before = plant.state;
         plant.step(&tau).expect("non-finite before any runaway");
         if let Some(excess) = b.runaway(&model, &before, &plant.state, &tau) {
-            eprintln!("runaway seen at tick {k}: excess {excess:.3e} J, max|qd| {:.3e}", plant.state.qd.amax());
+            eprintln!(
+                "runaway seen at tick {k}: excess {excess:.3e} J, max|qd| {:.3e}",
+                plant.state.qd.amax()
+            );
             assert!(excess > b.runaway_energy_j && k > 0, "tick {k}: {excess}");
             assert!(plant.state.qd.amax() < 1e6, "seen late: {:?}", plant.state);
             return;
