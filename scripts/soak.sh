@@ -143,7 +143,7 @@ print(f"safe states no fault caused: {len(unc)} {unc if unc else ''}")
 if unc: ok = False
 def gaps(g): 
     g = g or {}
-    return f"{g.get('bridged', 0)} bridged ({g.get('over_grace', 0)} past the grace, longest {g.get('max_ns', 0) / 1e6:.1f} ms), {g.get('latched', 0)} latched"
+    return f"{g.get('bridged', 0)} bridged ({g.get('over_grace', 0)} past the grace), {g.get('latched', 0)} latched, longest {g.get('max_ns', 0) / 1e6:.1f} ms"
 print(f"state gaps: {gaps(s.get('state_gaps'))}")
 print(f"setpoint gaps: {gaps(s.get('setpoint_gaps'))}")
 print(f"plant command gaps: {gaps(p.get('command_gaps'))}; plant safe state: {pf.get('safe_state')}")

@@ -101,6 +101,38 @@ fn both_viscous_frictions_just_below_the_bound_are_stable_on_the_canonical_arm()
     }
 }
 
+/// The range must hold for every arm a change can make, m20 → 0 included,
+/// so on an arm with a heavy link 2 it is conservative. How much, on the
+/// canonical arm: the v2 at which its real RK4 steps turn unstable, found
+/// by bisection (stable: every pose coasts down for 1 s).
+#[test]
+fn on_the_canonical_arm_the_viscous_bound_is_sufficient_and_this_conservative() {
+    let b = WorldBounds::of(&canonical());
+    let stable = |v2: f64| {
+        let mut p = ArmParams::canonical_true();
+        p.v2 = v2;
+        [0.0, 1.6, 3.1]
+            .iter()
+            .all(|&q2| coast(p, [0.5, q2], [0.0, 1.0], 1000).is_some_and(|v| v < 1.0))
+    };
+    let (mut lo, mut hi) = (b.v_max(1), 10.0 * b.v_max(1));
+    assert!(stable(lo) && !stable(hi));
+    while hi - lo > 1e-4 * lo {
+        let mid = 0.5 * (lo + hi);
+        if stable(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    eprintln!(
+        "canonical arm (m2 = 4.5 kg): v2 turns unstable at {lo:.0} N·m·s/rad, {:.2}× the bound {:.0}",
+        lo / b.v_max(1),
+        b.v_max(1)
+    );
+    assert!(lo > b.v_max(1));
+}
+
 /// The holding range: with m2 a hair below the bound, gravity at every pose
 /// of a fine grid (which contains the worst ones) is within both drive
 /// limits; a hair above, some pose needs more than the binding joint's drive.
