@@ -410,7 +410,7 @@ fn a_forced_non_finite_step_keeps_the_last_state_flags_it_and_the_controller_hol
     assert_eq!(c["safe_state"], "plant_fault", "{c}");
     let first = &c["safe_states"][0];
     assert_eq!(first["cause"], "plant_fault", "{c}");
-    assert!(first["tick"].as_u64().unwrap() >= FAULT_TICK + 1, "{c}");
+    assert!(first["tick"].as_u64().unwrap() > FAULT_TICK, "{c}");
 }
 
 /// Lockstep, under the launcher's policy (the default `never`): the plant's

@@ -192,7 +192,7 @@ impl WorldBounds {
         let keys = crate::PLANT_CHANGE_KEYS;
         let named = keys.iter().filter(|k| first.contains(k));
         for k in named.chain(keys.iter().filter(|k| !first.contains(k))) {
-            self.check_key(p, *k)?;
+            self.check_key(p, k)?;
         }
         Ok(())
     }
