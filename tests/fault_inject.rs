@@ -34,6 +34,9 @@ enum Fault {
     DuplicateSeq,
     /// seq decreases by one per message, from --start-seq.
     DecreasingSeq,
+    /// seq counts up, but of every five messages the third repeats the
+    /// previous seq and the fifth goes three back: 2 in 5 not newer.
+    Reordered,
     /// stamp_ns one second in the future (torque, joint-state).
     FutureStamp,
     /// Torque only: state_seq 1000 ahead of the newest joint state.
@@ -55,7 +58,8 @@ up from --start-seq by one per message, except for duplicate-seq (constant) and 
 decreasing-seq (down by one).\n\n\
 Examples:\n  fault-inject --namespace t1 --topic torque --fault nan --rate-hz 1000 --duration 2\n  \
 fault-inject --namespace t1 --topic torque --fault huge --value 5000 --duration 1\n  \
-fault-inject --namespace t1 --topic joint-state --fault decreasing-seq --start-seq 100000\n\n\
+fault-inject --namespace t1 --topic joint-state --fault decreasing-seq --start-seq 100000\n  \
+fault-inject --namespace t1 --topic setpoint --fault reordered --start-seq 500\n\n\
 Exit status: 0 after sending (also on SIGINT/SIGTERM), 1 if the namespace's services \
 cannot be joined or the options do not fit together. Prints one line: \
 `fault-inject: sent N <topic> messages (<fault>) in S s`."
@@ -140,6 +144,8 @@ fn run(cli: &Cli) -> Result<String, String> {
     let seq_of = |i: u64| match cli.fault {
         Fault::DuplicateSeq => cli.start_seq,
         Fault::DecreasingSeq => cli.start_seq.saturating_sub(i),
+        Fault::Reordered if i % 5 == 2 => (cli.start_seq + i).saturating_sub(1),
+        Fault::Reordered if i % 5 == 4 => (cli.start_seq + i).saturating_sub(3),
         _ => cli.start_seq + i,
     };
     let stamp = || match cli.fault {

@@ -51,18 +51,38 @@ fn daemon_stalls(tele: &[LoopTelemetry], from: u64, to: u64) -> Vec<(u64, i64)> 
         .collect()
 }
 
+/// The longest stall measured in [from, to]: a silence of the plant (no new
+/// state, as a [`StateWatch`] polled it) or a period of the daemon (a tick
+/// that woke late), ns.
+fn stall_before(polls: &[(u64, u64, bool)], tele: &[LoopTelemetry], from: u64, to: u64) -> u64 {
+    let plant = StateWatch::plant_silences(polls, 0, from, to)
+        .iter()
+        .map(|(a, b)| b - a)
+        .max()
+        .unwrap_or(0);
+    let daemon = tele
+        .iter()
+        .filter(|r| r.wake_ns > from && r.wake_ns <= to + 2_000_000)
+        .map(|r| r.period_ns.max(0) as u64)
+        .max()
+        .unwrap_or(0);
+    plant.max(daemon)
+}
+
 #[test]
 fn when_plant_is_killed_controller_holds_once_the_state_latch_has_passed() {
     let cfg = canonical();
     let latch = (cfg.safety.state_latch_ms * 1e6) as u64;
     // A VM stall of the daemon itself can delay its detection; only then (as
     // the telemetry shows) is an attempt repeated, at most three times.
+    let ex = exclusive();
     for attempt in 0..3 {
         let name = format!("plantkill{attempt}");
         let mut sys = Run::new(&name, "realtime", 0.0, "ct-nominal").start();
         let ns = sys.ns.clone();
         wait_for_daemon(&ns, Duration::from_secs(10));
         let rec = Recorder::start(&ns);
+        let watch = StateWatch::start(&ns);
         wait_for("1000 ticks", Duration::from_secs(20), || {
             tick_of(&ns) > 1000
         });
@@ -73,20 +93,29 @@ fn when_plant_is_killed_controller_holds_once_the_state_latch_has_passed() {
         );
         let plant_pid = sys.plant.pid() as u32;
         let kill_ns = kill9_at(&mut sys.plant);
-        // From here until the node check nothing of the test creates or drops
-        // a node (that would clean the dead plant itself): wait by sleeping.
+        // The crash left the plant's node. From here until the last look
+        // nothing of the test makes or drops a node (that would clean the
+        // dead plant itself), and no other test of this binary runs: only
+        // the daemon's supervisor can remove it.
+        ex.assert_node_of(plant_pid, "after the plant's SIGKILL");
         std::thread::sleep(Duration::from_nanos(latch) + Duration::from_millis(300));
-        // The supervisor cleans the dead plant's node when stale_state latches.
-        // Read-only listing; bounded. (Another test's node creation may clean
-        // it first: that can make this pass, never fail.)
+        // The supervisor cleans the dead plant's node when stale_state
+        // latches: the root, listed (bounded).
         let deadline = Instant::now() + Duration::from_secs(3);
-        let mut dead_left = nodes_of(&[plant_pid]).1;
-        while !dead_left.is_empty() && Instant::now() < deadline {
+        let left = || {
+            Leftovers::now()
+                .nodes
+                .into_iter()
+                .filter(|n| n.pid == plant_pid)
+                .collect::<Vec<_>>()
+        };
+        let mut plant_left = left();
+        while !plant_left.is_empty() && Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(20));
-            dead_left = nodes_of(&[plant_pid]).1;
+            plant_left = left();
         }
-        let alive_left = nodes_of(&[plant_pid]).0;
         let (_, tele) = rec.finish();
+        let polls = watch.finish();
         let after = status(&ns);
         let l = latch_in(&tele, SafeCause::StaleState, TELEMETRY_STATE_BRIDGED)
             .unwrap_or_else(|| panic!("no stale_state in the telemetry; status {after}"));
@@ -123,18 +152,27 @@ fn when_plant_is_killed_controller_holds_once_the_state_latch_has_passed() {
             since_fresh as f64 * MS,
             cfg.safety.state_latch_ms
         );
-        // The state was fresh up to the kill (not a stall of the plant before it).
+        // The state was fresh up to the kill: the last fresh tick is no
+        // further before the kill than a stall measured in this very run
+        // explains (the plant publishing nothing, as the watch saw, or the
+        // daemon not ticking, as its periods show), plus a period.
+        let explained = stall_before(&polls, &tele, l.last_fresh_ns, kill_ns);
         assert!(
-            l.last_fresh_ns + EARLY_NS >= kill_ns,
-            "the last fresh state came {:.2} ms before the kill",
-            (kill_ns - l.last_fresh_ns) as f64 * MS
+            l.last_fresh_ns + EARLY_NS + explained >= kill_ns,
+            "the last fresh state came {:.2} ms before the kill; measured stalls explain {:.2} ms",
+            (kill_ns - l.last_fresh_ns) as f64 * MS,
+            explained as f64 * MS
         );
         assert_eq!(after["safe_state"], "stale_state", "{after}");
         assert_eq!(after["state_gaps"]["latched"], 1, "{after}");
-        assert!(alive_left.is_empty(), "killed plant alive: {alive_left:?}");
         assert!(
-            dead_left.is_empty(),
-            "the dead plant's node was not cleaned: {dead_left:?}"
+            plant_left.is_empty(),
+            "the dead plant's node was not cleaned: {plant_left:?}"
+        );
+        assert!(
+            sys.ctrl.log_text().contains("removed the resources of 1 dead node(s)"),
+            "the supervisor did not say it cleaned: {}",
+            sys.ctrl.log_text()
         );
         return;
     }
@@ -154,19 +192,18 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
     });
     sys.plant.restart();
     let rec = Recorder::start(&ns);
-    std::thread::sleep(Duration::from_millis(800));
-    // re-synchronised on the new sequence numbers, but still latched
+    // re-synchronised on the new sequence numbers (bounded wait), but still latched
+    wait_for(
+        "300 ticks on new states of the restarted plant",
+        Duration::from_secs(10),
+        || rec.state_steps() > 300,
+    );
     let s = status(&ns);
     assert_eq!(
         s["safe_state"], "stale_state",
         "left hold without a reset: {s}"
     );
-    let (_, tele) = rec.finish();
-    let seqs: Vec<u64> = tele.iter().map(|r| r.state_seq).collect();
-    assert!(
-        seqs.windows(2).filter(|w| w[1] > w[0]).count() > 300,
-        "not using the restarted plant's states"
-    );
+    rec.finish();
     // reset: accepted, then the arm re-enters the trajectory without a jump
     let rec = Recorder::start(&ns);
     std::thread::sleep(Duration::from_millis(200));
@@ -509,6 +546,65 @@ fn stale_duplicated_and_out_of_order_states_are_ignored_and_counted() {
     );
 }
 
+/// Duplicated and out-of-order setpoints on the stream the controller
+/// follows (fault-inject, the only setpoint publisher of a controller and a
+/// plant): each is dropped and counted as not newer, exactly as many as the
+/// injector sent, and none takes the place of a setpoint still to come.
+#[test]
+fn duplicated_and_out_of_order_setpoints_are_ignored_and_counted_as_not_newer() {
+    let ns = namespace("dupsetpoint");
+    let dir = Scratch::new("dupsetpoint");
+    let start = rt_timing::now_ns() + 500_000_000;
+    let c = common_args(&ns, "realtime", 0.0, Some(start));
+    let summary = dir.path("ctrl.json");
+    let mut ctrl = Proc::spawn(
+        "controller-daemon",
+        &with_args(
+            &c,
+            &["--status-interval", "0", "--summary-json", summary.to_str().unwrap()],
+        ),
+        dir.path("ctrl.log"),
+    );
+    let mut plant = Proc::spawn("plant-sim", &c, dir.path("plant.log"));
+    wait_for_daemon(&ns, Duration::from_secs(10));
+    wait_for("100 ticks", Duration::from_secs(20), || tick_of(&ns) > 100);
+    let from = (tick_of(&ns) + 50).to_string();
+    let (st, out) = run_to_end(
+        "fault-inject",
+        &[
+            "--namespace",
+            &ns,
+            "--topic",
+            "setpoint",
+            "--fault",
+            "reordered",
+            "--start-seq",
+            &from,
+            "--rate-hz",
+            "1000",
+            "--duration",
+            "0.5",
+        ],
+        T,
+    );
+    assert!(st.success(), "{out}");
+    let sent: u64 = out
+        .split("sent ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{out}"));
+    // of every five, the third repeats a seq and the fifth goes three back
+    let bad = (0..sent).filter(|i| i % 5 == 2 || i % 5 == 4).count() as u64;
+    stop_ok(&mut ctrl, T);
+    stop_ok(&mut plant, T);
+    let s = read_json(&summary);
+    println!("injector sent {sent} ({bad} not newer): {}", s["rejected_setpoints"]);
+    assert_eq!(s["rejected_setpoints"]["not_newer"], bad, "{s}");
+    assert_eq!(s["rejected_setpoints"]["non_finite"], 0, "{s}");
+    assert_eq!(s["rejected_setpoints"]["other_stream"], 0, "{s}");
+}
+
 fn lockstep_with_fault(test: &str, mode: &str) -> System {
     let mut run = Run::new(test, "lockstep", 3.0, "fault-injector");
     run.config_edits.push((
@@ -567,17 +663,41 @@ fn a_torque_request_of_1e9_comes_out_bounded() {
         })
         .collect();
     assert_eq!(taus.len(), 1500);
-    let max = taus
-        .iter()
-        .map(|(a, b)| a.abs().max(b.abs()))
-        .fold(0.0, f64::max);
-    assert!(max <= 400.0, "a torque of {max} N m left the daemon");
-    // the request reached the limiter: saturated at tau_max from some tick on
-    assert_eq!(max, 400.0, "the 1e9 request never arrived");
-    // and the slew limit held on every tick: 2e5 N m/s = 200 N m per 1 ms tick on joint 1
-    assert!(taus
-        .windows(2)
-        .all(|w| (w[1].0 - w[0].0).abs() <= 200.0 + 1e-9));
+    // The limits from the scenario: saturation per joint, and the slew
+    // limit per 1 ms tick (2e5 and 1e5 N m/s: 200 and 100 N m a tick).
+    let c = canonical();
+    let (tau_max, dt) = (c.safety.tau_max, c.dt());
+    let slew = [c.safety.slew_max[0] * dt, c.safety.slew_max[1] * dt];
+    for j in 0..2 {
+        let tau = |t: &(f64, f64)| if j == 0 { t.0 } else { t.1 };
+        let max = taus.iter().map(|t| tau(t).abs()).fold(0.0, f64::max);
+        assert!(
+            max <= tau_max[j],
+            "joint {}: a torque of {max} N m left the daemon",
+            j + 1
+        );
+        // the request reached the limiter: saturated at tau_max from some tick on
+        assert_eq!(max, tau_max[j], "joint {}: the 1e9 request never arrived", j + 1);
+        let steepest = taus
+            .windows(2)
+            .map(|w| (tau(&w[1]) - tau(&w[0])).abs())
+            .fold(0.0, f64::max);
+        println!("joint {}: |tau| <= {max} N m, steepest step {steepest} N m", j + 1);
+        // the slew limit held on every tick, and was reached (the step to
+        // saturation takes several ticks)
+        assert!(
+            steepest <= slew[j] + 1e-9,
+            "joint {}: a step of {steepest} N m in one tick, slew limit {}",
+            j + 1,
+            slew[j]
+        );
+        assert!(
+            (steepest - slew[j]).abs() < 1e-6,
+            "joint {}: the slew limit {} was never reached ({steepest})",
+            j + 1,
+            slew[j]
+        );
+    }
 }
 
 #[test]
@@ -599,11 +719,44 @@ fn a_tracking_error_beyond_tolerance_aborts_the_trajectory_and_holds() {
         "tracking_tolerance = 1.0".into(),
         "tracking_tolerance = 0.02".into(),
     ));
+    let csv = std::env::temp_dir().join(format!("arm-trackerr-{}.csv", std::process::id()));
+    run.ctrl_extra = vec!["--series-csv".into(), csv.display().to_string()];
     let mut sys = run.start();
     sys.finish(T);
     let s = sys.controller_summary();
     assert_eq!(s["safe_state"], "tracking_error", "{s}");
     assert_eq!(s["safe_states"].as_array().unwrap().len(), 1, "{s}");
+    // The trajectory is aborted: from the latch on the arm is held where it
+    // was (the error is the hold's, toward that position), while the
+    // trajectory itself goes on moving, by more than 0.4 rad in the last
+    // second (q1_d = 0.4 sin(0.4 pi t) from t = 2 s to 3 s).
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let _ = std::fs::remove_file(&csv);
+    let rows: Vec<(f64, f64, f64)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v[0].parse().unwrap(), v[1].parse().unwrap(), v[2].parse().unwrap())
+        })
+        .collect();
+    let latch = s["safe_states"][0]["tick"].as_u64().unwrap() as usize;
+    assert!(latch < 2000, "latched only at tick {latch}");
+    let last_second = &rows[2000..];
+    let max_e = last_second
+        .iter()
+        .map(|r| r.1.abs().max(r.2.abs()))
+        .fold(0.0, f64::max);
+    let q1d = |t: f64| 0.4 * (0.4 * std::f64::consts::PI * t).sin();
+    let moved = (q1d(2.0) - q1d(3.0)).abs();
+    println!(
+        "tracking_error at tick {latch}; last second: |e| <= {max_e:.4} rad while the \
+         trajectory moved {moved:.3} rad"
+    );
+    assert!(
+        max_e < 0.05 && moved > 0.4,
+        "the arm followed the trajectory after the abort: |e| {max_e}"
+    );
 }
 
 #[test]
@@ -615,9 +768,35 @@ fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
         "[laws]\nfault-injector = { mode = \"slow\", after_s = 1.0, slow_us = 2000.0 }".into(),
     ));
     let mut sys = run.start();
+    wait_for_daemon(&sys.ns, Duration::from_secs(10));
+    let rec = Recorder::start(&sys.ns);
     sys.finish(T);
+    let (_, tele) = rec.finish();
     let s = sys.controller_summary();
-    let alarms = s["alarms"].as_array().unwrap();
+    // Never burst: after each overrun the next tick waits for the next
+    // period of the clock, never one squeezed in to catch up (no two wakes
+    // closer than half a period).
+    let period = canonical().period_ns() as i64;
+    let slow: Vec<&LoopTelemetry> = tele.iter().filter(|r| r.t >= 1.0).collect();
+    assert!(slow.len() > 100, "{} ticks recorded after 1 s", slow.len());
+    let closest = slow
+        .windows(2)
+        .map(|w| w[1].wake_ns as i64 - w[0].wake_ns as i64)
+        .min()
+        .unwrap();
+    let overran = slow
+        .windows(2)
+        .filter(|w| w[1].wake_ns - w[0].wake_ns > 1_500_000)
+        .count();
+    println!(
+        "after the slow law: {} ticks, {overran} after an overrun, closest wakes {closest} ns apart",
+        slow.len()
+    );
+    assert!(overran >= 5, "only {overran} overruns seen in the telemetry");
+    assert!(
+        closest > period / 2,
+        "two ticks {closest} ns apart: a burst to catch up"
+    );
     assert_eq!(alarms.len(), 1, "{s}");
     assert!(
         alarms[0]["fault"].as_str().unwrap().contains("overran"),
@@ -634,6 +813,7 @@ fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
 
 #[test]
 fn sigterm_during_motion_makes_a_controlled_stop_and_a_final_zero_torque() {
+    let ex = exclusive();
     let mut sys = Run::new("sigterm", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     let pids: Vec<u32> = [&sys.traj, &sys.ctrl, &sys.plant]
@@ -647,6 +827,7 @@ fn sigterm_during_motion_makes_a_controlled_stop_and_a_final_zero_torque() {
     sys.ctrl.signal(libc::SIGTERM);
     let st = sys.ctrl.wait_ok(Duration::from_secs(5));
     assert!(st.success(), "{}", sys.ctrl.log_text());
+    ex.assert_no_node_of(&pids[1..2], "after the controller's SIGTERM");
     std::thread::sleep(Duration::from_millis(50));
     let (torques, tele) = rec.finish();
     let last = torques.last().expect("torques recorded");
@@ -663,12 +844,12 @@ fn sigterm_during_motion_makes_a_controlled_stop_and_a_final_zero_torque() {
         held >= 100,
         "held for only {held} ticks before the zero torque"
     );
-    for p in [&mut sys.plant, &mut sys.traj] {
+    for (p, pid) in [(&mut sys.plant, pids[2]), (&mut sys.traj, pids[0])] {
         p.signal(libc::SIGTERM);
         assert!(p.wait_ok(Duration::from_secs(5)).success());
+        ex.assert_no_node_of(&[pid], &format!("after {}'s SIGTERM", p.name));
     }
-    // read-only: no service of the namespace, no node of the three
-    assert_nothing_left(&ns, &pids);
+    ex.assert_nothing_left("after all three stopped");
 }
 
 #[test]
@@ -717,22 +898,13 @@ fn a_swap_flood_is_rejected_or_coalesced_and_the_active_law_keeps_running() {
                 } else {
                     "ct-exact"
                 };
-                let c = std::process::Command::new(bin("armctl"))
-                    .args(["swap", law, "--namespace", &ns, "--timeout", "10"])
-                    .stdout(std::process::Stdio::piped())
-                    .stderr(std::process::Stdio::piped())
-                    .spawn()
-                    .unwrap();
+                let c = armctl_start(&["swap", law, "--namespace", &ns, "--timeout", "10"]);
                 (law, c)
             })
             .collect();
         for (law, c) in children {
-            let out = c.wait_with_output().unwrap();
-            let (so, se) = (
-                String::from_utf8_lossy(&out.stdout).into_owned(),
-                String::from_utf8_lossy(&out.stderr).into_owned(),
-            );
-            match out.status.code() {
+            let (code, so, se) = c.finish(Duration::from_secs(30));
+            match Some(code) {
                 Some(0) => {
                     let tick: u64 = so
                         .split("accepted at tick ")
@@ -792,39 +964,102 @@ fn a_swap_flood_is_rejected_or_coalesced_and_the_active_law_keeps_running() {
     drop(sys);
 }
 
+/// NaN setpoints on the stream the controller follows (trajectory-gen's
+/// hidden `--test-nan-setpoints`): each is dropped at the boundary and
+/// counted, its tick runs on the last good setpoint, and tracking goes on.
+/// Lockstep: the counts are exact.
 #[test]
-fn nan_setpoints_are_dropped_at_the_boundary_and_tracking_goes_on() {
-    let mut sys = Run::new("nansetpoint", "realtime", 3.0, "ct-nominal").start();
-    let ns = sys.ns.clone();
-    wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
-    let from = (tick_of(&ns) + 5).to_string();
-    let (st, out) = run_to_end(
-        "fault-inject",
-        &[
-            "--namespace",
-            &ns,
-            "--topic",
-            "setpoint",
-            "--fault",
-            "nan",
-            "--start-seq",
-            &from,
-            "--rate-hz",
-            "1000",
-            "--duration",
-            "1",
-        ],
-        T,
-    );
-    assert!(st.success(), "{out}");
+fn nan_setpoints_on_the_followed_stream_are_dropped_counted_and_bridged() {
+    // 30 setpoints, every 10th tick from tick 1000.
+    let mut run = Run::new("nansetpoint", "lockstep", 3.0, "ct-nominal");
+    run.traj_extra = vec!["--test-nan-setpoints".into(), "1000,10,30".into()];
+    let mut sys = run.start();
     sys.finish(T);
     let s = sys.controller_summary();
-    assert!(s["rejected_messages"].as_u64().unwrap() >= 100, "{s}");
-    assert!(s["safe_state"].is_null(), "{s}");
+    println!(
+        "rejected setpoints {}, missing setpoints {}, safe {}, alarms {}",
+        s["rejected_setpoints"], s["missing_setpoints"], s["safe_state"], s["alarms"]
+    );
     assert!(
-        f(&s, "max_abs_e1") < 0.1 && f(&s, "max_abs_e2") < 0.15,
-        "{s}"
+        sys.traj.log_text().contains("--test-nan-setpoints"),
+        "{}",
+        sys.traj.log_text()
+    );
+    assert_eq!(s["rejected_setpoints"]["non_finite"], 30, "{s}");
+    assert_eq!(s["rejected_setpoints"]["other_stream"], 0, "{s}");
+    // each of those ticks held the last good setpoint, and no other did
+    assert_eq!(s["missing_setpoints"], 30, "{s}");
+    assert!(s["safe_state"].is_null(), "{s}");
+    assert_eq!(s["alarms"].as_array().map(Vec::len), Some(0), "{s}");
+    assert_eq!(s["ticks"], 3000, "{s}");
+    // tracking as on the clean run, within a hundredth of a radian
+    let clean = in_process("ct-nominal", 3.0).metrics.max_abs_e();
+    for (k, c) in [("max_abs_e1", clean[0]), ("max_abs_e2", clean[1])] {
+        assert!((f(&s, k) - c).abs() < 0.01, "{k} {} vs clean {c}", f(&s, k));
+    }
+}
+
+/// A stream of NaN setpoints on the followed stream: every one dropped, the
+/// last good setpoint held, then hold (`setpoint_timeout`) once the stream
+/// has brought nothing usable for the setpoint latch.
+#[test]
+fn a_persistent_stream_of_nan_setpoints_holds_the_last_setpoint_then_enters_hold() {
+    let cfg = canonical();
+    let latch = (cfg.safety.setpoint_latch_ms * 1e6) as u64;
+    let mut run = Run::new("nanstream", "realtime", 0.0, "ct-nominal");
+    // every setpoint from tick 1500 on
+    run.traj_extra = vec!["--test-nan-setpoints".into(), "1500,1,1000000000".into()];
+    let mut sys = run.start();
+    let ns = sys.ns.clone();
+    wait_for_daemon(&ns, Duration::from_secs(10));
+    let rec = Recorder::start(&ns);
+    wait_for("setpoint_timeout", Duration::from_secs(20), || {
+        status(&ns)["safe_state"] == "setpoint_timeout"
+    });
+    std::thread::sleep(Duration::from_millis(100));
+    let (torques, tele) = rec.finish();
+    stop_ok(&mut sys.ctrl, Duration::from_secs(10));
+    let s = sys.controller_summary();
+    let l = latch_in(
+        &tele,
+        SafeCause::SetpointTimeout,
+        TELEMETRY_SETPOINT_BRIDGED,
+    )
+    .expect("setpoint_timeout in the telemetry");
+    println!(
+        "setpoint_timeout at tick {}, {:.1} ms after the last good setpoint; rejected {}",
+        l.tick,
+        (l.wake_ns - l.last_fresh_ns) as f64 * MS,
+        s["rejected_setpoints"]
+    );
+    // the last good setpoint was tick 1499's; the hold came after the latch
+    let i_fresh = tele
+        .iter()
+        .rposition(|r| r.wake_ns == l.last_fresh_ns)
+        .unwrap();
+    // (a period the machine skipped may make it a tick or two earlier)
+    let last_good = tele[i_fresh].tick;
+    assert!(
+        last_good <= 1499 && last_good + 20 > 1499,
+        "the last fresh setpoint was tick {last_good}'s"
+    );
+    assert!(l.wake_ns - l.last_fresh_ns + EARLY_NS >= latch);
+    let non_finite = s["rejected_setpoints"]["non_finite"].as_u64().unwrap();
+    assert!(
+        non_finite >= l.tick - 1500,
+        "{non_finite} NaN setpoints counted up to tick {}",
+        l.tick
+    );
+    assert_eq!(s["rejected_setpoints"]["other_stream"], 0, "{s}");
+    assert_eq!(s["safe_state"], "setpoint_timeout", "{s}");
+    assert_eq!(s["alarms"].as_array().map(Vec::len), Some(0), "{s}");
+    assert!(
+        torques.iter().all(|c| c.tau.iter().all(|x| x.is_finite())),
+        "a non-finite torque left the daemon"
+    );
+    assert!(
+        tele.iter().all(|r| r.e.iter().all(|x| x.is_finite())),
+        "a NaN setpoint reached the law"
     );
 }
 

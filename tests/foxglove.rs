@@ -3,9 +3,7 @@
 //! advertised with our schema names, subscribes to `/telemetry` and gets at
 //! least 100 live messages of it; SIGINT stops the bridge cleanly.
 
-use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
@@ -35,47 +33,36 @@ fn next(ws: &mut WebSocket<MaybeTlsStream<TcpStream>>, deadline: Instant, what: 
     }
 }
 
-fn stop(c: &mut Child, sig: i32) {
-    unsafe {
-        libc::kill(c.id() as i32, sig);
-    }
-}
-
 #[test]
 fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_schema() {
     let test = "foxglove-live";
     let dir = Scratch::new(test);
     let ns = namespace(test);
+    // Realtime until this test stops it (it lasts as long as the test's steps).
     let mut sys = system_builder(&ns, &dir)
         .mode(launcher::Mode::Realtime)
-        .duration(5.0)
+        .duration(0.0)
         .args(launcher::Process::Controller, ["--status-interval", "0"])
         .spawn()
         .unwrap_or_else(|e| panic!("start: {e}"));
     wait_for("tick 100", Duration::from_secs(30), || tick_of(&ns) > 100);
 
-    let mut bridge = Command::new(bin("armctl"))
-        .args(["foxglove", "--namespace", &ns, "--port", "0"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(dir.path("foxglove.err")).unwrap())
-        .spawn()
-        .unwrap();
-    let mut out = BufReader::new(bridge.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    let port: u16 = line
-        .split("ws://127.0.0.1:")
-        .nth(1)
-        .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
-        .and_then(|p| p.parse().ok())
-        .unwrap_or_else(|| {
-            stop(&mut bridge, libc::SIGKILL);
-            panic!(
-                "no port in {line:?}: {}",
-                std::fs::read_to_string(dir.path("foxglove.err")).unwrap_or_default()
-            )
-        });
+    let mut bridge = Proc::spawn(
+        "armctl",
+        &["foxglove", "--namespace", &ns, "--port", "0"].map(String::from),
+        dir.path("foxglove.log"),
+    );
+    let port_of = |text: &str| -> Option<u16> {
+        text.split("ws://127.0.0.1:")
+            .nth(1)
+            .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+            .and_then(|p| p.parse().ok())
+    };
+    wait_for("the bridge's port", Duration::from_secs(30), || {
+        port_of(&bridge.log_text()).is_some() || !bridge.alive()
+    });
+    let port = port_of(&bridge.log_text())
+        .unwrap_or_else(|| panic!("no port: {}", bridge.log_text()));
 
     let mut req = format!("ws://127.0.0.1:{port}")
         .into_client_request()
@@ -161,30 +148,15 @@ fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_sch
     assert!(ticks.windows(2).all(|w| w[0] < w[1]), "live ticks in order");
     let _ = ws.close(None);
 
-    stop(&mut bridge, libc::SIGINT);
-    let end = Instant::now() + Duration::from_secs(10);
-    let status = loop {
-        if let Some(s) = bridge.try_wait().unwrap() {
-            break s;
-        }
-        if Instant::now() > end {
-            stop(&mut bridge, libc::SIGKILL);
-            let _ = bridge.wait();
-            panic!("armctl foxglove did not stop within 10 s of SIGINT");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let mut rest = String::new();
-    let _ = std::io::Read::read_to_string(&mut out, &mut rest);
+    bridge.signal(libc::SIGINT);
+    let status = bridge.wait_ok(Duration::from_secs(10));
+    let rest = bridge.log_text();
     assert!(status.success(), "{status}: {rest}");
     assert!(rest.contains("stopped by SIGINT"), "{rest}");
-    let outcome = sys.run(
-        &launcher::RunOptions {
-            deadline: Some(Instant::now() + Duration::from_secs(60)),
-            ..Default::default()
-        },
-        &mut |_, _| {},
-    );
-    assert_eq!(outcome, launcher::Outcome::Finished);
+    // The system, stopped by request, in order.
+    let killed = sys.stop();
+    assert!(killed.is_empty(), "killed: {killed:?}");
+    let c = sys.summary(launcher::Process::Controller).unwrap();
+    assert_eq!(c["exit"], "SIGTERM", "{c}");
     sys.cleanup().unwrap();
 }

@@ -189,6 +189,7 @@ fn fuzzing_every_service_with_raw_bytes_leaves_all_three_alive_tracking_and_ever
 
 #[test]
 fn after_sigkill_of_the_daemon_during_a_request_cleanup_finds_nothing_and_a_new_daemon_starts() {
+    let ex = exclusive();
     // A daemon alone: a reset waits for the loop's next tick, which never comes
     // without a plant, so the request is in flight when the daemon is killed.
     let ns = namespace("hpcrash");
@@ -224,21 +225,42 @@ fn after_sigkill_of_the_daemon_during_a_request_cleanup_finds_nothing_and_a_new_
         "the reset was answered without a tick: {}",
         req.log_text()
     );
+    let ctrl_pid = ctrl.pid() as u32;
     kill9(&mut ctrl);
     // The client notices the death instead of keeping the service open for
-    // its whole timeout.
+    // its whole timeout, and removes what the daemon left (nothing else of
+    // this binary runs meanwhile).
     let st = req.wait_ok(Duration::from_secs(10));
     assert_eq!(st.code(), Some(2), "{}", req.log_text());
     assert!(req.log_text().contains("went away"), "{}", req.log_text());
-    let (code, out, err) = armctl(&["cleanup", "--namespace", &ns]);
-    assert_eq!(code, 0, "cleanup left something: {out} {err}");
-    assert!(ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap()).is_empty());
+    ex.assert_no_node_of(&[ctrl_pid], "after armctl noticed the daemon's death");
+    // So `armctl cleanup` finds nothing to remove: exit 0, 0 removed.
+    let (code, out, err) = armctl(&["cleanup", "--namespace", &ns, "--json"]);
+    assert_eq!(code, 0, "cleanup: {out} {err}");
+    let j: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!((j["removed"].as_u64(), j["failed"].as_u64()), (Some(0), Some(0)), "{j}");
+    assert!(err.contains("no dead node to remove"), "{err}");
+    ex.assert_nothing_left("after armctl cleanup");
     // A new daemon starts in the namespace without manual steps.
     let (a, log) = args("ctrl2.log");
     let mut ctrl2 = Proc::spawn("controller-daemon", &a, log);
     wait_for_daemon(&ns, Duration::from_secs(10));
     assert_eq!(status(&ns)["controller"], "ct-nominal");
-    stop_ok(&mut ctrl2, Duration::from_secs(10));
+    // A crash with no client to notice it leaves the daemon's node and its
+    // services, until `armctl cleanup` removes them: exit 3, the count.
+    let pid2 = ctrl2.pid() as u32;
+    kill9(&mut ctrl2);
+    ex.assert_node_of(pid2, "after the second daemon's SIGKILL");
+    let left = ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap());
+    assert!(!left.is_empty(), "the crash left no service");
+    let (code, out, err) = armctl(&["cleanup", "--namespace", &ns, "--json"]);
+    assert_eq!(code, 3, "cleanup after a crash: {out} {err}");
+    let j: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!((j["removed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(0)), "{j}");
+    assert_eq!(j["services_left"].as_array().map(Vec::len), Some(0), "{j}");
+    assert!(err.contains("removed 1 dead node(s), 0 failed"), "{err}");
+    ex.assert_nothing_left("after armctl cleanup removed the crashed daemon");
+    // and once more: nothing to remove
     let (code, out, err) = armctl(&["cleanup", "--namespace", &ns]);
     assert_eq!(code, 0, "{out} {err}");
 }

@@ -307,3 +307,105 @@ fn armctl_without_a_daemon_times_out_with_exit_code_2() {
         "{err}"
     );
 }
+
+/// README, "Bumpless transfer": the table of largest torque step, I1 and I2
+/// for blends of 0, 20 and 100 ticks, end to end through `scripts/launch.sh`
+/// exactly as its command line says. A regression check of the printed
+/// digits (lockstep is deterministic: the same build gives the same bits),
+/// and the claims drawn from it: a 20-tick blend removes 95 % of the step at
+/// an I2 cost of +0.7 %.
+#[test]
+fn the_bumpless_table_of_the_readme_end_to_end_with_blend_ticks() {
+    let ex = exclusive();
+    let dir = Scratch::new("bumpless");
+    // (blend, largest step N m, I1, I2) as the README prints them
+    let table = [
+        ("0", "46.44", "1.755e-4", "9.750e-4"),
+        ("20", "2.334", "1.753e-4", "9.814e-4"),
+        ("100", "0.477", "1.740e-4", "1.004e-3"),
+    ];
+    let mut got = Vec::new();
+    for (blend, step, i1, i2) in table {
+        let ns = namespace(&format!("bumpless{blend}"));
+        let out = dir.path(&format!("blend{blend}.json"));
+        let mut l = Proc::program(
+            &repo_root().join("scripts/launch.sh"),
+            &[
+                "--no-build",
+                "--namespace",
+                &ns,
+                "--out-dir",
+                dir.path(&format!("run{blend}")).to_str().unwrap(),
+                "--mode",
+                "lockstep",
+                "--duration",
+                "5",
+                "--swap-at",
+                "2:pd",
+                "--swap-at",
+                "3:ct-exact",
+                "--swap-at",
+                "4:nn-nonmodel",
+                "--blend-ticks",
+                blend,
+                "--summary-json",
+                out.to_str().unwrap(),
+            ],
+            dir.path(&format!("launch{blend}.log")),
+        );
+        let st = l.wait_ok(T);
+        assert!(st.success(), "blend {blend}: {st}\n{}", l.log_text());
+        let s = read_json(&out);
+        let swaps = s["swaps"].as_array().unwrap();
+        assert_eq!(swaps.len(), 3, "{s}");
+        // the largest |torque step| of the swaps, and where it was
+        let (largest, to) = swaps
+            .iter()
+            .map(|w| {
+                let step = w["torque_step"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap().abs())
+                    .fold(0.0, f64::max);
+                (step, w["to"].as_str().unwrap().to_string())
+            })
+            .fold((0.0, String::new()), |a, b| if b.0 > a.0 { b } else { a });
+        // as many decimals as the README prints
+        let decimals = step.split('.').nth(1).map_or(0, str::len);
+        let row = (
+            format!("{largest:.decimals$}"),
+            sci(f(&s, "i1")),
+            sci(f(&s, "i2")),
+        );
+        println!(
+            "blend {blend}: largest step {largest} N m (-> {to}), I1 {}, I2 {}",
+            row.1, row.2
+        );
+        // regression check against the README's digits
+        assert_eq!(
+            (row.0.as_str(), row.1.as_str(), row.2.as_str()),
+            (step, i1, i2),
+            "blend {blend}: the README's row"
+        );
+        if blend == "0" {
+            assert_eq!(to, "nn-nonmodel", "the largest step is the one to nn-nonmodel");
+        }
+        got.push((largest, f(&s, "i2")));
+    }
+    let removed = 1.0 - got[1].0 / got[0].0;
+    let cost = got[1].1 / got[0].1 - 1.0;
+    println!(
+        "a 20-tick blend removes {:.1} % of the step, I2 {:+.2} %",
+        removed * 100.0,
+        cost * 100.0
+    );
+    assert_eq!(format!("{:.0}", removed * 100.0), "95", "README: removes 95 %");
+    assert_eq!(format!("{:+.1}", cost * 100.0), "+0.7", "README: I2 +0.7 %");
+    ex.assert_nothing_left("after the three runs");
+}
+
+/// `x` as the README prints it: four significant digits, `1.755e-4`.
+fn sci(x: f64) -> String {
+    format!("{x:.3e}")
+}

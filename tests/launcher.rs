@@ -2,73 +2,17 @@
 //! itself): restart policies, the default policy, and Ctrl-C at any moment.
 //! Real processes, real iceoryx2, the default configuration.
 
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use system_tests::*;
 
+#[path = "sigint_phases.rs"]
+mod sigint_phases;
+use sigint_phases::*;
+
 /// Starts `program args` (the launcher) with stdout and stderr into `log`.
 fn start_launcher(program: &std::path::Path, args: &[&str], log: std::path::PathBuf) -> Proc {
-    let f = std::fs::File::create(&log).unwrap();
-    let child = Command::new(program)
-        .args(args)
-        .current_dir(repo_root())
-        .stdin(Stdio::null())
-        .stdout(f.try_clone().unwrap())
-        .stderr(f)
-        .spawn()
-        .unwrap_or_else(|e| panic!("spawn {}: {e}", program.display()));
-    Proc::from_child("launcher", child, log)
-}
-
-/// The pid of the running `bin` of namespace `ns` (from /proc).
-fn pid_of(bin: &str, ns: &str) -> Option<i32> {
-    for e in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        let args: Vec<String> = String::from_utf8_lossy(&cmd)
-            .split('\0')
-            .map(str::to_string)
-            .collect();
-        let is_bin = args
-            .first()
-            .is_some_and(|a| a.rsplit('/').next() == Some(bin));
-        let in_ns = args.windows(2).any(|w| w[0] == "--namespace" && w[1] == ns);
-        // not a zombie (a reaped-soon process of the namespace is not running)
-        let state = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
-        let zombie = state
-            .rsplit(')')
-            .next()
-            .is_some_and(|r| r.trim_start().starts_with('Z'));
-        if is_bin && in_ns && !zombie {
-            return Some(pid);
-        }
-    }
-    None
-}
-
-/// Every process whose command line names namespace `ns`, but the launcher.
-fn processes_of(ns: &str, launcher_pid: i32) -> Vec<String> {
-    let mut found = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        if e.file_name().to_string_lossy() == launcher_pid.to_string() {
-            continue;
-        }
-        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
-            let args: Vec<String> = String::from_utf8_lossy(&cmd)
-                .split('\0')
-                .map(str::to_string)
-                .collect();
-            if args.windows(2).any(|w| w[0] == "--namespace" && w[1] == ns) {
-                found.push(args.join(" "));
-            }
-        }
-    }
-    found
+    Proc::program(program, args, log)
 }
 
 /// The pids the launcher says it started ("started NAME (pid N), ...").
@@ -100,6 +44,7 @@ fn sigkill(pid: i32) {
 /// `armctl reset`, then tracks again; Ctrl-C then leaves nothing behind.
 #[test]
 fn with_restart_on_failure_a_killed_plant_comes_back_and_the_controller_holds_until_reset() {
+    let ex = exclusive();
     let ns = namespace("lrestart");
     let dir = Scratch::new("lrestart");
     let out_dir = dir.path("run");
@@ -141,13 +86,12 @@ fn with_restart_on_failure_a_killed_plant_comes_back_and_the_controller_holds_un
     // Joint states flow again, from the new plant (it publishes on the run's
     // timeline: its seq is the tick since the shared origin).
     let watch = StateWatch::start(&ns);
-    std::thread::sleep(Duration::from_millis(800));
-    let polls = watch.finish();
-    let fresh = polls.iter().filter(|p| p.2).count();
-    assert!(
-        fresh > 100,
-        "{fresh} fresh joint states in 800 ms from the restarted plant"
+    wait_for(
+        "100 fresh joint states from the restarted plant",
+        Duration::from_secs(10),
+        || watch.fresh() > 100,
     );
+    watch.finish();
     assert_eq!(
         pid_of("plant-sim", &ns),
         Some(new),
@@ -191,9 +135,7 @@ fn with_restart_on_failure_a_killed_plant_comes_back_and_the_controller_holds_un
     assert!(st.success(), "launcher exited {st}:\n{log}");
     let left = processes_of(&ns, launcher_pid);
     assert!(left.is_empty(), "processes left: {left:?}");
-    let mut pids = started_pids(&log);
-    pids.push(old as u32);
-    assert_nothing_left(&ns, &pids);
+    ex.assert_nothing_left("after the launcher's exit");
     assert_eq!(count_lines(&log, "restarting it in"), 1, "{log}");
 }
 
@@ -202,6 +144,7 @@ fn with_restart_on_failure_a_killed_plant_comes_back_and_the_controller_holds_un
 /// nothing and leaves nothing behind.
 #[test]
 fn by_default_a_plant_that_dies_stops_the_whole_system() {
+    let ex = exclusive();
     let ns = namespace("lnorestart");
     let dir = Scratch::new("lnorestart");
     let out_dir = dir.path("run");
@@ -221,6 +164,8 @@ fn by_default_a_plant_that_dies_stops_the_whole_system() {
     wait_for("200 ticks", Duration::from_secs(20), || tick_of(&ns) > 200);
     let plant = pid_of("plant-sim", &ns).expect("a running plant");
     sigkill(plant);
+    // What the crash left is there until someone cleans it (the launcher,
+    // at its end, or the other processes dropping their nodes).
     let st = l.wait_ok(Duration::from_secs(30));
     let log = l.log_text();
     assert_eq!(st.code(), Some(1), "launcher exited {st}:\n{log}");
@@ -233,87 +178,39 @@ fn by_default_a_plant_that_dies_stops_the_whole_system() {
     assert!(left.is_empty(), "processes left: {left:?}");
     let pids = started_pids(&log);
     assert_eq!(pids.len(), 3, "{log}");
-    assert_nothing_left(&ns, &pids);
+    ex.assert_nothing_left("after the launcher's exit");
     // the controller made its controlled stop (SIGTERM from the launcher)
     let c = read_json(&out_dir.join("controller.json"));
     assert_eq!(c["exit"], "SIGTERM", "{c}");
 }
 
-/// /proc/PID/status says SIGINT is caught (SigCgt bit 2).
-fn catches_sigint(pid: i32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/status"))
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find_map(|l| l.strip_prefix("SigCgt:"))
-                .and_then(|h| u64::from_str_radix(h.trim(), 16).ok())
-        })
-        .is_some_and(|m| m & (1 << (libc::SIGINT - 1)) != 0)
-}
-
-/// Ctrl-C 0, 10, 50 and 400 ms after the launcher starts, as a user starts
-/// it (realtime: the timer probe runs first, 0.5 s in which nothing of the
-/// system runs yet) and with `--no-probe` (the three start at once: the
-/// signal comes while they start, connect, wait for tick 0). Every time: an
-/// ordered stop, exit 0, no process and no iceoryx2 service or node of the
-/// run left. "0 ms" is the first instant at which the launcher's process
-/// catches SIGINT (SigCgt in /proc): before that instant, during exec(2) and
-/// the dynamic loader, the kernel's default action applies to any program.
+/// Ctrl-C in every phase of a launch, as a user starts it (realtime, the
+/// timer probe first) and with `--no-probe`: the signal is sent once the
+/// phase is under way (each phase is found, not guessed from a delay), and
+/// the test asserts that the signal hit that phase, from what the launcher
+/// and the processes then did. Every time: an ordered stop, exit 0, no
+/// process and nothing of iceoryx2 left. "First" is the first instant at
+/// which the launcher's process catches SIGINT: before that instant, during
+/// exec(2) and the dynamic loader, the kernel's default action applies to
+/// any program.
 #[test]
-fn sigint_at_0_10_50_and_400_ms_after_the_start_stops_in_order_exits_0_and_leaves_nothing() {
-    for probe in [true, false] {
-        for delay_ms in [0u64, 10, 50, 400] {
-            sigint_after(probe, delay_ms);
-        }
+fn sigint_in_every_phase_of_a_launch_stops_in_order_exits_0_and_leaves_nothing() {
+    let ex = exclusive();
+    for phase in [
+        Phase::First,
+        Phase::Probe { ms: 10 },
+        Phase::Probe { ms: 50 },
+        Phase::Probe { ms: 300 },
+    ] {
+        sigint_in(&ex, &bin("arm-launch"), &[], true, phase);
+    }
+    for phase in [
+        Phase::First,
+        Phase::Starting,
+        Phase::BeforeTick0,
+        Phase::Running,
+    ] {
+        sigint_in(&ex, &bin("arm-launch"), &[], false, phase);
     }
 }
 
-fn sigint_after(probe: bool, delay_ms: u64) {
-    let test = format!("lsigint{delay_ms}{}", if probe { "p" } else { "" });
-    let ns = namespace(&test);
-    let dir = Scratch::new(&test);
-    let out_dir = dir.path("run");
-    let mut args = vec!["--namespace", &ns, "--out-dir", out_dir.to_str().unwrap()];
-    if !probe {
-        args.push("--no-probe");
-    }
-    let mut l = start_launcher(&bin("arm-launch"), &args, dir.path("launch.out"));
-    let spawned = Instant::now();
-    let launcher_pid = l.pid();
-    if delay_ms == 0 {
-        let deadline = spawned + Duration::from_secs(5);
-        while !catches_sigint(launcher_pid) {
-            assert!(
-                Instant::now() < deadline,
-                "the launcher never caught SIGINT"
-            );
-            std::thread::sleep(Duration::from_micros(200));
-        }
-    } else {
-        std::thread::sleep(Duration::from_millis(delay_ms).saturating_sub(spawned.elapsed()));
-    }
-    l.signal(libc::SIGINT);
-    let st = l.wait_ok(Duration::from_secs(30));
-    let log = l.log_text();
-    let what = format!("SIGINT at {delay_ms} ms (probe {probe})");
-    assert!(st.success(), "{what}: exited {st}:\n{log}");
-    let left = processes_of(&ns, launcher_pid);
-    assert!(left.is_empty(), "{what}: processes left: {left:?}\n{log}");
-    // pids only if it had started the three
-    let pids = started_pids(&log);
-    if pids.is_empty() {
-        assert!(log.contains("stopped before the run started"), "{log}");
-        let services = ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap());
-        assert!(services.is_empty(), "{what}: {services:?}");
-    } else {
-        assert_nothing_left(&ns, &pids);
-    }
-    eprintln!(
-        "{what}: {}",
-        if pids.is_empty() {
-            "before anything of the system was started"
-        } else {
-            "after the three were started"
-        }
-    );
-}

@@ -207,3 +207,115 @@ fn a_lockstep_run_behind_a_stalled_supervisor_loses_no_telemetry() {
         .count();
     assert_eq!(gaps, 0, "telemetry out of order or with gaps");
 }
+
+/// A run that lost output fails all the way up: the daemon, `armctl
+/// summary` (which the launcher runs, and which says OUTPUT LOST), and the
+/// launcher's own exit status; the merged summary lists the output.
+#[test]
+fn a_lost_output_fails_armctl_summary_and_the_launcher() {
+    let test = "lostlaunch";
+    let ns = namespace(test);
+    let dir = Scratch::new(test);
+    let merged = dir.path("merged.json");
+    let mut l = Proc::program(
+        &bin("arm-launch"),
+        &[
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.5",
+            "--namespace",
+            &ns,
+            "--out-dir",
+            dir.path("run").to_str().unwrap(),
+            "--summary-json",
+            merged.to_str().unwrap(),
+            "--",
+            "--series-csv",
+            "/dev/full",
+        ],
+        dir.path("launch.log"),
+    );
+    let st = l.wait_ok(T);
+    let log = l.log_text();
+    assert!(!st.success(), "the launcher exited 0 after losing output:\n{log}");
+    assert!(log.contains("OUTPUT LOST") && log.contains("/dev/full"), "{log}");
+    let m = read_json(&merged);
+    assert_eq!(m["outputs_failed"][0]["path"], "/dev/full", "{m}");
+    // armctl summary alone says the same with its exit status
+    let ctrl = dir.path("run/controller.json");
+    let (code, out, err) = armctl(&["summary", "--controller", ctrl.to_str().unwrap()]);
+    assert_eq!(code, 1, "armctl summary of a run that lost output: {out} {err}");
+    assert!(out.contains("OUTPUT LOST"), "{out}");
+}
+
+/// Input messages the daemon rejects show in every view, counted as the
+/// rogue sent them: the status line, `armctl stats` and `armctl status`,
+/// the summary. (Unpublished samples cannot be provoked for real: iceoryx2
+/// sizes each publisher's memory for all its subscribers; their rendering
+/// is covered by the status line's and armctl's unit tests.)
+#[test]
+fn rejected_inputs_show_in_the_status_line_armctl_stats_status_and_the_summary() {
+    let test = "rejectviews";
+    let ns = namespace(test);
+    let dir = Scratch::new(test);
+    let start = rt_timing::now_ns() + 500_000_000;
+    let c = common_args(&ns, "realtime", 0.0, Some(start));
+    let ctrl_summary = dir.path("ctrl.json").display().to_string();
+    let mut traj = Proc::spawn("trajectory-gen", &c, dir.path("traj.log"));
+    let mut ctrl = Proc::spawn(
+        "controller-daemon",
+        &with_args(
+            &c,
+            &["--status-interval", "1", "--summary-json", &ctrl_summary],
+        ),
+        dir.path("ctrl.log"),
+    );
+    let mut plant = Proc::spawn("plant-sim", &c, dir.path("plant.log"));
+    wait_for_daemon(&ns, T);
+    wait_for("200 ticks", T, || tick_of(&ns) > 200);
+    // a second setpoint stream: every message of it is another stream's
+    let (st, out) = run_to_end(
+        "fault-inject",
+        &[
+            "--namespace",
+            &ns,
+            "--topic",
+            "setpoint",
+            "--fault",
+            "valid",
+            "--rate-hz",
+            "200",
+            "--duration",
+            "0.5",
+        ],
+        T,
+    );
+    assert!(st.success(), "{out}");
+    let sent: u64 = out
+        .split("sent ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{out}"));
+    let line = format!(" rejected={sent}");
+    wait_for("the status line with the count", T, || {
+        ctrl.log_text().contains(&line)
+    });
+    // the stats topic is published once a second
+    let want = format!("rejected input messages {sent}");
+    let mut last = String::new();
+    wait_for("armctl stats with the count", T, || {
+        let (code, out, err) = armctl(&["stats", "--namespace", &ns, "--timeout", "5"]);
+        assert_eq!(code, 0, "{out} {err}");
+        last = out;
+        last.contains(&want)
+    });
+    assert_eq!(status(&ns)["rejected_messages"], sent);
+    stop_ok(&mut ctrl, T);
+    stop_ok(&mut plant, T);
+    stop_ok(&mut traj, T);
+    let s = read_json(&dir.path("ctrl.json"));
+    assert_eq!(s["rejected_messages"], sent, "{s}");
+    assert_eq!(s["rejected_setpoints"]["other_stream"], sent, "{s}");
+}

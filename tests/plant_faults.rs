@@ -38,26 +38,34 @@ fn when_controller_is_killed_plant_applies_zero_torque_once_the_command_latch_ha
     let latch = (cfg.plant_sim.command_latch_ms * 1e6) as u64;
     // A VM stall of the plant itself can delay its detection; only then (as
     // its joint-state stream shows) is an attempt repeated, at most three times.
+    let ex = exclusive();
     for attempt in 0..3 {
         let test = format!("ctrlkill{attempt}");
         let ns = namespace(&test);
         let dir = Scratch::new(&test);
         let start = rt_timing::now_ns() + 500_000_000;
         let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
-        let pids = [traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
+        let ctrl_pid = ctrl.pid() as u32;
+        let plant_pid = plant.pid() as u32;
         let watch = StateWatch::start(&ns);
+        let rec = Recorder::start(&ns);
         // 1.2 s of motion, then the crash.
         sleep_until_ns(start + 1_200_000_000);
         let kill_ns = kill9_at(&mut ctrl);
+        // The crash left the controller's node (nothing has cleaned yet).
+        ex.assert_node_of(ctrl_pid, "after the controller's SIGKILL");
         wait_for("plant enters its safe state", T, || {
             plant.log_text().contains("no fresh torque")
         });
         std::thread::sleep(Duration::from_millis(300));
+        // Stopping the watch drops its node, which removes the dead one.
         let polls = watch.finish();
+        let (torques, _) = rec.finish();
+        ex.assert_no_node_of(&[ctrl_pid], "after a node of the domain was dropped");
         stop_ok(&mut plant, T);
+        ex.assert_no_node_of(&[plant_pid], "after the plant's SIGTERM");
         stop_ok(&mut traj, T);
-        // Nothing left, read-only, before this test creates any node again.
-        assert_nothing_left(&ns, &pids);
+        ex.assert_nothing_left("after the trajectory's SIGTERM");
         let p = read_json(&dir.path("plant.json"));
         let det = p["command_timeout_detections"].as_array().unwrap();
         let d = det
@@ -102,10 +110,26 @@ fn when_controller_is_killed_plant_applies_zero_torque_once_the_command_latch_ha
             "zero torque only {:.2} ms after the last command: before the latch",
             since_arrival as f64 * 1e-6
         );
+        // The plant's last command is the last the controller sent before
+        // the kill (the test recorded them): the stream was live up to it.
+        // How long before the kill that was is the controller's own stall,
+        // measured, not bounded here.
+        let last_sent = torques
+            .iter()
+            .filter(|c| c.stamp_ns <= kill_ns)
+            .map(|c| c.stamp_ns)
+            .max()
+            .expect("torques recorded before the kill");
+        let arrival = at - since_arrival;
+        println!(
+            "last command sent {:.2} ms before the kill, accepted {:.3} ms after it was sent",
+            (kill_ns - last_sent) as f64 * 1e-6,
+            (arrival as f64 - last_sent as f64) * 1e-6
+        );
         assert!(
-            at - since_arrival + EARLY_NS >= kill_ns,
-            "the last command arrived {:.2} ms before the kill",
-            (kill_ns - (at - since_arrival)) as f64 * 1e-6
+            arrival + EARLY_NS >= last_sent,
+            "the plant's last command arrived {:.2} ms before the controller's last one was sent",
+            (last_sent - arrival) as f64 * 1e-6
         );
         assert_eq!(p["safe_state"], "command_timeout", "{p}");
         assert!(p["zero_torque_steps"].as_u64().unwrap() >= 200, "{p}");
@@ -128,28 +152,36 @@ fn when_controller_is_killed_plant_applies_zero_torque_once_the_command_latch_ha
 
 #[test]
 fn plant_resumes_when_a_new_controller_streams() {
+    let ex = exclusive();
     let ns = namespace("ctrlresume");
     let dir = Scratch::new("ctrlresume");
     let start = rt_timing::now_ns() + 500_000_000;
     let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
-    let mut pids = vec![traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
+    let old_ctrl = ctrl.pid() as u32;
+    let plant_pid = plant.pid() as u32;
     sleep_until_ns(start + 1_000_000_000);
     let kill_ns = kill9_at(&mut ctrl);
+    ex.assert_node_of(old_ctrl, "after the controller's SIGKILL");
     wait_for("plant enters its safe state", T, || {
         plant.log_text().contains("no fresh torque")
     });
     // The replacement joins the running system on its clock: the launcher
-    // starts it again with the same arguments.
+    // starts it again with the same arguments. Its start removes the dead
+    // node (no manual step).
     ctrl.restart();
-    pids.push(ctrl.pid() as u32);
+    let new_ctrl = ctrl.pid() as u32;
     let resumes_before = count_lines(&plant.log_text(), "torque resumed");
     wait_for("plant resumes torque", T, || {
         count_lines(&plant.log_text(), "torque resumed") > resumes_before
     });
+    ex.assert_no_node_of(&[old_ctrl], "after the new controller started");
     std::thread::sleep(Duration::from_millis(800));
     stop_ok(&mut plant, T);
+    ex.assert_no_node_of(&[plant_pid], "after the plant's SIGTERM");
     stop_ok(&mut ctrl, T);
+    ex.assert_no_node_of(&[new_ctrl], "after the controller's SIGTERM");
     stop_ok(&mut traj, T);
+    ex.assert_nothing_left("after the trajectory's SIGTERM");
     let p = read_json(&dir.path("plant.json"));
     let ev: Vec<_> = p["safe_state_events"]
         .as_array()
@@ -179,7 +211,6 @@ fn plant_resumes_when_a_new_controller_streams() {
         p["safe_state"].is_null() || last_leave + 2 == ev.len(),
         "still in the safe state long before the end: {p}"
     );
-    assert_nothing_left(&ns, &pids);
 }
 
 /// A plant alone in realtime, with `fault-inject` as its only torque source:
@@ -187,6 +218,7 @@ fn plant_resumes_when_a_new_controller_streams() {
 /// runs `delay` + 1.6 s. Returns the plant summary, its log, the injector's
 /// output and the plant's steps.
 fn plant_with_injector(
+    ex: &Exclusive,
     test: &str,
     fault: &str,
     extra: &[&str],
@@ -228,16 +260,27 @@ fn plant_with_injector(
         &with_args(&ia, extra),
         dir.path("inject.log"),
     );
-    // Before either is reaped: pid() is -1 after.
-    let pids = [plant.pid() as u32, inj.pid() as u32];
+    // Before it is reaped: pid() is -1 after.
+    let inj_pid = inj.pid() as u32;
     let si = inj.wait_ok(T);
     assert!(si.success(), "fault-inject: {}", inj.log_text());
+    ex.assert_no_node_of(&[inj_pid], &format!("{test}: after fault-inject's end"));
     let sp = plant.wait_ok(T);
     let log = plant.log_text();
     assert!(sp.success(), "plant exited {sp}: {log}");
-    assert_nothing_left(&ns, &pids);
+    ex.assert_nothing_left(&format!("{test}: after the plant's end"));
     let p = read_json(&dir.path("plant.json"));
     (p, log, inj.log_text(), (plant_s * 1000.0).round() as u64)
+}
+
+/// N of fault-inject's "fault-inject: sent N ... messages" line.
+fn sent_by(inj_log: &str) -> u64 {
+    inj_log
+        .split("sent ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count in {inj_log:?}"))
 }
 
 /// Periods of the plant's command latch (a first command is held this long).
@@ -286,10 +329,11 @@ fn malformed_torque_streams_never_reach_the_integrator_and_fall_into_zero_torque
             stale_delay,
         ),
     ];
+    let ex = exclusive();
     let latch_p = latch_periods();
     for (fault, extra, counter, max_accepted, delay) in cases {
         let (p, _log, inj, steps_run) =
-            plant_with_injector(&format!("bad-{fault}"), fault, extra, None, delay);
+            plant_with_injector(&ex, &format!("bad-{fault}"), fault, extra, None, delay);
         println!(
             "{fault}: {} | rejected {} accepted {} zero-torque {} of {} | safe {}",
             inj.trim(),
@@ -301,16 +345,15 @@ fn malformed_torque_streams_never_reach_the_integrator_and_fall_into_zero_torque
         );
         let r = p["rejected"][counter].as_u64().unwrap();
         assert!(r >= 600, "{fault}: only {r} {counter} rejects: {p}");
-        assert_eq!(
-            p["rejected_messages"].as_u64().unwrap(),
-            p["rejected"]
-                .as_object()
-                .unwrap()
-                .values()
-                .map(|v| v.as_u64().unwrap())
-                .sum::<u64>()
-        );
         let acc = p["accepted_commands"].as_u64().unwrap();
+        // Against what the injector says it sent: every command the plant
+        // saw was rejected or accepted, and it saw nearly all (its queue may
+        // overflow in a stall of the plant).
+        let sent = sent_by(&inj);
+        assert!(
+            r + acc <= sent && (r + acc) * 10 >= sent * 9,
+            "{fault}: {r} rejected + {acc} accepted of {sent} sent: {p}"
+        );
         assert!(
             acc <= max_accepted,
             "{fault}: {acc} commands reached the integrator: {p}"
@@ -339,11 +382,12 @@ fn malformed_torque_streams_never_reach_the_integrator_and_fall_into_zero_torque
 /// controller for 1.5 s; everything stopped and checked left clean. Returns
 /// the plant's summary and the injector's log.
 fn torque_injector_beside_a_live_system(test: &str, fault: &str) -> (serde_json::Value, String) {
+    let ex = exclusive();
     let ns = namespace(test);
     let dir = Scratch::new(test);
     let start = rt_timing::now_ns() + 500_000_000;
     let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
-    let mut pids = vec![traj.pid() as u32, ctrl.pid() as u32, plant.pid() as u32];
+    let pids = [plant.pid() as u32, ctrl.pid() as u32];
     sleep_until_ns(start + 300_000_000);
     let mut inj = Proc::spawn(
         "fault-inject",
@@ -364,12 +408,15 @@ fn torque_injector_beside_a_live_system(test: &str, fault: &str) -> (serde_json:
         ),
         dir.path("inject.log"),
     );
-    pids.push(inj.pid() as u32);
+    let inj_pid = inj.pid() as u32;
     assert!(inj.wait_ok(T).success(), "{}", inj.log_text());
+    ex.assert_no_node_of(&[inj_pid], "after fault-inject's end");
     stop_ok(&mut plant, T);
+    ex.assert_no_node_of(&pids[..1], "after the plant's SIGTERM");
     stop_ok(&mut ctrl, T);
+    ex.assert_no_node_of(&pids[1..], "after the controller's SIGTERM");
     stop_ok(&mut traj, T);
-    assert_nothing_left(&ns, &pids);
+    ex.assert_nothing_left("after the trajectory's SIGTERM");
     (read_json(&dir.path("plant.json")), inj.log_text())
 }
 
@@ -395,12 +442,7 @@ fn a_second_well_formed_torque_stream_beside_a_live_controller_is_rejected_as_an
     // The injector's commands are valid in every other respect (they answer
     // the newest state, stamped now): only the publisher is not the followed one.
     let (p, inj_log) = torque_injector_beside_a_live_system("otherstream", "valid");
-    let sent: u64 = inj_log
-        .split("sent ")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("{inj_log}"));
+    let sent = sent_by(&inj_log);
     println!(
         "plant: injector sent {sent}; rejected {} accepted {} safe {} events {}",
         p["rejected"], p["accepted_commands"], p["safe_state"], p["safe_state_events"]
@@ -417,14 +459,126 @@ fn a_second_well_formed_torque_stream_beside_a_live_controller_is_rejected_as_an
     let stale = p["rejected"]["stale_state_seq"].as_u64().unwrap();
     assert!(stale <= 50, "{p}");
     assert!(other + stale <= sent, "{p}");
-    assert_eq!(
-        p["rejected_messages"].as_u64().unwrap(),
-        other + stale,
-        "{p}"
-    );
     assert!(p["accepted_commands"].as_u64().unwrap() >= 1000, "{p}");
     assert_eq!(p["safe_state"], serde_json::Value::Null, "{p}");
     assert_eq!(p["joint_limit"], serde_json::Value::Null, "{p}");
+}
+
+/// Records every joint state of a namespace (plant stamp, q̇) in a thread.
+struct StateLog {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    handle: Option<std::thread::JoinHandle<Vec<(u64, [f64; 2])>>>,
+}
+
+impl StateLog {
+    fn start(ns: &str) -> Self {
+        let ns = ipc_types::Namespace::new(ns).unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s2 = stop.clone();
+        let (tx, rx) = std::sync::mpsc::channel();
+        let handle = std::thread::spawn(move || {
+            let node = ipc_types::create_node("test-state-log").unwrap();
+            let svc = ipc_types::state_service(&node, &ns).unwrap();
+            let sub = ipc_types::subscriber(&svc, "joint_state", 1).unwrap();
+            tx.send(()).unwrap();
+            let mut v = Vec::new();
+            while !s2.load(std::sync::atomic::Ordering::Relaxed) {
+                while let Ok(Some(st)) = sub.receive() {
+                    v.push((st.stamp_ns, st.qd));
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            v
+        });
+        rx.recv_timeout(Duration::from_secs(10)).expect("state log started");
+        Self {
+            stop,
+            handle: Some(handle),
+        }
+    }
+    fn finish(mut self) -> Vec<(u64, [f64; 2])> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.handle.take().unwrap().join().unwrap()
+    }
+}
+
+/// README row 3: once the command latch has passed, the plant applies zero
+/// torque, or, with `plant_sim.brake_damping` set, the brake −b·q̇. The arm
+/// is swung by a torque stream that then stops; half a second into the safe
+/// state the braked arm has all but stopped, the unbraked one still swings.
+#[test]
+fn past_the_command_latch_the_plant_brakes_when_a_brake_is_configured() {
+    let ex = exclusive();
+    let mut peak = Vec::new();
+    for b in [0.0, 100.0] {
+        let test = format!("brake{b}");
+        let ns = namespace(&test);
+        let dir = Scratch::new(&test);
+        let cfg = scenario::CANONICAL_TOML.replace(
+            "brake_damping = 0.0",
+            &format!("brake_damping = {b:?}"),
+        );
+        std::fs::write(dir.path("cfg.toml"), cfg).unwrap();
+        let summary = dir.path("plant.json");
+        let mut plant = Proc::spawn(
+            "plant-sim",
+            &with_args(
+                &common_args(&ns, "realtime", 3.0, None),
+                &[
+                    "--summary-json",
+                    summary.to_str().unwrap(),
+                    "--config",
+                    dir.path("cfg.toml").to_str().unwrap(),
+                ],
+            ),
+            dir.path("plant.log"),
+        );
+        wait_for("the plant set up", T, || {
+            plant.log_text().contains("plant-sim: namespace ")
+        });
+        let log = StateLog::start(&ns);
+        // 50 N m on both joints for 1 s: the arm swings; then nothing
+        let (st, out) = run_to_end(
+            "fault-inject",
+            &[
+                "--namespace", &ns, "--topic", "torque", "--fault", "valid", "--value", "50",
+                "--duration", "1.0", "--delay", "0.3",
+            ],
+            T,
+        );
+        assert!(st.success(), "{out}");
+        assert!(plant.wait_ok(T).success(), "{}", plant.log_text());
+        let states = log.finish();
+        let p = read_json(&summary);
+        assert_eq!(p["safe_state"], "command_timeout", "{p}");
+        assert_eq!(f(&p, "brake_damping"), b, "{p}");
+        let at = p["command_timeout_detections"][0]["at_ns"]
+            .as_u64()
+            .unwrap_or_else(|| panic!("no detection: {p}"));
+        // from half a second into the safe state to the end of the run
+        let late: Vec<f64> = states
+            .iter()
+            .filter(|(t, _)| *t > at + 500_000_000)
+            .map(|(_, qd)| qd[0].abs().max(qd[1].abs()))
+            .collect();
+        assert!(late.len() > 500, "{} states after the timeout", late.len());
+        let before = states
+            .iter()
+            .filter(|(t, _)| *t <= at)
+            .map(|(_, qd)| qd[0].abs().max(qd[1].abs()))
+            .fold(0.0, f64::max);
+        let m = late.iter().copied().fold(0.0, f64::max);
+        println!("brake_damping {b}: max |qd| {before:.3} rad/s before the timeout, {m:.4} from 0.5 s into it");
+        assert!(before > 1.0, "the arm hardly moved: {before} rad/s");
+        peak.push(m);
+        ex.assert_nothing_left(&format!("{test}: after the plant's end"));
+    }
+    assert!(
+        peak[1] * 10.0 < peak[0],
+        "braked {} rad/s against {} without the brake",
+        peak[1],
+        peak[0]
+    );
 }
 
 const LIMITS_CFG_EXTRA: &str = "brake_damping = 5.0";
@@ -433,8 +587,9 @@ const LIMITS_CFG_EXTRA: &str = "brake_damping = 5.0";
 fn huge_torque_drives_a_joint_past_its_limit_and_latches_the_brake_once() {
     let cfg = scenario::CANONICAL_TOML.replace("brake_damping = 0.0", LIMITS_CFG_EXTRA);
     assert!(cfg.contains(LIMITS_CFG_EXTRA));
+    let ex = exclusive();
     let (p, log, inj, _) =
-        plant_with_injector("limits", "huge", &["--value", "5000"], Some(&cfg), 0.4);
+        plant_with_injector(&ex, "limits", "huge", &["--value", "5000"], Some(&cfg), 0.4);
     println!(
         "{} | joint_limit {} violations {} zero {} events {}",
         inj.trim(),
@@ -466,33 +621,48 @@ fn huge_torque_drives_a_joint_past_its_limit_and_latches_the_brake_once() {
 
 #[test]
 fn sigterm_to_the_plant_during_motion_exits_0_promptly_writes_its_summary_and_leaves_nothing() {
+    let ex = exclusive();
     let ns = namespace("plantterm");
     let dir = Scratch::new("plantterm");
     let start = rt_timing::now_ns() + 500_000_000;
     let (mut traj, mut ctrl, mut plant) = realtime_system(&ns, &dir, start);
     let plant_pid = plant.pid() as u32;
-    let pids = [traj.pid() as u32, ctrl.pid() as u32, plant_pid];
+    let ctrl_pid = ctrl.pid() as u32;
+    // A probe that cleans nothing, with the state service open before the
+    // stop: it sees the plant's publisher, and later whether it is gone.
+    let probe = probe_node();
+    let nsv = ipc_types::Namespace::new(&ns).unwrap();
+    let svc = ipc_types::state_service(&probe, &nsv).unwrap();
     sleep_until_ns(start + 1_500_000_000);
+    use iceoryx2::prelude::PortFactory;
+    assert_eq!(svc.dynamic_config().number_of_publishers(), 1);
+    ex.assert_node_of(plant_pid, "while the plant runs");
     let t0 = std::time::Instant::now();
     plant.signal(libc::SIGTERM);
     let st = plant.wait_ok(Duration::from_secs(5));
     let took = t0.elapsed();
-    println!("plant exited {st} {took:?} after SIGTERM");
+    // Promptly: within the grace after which the launcher gives up on a
+    // process and kills it.
+    println!(
+        "plant exited {st} {took:?} after SIGTERM (the launcher kills after {:?})",
+        launcher::system::STOP_GRACE
+    );
     assert!(st.success(), "{}", plant.log_text());
+    assert!(
+        took < launcher::system::STOP_GRACE,
+        "the plant took {took:?} to stop"
+    );
     let p = read_json(&dir.path("plant.json"));
     assert_eq!(p["exit"], "SIGTERM", "{p}");
     assert!(p["steps"].as_u64().unwrap() > 1000, "{p}");
-    // Nothing of the plant is left: no node, and its state publisher is gone.
-    let (alive, dead) = nodes_of(&[plant_pid]);
-    assert!(alive.is_empty() && dead.is_empty(), "{alive:?} {dead:?}");
-    {
-        let node = ipc_types::create_node("test-probe").unwrap();
-        let nsv = ipc_types::Namespace::new(&ns).unwrap();
-        let svc = ipc_types::state_service(&node, &nsv).unwrap();
-        use iceoryx2::prelude::PortFactory;
-        assert_eq!(svc.dynamic_config().number_of_publishers(), 0);
-    }
+    // Nothing of the plant is left, as listed in iceoryx2's root (nothing
+    // has cleaned since): no node, and its state publisher is gone.
+    ex.assert_no_node_of(&[plant_pid], "after the plant's SIGTERM");
+    assert_eq!(svc.dynamic_config().number_of_publishers(), 0);
+    drop(svc);
+    drop(probe);
     stop_ok(&mut ctrl, T);
+    ex.assert_no_node_of(&[ctrl_pid], "after the controller's SIGTERM");
     stop_ok(&mut traj, T);
-    assert_nothing_left(&ns, &pids);
+    ex.assert_nothing_left("after the trajectory's SIGTERM");
 }

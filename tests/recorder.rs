@@ -8,7 +8,6 @@
 //! Every file is read back with the Rust `mcap` crate (no Python needed).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use recorder::read::{inspect, Recording};
@@ -20,7 +19,12 @@ const T: Duration = Duration::from_secs(120);
 
 /// A lockstep run of `law` (with `swaps`), recorded: (scratch, file,
 /// controller summary).
-fn record_lockstep(test: &str, law: &str, swaps: &[&str]) -> (Scratch, PathBuf, Value) {
+fn record_lockstep(
+    ex: &Exclusive,
+    test: &str,
+    law: &str,
+    swaps: &[&str],
+) -> (Scratch, PathBuf, Value) {
     let dir = Scratch::new(test);
     let ns = namespace(test);
     let path = dir.path("run.mcap");
@@ -34,11 +38,6 @@ fn record_lockstep(test: &str, law: &str, swaps: &[&str]) -> (Scratch, PathBuf, 
         b = b.swap_at(*s);
     }
     let mut sys = b.spawn().unwrap_or_else(|e| panic!("start: {e}"));
-    let mut pids: Vec<u32> = launcher::Process::ALL
-        .iter()
-        .filter_map(|p| sys.pid(*p))
-        .collect();
-    pids.extend(sys.recorder_pid());
     let outcome = sys.run(
         &launcher::RunOptions {
             deadline: Some(Instant::now() + T),
@@ -54,7 +53,7 @@ fn record_lockstep(test: &str, law: &str, swaps: &[&str]) -> (Scratch, PathBuf, 
         rexit.status,
         std::fs::read_to_string(dir.path("recorder.log")).unwrap_or_default()
     );
-    assert_nothing_left(&ns, &pids);
+    ex.assert_nothing_left(&format!("{test}: after the recorded run"));
     let summary = sys.summary(launcher::Process::Controller).unwrap();
     assert_eq!(summary["exit"], "completed", "{summary}");
     (dir, path, summary)
@@ -111,7 +110,8 @@ fn read_back(path: &Path) -> (mcap::Summary, u64) {
 
 #[test]
 fn inspect_of_a_lockstep_recording_equals_the_run_summary_bit_for_bit() {
-    let (dir, path, summary) = record_lockstep("rec-inspect", "ct-nominal", &["1:pd"]);
+    let ex = exclusive();
+    let (dir, path, summary) = record_lockstep(&ex, "rec-inspect", "ct-nominal", &["1:pd"]);
     let rec = Recording::open(&path).unwrap();
     let i = inspect(&rec).unwrap();
     // Bit for bit: the errors go through serde_json's round-trip float
@@ -158,7 +158,8 @@ fn inspect_of_a_lockstep_recording_equals_the_run_summary_bit_for_bit() {
 
 #[test]
 fn no_message_is_lost_in_a_normal_run_and_every_topic_is_in_the_file() {
-    let (_dir, path, summary) = record_lockstep("rec-lost", "pd", &[]);
+    let ex = exclusive();
+    let (_dir, path, summary) = record_lockstep(&ex, "rec-lost", "pd", &[]);
     let (s, n) = read_back(&path);
     let rec = Recording::open(&path).unwrap();
     assert_eq!(lost_total(&rec), 0);
@@ -203,8 +204,9 @@ fn no_message_is_lost_in_a_normal_run_and_every_topic_is_in_the_file() {
 
 #[test]
 fn replay_with_the_same_law_is_bit_identical_and_another_law_is_compared() {
+    let ex = exclusive();
     let test = "rec-replay";
-    let (dir, path, summary) = record_lockstep(test, "adaptive-indirect", &["1:ct-nominal"]);
+    let (dir, path, summary) = record_lockstep(&ex, test, "adaptive-indirect", &["1:ct-nominal"]);
     let p = path.to_str().unwrap();
     let bin = bin_dir();
     let replay = |law: &str, tag: &str| {
@@ -225,7 +227,7 @@ fn replay_with_the_same_law_is_bit_identical_and_another_law_is_compared() {
             dir.path(&format!("replay-{tag}")).to_str().unwrap(),
         ]);
         assert_eq!(code, 0, "replay {law}: {o}{e}");
-        assert!(ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap()).is_empty());
+        ex.assert_nothing_left(&format!("after the replay with {law}"));
         (read_json(&out), o)
     };
     let (same, out) = replay("adaptive-indirect", "same");
@@ -259,7 +261,8 @@ fn open_loop(path: &Path, law: &str, out: &Path) -> Value {
 
 #[test]
 fn open_loop_replay_finds_no_difference_with_the_same_law_and_one_with_another() {
-    let (dir, path, summary) = record_lockstep("rec-open", "ct-nominal", &["1.5:pd"]);
+    let ex = exclusive();
+    let (dir, path, summary) = record_lockstep(&ex, "rec-open", "ct-nominal", &["1.5:pd"]);
     let ticks = summary["ticks"].as_u64().unwrap();
     let same = open_loop(&path, "ct-nominal", &dir.path("same.json"));
     assert_eq!(same["ticks"].as_u64(), Some(ticks), "{same}");
@@ -277,64 +280,32 @@ fn open_loop_replay_finds_no_difference_with_the_same_law_and_one_with_another()
 
 #[test]
 fn a_realtime_recording_stopped_by_sigint_is_a_complete_mcap_file() {
+    let ex = exclusive();
     let test = "rec-sigint";
     let dir = Scratch::new(test);
     let ns = namespace(test);
     let path = dir.path("rt.mcap");
-    let log = std::fs::File::create(dir.path("launch.log")).unwrap();
-    let mut child = Command::new(bin("arm-launch"))
-        .args([
+    let out = dir.path("out");
+    let mut launch = Proc::program(
+        &bin("arm-launch"),
+        &[
             "--namespace",
             &ns,
             "--no-probe",
             "--bin-dir",
             bin_dir().to_str().unwrap(),
             "--out-dir",
-            dir.path("out").to_str().unwrap(),
+            out.to_str().unwrap(),
             "--record",
             path.to_str().unwrap(),
-        ])
-        .stdin(Stdio::null())
-        .stdout(log.try_clone().unwrap())
-        .stderr(log)
-        .spawn()
-        .unwrap();
-    let stop = |c: &mut std::process::Child, sig| unsafe {
-        libc::kill(c.id() as i32, sig);
-    };
+        ],
+        dir.path("launch.log"),
+    );
     // Until the controller has run a second of ticks (bounded).
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let (code, out, _) = armctl(&["status", "--json", "--namespace", &ns, "--timeout", "1"]);
-        let tick = serde_json::from_str::<Value>(&out)
-            .ok()
-            .and_then(|v| v["tick"].as_u64());
-        if code == 0 && tick.is_some_and(|t| t > 1000) {
-            break;
-        }
-        if Instant::now() > deadline {
-            stop(&mut child, libc::SIGKILL);
-            let _ = child.wait();
-            panic!(
-                "no progress: {}",
-                std::fs::read_to_string(dir.path("launch.log")).unwrap()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    stop(&mut child, libc::SIGINT);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if Instant::now() > deadline {
-            stop(&mut child, libc::SIGKILL);
-            let _ = child.wait();
-            panic!("arm-launch did not stop within 60 s of SIGINT");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    wait_for_daemon(&ns, Duration::from_secs(30));
+    wait_for("1000 ticks", Duration::from_secs(30), || tick_of(&ns) > 1000);
+    launch.signal(libc::SIGINT);
+    let status = launch.wait_ok(Duration::from_secs(60));
     let text = std::fs::read_to_string(dir.path("launch.log")).unwrap();
     assert!(status.success(), "{status}: {text}");
     assert!(text.contains("recorded"), "{text}");
@@ -355,7 +326,7 @@ fn a_realtime_recording_stopped_by_sigint_is_a_complete_mcap_file() {
         "the controlled stop is a safe state: {:?}",
         i.events
     );
-    assert!(ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap()).is_empty());
+    ex.assert_nothing_left("after the launcher's exit");
 }
 
 #[test]
@@ -363,43 +334,41 @@ fn armctl_record_attached_mid_run_says_it_joined_late() {
     let test = "rec-late";
     let dir = Scratch::new(test);
     let ns = namespace(test);
+    // Realtime until this test stops it, once the recorder has the ticks it
+    // needs.
     let mut sys = system_builder(&ns, &dir)
         .mode(launcher::Mode::Realtime)
-        .duration(3.0)
+        .duration(0.0)
         .args(launcher::Process::Controller, ["--status-interval", "0"])
         .spawn()
         .unwrap();
     wait_for("tick 300", Duration::from_secs(30), || tick_of(&ns) > 300);
     let path = dir.path("late.mcap");
-    let errlog = dir.path("record.err");
-    let mut rec = Command::new(bin("armctl"))
-        .args(["record", "--namespace", &ns, path.to_str().unwrap()])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&errlog).unwrap())
-        .spawn()
-        .unwrap();
-    let outcome = sys.run(
-        &launcher::RunOptions {
-            deadline: Some(Instant::now() + T),
-            ..Default::default()
-        },
-        &mut |_, _| {},
-    );
-    assert_eq!(outcome, launcher::Outcome::Finished);
-    // It ends by itself once the system is gone (bounded).
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let status = loop {
-        if let Some(s) = rec.try_wait().unwrap() {
-            break s;
-        }
-        if Instant::now() > deadline {
-            let _ = rec.kill();
-            let _ = rec.wait();
-            panic!("armctl record did not end with the system");
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    let errlog = dir.path("record.log");
+    let subscribers = || {
+        use iceoryx2::prelude::PortFactory;
+        let node = probe_node();
+        let nsv = ipc_types::Namespace::new(&ns).unwrap();
+        let svc = ipc_types::telemetry_service(&node, &nsv).unwrap();
+        svc.dynamic_config().number_of_subscribers()
     };
+    let before = subscribers();
+    let mut rec = Proc::spawn(
+        "armctl",
+        &["record", "--namespace", &ns, path.to_str().unwrap()].map(String::from),
+        errlog.clone(),
+    );
+    wait_for("the recorder subscribed", Duration::from_secs(30), || {
+        subscribers() > before
+    });
+    let attached = tick_of(&ns);
+    wait_for("1200 ticks recorded", Duration::from_secs(60), || {
+        tick_of(&ns) > attached + 1200
+    });
+    let killed = sys.stop();
+    assert!(killed.is_empty(), "killed: {killed:?}");
+    // It ends by itself once the system is gone (bounded).
+    let status = rec.wait_ok(Duration::from_secs(30));
     let err = std::fs::read_to_string(&errlog).unwrap();
     assert!(status.success(), "{err}");
     assert!(err.contains("joined late"), "{err}");

@@ -119,14 +119,27 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
         dir.join("telemetry.log"),
     );
     let tele_pid = tele.pid() as u32;
-    std::thread::sleep(Duration::from_millis(300));
-    assert!(
-        !ipc_types::alive_nodes()
-            .iter()
-            .any(|(_, pid)| *pid == tele_pid),
-        "the remote armctl created an iceoryx2 node: {:?}",
-        ipc_types::alive_nodes()
-    );
+    // Once it has connected and streams (its first sample printed), while it
+    // runs: no node of its pid in iceoryx2's root (a live node is never
+    // cleaned, so this cannot miss one), and no file of iceoryx2 open.
+    wait_for("the remote armctl's first sample", T, || {
+        tele.log_text().contains("\"tick\"")
+    });
+    assert!(tele.alive(), "it ended before the check: {}", tele.log_text());
+    let mine: Vec<_> = Leftovers::now()
+        .nodes
+        .into_iter()
+        .filter(|n| n.pid == tele_pid)
+        .collect();
+    assert!(mine.is_empty(), "the remote armctl created an iceoryx2 node: {mine:?}");
+    let open: Vec<String> = std::fs::read_dir(format!("/proc/{tele_pid}/fd"))
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read_link(e.path()).ok())
+        .map(|p| p.display().to_string())
+        .filter(|p| p.starts_with("/dev/shm/"))
+        .collect();
+    assert!(open.is_empty(), "the remote armctl has shared memory open: {open:?}");
     assert!(tele.wait_ok(T).success(), "{}", tele.log_text());
     let ticks: Vec<u64> = tele
         .log_text()

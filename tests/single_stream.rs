@@ -125,67 +125,93 @@ fn a_rogue_publisher_beside_the_live_plant_and_trajectory_never_steers_the_law_a
         "the rogue's end-of-run flag counted: {c}"
     );
     assert_eq!(c["takeovers"].as_array().map(Vec::len), Some(0), "{c}");
+    // Against what the rogue sent: 100 setpoints (the daemon's queue holds
+    // them all) and 100 states (one-sample queue: at 200 Hz against 1 kHz
+    // ticks it reads most of them).
     assert_eq!(c["rejected_setpoints"]["other_stream"], 100, "{c}");
     let st = c["rejected_states"]["other_stream"].as_u64().unwrap();
     assert!((50..=100).contains(&st), "{c}");
-    assert_eq!(
-        c["rejected"]["other_stream"].as_u64().unwrap(),
-        st + 100,
-        "{c}"
-    );
 }
 
 #[test]
 fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_controller_holds_until_reset(
 ) {
-    // the default latch, in ticks
     let cfg = scenario::ScenarioConfig::load(None).unwrap();
+    let latch_ns = (cfg.safety.state_latch_ms * 1e6) as u64;
     let latch = (cfg.safety.state_latch_ms * cfg.timing.rate_hz / 1000.0) as u64;
     let mut sys = Run::new("takeover", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(10));
     wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     let rec = Recorder::start(&ns);
+    let watch = StateWatch::start(&ns);
     std::thread::sleep(Duration::from_millis(200));
-    kill9(&mut sys.plant);
+    // The plant crashes and is started again at once: the new plant streams
+    // well before the old stream has been silent for the latch.
+    let kill_ns = kill9_at(&mut sys.plant);
+    let last_old_ns = watch.last_fresh_ns();
+    sys.plant.restart();
+    wait_for("the new plant's first state", Duration::from_secs(10), || {
+        watch.last_fresh_ns() > kill_ns
+    });
+    let first_new_ns = watch.last_fresh_ns();
+    let early = (last_old_ns + latch_ns).saturating_sub(first_new_ns);
+    println!(
+        "new plant streaming {:.1} ms after the old one's last state, {:.1} ms before the latch",
+        (first_new_ns - last_old_ns) as f64 * 1e-6,
+        early as f64 * 1e-6
+    );
+    // What this test is about: enough of the new stream (three increasing
+    // samples would do) came before the latch.
+    assert!(
+        early > 10_000_000,
+        "the restarted plant streamed only {:.1} ms before the latch: nothing to show",
+        early as f64 * 1e-6
+    );
     wait_for("stale_state", Duration::from_secs(5), || {
         status(&ns)["safe_state"] == "stale_state"
     });
-    sys.plant.restart();
-    std::thread::sleep(Duration::from_millis(800));
+    // The new plant's states are used from the takeover on.
+    wait_for("a takeover", Duration::from_secs(5), || {
+        status(&ns)["takeovers"].as_array().is_some_and(|t| !t.is_empty())
+    });
     let s = status(&ns);
     assert_eq!(
         s["safe_state"], "stale_state",
         "left hold without a reset: {s}"
     );
+    watch.finish();
     let (_, tele) = rec.finish();
-    // The new plant's states are used...
-    let n = tele.len();
+    // The last tick that used a fresh state of the old plant: the last
+    // state_seq change before the kill.
+    let i_old = tele
+        .iter()
+        .rposition(|r| r.wake_ns <= kill_ns)
+        .expect("ticks before the kill");
+    let old_seq = tele[i_old].state_seq;
+    let last_old_tick = tele[..=i_old]
+        .iter()
+        .find(|r| r.state_seq == old_seq)
+        .unwrap()
+        .tick;
+    // The one tick flagged a takeover; before it only the old plant's last
+    // state, although the new one streamed from well before the latch.
+    let flagged: Vec<&LoopTelemetry> = tele
+        .iter()
+        .filter(|r| r.flags & TELEMETRY_TAKEOVER != 0)
+        .collect();
+    assert_eq!(flagged.len(), 1, "takeover flags {:?}", flagged.iter().map(|r| r.tick).collect::<Vec<_>>());
+    let i_take = tele.iter().position(|r| r.flags & TELEMETRY_TAKEOVER != 0).unwrap();
     assert!(
-        tele[n / 2..]
-            .windows(2)
-            .filter(|w| w[1].state_seq > w[0].state_seq)
-            .count()
-            > 200,
-        "the new plant's states are not used"
+        tele[i_old..i_take].iter().all(|r| r.state_seq == old_seq),
+        "a state of the new plant was used before the takeover"
     );
-    // ...only after the old stream had been silent for the latch: find the
-    // last tick that used a fresh state of the old plant (the start of the
-    // longest run of an unchanged state_seq).
-    let (mut best, mut run_start, mut best_start) = (0usize, 0usize, 0usize);
-    for i in 1..n {
-        if tele[i].state_seq != tele[i - 1].state_seq {
-            run_start = i;
-        } else if i - run_start > best {
-            best = i - run_start;
-            best_start = run_start;
-        }
-    }
-    let last_old_tick = tele[best_start].tick;
+    assert!(tele[i_take].state_seq > old_seq, "{:?}", tele[i_take]);
     let (code, out, err) = armctl(&["reset", "--namespace", &ns]);
     assert_eq!(code, 0, "{out} {err}");
-    std::thread::sleep(Duration::from_millis(500));
-    assert!(status(&ns)["safe_state"].is_null());
+    wait_for("tracking after the reset", Duration::from_secs(5), || {
+        status(&ns)["safe_state"].is_null()
+    });
     stop_ok(&mut sys.ctrl, Duration::from_secs(10));
     let c = sys.controller_summary();
     let tk = c["takeovers"].as_array().unwrap();
@@ -195,8 +221,101 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
     let at = tk[0]["tick"].as_u64().unwrap();
     // (+1: the takeover is reported with the tick before the one it feeds.)
     assert!(
-        at + 1 >= last_old_tick + latch,
-        "takeover at tick {at}, the old plant's last state used at {last_old_tick}"
+        [at, at + 1].contains(&tele[i_take].tick),
+        "takeover at tick {at}, flagged on tick {}",
+        tele[i_take].tick
     );
-    eprintln!("old stream last used at tick {last_old_tick}, takeover at tick {at}");
+    assert!(
+        at + 1 >= last_old_tick + latch,
+        "takeover at tick {at}, the old plant's last state used at {last_old_tick}, latch {latch} ticks"
+    );
+    // The new stream was refused meanwhile (every sample of it before the
+    // latch, counted as another stream).
+    let refused = c["rejected_states"]["other_stream"].as_u64().unwrap();
+    assert!(
+        refused >= 3,
+        "only {refused} states of the new plant were refused before the takeover: {c}"
+    );
+    eprintln!(
+        "old stream last used at tick {last_old_tick}, takeover at tick {at} (latch {latch} ticks), \
+         {refused} states of the new plant refused before"
+    );
+}
+
+/// The takeover rule end to end, sample by sample: the test plays the old
+/// and the new plant. Once the followed stream has been silent past the
+/// latch, a new publisher is followed only at its third increasing sample
+/// in a row; a repeat starts the count again. Each sample is confirmed
+/// counted before the next is sent.
+#[test]
+fn a_new_stream_is_followed_only_at_its_third_increasing_sample_past_the_latch() {
+    let mut run = Run::new("threesamples", "realtime", 0.0, "ct-nominal");
+    run.plant_extra = vec!["--peer-timeout".into(), "0.01".into()];
+    let mut sys = run.start();
+    let ns = sys.ns.clone();
+    // The real plant goes before it publishes anything: the test is the plant.
+    wait_for("the plant set up", Duration::from_secs(10), || {
+        sys.plant.log_text().contains("plant-sim: namespace ")
+    });
+    sys.plant.signal(libc::SIGKILL);
+    sys.plant.wait_ok(Duration::from_secs(5));
+    wait_for_daemon(&ns, Duration::from_secs(10));
+    let n = Namespace::new(&ns).unwrap();
+    let node = create_node("test-plants").unwrap();
+    let svc = state_service(&node, &n).unwrap();
+    let ev = topic_event(&node, &n, topic::JOINT_STATE, false).unwrap();
+    let old = publisher(&svc, "joint_state").unwrap();
+    let new = publisher(&svc, "joint_state").unwrap();
+    let send_state = |p: &Pub<JointState>, seq: u64, epoch: u32| {
+        send(
+            p,
+            JointState {
+                seq,
+                stamp_ns: rt_timing::now_ns(),
+                t: seq as f64 * 1e-3,
+                epoch,
+                ..Default::default()
+            },
+        );
+        let _ = ev.notifier.notify();
+    };
+    // The old plant: followed (the first stream), then silent.
+    let k0 = tick_of(&ns) + 5;
+    for i in 0..100 {
+        rt_timing::sleep_until(rt_timing::now_ns() + 1_000_000);
+        send_state(&old, k0 + i, 1);
+    }
+    wait_for("stale_state", Duration::from_secs(5), || {
+        status(&ns)["safe_state"] == "stale_state"
+    });
+    let counters = || {
+        let s = status(&ns);
+        (
+            s["rejected_messages"].as_u64().unwrap(),
+            s["takeovers"].as_array().map_or(0, Vec::len),
+        )
+    };
+    let (mut other, takeovers) = counters();
+    assert_eq!(takeovers, 0);
+    // seq 500, 501, 501 (a repeat), 502: never three increasing in a row.
+    for seq in [500, 501, 501, 502] {
+        send_state(&new, seq, 2);
+        wait_for(&format!("state {seq} counted"), Duration::from_secs(5), || {
+            counters().0 > other
+        });
+        let (o, t) = counters();
+        assert_eq!(o, other + 1, "state {seq}");
+        assert_eq!(t, 0, "followed at state {seq}: before its third increasing sample");
+        other = o;
+    }
+    // 503: the third increasing sample in a row (501, 502, 503).
+    send_state(&new, 503, 2);
+    wait_for("the takeover", Duration::from_secs(5), || counters().1 == 1);
+    assert_eq!(counters().0, other, "the third sample was refused");
+    let s = status(&ns);
+    assert_eq!(s["safe_state"], "stale_state", "a takeover is no reset: {s}");
+    drop((old, new, ev, svc, node));
+    stop_ok(&mut sys.ctrl, Duration::from_secs(10));
+    let c = sys.controller_summary();
+    assert_eq!(c["takeovers"][0]["input"], "joint_state", "{c}");
 }

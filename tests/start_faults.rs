@@ -13,15 +13,14 @@ fn ns_of(s: &str) -> ipc_types::Namespace {
 }
 
 /// Runs `bin` with `args` in a fresh namespace and asserts that it refused to
-/// start: non-zero exit, the output names every `needle`, and nothing of the
-/// namespace exists afterwards (no service, no node of its pid).
-fn assert_refused(bin_name: &str, test: &str, args: &[&str], needles: &[&str]) {
+/// start: non-zero exit, the output names every `needle`, and nothing is in
+/// iceoryx2's domain afterwards (no service, no node, no shared memory).
+fn assert_refused(ex: &Exclusive, bin_name: &str, test: &str, args: &[&str], needles: &[&str]) {
     let ns = namespace(test);
     let mut a: Vec<String> = vec!["--namespace".into(), ns.clone()];
     a.extend(args.iter().map(|s| s.to_string()));
     let dir = Scratch::new(test);
     let mut p = Proc::spawn(bin_name, &a, dir.path("out.log"));
-    let pid = p.pid() as u32;
     let st = p.wait_ok(T);
     let out = p.log_text();
     assert!(!st.success(), "{bin_name} {args:?} started anyway:\n{out}");
@@ -31,20 +30,12 @@ fn assert_refused(bin_name: &str, test: &str, args: &[&str], needles: &[&str]) {
             "{bin_name} {args:?}: output does not name {n:?}:\n{out}"
         );
     }
-    let left = ipc_types::services_left(&ns_of(&ns));
-    assert!(
-        left.is_empty(),
-        "{bin_name} {args:?}: left services {left:?}"
-    );
-    let (alive, dead) = nodes_of(&[pid]);
-    assert!(
-        alive.is_empty() && dead.is_empty(),
-        "{bin_name}: nodes {alive:?} {dead:?}"
-    );
+    ex.assert_nothing_left(&format!("{bin_name} {args:?} refused"));
 }
 
 #[test]
 fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anything_starts() {
+    let ex = exclusive();
     let dir = Scratch::new("badcfg-classes");
     // The watchdog keys as the canonical file has them (their defaults may be tuned).
     let latch_line = format!(
@@ -110,7 +101,7 @@ fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anyt
         for b in BINARIES {
             let mut n: Vec<&str> = needles.to_vec();
             n.push(fname);
-            assert_refused(b, &format!("cfg-{class}"), &["--config", fname], &n);
+            assert_refused(&ex, b, &format!("cfg-{class}"), &["--config", fname], &n);
         }
         println!("{class}: refused by all three");
     }
@@ -118,6 +109,7 @@ fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anyt
     let missing = dir.path("does-not-exist.toml");
     for b in BINARIES {
         assert_refused(
+            &ex,
             b,
             "cfg-missing",
             &["--config", missing.to_str().unwrap()],
@@ -128,6 +120,7 @@ fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anyt
     for v in ["0", "-1"] {
         for b in BINARIES {
             assert_refused(
+                &ex,
                 b,
                 "cfg-peer-timeout",
                 &[&format!("--peer-timeout={v}")],
@@ -139,6 +132,26 @@ fn bad_configs_are_refused_by_every_binary_naming_file_key_and_value_before_anyt
 
 mod foreign {
     use iceoryx2::prelude::*;
+
+    /// A message of another layout under one of our type names (one field
+    /// more): what a peer built from another ipc-types version has.
+    macro_rules! foreign {
+        ($name:ident, $type_name:literal) => {
+            #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+            #[repr(C)]
+            #[type_name($type_name)]
+            pub struct $name {
+                pub seq: u64,
+                pub extra: [f64; 3],
+            }
+        };
+    }
+    foreign!(Setpoint, "arm::Setpoint.v1");
+    foreign!(TorqueCommand, "arm::TorqueCommand.v1");
+    foreign!(LoopTelemetry, "arm::LoopTelemetry.v2");
+    foreign!(ControlRequest, "arm::ControlRequest.v3");
+    foreign!(ControlReply, "arm::ControlReply.v3");
+
     /// Same type name as ours, one field more: what a peer built from another
     /// ipc-types version would create.
     #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
@@ -160,6 +173,7 @@ mod foreign {
 #[test]
 fn plant_refuses_a_joint_state_service_with_an_incompatible_layout() {
     use iceoryx2::prelude::*;
+    let ex = exclusive();
     let ns = namespace("layout");
     let name = ns_of(&ns).service(ipc_types::topic::JOINT_STATE);
     let node = ipc_types::create_node("test-foreign-peer").unwrap();
@@ -181,8 +195,68 @@ fn plant_refuses_a_joint_state_service_with_an_incompatible_layout() {
     );
     drop(svc);
     drop(node);
-    let left = ipc_types::services_left(&ns_of(&ns));
-    assert!(left.is_empty(), "{left:?}");
+    ex.assert_nothing_left("after the foreign peer left");
+}
+
+/// Runs `bin` (1 s) in namespace `ns`, whose `service` a foreign peer made
+/// with another layout: refused at start, naming the layout and the service.
+fn assert_layout_refused(bin_name: &str, ns: &str, service: &str) {
+    let (st, out) = run_to_end(bin_name, &["--namespace", ns, "--duration", "1"], T);
+    assert!(!st.success(), "{bin_name} accepted a foreign layout of {service}:\n{out}");
+    assert!(
+        out.contains("incompatible message layout") && out.contains(service),
+        "{bin_name}: {out}"
+    );
+    println!("{bin_name}: refused {service}");
+}
+
+/// Every other service a process opens at start, each made by a foreign
+/// peer with another layout under our type name: refused by the process
+/// that opens it, naming the service (the request-response control service
+/// as well as the topics).
+#[test]
+fn every_service_with_an_incompatible_layout_is_refused_naming_it() {
+    use iceoryx2::prelude::*;
+    let ex = exclusive();
+    let node = ipc_types::create_node("test-foreign-peer").unwrap();
+    let name = |ns: &str, topic: &str| ns_of(ns).service(topic);
+    let sn = |s: &str| ServiceName::new(s).unwrap();
+    // (binary that opens it first, the foreign peer's service)
+    let ns = namespace("layout-setpoint");
+    let svc = name(&ns, ipc_types::topic::SETPOINT);
+    let a = node
+        .service_builder(&sn(&svc))
+        .publish_subscribe::<foreign::Setpoint>()
+        .open_or_create()
+        .unwrap();
+    assert_layout_refused("trajectory-gen", &ns, &svc);
+    let ns = namespace("layout-torque");
+    let svc = name(&ns, ipc_types::topic::TORQUE);
+    let b = node
+        .service_builder(&sn(&svc))
+        .publish_subscribe::<foreign::TorqueCommand>()
+        .open_or_create()
+        .unwrap();
+    assert_layout_refused("plant-sim", &ns, &svc);
+    let ns = namespace("layout-telemetry");
+    let svc = name(&ns, ipc_types::topic::TELEMETRY);
+    let c = node
+        .service_builder(&sn(&svc))
+        .publish_subscribe::<foreign::LoopTelemetry>()
+        .open_or_create()
+        .unwrap();
+    assert_layout_refused("controller-daemon", &ns, &svc);
+    let ns = namespace("layout-control");
+    let svc = name(&ns, ipc_types::topic::CONTROL);
+    let d = node
+        .service_builder(&sn(&svc))
+        .request_response::<foreign::ControlRequest, foreign::ControlReply>()
+        .open_or_create()
+        .unwrap();
+    assert_layout_refused("controller-daemon", &ns, &svc);
+    drop((a, b, c, d));
+    drop(node);
+    ex.assert_nothing_left("after the foreign peer left");
 }
 
 fn in_process_i(law: &str, seconds: f64) -> [f64; 2] {
@@ -191,10 +265,12 @@ fn in_process_i(law: &str, seconds: f64) -> [f64; 2] {
 
 #[test]
 fn after_sigkill_of_all_three_a_new_run_in_the_same_namespace_starts_without_manual_steps() {
+    let ex = exclusive();
     let test = "stale";
     let mut sys = Run::new(test, "realtime", 5.0, "ct-nominal").start();
     let ns = sys.ns.clone();
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_for_daemon(&ns, Duration::from_secs(20));
+    wait_for("500 ticks", Duration::from_secs(20), || tick_of(&ns) > 500);
     let pids: Vec<u32> = [&sys.traj, &sys.ctrl, &sys.plant]
         .iter()
         .map(|p| p.pid() as u32)
@@ -202,13 +278,18 @@ fn after_sigkill_of_all_three_a_new_run_in_the_same_namespace_starts_without_man
     kill9(&mut sys.plant);
     kill9(&mut sys.ctrl);
     kill9(&mut sys.traj);
-    // What the crash left (other tests' processes may already be cleaning it up).
-    let (_, dead) = nodes_of(&pids);
+    // What the crash left, as a user finds it: the three nodes and the
+    // namespace's services (nothing has cleaned: no node of the domain was
+    // made or dropped since).
+    for p in &pids {
+        ex.assert_node_of(*p, "after SIGKILL of all three");
+    }
+    let left = ipc_types::services_left(&ns_of(&ns));
     println!(
-        "after SIGKILL: {} dead nodes of ours, services of the namespace: {:?}",
-        dead.len(),
-        ipc_types::services_left(&ns_of(&ns))
+        "after SIGKILL: {}, services of the namespace: {left:?}",
+        ex.leftovers()
     );
+    assert!(!left.is_empty(), "the crash left no service");
     drop(sys);
     // Same namespace, no manual step: a lockstep run must reproduce the in-process I1/I2.
     let mut sys = Run::new(test, "lockstep", 2.0, "ct-nominal").start();
@@ -218,26 +299,22 @@ fn after_sigkill_of_all_three_a_new_run_in_the_same_namespace_starts_without_man
     let i = in_process_i("ct-nominal", 2.0);
     assert_eq!(f(&s, "i1").to_bits(), i[0].to_bits(), "{s}");
     assert_eq!(f(&s, "i2").to_bits(), i[1].to_bits(), "{s}");
-    let plant_log = sys.plant.log_text();
     println!(
         "{}",
-        plant_log
+        sys.plant
+            .log_text()
             .lines()
             .find(|l| l.contains("stale"))
-            .unwrap_or("(another process cleaned first)")
+            .unwrap_or("(the controller's or the trajectory's start cleaned first)")
     );
-    let (alive, dead) = nodes_of(&pids);
-    assert!(
-        alive.is_empty() && dead.is_empty(),
-        "crashed nodes left: {alive:?} {dead:?}"
-    );
-    let left = ipc_types::services_left(&ns_of(&ns));
-    assert!(left.is_empty(), "{left:?}");
+    // The new run's start removed what the crash left, and its end left nothing.
+    ex.assert_nothing_left("after the second run");
 }
 
 #[test]
 fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_works_after_and_leaks_nothing(
 ) {
+    let ex = exclusive();
     let ns = namespace("storm");
     let dir = Scratch::new("storm");
     let start = rt_timing::now_ns() + 500_000_000;
@@ -272,10 +349,19 @@ fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_work
             &plant_args(0.0, summary.to_str().unwrap()),
             dir.path(&format!("plant{i}.log")),
         );
+        // Set up (services open), and the crashed one before it is gone:
+        // its start removed it.
+        wait_for("the plant set up", T, || {
+            p.log_text().contains("plant-sim: namespace ")
+        });
+        if let Some(prev) = killed.last() {
+            ex.assert_no_node_of(&[*prev], &format!("once plant {i} has started"));
+        }
         killed.push(p.pid() as u32);
-        // tick 0 is 300 ms after its start; let it run a little.
-        std::thread::sleep(Duration::from_millis(450 + 37 * i as u64));
+        // let it run a little, then crash it
+        std::thread::sleep(Duration::from_millis(150 + 37 * i as u64));
         kill9(&mut p);
+        ex.assert_node_of(*killed.last().unwrap(), &format!("after plant {i}'s SIGKILL"));
     }
     let summary = dir.path("plant-final.json");
     let mut p = Proc::spawn(
@@ -296,17 +382,13 @@ fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_work
     assert!(s["e2e_ns"]["count"].as_u64().unwrap() > 1500, "{s}");
     assert!(s["accepted_commands"].as_u64().unwrap() > 1500, "{s}");
     // No resource of the ten crashed plants is left: their nodes were removed
-    // (by the next plant's start-up), and none is alive.
-    let (alive, dead) = nodes_of(&killed);
-    assert!(
-        alive.is_empty() && dead.is_empty(),
-        "crashed plants left nodes: alive {alive:?}, dead {dead:?}"
-    );
-    let (alive, dead) = nodes_of(&[final_pid]);
-    assert!(alive.is_empty() && dead.is_empty(), "{alive:?} {dead:?}");
+    // (by the next plant's start-up), and the final plant left nothing of
+    // its own (the controller and the trajectory still run).
+    ex.assert_no_node_of(&killed, "after the final plant's run");
+    ex.assert_no_node_of(&[final_pid], "after the final plant's run");
     {
         use iceoryx2::prelude::PortFactory;
-        let node = ipc_types::create_node("test-probe").unwrap();
+        let node = probe_node();
         let svc = ipc_types::state_service(&node, &ns_of(&ns)).unwrap();
         assert_eq!(
             svc.dynamic_config().number_of_publishers(),
@@ -318,6 +400,5 @@ fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_work
     let cs = ctrl.wait_ok(T);
     assert!(cs.success(), "{}", ctrl.log_text());
     stop_ok(&mut traj, T);
-    let left = ipc_types::services_left(&ns_of(&ns));
-    assert!(left.is_empty(), "{left:?}");
+    ex.assert_nothing_left("after the controller and the trajectory stopped");
 }

@@ -1,13 +1,19 @@
 //! Helpers for tests that start the real processes.
 //!
 //! Every test gets its own namespace, so tests run in parallel without seeing
-//! each other. Every process a test starts is wrapped in [`Proc`], which
-//! terminates (then kills) it on drop, so a failing test leaves nothing behind.
-//! Every wait is bounded.
+//! each other; every test binary its own iceoryx2 domain ([`leftovers`]).
+//! Every process a test starts is a [`launcher::Child`] (wrapped in [`Proc`]):
+//! it dies with the test process and is stopped (SIGTERM, then SIGKILL
+//! after 3 s) on drop, so a failing test leaves nothing running. Every wait
+//! is bounded.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
+
+#[path = "leftovers.rs"]
+pub mod leftovers;
+pub use leftovers::{enter, exclusive, Exclusive, Leftovers};
 
 /// Directory of the release binaries (the test executable lives in `deps/` below it).
 pub fn bin_dir() -> PathBuf {
@@ -37,6 +43,7 @@ pub fn repo_root() -> PathBuf {
 
 /// A namespace unique to this test and process.
 pub fn namespace(test: &str) -> String {
+    enter();
     format!("t-{test}-{}", std::process::id())
 }
 
@@ -44,6 +51,7 @@ pub fn namespace(test: &str) -> String {
 pub struct Scratch(pub PathBuf);
 impl Scratch {
     pub fn new(test: &str) -> Self {
+        enter();
         let p = std::env::temp_dir().join(format!("arm-test-{test}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&p);
         std::fs::create_dir_all(&p).unwrap();
@@ -61,58 +69,48 @@ impl Drop for Scratch {
     }
 }
 
-/// What a [`Proc`] runs: one of the three, started by the launcher, or any
-/// other program of the tests (`armctl`, `hostile-peer`, `fault-inject`, a
-/// shell running `scripts/launch.sh`).
-enum Inner {
-    Launched(launcher::Child),
-    Plain(Child),
-}
-
-/// A child process that is stopped (SIGTERM, then SIGKILL after 3 s) on drop.
+/// A child process of a test: one of the three (started as the launcher
+/// starts them), or any other program (`armctl`, `hostile-peer`,
+/// `fault-inject`, `arm-launch`, `scripts/launch.sh`), all through
+/// [`launcher::Child`]: it dies with the test process, and is stopped
+/// (SIGTERM, then SIGKILL after 3 s) on drop.
 pub struct Proc {
     pub name: String,
-    inner: Option<Inner>,
+    child: launcher::Child,
     pub log: PathBuf,
 }
 
 impl Proc {
-    /// Starts `name` with `args`, stdout and stderr into `log`. The three
-    /// processes of a system are started by the launcher (the one place that
-    /// knows how); other programs directly.
+    /// Starts `name` (a binary of this build) with `args`, stdout and stderr
+    /// into `log`.
     pub fn spawn(name: &str, args: &[String], log: PathBuf) -> Proc {
-        if let Some(p) = launcher::Process::from_name(name) {
-            let spec = launcher::ChildSpec::new(p, &bin_dir()).args(args).log(&log);
-            let child =
-                launcher::Child::spawn(spec).unwrap_or_else(|e| panic!("spawn {name}: {e}"));
-            return Proc::launched(child, log);
-        }
-        // Not one of the three (armctl, hostile-peer, fault-inject).
-        let f = std::fs::File::create(&log).unwrap();
-        let child = Command::new(bin(name))
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(f.try_clone().unwrap())
-            .stderr(f)
-            .spawn()
+        enter();
+        let spec = match launcher::Process::from_name(name) {
+            Some(p) => launcher::ChildSpec::new(p, &bin_dir()),
+            None => launcher::ChildSpec::new_tool(bin(name)),
+        };
+        let child = launcher::Child::spawn(spec.args(args).log(&log))
             .unwrap_or_else(|e| panic!("spawn {name}: {e}"));
-        Proc::from_child(name, child, log)
+        Proc::launched(child, log)
     }
 
-    /// Wraps a process the launcher started.
+    /// Starts any program (e.g. `scripts/launch.sh`) with `args`, stdout and
+    /// stderr into `log`.
+    pub fn program(program: &Path, args: &[&str], log: PathBuf) -> Proc {
+        enter();
+        let spec = launcher::ChildSpec::new_tool(program.to_path_buf())
+            .args(args)
+            .log(&log);
+        let child = launcher::Child::spawn(spec)
+            .unwrap_or_else(|e| panic!("spawn {}: {e}", program.display()));
+        Proc::launched(child, log)
+    }
+
+    /// Wraps a child the launcher started.
     pub fn launched(child: launcher::Child, log: PathBuf) -> Proc {
         Proc {
             name: child.name(),
-            inner: Some(Inner::Launched(child)),
-            log,
-        }
-    }
-
-    /// Wraps any other child (e.g. a shell running `scripts/launch.sh`).
-    pub fn from_child(name: &str, child: Child, log: PathBuf) -> Proc {
-        Proc {
-            name: name.to_string(),
-            inner: Some(Inner::Plain(child)),
+            child,
             log,
         }
     }
@@ -120,69 +118,35 @@ impl Proc {
     /// The child's pid, or -1 once it has been reaped (`wait_*`, [`kill9`]):
     /// capture it before, for node checks after the exit.
     pub fn pid(&self) -> i32 {
-        match &self.inner {
-            Some(Inner::Launched(c)) => c.running_pid().map_or(-1, |p| p as i32),
-            Some(Inner::Plain(c)) => c.id() as i32,
-            None => -1,
-        }
+        self.child.running_pid().map_or(-1, |p| p as i32)
     }
 
     pub fn signal(&self, sig: i32) {
-        match &self.inner {
-            Some(Inner::Launched(c)) => {
-                let _ = c.signal(sig);
-            }
-            // SAFETY: sending a signal to our own, not yet reaped, child's pid.
-            Some(Inner::Plain(c)) => unsafe {
-                libc::kill(c.id() as i32, sig);
-            },
-            None => {}
-        }
+        let _ = self.child.signal(sig);
     }
 
     /// True while the process runs (it has not exited).
     pub fn alive(&mut self) -> bool {
-        match self.inner.as_mut() {
-            Some(Inner::Launched(c)) => c.try_reap().is_none(),
-            Some(Inner::Plain(c)) => matches!(c.try_wait(), Ok(None)),
-            None => false,
-        }
+        self.child.try_reap().is_none()
     }
 
-    /// Starts one of the three again with the same arguments (the same time
-    /// origin), appending to its log, through the launcher. It must have
-    /// exited (e.g. [`kill9`]).
+    /// How it ended, once reaped.
+    pub fn exit(&self) -> Option<launcher::Exit> {
+        self.child.exit()
+    }
+
+    /// Starts it again with the same arguments (for one of the three: the
+    /// same time origin), appending to its log. It must have exited (e.g.
+    /// [`kill9`]).
     pub fn restart(&mut self) {
-        match self.inner.as_mut() {
-            Some(Inner::Launched(c)) => {
-                c.respawn()
-                    .unwrap_or_else(|e| panic!("restart {}: {e}", self.name));
-            }
-            _ => panic!("{} was not started by the launcher", self.name),
-        }
+        self.child
+            .respawn()
+            .unwrap_or_else(|e| panic!("restart {}: {e}", self.name));
     }
 
     /// Waits at most `timeout` for the process to exit.
     pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
-        let deadline = Instant::now() + timeout;
-        let s = match self.inner.as_mut()? {
-            Inner::Launched(c) => c.wait_timeout(timeout).map(|e| e.status),
-            Inner::Plain(c) => loop {
-                if let Ok(Some(s)) = c.try_wait() {
-                    break Some(s);
-                }
-                if Instant::now() >= deadline {
-                    break None;
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            },
-        };
-        if s.is_some() {
-            if let Some(Inner::Plain(_)) = self.inner {
-                self.inner = None;
-            }
-        }
-        s
+        self.child.wait_timeout(timeout).map(|e| e.status)
     }
 
     /// Waits for exit, panicking with the log if it takes longer than `timeout`.
@@ -204,28 +168,9 @@ impl Proc {
 
 impl Drop for Proc {
     fn drop(&mut self) {
-        match self.inner.take() {
-            Some(Inner::Launched(mut c)) => {
-                let (_, killed) = c.stop(Duration::from_secs(3));
-                if killed {
-                    ipc_types::cleanup_dead_nodes();
-                }
-            }
-            Some(Inner::Plain(mut c)) => {
-                // SAFETY: signalling our own child.
-                unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
-                let deadline = Instant::now() + Duration::from_secs(3);
-                while Instant::now() < deadline {
-                    if let Ok(Some(_)) = c.try_wait() {
-                        return;
-                    }
-                    std::thread::sleep(Duration::from_millis(20));
-                }
-                let _ = c.kill();
-                let _ = c.wait();
-                ipc_types::cleanup_dead_nodes();
-            }
-            None => {}
+        let (_, killed) = self.child.stop(Duration::from_secs(3));
+        if killed {
+            ipc_types::cleanup_dead_nodes();
         }
     }
 }
@@ -234,6 +179,7 @@ impl Drop for Proc {
 /// and stderr) and summaries in `dir`, the binaries of this build, no
 /// pinning, tick 0 500 ms after the spawn; realtime until stopped unless set.
 pub fn system_builder(ns: &str, dir: &Scratch) -> launcher::SystemBuilder {
+    enter();
     launcher::SystemBuilder::new(ns)
         .bin_dir(launcher::BinDir::unchecked(bin_dir()))
         .out_dir(&dir.0)
@@ -407,32 +353,64 @@ pub fn run_to_end(name: &str, args: &[&str], timeout: Duration) -> (ExitStatus, 
     (s, text)
 }
 
+/// An `armctl` started by [`armctl_start`], its stdout and stderr in files.
+pub struct ArmctlRun {
+    child: launcher::Child,
+    args: Vec<String>,
+    out: PathBuf,
+    err: PathBuf,
+}
+
+impl ArmctlRun {
+    /// Waits (at most `timeout`, then stops it and panics) and returns (exit
+    /// code, stdout, stderr).
+    pub fn finish(mut self, timeout: Duration) -> (i32, String, String) {
+        let e = self.child.wait_timeout(timeout);
+        let read = |p: &Path| std::fs::read_to_string(p).unwrap_or_default();
+        let (out, err) = (read(&self.out), read(&self.err));
+        let _ = std::fs::remove_file(&self.out);
+        let _ = std::fs::remove_file(&self.err);
+        match e {
+            Some(e) => (e.code(), out, err),
+            None => {
+                self.child.stop(Duration::from_secs(1));
+                panic!(
+                    "armctl {:?} did not finish within {timeout:?}: {out} {err}",
+                    self.args
+                )
+            }
+        }
+    }
+}
+
+/// Starts `armctl ARGS` (it dies with the test process, and is stopped if
+/// the [`ArmctlRun`] is dropped unfinished).
+pub fn armctl_start(args: &[&str]) -> ArmctlRun {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    enter();
+    let base = std::env::temp_dir().join(format!(
+        "arm-armctl-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
+    let (out, err) = (base.with_extension("out"), base.with_extension("err"));
+    let spec = launcher::ChildSpec::new_tool(bin("armctl"))
+        .args(args)
+        .stdout(launcher::Output::File(out.clone()))
+        .stderr(launcher::Output::File(err.clone()));
+    let child = launcher::Child::spawn(spec).expect("spawn armctl");
+    ArmctlRun {
+        child,
+        args: args.iter().map(|s| s.to_string()).collect(),
+        out,
+        err,
+    }
+}
+
 /// Runs `armctl ARGS` (bounded), returning (exit code, stdout, stderr).
 pub fn armctl(args: &[&str]) -> (i32, String, String) {
-    let mut child = Command::new(bin("armctl"))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn armctl");
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        if let Ok(Some(_)) = child.try_wait() {
-            break;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("armctl {args:?} did not finish within 20 s");
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let out = child.wait_with_output().unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    armctl_start(args).finish(Duration::from_secs(20))
 }
 
 /// The arguments a running process was started with (to restart it alike).
@@ -478,6 +456,8 @@ pub struct Recorder {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     /// max(|e1|, |e2|) of the newest telemetry record, as f64 bits (NaN before any).
     latest_e: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    /// Telemetry records whose state_seq is above the previous record's.
+    state_steps: std::sync::Arc<std::sync::atomic::AtomicU64>,
     handle: Option<
         std::thread::JoinHandle<(Vec<ipc_types::TorqueCommand>, Vec<ipc_types::LoopTelemetry>)>,
     >,
@@ -485,11 +465,14 @@ pub struct Recorder {
 
 impl Recorder {
     pub fn start(ns: &str) -> Self {
+        enter();
         let ns = ipc_types::Namespace::new(ns).unwrap();
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let s2 = stop.clone();
         let latest_e = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(f64::NAN.to_bits()));
         let latest2 = latest_e.clone();
+        let state_steps = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let steps2 = state_steps.clone();
         let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         let handle = std::thread::spawn(move || {
             let node = ipc_types::create_node("test-recorder").unwrap();
@@ -509,6 +492,12 @@ impl Recorder {
                 while let Ok(Some(s)) = tm_sub.receive() {
                     let e = s.e[0].abs().max(s.e[1].abs());
                     latest2.store(e.to_bits(), std::sync::atomic::Ordering::Relaxed);
+                    if tele
+                        .last()
+                        .is_some_and(|p: &ipc_types::LoopTelemetry| s.state_seq > p.state_seq)
+                    {
+                        steps2.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
                     tele.push(*s);
                 }
             };
@@ -525,8 +514,14 @@ impl Recorder {
         Recorder {
             stop,
             latest_e,
+            state_steps,
             handle: Some(handle),
         }
+    }
+    /// Telemetry records so far whose state_seq is above the previous
+    /// record's: ticks that used a new state.
+    pub fn state_steps(&self) -> u64 {
+        self.state_steps.load(std::sync::atomic::Ordering::Relaxed)
     }
     /// max(|e1|, |e2|) of the newest telemetry record so far (NaN before any);
     /// at most one drain period (20 ms) old.
@@ -614,6 +609,25 @@ pub fn assert_nothing_left(ns: &str, pids: &[u32]) {
     );
 }
 
+/// A node of this binary's domain whose creation, drop and service opens
+/// clean nothing (iceoryx2's defaults would remove every dead node of the
+/// domain): to look at a service's ports without changing what is left.
+pub fn probe_node() -> ipc_types::IpcNode {
+    use iceoryx2::prelude::*;
+    enter();
+    ipc_types::ensure_root().unwrap();
+    let mut cfg = ipc_types::iox_config();
+    cfg.global.node.cleanup_dead_nodes_on_creation = false;
+    cfg.global.node.cleanup_dead_nodes_on_destruction = false;
+    cfg.global.service.cleanup_dead_nodes_on_open = false;
+    NodeBuilder::new()
+        .name(&NodeName::new("test-probe").unwrap())
+        .config(&cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("probe node")
+}
+
 /// A node as (name, pid).
 pub type NodeOf = (String, u32);
 
@@ -683,6 +697,8 @@ pub fn count_lines(text: &str, needle: &str) -> usize {
 /// itself: see [`StateWatch::plant_silences`].
 pub struct StateWatch {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    fresh: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    last_fresh_ns: std::sync::Arc<std::sync::atomic::AtomicU64>,
     handle: Option<std::thread::JoinHandle<Vec<(u64, u64, bool)>>>,
 }
 
@@ -690,9 +706,14 @@ impl StateWatch {
     /// Creates its node at once: start it before any kill whose "nothing
     /// left" check must not be cleaned by a node creation.
     pub fn start(ns: &str) -> Self {
+        enter();
         let ns = ipc_types::Namespace::new(ns).unwrap();
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let s2 = stop.clone();
+        let fresh = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let f2 = fresh.clone();
+        let last_fresh_ns = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let l2 = last_fresh_ns.clone();
         let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         let handle = std::thread::spawn(move || {
             let node = ipc_types::create_node("test-state-watch").unwrap();
@@ -707,7 +728,12 @@ impl StateWatch {
                     seq = s.seq;
                     new = true;
                 }
-                polls.push((rt_timing::now_ns(), seq, new));
+                let now = rt_timing::now_ns();
+                polls.push((now, seq, new));
+                if new {
+                    f2.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    l2.store(now, std::sync::atomic::Ordering::Relaxed);
+                }
                 std::thread::sleep(Duration::from_millis(1));
             }
             polls
@@ -717,8 +743,21 @@ impl StateWatch {
             .expect("state watch started");
         StateWatch {
             stop,
+            fresh,
+            last_fresh_ns,
             handle: Some(handle),
         }
+    }
+
+    /// The instant (`rt_timing::now_ns`) of the last poll that saw a new
+    /// state (0 before any).
+    pub fn last_fresh_ns(&self) -> u64 {
+        self.last_fresh_ns.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Polls so far that saw a new state.
+    pub fn fresh(&self) -> u64 {
+        self.fresh.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     pub fn finish(mut self) -> Vec<(u64, u64, bool)> {

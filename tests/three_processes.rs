@@ -1,8 +1,12 @@
 //! The foundation: three real processes over real iceoryx2 services.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use system_tests::*;
+
+#[path = "sigint_phases.rs"]
+mod sigint_phases;
+use sigint_phases::*;
 
 const T: Duration = Duration::from_secs(60);
 
@@ -50,7 +54,7 @@ fn lockstep_across_processes_is_bit_identical_to_the_in_process_runner() {
 }
 
 #[test]
-fn ct_exact_in_lockstep_matches_the_closed_form_within_2_percent() {
+fn ct_exact_in_lockstep_matches_the_closed_form_within_2_percent_and_the_readme_table() {
     let mut sys = Run::new("ctexact", "lockstep", 5.0, "ct-exact").start();
     sys.finish(T);
     let s = sys.controller_summary();
@@ -76,6 +80,26 @@ fn ct_exact_in_lockstep_matches_the_closed_form_within_2_percent() {
         f(&n, "i1") > 2.0 * f(&s, "i1") && f(&n, "i2") > 10.0 * f(&s, "i2"),
         "nominal {n} vs exact {s}"
     );
+    // Regression check of README's "Ground truth" table, to its printed
+    // digits: lockstep is deterministic (the same build gives the same
+    // bits), so a changed digit is a changed system, and the table must be
+    // measured again. The closed form above is the oracle; these are not.
+    let sci = |x: f64| format!("{x:.3e}");
+    let pct = |x: f64, c: f64, d: usize| format!("{:+.d$} %", (x / c - 1.0) * 100.0);
+    let table = [
+        ("closed form", sci(cf[0]), sci(cf[1]), "8.422e-5", "8.225e-5"),
+        ("ct-exact", sci(f(&s, "i1")), sci(f(&s, "i2")), "8.423e-5", "8.176e-5"),
+        ("ct-nominal", sci(f(&n, "i1")), sci(f(&n, "i2")), "2.114e-4", "3.502e-3"),
+    ];
+    for (row, i1, i2, want1, want2) in &table {
+        println!("{row}: I1 {i1}, I2 {i2}");
+        assert_eq!((i1.as_str(), i2.as_str()), (*want1, *want2), "README ground truth, {row}");
+    }
+    // and the row's comparisons, as printed
+    assert_eq!(pct(f(&s, "i1"), cf[0], 2), "+0.01 %");
+    assert_eq!(pct(f(&s, "i2"), cf[1], 1), "-0.6 %");
+    assert_eq!(format!("{:.1}×", f(&n, "i1") / cf[0]), "2.5×");
+    assert_eq!(format!("{:.0}×", f(&n, "i2") / cf[1]), "43×");
 }
 
 #[test]
@@ -90,15 +114,24 @@ fn realtime_run_tracks_the_trajectory_and_reports_loop_timing() {
         f(&s, "max_abs_e1") < 0.1 && f(&s, "max_abs_e2") < 0.15,
         "{s}"
     );
-    for k in [
-        "wake_lateness_ns",
-        "compute_ns",
-        "state_age_ns",
-        "period_ns",
-    ] {
-        assert!(s[k]["count"].as_u64().unwrap() > 1000, "{k}: {}", s[k]);
-        assert!(s[k]["p50"].as_u64().unwrap() <= s[k]["p99"].as_u64().unwrap());
+    // Every tick is timed: each histogram holds one sample per tick whose
+    // record reached the supervisor (the ticks less the dropped records;
+    // the period none for the first tick), and the period's median is the
+    // configured 1 ms within a tenth.
+    let timed = ticks - s["dropped_records"].as_u64().unwrap();
+    for k in ["wake_lateness_ns", "compute_ns", "state_age_ns"] {
+        assert_eq!(s[k]["count"].as_u64().unwrap(), timed, "{k}: {}", s[k]);
     }
+    let periods = s["period_ns"]["count"].as_u64().unwrap();
+    assert!(
+        periods + 1 >= timed && periods <= timed,
+        "{periods} periods for {timed} timed ticks"
+    );
+    let p50 = s["period_ns"]["p50"].as_u64().unwrap();
+    assert!(
+        p50.abs_diff(1_000_000) < 100_000,
+        "median period {p50} ns at 1 kHz"
+    );
     let p = sys.json("plant.json");
     assert_eq!(p["steps"].as_u64().unwrap(), 2000);
     assert!(p["e2e_ns"]["count"].as_u64().unwrap() > 1000, "{p}");
@@ -151,67 +184,18 @@ fn config_with_unknown_key_is_refused_naming_file_and_key() {
     }
 }
 
-fn our_processes(ns: &str) -> Vec<String> {
-    let mut found = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
-            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
-            if cmd.contains(ns) && !cmd.contains("launch.sh") {
-                found.push(cmd);
-            }
-        }
-    }
-    found
-}
-
-/// Ctrl-C at start-up, before tick 0 and while running: every time, the
-/// launcher exits cleanly and leaves no process and no service behind.
+/// Ctrl-C to `scripts/launch.sh --no-probe` (as a user runs it) while the
+/// three start up, after they have set up but before tick 0, and while the
+/// loop runs: each phase is found, then signalled, and the test asserts
+/// that it was that phase; every time the launcher exits 0 and leaves no
+/// process and nothing of iceoryx2 behind (tests/launcher.rs does the
+/// same for `arm-launch` itself, the probe included).
 #[test]
 fn sigint_to_the_launcher_at_any_moment_leaves_nothing_behind() {
-    for (i, delay_ms) in [50u64, 400, 1500].iter().enumerate() {
-        let ns = namespace(&format!("sigint{i}"));
-        let dir = Scratch::new(&format!("sigint{i}"));
-        let args: Vec<String> = [
-            "scripts/launch.sh",
-            "--no-build",
-            "--namespace",
-            &ns,
-            "--out-dir",
-            dir.0.to_str().unwrap(),
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        let log = dir.path("launch.out");
-        let f = std::fs::File::create(&log).unwrap();
-        let child = std::process::Command::new("bash")
-            .args(&args)
-            .current_dir(repo_root())
-            .stdin(std::process::Stdio::null())
-            .stdout(f.try_clone().unwrap())
-            .stderr(f)
-            .spawn()
-            .unwrap();
-        let mut launcher = Proc::from_child("launch.sh", child, log.clone());
-        std::thread::sleep(Duration::from_millis(*delay_ms));
-        launcher.signal(libc::SIGINT);
-        let st = launcher.wait_ok(Duration::from_secs(20));
-        let out = launcher.log_text();
-        assert!(
-            st.success(),
-            "delay {delay_ms} ms: launcher exited {st}:\n{out}"
-        );
-        let left = our_processes(&ns);
-        assert!(
-            left.is_empty(),
-            "delay {delay_ms} ms: processes left: {left:?}"
-        );
-        let ns_ = ipc_types::Namespace::new(&ns).unwrap();
-        let services = ipc_types::services_left(&ns_);
-        assert!(
-            services.is_empty(),
-            "delay {delay_ms} ms: services left: {services:?}\n{out}"
-        );
+    let ex = exclusive();
+    let launch = repo_root().join("scripts/launch.sh");
+    for phase in [Phase::Starting, Phase::BeforeTick0, Phase::Running] {
+        sigint_in(&ex, &launch, &["--no-build"], false, phase);
     }
 }
 
@@ -221,59 +205,68 @@ fn sigint_to_the_launcher_at_any_moment_leaves_nothing_behind() {
 /// killed by SIGPIPE in its handler and left all three processes running).
 #[test]
 fn sigint_to_the_launcher_whose_output_reader_died_still_stops_everything() {
+    let ex = exclusive();
     let ns = namespace("sigpipe");
     let dir = Scratch::new("sigpipe");
-    let mut child = std::process::Command::new("bash")
+    // The pipe: a FIFO whose reading end this test holds open (non-blocking,
+    // so that neither the open nor a read can hang), stdout and stderr of
+    // the launcher into its writing end, as `2>&1 | tee` does.
+    let fifo = dir.path("out.fifo");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a NUL-terminated path; mkfifo touches nothing else.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0, "mkfifo");
+    let reader = {
+        use std::os::unix::fs::OpenOptionsExt;
+        std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_NONBLOCK)
+            .open(&fifo)
+            .unwrap()
+    };
+    let launch = repo_root().join("scripts/launch.sh");
+    let spec = launcher::ChildSpec::new_tool(launch)
         .args([
-            "-c",
-            // stdout and stderr into the one pipe, as `2>&1 | tee` does
-            &format!(
-                "exec scripts/launch.sh --no-build --namespace {ns} --out-dir {} 2>&1",
-                dir.0.display()
-            ),
+            "--no-build",
+            "--no-probe",
+            "--namespace",
+            &ns,
+            "--out-dir",
+            dir.0.to_str().unwrap(),
         ])
-        .current_dir(repo_root())
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    // Read the first lines (the system is up once the namespace is named),
-    // then close the pipe, as a dead `tee` does.
-    {
-        use std::io::BufRead;
-        let out = child.stdout.take().unwrap();
-        let mut lines = std::io::BufReader::new(out).lines();
-        let deadline = std::time::Instant::now() + Duration::from_secs(20);
-        while std::time::Instant::now() < deadline {
-            match lines.next() {
-                Some(Ok(l)) if l.starts_with("t=") => break,
-                Some(Ok(_)) => {}
-                _ => break,
-            }
+        .log(&fifo);
+    let launcher = launcher::Child::spawn(spec).expect("start launch.sh");
+    let mut launcher = Proc::launched(launcher, dir.path("none.log"));
+    // Read (bounded: poll with a deadline) until the first status line: the
+    // system is up.
+    let mut seen = String::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !seen.lines().any(|l| l.starts_with("t=")) {
+        assert!(
+            Instant::now() < deadline,
+            "no status line within 20 s: {seen}"
+        );
+        let mut pfd = libc::pollfd {
+            fd: std::os::fd::AsRawFd::as_raw_fd(&reader),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd.
+        unsafe { libc::poll(&mut pfd, 1, 100) };
+        let mut buf = [0u8; 4096];
+        match std::io::Read::read(&mut &reader, &mut buf) {
+            Ok(n) => seen.push_str(&String::from_utf8_lossy(&buf[..n])),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            Err(e) => panic!("reading the launcher's output: {e}"),
         }
     }
+    // The reader dies: the pipe has no reader any more.
+    drop(reader);
     std::thread::sleep(Duration::from_millis(1500));
-    let mut launcher = Proc::from_child("launch.sh", child, dir.path("none.log"));
     launcher.signal(libc::SIGINT);
     launcher.wait_ok(Duration::from_secs(20));
-    let left = our_processes(&ns);
-    if !left.is_empty() {
-        // the test's own mess: stop the orphans before failing
-        for e in std::fs::read_dir("/proc").unwrap().flatten() {
-            let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
-            if String::from_utf8_lossy(&cmd).contains(&ns) {
-                if let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() {
-                    // SAFETY: signalling a process this test started (its namespace).
-                    unsafe { libc::kill(pid, libc::SIGTERM) };
-                }
-            }
-        }
-        std::thread::sleep(Duration::from_secs(3));
-    }
+    let left = processes_of(&ns, -1);
     assert!(left.is_empty(), "processes left: {left:?}");
     let s = read_json(&dir.path("controller.json"));
     assert_eq!(s["exit"], "SIGTERM", "{s}");
-    let services = ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap());
-    assert!(services.is_empty(), "services left: {services:?}");
+    ex.assert_nothing_left("after the launcher's exit");
 }

@@ -79,7 +79,8 @@ fn a_payload_step_in_the_scenario_acts_at_its_exact_tick_in_lockstep() {
 /// flags or text are refused by the plant itself, which keeps running.
 #[test]
 fn armctl_plant_set_changes_the_payload_of_a_realtime_run() {
-    let mut sys = Run::new("world-rt", "realtime", 6.0, "ct-nominal").start();
+    // Realtime until this test stops it, after its last request.
+    let mut sys = Run::new("world-rt", "realtime", 0.0, "ct-nominal").start();
     let ns = sys.ns.clone();
     wait_for_daemon(&ns, Duration::from_secs(20));
     let (code, out, err) = armctl(&["plant", "set", "mp=5", "--namespace", &ns, "--timeout", "5"]);
@@ -130,7 +131,9 @@ fn armctl_plant_set_changes_the_payload_of_a_realtime_run() {
     assert!(replies[2].1 .1.contains("text_len 100000"), "{replies:?}");
     assert!(replies[3].1 .1.contains("not valid UTF-8"), "{replies:?}");
 
-    sys.finish(T);
+    for p in [&mut sys.ctrl, &mut sys.plant, &mut sys.traj] {
+        stop_ok(p, T);
+    }
     let plant = sys.json("plant.json");
     let events = plant["plant_events"].as_array().unwrap();
     assert_eq!(events.len(), 1, "{plant}");
@@ -142,7 +145,7 @@ fn armctl_plant_set_changes_the_payload_of_a_realtime_run() {
     assert_eq!(refused["unknown_flags"], 1, "{plant}");
     assert_eq!(refused["text_too_long"], 1, "{plant}");
     assert_eq!(refused["text_not_utf8"], 1, "{plant}");
-    assert!(plant["exit"] == "completed", "{plant}");
+    assert!(plant["exit"] == "SIGTERM", "{plant}");
 }
 
 /// Sends four malformed plant requests with a raw client; (accepted, text) of each.

@@ -263,11 +263,16 @@ enum Cmd {
         #[command(subcommand)]
         cmd: PlantCmd,
     },
-    /// Remove resources left by killed processes; with --namespace, exit non-zero
-    /// if any service of that namespace is still present afterwards.
+    /// Remove resources left by killed processes (dead iceoryx2 nodes). Exit
+    /// status: 0 nothing to remove, 3 removed N (the count on stderr and in
+    /// --json), 1 a removal failed or, with --namespace, a service of that
+    /// namespace is still present afterwards.
     Cleanup {
         #[arg(long)]
         namespace: Option<String>,
+        /// One JSON object on stdout: removed, failed, services_left, exit.
+        #[arg(long)]
+        json: bool,
     },
     /// Record every topic of a running system into an MCAP file, until
     /// Ctrl-C or until its processes are gone (docs/recording.md).
@@ -573,38 +578,68 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 ExitCode::SUCCESS
             })
         }
-        Cmd::Cleanup { namespace } => {
-            let (removed, failed) = ipc_types::cleanup_dead_nodes();
-            if removed + failed > 0 {
-                eprintln!("armctl cleanup: removed {removed} dead node(s), {failed} failed");
-            }
-            if let Some(ns) = namespace {
-                let ns = ipc_types::Namespace::new(&ns)?;
-                // An observer still attached (an `armctl stats` or `monitor`
-                // started just before the system stopped) keeps a service alive
-                // until it notices and exits, within its --timeout (2 s by
-                // default): give such live users a bounded moment, cleaning any
-                // that die meanwhile, before calling what is left a leak.
-                let deadline = std::time::Instant::now() + CLEANUP_GRACE;
-                let mut left = ipc_types::services_left(&ns);
-                while !left.is_empty() && std::time::Instant::now() < deadline {
-                    std::thread::sleep(std::time::Duration::from_millis(50));
-                    ipc_types::cleanup_dead_nodes();
-                    left = ipc_types::services_left(&ns);
-                }
-                if !left.is_empty() {
-                    eprintln!(
-                        "armctl cleanup: services still present {} s after the stop: {} \
-                         (held by a process that is still running, or leaked)",
-                        CLEANUP_GRACE.as_secs(),
-                        left.join(", ")
-                    );
-                    return Ok(ExitCode::FAILURE);
-                }
-            }
-            Ok(ExitCode::SUCCESS)
+        Cmd::Cleanup { namespace, json } => cleanup(namespace.as_deref(), json),
+    }
+}
+
+/// `armctl cleanup` removed dead nodes (and nothing failed or is left): a
+/// script tells this apart from "nothing to remove" (0) and from a failure (1).
+const CLEANED: u8 = 3;
+
+/// `armctl cleanup [--namespace NS] [--json]`.
+fn cleanup(namespace: Option<&str>, json: bool) -> anyhow::Result<ExitCode> {
+    let (mut removed, mut failed) = ipc_types::cleanup_dead_nodes();
+    let mut left = Vec::new();
+    if let Some(ns) = namespace {
+        let ns = ipc_types::Namespace::new(ns)?;
+        // An observer still attached (an `armctl stats` or `monitor`
+        // started just before the system stopped) keeps a service alive
+        // until it notices and exits, within its --timeout (2 s by
+        // default): give such live users a bounded moment, cleaning any
+        // that die meanwhile, before calling what is left a leak.
+        let deadline = std::time::Instant::now() + CLEANUP_GRACE;
+        left = ipc_types::services_left(&ns);
+        while !left.is_empty() && std::time::Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            let (r, f) = ipc_types::cleanup_dead_nodes();
+            removed += r;
+            failed += f;
+            left = ipc_types::services_left(&ns);
         }
     }
+    if removed + failed > 0 {
+        eprintln!("armctl cleanup: removed {removed} dead node(s), {failed} failed");
+    } else {
+        eprintln!("armctl cleanup: no dead node to remove");
+    }
+    if !left.is_empty() {
+        eprintln!(
+            "armctl cleanup: services still present {} s after the stop: {} \
+             (held by a process that is still running, or leaked)",
+            CLEANUP_GRACE.as_secs(),
+            left.join(", ")
+        );
+    }
+    let code = if failed > 0 || !left.is_empty() {
+        REJECTED
+    } else if removed > 0 {
+        CLEANED
+    } else {
+        0
+    };
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "removed": removed,
+                "failed": failed,
+                "namespace": namespace,
+                "services_left": left,
+                "exit": code,
+            })
+        );
+    }
+    Ok(ExitCode::from(code))
 }
 
 /// How long `armctl cleanup --namespace` waits for live users of the

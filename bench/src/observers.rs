@@ -16,9 +16,7 @@
 //! `{out}` by a scratch directory and `{i}` by the attach number. It is
 //! stopped with SIGINT, then SIGKILL after `--stop-timeout-ms`.
 
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
@@ -164,7 +162,7 @@ impl StatsReader {
 
 /// One run of the observer command.
 struct Observer {
-    child: Child,
+    child: launcher::Child,
     started: Instant,
 }
 
@@ -177,29 +175,18 @@ fn expand(template: &str, ns: &str, out: &Path, i: u32) -> String {
 
 impl Observer {
     fn start(cmd: &str, bin: &Path, log: &Path) -> Result<Self> {
-        let path = format!(
-            "{}:{}",
-            bin.display(),
-            std::env::var("PATH").unwrap_or_default()
+        // The command finds our binaries first; it dies with us
+        // (PR_SET_PDEATHSIG, launcher::Child).
+        let script = format!(
+            "PATH={}:\"$PATH\"; exec {cmd}",
+            shell_quote(&bin.display().to_string())
         );
-        let log_f = std::fs::File::create(log).with_context(|| log.display().to_string())?;
-        let mut c = Command::new("sh");
-        c.arg("-c")
-            .arg(format!("exec {cmd}"))
-            .env("PATH", path)
-            .stdin(Stdio::null())
-            .stdout(log_f.try_clone()?)
-            .stderr(log_f);
-        // SAFETY: prctl is async-signal-safe; the observer must not outlive us.
-        unsafe {
-            c.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-                Ok(())
-            });
-        }
-        let child = c
-            .spawn()
-            .with_context(|| format!("spawn observer {cmd:?}"))?;
+        let child = launcher::Child::spawn(
+            launcher::ChildSpec::new_tool(PathBuf::from("/bin/sh"))
+                .args(["-c", &script])
+                .log(log),
+        )
+        .with_context(|| format!("spawn observer {cmd:?}"))?;
         Ok(Self {
             child,
             started: Instant::now(),
@@ -208,7 +195,7 @@ impl Observer {
 
     /// True if it was still running when asked to stop.
     fn running(&mut self) -> bool {
-        matches!(self.child.try_wait(), Ok(None))
+        self.child.try_reap().is_none()
     }
 
     /// SIGINT, at most `timeout` for it to exit, then SIGKILL. Returns false
@@ -216,10 +203,7 @@ impl Observer {
     fn stop(mut self, timeout: Duration, stats: &mut StatsReader) -> bool {
         let was_running = self.running();
         if was_running {
-            // SAFETY: kill(2) on our own child's pid.
-            unsafe {
-                libc::kill(self.child.id() as i32, libc::SIGINT);
-            }
+            let _ = self.child.signal(libc::SIGINT);
         }
         let t0 = Instant::now();
         while t0.elapsed() < timeout {
@@ -230,10 +214,14 @@ impl Observer {
             stats.poll();
             std::thread::sleep(Duration::from_millis(2));
         }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        self.child.kill();
         false
     }
+}
+
+/// `s` in single quotes for sh.
+fn shell_quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', "'\\''"))
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {

@@ -9,7 +9,7 @@
 //!   Its note adds daemon wake → remote receive.
 
 use std::path::PathBuf;
-use std::process::{Command, ExitCode, Stdio};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _};
@@ -42,22 +42,6 @@ fn free_port() -> anyhow::Result<u16> {
         .port())
 }
 
-struct Gw(std::process::Child);
-impl Drop for Gw {
-    fn drop(&mut self) {
-        // SAFETY: signalling our own child by its pid.
-        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(5);
-        while Instant::now() < deadline {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn measure(cli: &Cli) -> anyhow::Result<row::Row> {
     use launcher::{BinDir, Mode, Pinning, Stdout, SystemBuilder};
@@ -74,13 +58,14 @@ fn measure(cli: &Cli) -> anyhow::Result<row::Row> {
         .spawn()
         .context("start the system")?;
     let ep = format!("tcp/127.0.0.1:{}", free_port()?);
-    let _gw = Gw(Command::new(cli.bin_dir.join("armctl"))
-        .args(["gateway", "--namespace", &ns, "--listen", &ep])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .context("start armctl gateway")?);
+    // Dies with us, and is stopped (SIGTERM, then SIGKILL) when dropped.
+    let _gw = launcher::Child::spawn(
+        launcher::ChildSpec::new_tool(cli.bin_dir.join("armctl"))
+            .args(["gateway", "--namespace", &ns, "--listen", &ep])
+            .stdout(launcher::Output::Null)
+            .stderr(launcher::Output::Null),
+    )
+    .context("start armctl gateway")?;
     let t0 = Instant::now();
     let remote = loop {
         match Remote::open(&ep, None, &ns, Duration::from_secs(2)) {

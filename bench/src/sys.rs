@@ -1,6 +1,5 @@
 //! Placement, CPU accounting and the echo child process.
 
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use rt_timing::now_ns;
@@ -98,49 +97,42 @@ impl CpuWindow {
     }
 }
 
-/// The echo side, re-executed from this binary. It is killed when this guard is
-/// dropped (error paths, panics) and also dies with SIGKILL if we do
-/// (PR_SET_PDEATHSIG, set by the child itself), so no spinning echo is left behind.
+/// The echo side, re-executed from this binary, as a `launcher::Child`: it
+/// dies with SIGKILL if we do (PR_SET_PDEATHSIG, armed before it runs), and
+/// is stopped (SIGTERM, then SIGKILL) when this guard is dropped (error
+/// paths, panics), so no spinning echo is left behind.
 pub struct EchoChild {
-    child: Option<Child>,
+    child: Option<launcher::Child>,
 }
 
 impl EchoChild {
     pub fn spawn(args: &[String]) -> std::io::Result<Self> {
         let exe = std::env::current_exe()?;
-        let child = Command::new(exe)
+        let spec = launcher::ChildSpec::new_tool(exe)
             .args(args)
             .arg("--parent-pid")
             .arg(std::process::id().to_string())
-            .stdin(Stdio::null())
-            .stdout(Stdio::null()) // our stdout carries only the JSON row
-            .stderr(Stdio::inherit())
-            .spawn()?;
+            .stdout(launcher::Output::Null) // our stdout carries only the JSON row
+            .stderr(launcher::Output::Inherit);
+        let child = launcher::Child::spawn(spec).map_err(std::io::Error::other)?;
         Ok(Self { child: Some(child) })
     }
 
     pub fn pid(&self) -> u32 {
-        self.child.as_ref().map(|c| c.id()).unwrap_or(0)
+        self.child.as_ref().map_or(0, |c| c.pid())
     }
 
     /// True while the child runs.
     pub fn alive(&mut self) -> bool {
-        matches!(self.child.as_mut().map(|c| c.try_wait()), Some(Ok(None)))
+        self.child.as_mut().is_some_and(|c| c.try_reap().is_none())
     }
 
     /// Waits up to `grace` for a clean exit (after the end-of-run message), then kills.
     pub fn finish(mut self, grace: Duration) -> Option<std::process::ExitStatus> {
         let mut c = self.child.take()?;
-        let end = now_ns() + grace.as_nanos() as u64;
-        loop {
-            match c.try_wait() {
-                Ok(Some(st)) => return Some(st),
-                Ok(None) if now_ns() < end => std::thread::sleep(Duration::from_millis(2)),
-                _ => {
-                    let _ = c.kill();
-                    return c.wait().ok();
-                }
-            }
+        match c.wait_timeout(grace) {
+            Some(e) => Some(e.status),
+            None => c.kill().map(|e| e.status),
         }
     }
 }
@@ -148,8 +140,7 @@ impl EchoChild {
 impl Drop for EchoChild {
     fn drop(&mut self) {
         if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
+            c.kill();
         }
     }
 }

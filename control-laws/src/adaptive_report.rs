@@ -1,54 +1,16 @@
-//! The figures of docs/controllers.md (adaptive laws), printed by
-//! `cargo test -p control-laws --release adaptive_figures -- --nocapture`.
+//! docs/controllers.md's claim about eq 13 with the sign as printed in the
+//! paper (the table of figures is `examples/adaptive_figures.rs`).
 
 use crate::testutil::*;
 use trajectory::TrajectorySpec;
 
-pub(crate) fn trajectories() -> [(&'static str, TrajectorySpec); 3] {
-    [
-        ("paper", TrajectorySpec::paper()),
-        (
-            "sines(0.3,1.0,-0.4,2.0)",
-            TrajectorySpec::sines(0.3, 1.0, -0.4, 2.0),
-        ),
-        (
-            "sines(0.5,0.7,0.3,1.7)",
-            TrajectorySpec::sines(0.5, 0.7, 0.3, 1.7),
-        ),
-    ]
-}
-
+/// With the printed sign, the projection keeps θ̂ in its box: it is driven
+/// into the corner [0, 20, 20, 20, 20] and stays there, the inertia stays
+/// positive definite (the run completes, where it failed with
+/// `SingularInertia` before the projection), and the tracking is poor: I1,
+/// I2 four orders above the derived sign's.
 #[test]
-fn adaptive_figures_table() {
-    let laws = [
-        "ct-exact",
-        "ct-nominal",
-        "adaptive-direct",
-        "adaptive-indirect",
-        "slotine-li",
-    ];
-    let none = toml::Table::new();
-    println!("| trajectory | law | I1 | I2 | residual1 | residual2 | θ̂ = [m_p, v1, v2, C1, C2] |");
-    println!("|---|---|---|---|---|---|---|");
-    for (tname, traj) in trajectories() {
-        for law in laws {
-            let r = run_law_with(law, &none, 20.0, traj.clone());
-            let th = r
-                .theta_hat
-                .map(|t| {
-                    format!(
-                        "[{:.4}, {:.4}, {:.4}, {:.4}, {:.4}]",
-                        t[0], t[1], t[2], t[3], t[4]
-                    )
-                })
-                .unwrap_or_else(|| "—".into());
-            println!(
-                "| {tname} | {law} | {:.3e} | {:.3e} | {:.3e} | {:.3e} | {th} |",
-                r.i[0], r.i[1], r.residual[0], r.residual[1]
-            );
-        }
-    }
-    // eq 13 with the printed sign, on the paper trajectory
+fn the_printed_sign_of_eq_13_is_held_in_the_box_corner_and_tracks_poorly() {
     let c = ctx();
     let p = crate::adaptive_direct::AdaptiveDirectParams::default();
     let mut law = crate::adaptive_direct::AdaptiveDirect::new(&p, &c, -1.0).unwrap();
@@ -64,42 +26,28 @@ fn adaptive_figures_table() {
         record_series: false,
     };
     let r = crate::closed_loop::run(&mut law, &spec);
+    let derived = run_law("adaptive-direct", 20.0);
+    let i = r.metrics.i();
+    let th = r.theta_hat.expect("a θ̂");
     println!(
-        "adaptive-direct with the printed sign of eq 13: error {:?} after {} ticks, I {:?}, θ̂ {:?}",
+        "printed sign: error {:?}, I {i:?} (derived sign {:?}), θ̂ {:?}",
         r.error,
-        r.metrics.ticks(),
-        r.metrics.i(),
-        r.theta_hat.map(|t| t.as_slice().to_vec())
+        derived.i,
+        th.as_slice()
     );
-}
-
-/// Tuning aid: `ADAPT_LAW=<law> ADAPT_PARAMS='<toml>' cargo test -p control-laws
-/// --release tune_env -- --ignored --nocapture` prints the figures on the three
-/// trajectories for a parameter set.
-#[test]
-#[ignore]
-fn tune_env() {
-    let Ok(law) = std::env::var("ADAPT_LAW") else {
-        return;
-    };
-    let params: toml::Table =
-        toml::from_str(&std::env::var("ADAPT_PARAMS").unwrap_or_default()).unwrap();
-    let t: f64 = std::env::var("ADAPT_T")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(20.0);
-    for (tname, traj) in trajectories() {
-        let r = run_law_with(&law, &params, t, traj.clone());
-        let nom = run_law_with("ct-nominal", &toml::Table::new(), t, traj.clone());
-        println!(
-            "{tname}: I {:.3e} {:.3e} res {:.3e} {:.3e} ratio {:.1} {:.1} th {:?}",
-            r.i[0],
-            r.i[1],
-            r.residual[0],
-            r.residual[1],
-            nom.residual[0] / r.residual[0],
-            nom.residual[1] / r.residual[1],
-            r.theta_hat.map(|t| t.as_slice().to_vec())
+    assert!(r.error.is_none(), "{:?}", r.error);
+    assert_eq!(r.metrics.ticks(), 20000);
+    let corner = [0.0, 20.0, 20.0, 20.0, 20.0];
+    for (k, (got, want)) in th.iter().zip(corner).enumerate() {
+        assert!((got - want).abs() < 1e-6, "θ̂[{k}] = {got}, not {want}");
+    }
+    for j in 0..2 {
+        assert!(
+            i[j] > 1e3 * derived.i[j],
+            "I{} = {} with the printed sign, {} with the derived one",
+            j + 1,
+            i[j],
+            derived.i[j]
         );
     }
 }

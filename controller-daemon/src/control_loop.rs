@@ -8,7 +8,7 @@
 //! connects it on the publisher's next send) costs the control thread nothing.
 
 use control_laws::control_core::{
-    ControlCore, MonotonicClock, Offer, SetpointSample, StateSample, TickOutput,
+    ControlCore, MonotonicClock, Offer, SetpointOffer, SetpointSample, StateSample, TickOutput,
 };
 use crossbeam_channel::{Receiver, Sender};
 use ipc_types::*;
@@ -104,18 +104,26 @@ impl Daemon {
             };
             match verdict {
                 Verdict::Followed => {}
-                Verdict::TakeOver { from } => self.take_over(INPUT_SETPOINT, from, origin),
+                Verdict::TakeOver { from } => {
+                    self.take_over(INPUT_SETPOINT, from, origin);
+                    self.core.new_setpoint_stream();
+                }
                 Verdict::Other => {
                     self.s.rejected_setpoints.other_stream += 1;
                     self.s.rejected_messages += 1;
                     continue;
                 }
             }
-            if self.core.offer_setpoint(sample) {
-                self.sp_follow.accepted(origin, now);
-            } else {
-                self.s.rejected_setpoints.non_finite += 1;
-                self.s.rejected_messages += 1;
+            match self.core.offer_setpoint(sample) {
+                SetpointOffer::Accepted => self.sp_follow.accepted(origin, now),
+                SetpointOffer::NonFinite => {
+                    self.s.rejected_setpoints.non_finite += 1;
+                    self.s.rejected_messages += 1;
+                }
+                SetpointOffer::NotNewer => {
+                    self.s.rejected_setpoints.not_newer += 1;
+                    self.s.rejected_messages += 1;
+                }
             }
         }
     }

@@ -236,13 +236,13 @@ mod tests {
     }
 
     /// Builds `T` from random bytes and reads every field (through Debug, which
-    /// formats each one), then runs its decoders: none may panic.
+    /// formats each one), then runs its decoders: none may panic (the test
+    /// is that this returns).
     fn roundtrip<T: AnyBitPattern + core::fmt::Debug>(decode: impl Fn(&T)) {
         for seed in 0..200u64 {
             let b = bytes(seed.wrapping_mul(0x9e37_79b9), core::mem::size_of::<T>());
             let v: T = from_bytes(&b);
-            let s = format!("{v:?}");
-            assert!(!s.is_empty());
+            std::hint::black_box(format!("{v:?}"));
             decode(&v);
         }
     }

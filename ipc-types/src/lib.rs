@@ -20,7 +20,7 @@ pub mod state;
 pub use bits::AnyBitPattern;
 pub use events::*;
 pub use messages::*;
-pub use root::{ensure_root, iox_prefix, iox_root, RootError};
+pub use root::{domain, ensure_root, iox_prefix, iox_root, RootError, DOMAIN_ENV};
 pub use services::*;
 pub use state::*;
 

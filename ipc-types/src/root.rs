@@ -13,6 +13,13 @@
 //! A foreign client (iceoryx2's Python bindings, the `iox2` CLI) finds our
 //! services only with both set (docs/architecture.md, "Talking to the
 //! system from another language").
+//!
+//! `ARM_IOX_DOMAIN=NAME` in the environment gives the processes that see it
+//! a domain of their own, `/dev/shm/iceoryx2-<uid>-NAME/` and
+//! `iox2_<uid>_NAME_`: iceoryx2 lists, and cleans, the dead nodes of one
+//! root and prefix only. The tests run each test binary in its own domain,
+//! so that what a test leaves behind is seen before anyone else's start-up
+//! cleans it (tests/support.rs, `Domain`).
 
 use std::os::unix::fs::{DirBuilderExt as _, MetadataExt as _};
 use std::sync::OnceLock;
@@ -23,14 +30,50 @@ fn uid() -> u32 {
     unsafe { libc::geteuid() }
 }
 
-/// `/dev/shm/iceoryx2-<uid>/`: iceoryx2's root path for this user.
-pub fn iox_root() -> String {
-    format!("/dev/shm/iceoryx2-{}/", uid())
+/// The environment variable naming a separate domain (module docs).
+pub const DOMAIN_ENV: &str = "ARM_IOX_DOMAIN";
+
+/// The longest domain name: the prefix must stay a short file name part.
+const DOMAIN_MAX: usize = 32;
+
+/// The domain named by [`DOMAIN_ENV`]: None when it is unset or empty;
+/// an error naming the value when it is not 1 to 32 ASCII letters, digits,
+/// '-' or '_' (it becomes part of a path and of file names).
+pub fn domain() -> Result<Option<String>, RootError> {
+    parse_domain(std::env::var_os(DOMAIN_ENV).map(|v| v.to_string_lossy().into_owned()))
 }
 
-/// `iox2_<uid>_`: iceoryx2's prefix for this user's shared memory names.
+fn parse_domain(v: Option<String>) -> Result<Option<String>, RootError> {
+    let Some(v) = v.filter(|v| !v.is_empty()) else {
+        return Ok(None);
+    };
+    if v.len() > DOMAIN_MAX
+        || !v
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(RootError::BadDomain { value: v });
+    }
+    Ok(Some(v))
+}
+
+/// `/dev/shm/iceoryx2-<uid>/` (or `/dev/shm/iceoryx2-<uid>-<domain>/`):
+/// iceoryx2's root path for this user. A bad domain name leaves the
+/// default here; [`ensure_root`] refuses it before a node is made.
+pub fn iox_root() -> String {
+    match domain() {
+        Ok(Some(d)) => format!("/dev/shm/iceoryx2-{}-{d}/", uid()),
+        _ => format!("/dev/shm/iceoryx2-{}/", uid()),
+    }
+}
+
+/// `iox2_<uid>_` (or `iox2_<uid>_<domain>_`): iceoryx2's prefix for this
+/// user's shared memory names.
 pub fn iox_prefix() -> String {
-    format!("iox2_{}_", uid())
+    match domain() {
+        Ok(Some(d)) => format!("iox2_{}_{d}_", uid()),
+        _ => format!("iox2_{}_", uid()),
+    }
 }
 
 /// Why the root cannot be used.
@@ -50,13 +93,24 @@ pub enum RootError {
          (chmod 700 {path})"
     )]
     OpenToOthers { path: String, mode: u32 },
+    #[error(
+        "{env}={value:?}: a domain name is 1 to {max} ASCII letters, digits, '-' or '_'",
+        env = DOMAIN_ENV,
+        max = DOMAIN_MAX
+    )]
+    BadDomain { value: String },
 }
 
 /// Checks (once per process) that the root is ours and closed, creating it
 /// 0700 when it is missing.
 pub fn ensure_root() -> Result<(), RootError> {
     static CHECKED: OnceLock<Result<(), RootError>> = OnceLock::new();
-    CHECKED.get_or_init(|| check(&iox_root(), uid())).clone()
+    CHECKED
+        .get_or_init(|| {
+            domain()?;
+            check(&iox_root(), uid())
+        })
+        .clone()
 }
 
 fn check(path: &str, me: u32) -> Result<(), RootError> {
@@ -102,6 +156,23 @@ mod tests {
         let d = std::env::temp_dir().join(format!("iox-root-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         format!("{}/", d.display())
+    }
+
+    #[test]
+    fn a_domain_name_is_checked_before_it_becomes_a_path() {
+        for bad in ["../x", "a/b", "a b", &"x".repeat(33), "é", "a.b"] {
+            let e = parse_domain(Some(bad.into())).unwrap_err();
+            assert!(
+                e.to_string().contains(DOMAIN_ENV) && e.to_string().contains(bad),
+                "{e}"
+            );
+        }
+        assert_eq!(
+            parse_domain(Some("t-42_a".into())).unwrap().as_deref(),
+            Some("t-42_a")
+        );
+        assert_eq!(parse_domain(Some(String::new())).unwrap(), None);
+        assert_eq!(parse_domain(None).unwrap(), None);
     }
 
     #[test]

@@ -5,8 +5,9 @@
 //! test's executable (target/<profile>/deps/..).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use launcher::{Child, ChildSpec};
 
 fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
@@ -16,28 +17,27 @@ fn bin_dir() -> PathBuf {
         .to_path_buf()
 }
 
-/// Waits for `child` at most 120 s (then SIGTERM, then kill); returns its
-/// status and the log.
-fn wait_bounded(mut child: std::process::Child, log: &Path) -> (std::process::ExitStatus, String) {
-    let deadline = Instant::now() + Duration::from_secs(120);
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break Some(s);
-        }
-        if Instant::now() >= deadline {
-            // SAFETY: signalling our own child.
-            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-            std::thread::sleep(Duration::from_secs(8));
-            let _ = child.kill();
-            let _ = child.wait();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+/// Starts `paper-table ARGS` (stdout and stderr into `log`) as a
+/// `launcher::Child`: it dies with this test and is stopped if the test
+/// fails first. Waits at most 120 s (then SIGTERM, after which the tool
+/// stops its children and cleans its namespace, then SIGKILL); returns its
+/// exit code and the log.
+fn run_paper_table(args: &[std::ffi::OsString], log: &Path) -> (i32, String) {
+    let spec = ChildSpec::new_tool(bin_dir().join("paper-table"))
+        .args(args)
+        .log(log);
+    let mut child = Child::spawn(spec).expect("spawn paper-table");
+    let exit = child.wait_timeout(Duration::from_secs(120));
     let text = std::fs::read_to_string(log).unwrap_or_default();
-    let status =
-        status.unwrap_or_else(|| panic!("paper-table did not finish in 120 s; output:\n{text}"));
-    (status, text)
+    let exit = exit.unwrap_or_else(|| {
+        child.stop(Duration::from_secs(8));
+        panic!("paper-table did not finish in 120 s; output:\n{text}")
+    });
+    (exit.code(), text)
+}
+
+fn os(args: &[&str]) -> Vec<std::ffi::OsString> {
+    args.iter().map(Into::into).collect()
 }
 
 #[test]
@@ -60,36 +60,26 @@ fn table_tool_runs_one_law_through_the_three_processes_and_writes_json_csv_and_p
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("rows.json");
-    let log = std::fs::File::create(dir.join("paper-table.log")).unwrap();
-    let child = Command::new(bins.join("paper-table"))
-        .args([
-            "--controllers",
-            "ct-exact",
-            "--horizons",
-            "1",
-            "--jobs",
-            "1",
-            "--timeout",
-            "60",
-        ])
-        .arg("--bin-dir")
-        .arg(&bins)
-        .arg("--out-dir")
-        .arg(dir.join("out"))
-        .arg("--json")
-        .arg(&json)
-        .stdin(Stdio::null())
-        .stdout(log.try_clone().unwrap())
-        .stderr(log)
-        .spawn()
-        .expect("spawn paper-table");
-    // Bounded wait; on timeout SIGTERM (the tool then stops its children and
-    // cleans up its namespace), then kill.
-    let (status, text) = wait_bounded(child, &dir.join("paper-table.log"));
-    assert!(
-        status.success(),
-        "paper-table exited with {status}; output:\n{text}"
-    );
+    let mut args = os(&[
+        "--controllers",
+        "ct-exact",
+        "--horizons",
+        "1",
+        "--jobs",
+        "1",
+        "--timeout",
+        "60",
+    ]);
+    args.extend([
+        "--bin-dir".into(),
+        bins.clone().into(),
+        "--out-dir".into(),
+        dir.join("out").into(),
+        "--json".into(),
+        json.clone().into(),
+    ]);
+    let (code, text) = run_paper_table(&args, &dir.join("paper-table.log"));
+    assert_eq!(code, 0, "paper-table exited with {code}; output:\n{text}");
 
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -168,36 +158,30 @@ fn a_row_whose_law_fell_back_says_so_and_strict_exits_non_zero() {
     )
     .unwrap();
     let json = dir.join("rows.json");
-    let log = std::fs::File::create(dir.join("paper-table.log")).unwrap();
-    let child = Command::new(bins.join("paper-table"))
-        .args([
-            "--controllers",
-            "fault-injector",
-            "--horizons",
-            "1",
-            "--jobs",
-            "1",
-        ])
-        .args(["--timeout", "60", "--strict", "--no-plots"])
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--bin-dir")
-        .arg(&bins)
-        .arg("--out-dir")
-        .arg(dir.join("out"))
-        .arg("--json")
-        .arg(&json)
-        .stdin(Stdio::null())
-        .stdout(log.try_clone().unwrap())
-        .stderr(log)
-        .spawn()
-        .expect("spawn paper-table");
-    let (status, text) = wait_bounded(child, &dir.join("paper-table.log"));
-    assert_eq!(
-        status.code(),
-        Some(2),
-        "--strict must exit 2; output:\n{text}"
-    );
+    let mut args = os(&[
+        "--controllers",
+        "fault-injector",
+        "--horizons",
+        "1",
+        "--jobs",
+        "1",
+        "--timeout",
+        "60",
+        "--strict",
+        "--no-plots",
+    ]);
+    args.extend([
+        "--config".into(),
+        cfg.clone().into(),
+        "--bin-dir".into(),
+        bins.clone().into(),
+        "--out-dir".into(),
+        dir.join("out").into(),
+        "--json".into(),
+        json.clone().into(),
+    ]);
+    let (code, text) = run_paper_table(&args, &dir.join("paper-table.log"));
+    assert_eq!(code, 2, "--strict must exit 2; output:\n{text}");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let r = &v["rows"][0];

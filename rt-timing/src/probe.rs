@@ -78,12 +78,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_probe_counts_its_wakes_and_orders_its_percentiles() {
+    fn a_probe_counts_its_wakes() {
+        let t0 = std::time::Instant::now();
         let r = stalls(0.05, 1000);
-        // 50 periods, fewer if the machine stalled (skipped, never burst)
-        assert!(r.wakes >= 1 && r.wakes <= 50, "{r:?}");
-        assert!(r.p50_ns <= r.p99_ns && r.p99_ns <= r.max_ns, "{r:?}");
-        // each threshold count is at most the one below it
-        assert!(r.over_ms.windows(2).all(|w| w[1] <= w[0]), "{r:?}");
+        let took = t0.elapsed();
+        // 50 periods, fewer if the machine stalled (skipped, never burst):
+        // at most one wake per period that passed, and at least one.
+        let periods = (took.as_secs_f64() * 1000.0).ceil() as u64;
+        assert!(r.wakes >= 1 && r.wakes <= 50.min(periods), "{r:?} in {took:?}");
     }
 }

@@ -167,7 +167,8 @@ pub struct AlarmEntry {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct RejectCounts {
     pub non_finite: u64,
-    /// seq not above the last accepted one of the same epoch (joint states).
+    /// seq not above the last accepted one of the followed stream (joint
+    /// states: of the same epoch; setpoints: their tick).
     pub not_newer: u64,
     /// From a publisher other than the followed one.
     pub other_stream: u64,

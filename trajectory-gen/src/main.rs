@@ -54,6 +54,40 @@ struct Cli {
     /// Write the generator's run summary here (JSON).
     #[arg(long, value_name = "PATH")]
     summary_json: Option<PathBuf>,
+    /// Test only (tests/faults_controller.rs): "FROM,EVERY,COUNT" makes the
+    /// setpoints of COUNT ticks, FROM, FROM + EVERY, ..., carry a NaN q_d1,
+    /// so that a fault reaches the controller on the stream it follows.
+    /// May be repeated. Not for use in a run.
+    #[arg(long, value_name = "FROM,EVERY,COUNT", hide = true, value_parser = parse_nan_ticks)]
+    test_nan_setpoints: Vec<NanTicks>,
+}
+
+/// Ticks whose setpoint `--test-nan-setpoints` spoils.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct NanTicks {
+    from: u64,
+    every: u64,
+    count: u64,
+}
+
+impl NanTicks {
+    fn contains(&self, tick: u64) -> bool {
+        tick >= self.from
+            && (tick - self.from) % self.every == 0
+            && (tick - self.from) / self.every < self.count
+    }
+}
+
+fn parse_nan_ticks(s: &str) -> Result<NanTicks, String> {
+    let v: Vec<u64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<u64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{s:?}: want FROM,EVERY,COUNT (three whole numbers)"))?;
+    match v[..] {
+        [from, every, count] if every > 0 => Ok(NanTicks { from, every, count }),
+        _ => Err(format!("{s:?}: want FROM,EVERY,COUNT with EVERY > 0")),
+    }
 }
 
 #[derive(serde::Deserialize)]
@@ -131,6 +165,8 @@ struct Gen {
     ev: Wake,
     next: u64,
     published: u64,
+    /// `--test-nan-setpoints` (empty in a run).
+    spoil: Vec<NanTicks>,
 }
 
 impl Gen {
@@ -142,12 +178,16 @@ impl Gen {
         while self.next <= upto {
             let t = tick_time(self.next, self.dt);
             let s = self.traj.sample(t);
+            let mut q_d: [f64; 2] = s.q.into();
+            if self.spoil.iter().any(|n| n.contains(self.next)) {
+                q_d[0] = f64::NAN;
+            }
             send(
                 &self.publisher,
                 Setpoint {
                     seq: self.next,
                     t,
-                    q_d: s.q.into(),
+                    q_d,
                     qd_d: s.qd.into(),
                     qdd_d: s.qdd.into(),
                     flags: 0,
@@ -209,7 +249,14 @@ fn run(cli: &Cli) -> anyhow::Result<TrajectorySummary> {
         ev,
         next: 0,
         published: 0,
+        spoil: cli.test_nan_setpoints.clone(),
     };
+    if !g.spoil.is_empty() {
+        info!(
+            "trajectory-gen: NaN setpoints at {:?} (--test-nan-setpoints, a test)",
+            g.spoil
+        );
+    }
     let ticks = cli.common.ticks(&cfg);
     info!(
         "trajectory-gen: namespace {ns}, {} mode, lead {lead} ticks, {spec:?}",
@@ -340,4 +387,19 @@ fn run(cli: &Cli) -> anyhow::Result<TrajectorySummary> {
         g.published, summary.exit
     );
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nan_ticks_are_from_every_count_and_bad_specs_are_refused() {
+        let n = parse_nan_ticks("100,10,3").unwrap();
+        let hit: Vec<u64> = (0..200).filter(|k| n.contains(*k)).collect();
+        assert_eq!(hit, [100, 110, 120]);
+        for bad in ["1,0,3", "1,2", "a,1,1", "1,2,3,4", "-1,1,1"] {
+            assert!(parse_nan_ticks(bad).is_err(), "{bad}");
+        }
+    }
 }

@@ -37,7 +37,7 @@ pub use command::{state_buf, Command, Event, LawBox, Outbox, StateBuf, SwapCmd, 
 pub use guard::{Guard, LawFault, SafeCause, SafetyCfg, DEFAULT_GRACE_MS, DEFAULT_LATCH_MS};
 pub use metrics::{control_input, Metrics};
 pub use reentry::{Reentry, REENTRY_S};
-pub use setpoints::{SetpointRing, SetpointSample, SETPOINT_SLOTS};
+pub use setpoints::{SetpointOffer, SetpointRing, SetpointSample, SETPOINT_SLOTS};
 
 use arm_model::PlantState;
 use nalgebra::Vector2;
@@ -230,10 +230,17 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         self.guard.plant_fault = faulted;
     }
 
-    /// Stores the setpoint of a tick; false (dropped) if a number is not finite.
+    /// Stores the setpoint of a tick, or drops it: a number not finite, or a
+    /// tick not above the stream's newest ([`SetpointOffer`]).
     #[inline]
-    pub fn offer_setpoint(&mut self, s: SetpointSample) -> bool {
+    pub fn offer_setpoint(&mut self, s: SetpointSample) -> SetpointOffer {
         self.setpoints.insert(s)
+    }
+
+    /// Another publisher took over the setpoints (the daemon's follow rule).
+    #[inline]
+    pub fn new_setpoint_stream(&mut self) {
+        self.setpoints.new_stream();
     }
 
     pub fn has_setpoint(&self, tick: u64) -> bool {

@@ -26,10 +26,24 @@ impl SetpointSample {
     }
 }
 
+/// What became of an offered setpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SetpointOffer {
+    Accepted,
+    /// A number is not finite: dropped.
+    NonFinite,
+    /// Its tick is not above the newest accepted one of the stream (a
+    /// duplicate or a late, out-of-order one): dropped, so that an old
+    /// setpoint never takes the slot of a tick still to come.
+    NotNewer,
+}
+
 pub struct SetpointRing {
     slots: [Option<SetpointSample>; SETPOINT_SLOTS],
     /// The newest setpoint handed to the loop (held when the next one is missing).
     last_used: Option<Setpoint>,
+    /// The newest tick accepted from the stream.
+    newest: Option<u64>,
 }
 
 impl Default for SetpointRing {
@@ -43,6 +57,7 @@ impl SetpointRing {
         Self {
             slots: [None; SETPOINT_SLOTS],
             last_used: None,
+            newest: None,
         }
     }
 
@@ -51,13 +66,24 @@ impl SetpointRing {
         (tick % SETPOINT_SLOTS as u64) as usize
     }
 
-    /// Stores `s`; returns false (and drops it) if any number is not finite.
-    pub fn insert(&mut self, s: SetpointSample) -> bool {
-        let finite = s.is_finite();
-        if finite {
-            self.slots[Self::slot(s.tick)] = Some(s);
+    /// Stores `s`, unless a number is not finite or its tick is not above
+    /// the newest accepted one (then it is dropped).
+    pub fn insert(&mut self, s: SetpointSample) -> SetpointOffer {
+        if !s.is_finite() {
+            return SetpointOffer::NonFinite;
         }
-        finite
+        if self.newest.is_some_and(|n| s.tick <= n) {
+            return SetpointOffer::NotNewer;
+        }
+        self.newest = Some(s.tick);
+        self.slots[Self::slot(s.tick)] = Some(s);
+        SetpointOffer::Accepted
+    }
+
+    /// Another publisher now feeds the setpoints: its ticks are judged on
+    /// their own from here (the old stream's newest tick is forgotten).
+    pub fn new_stream(&mut self) {
+        self.newest = None;
     }
 
     pub fn has(&self, tick: u64) -> bool {
