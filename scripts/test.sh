@@ -4,4 +4,8 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 cargo build --release --workspace --bins
+# The dynamics' live oracle (Pinocchio, pip pin==4.1.0) in a venv cached under
+# target/: with DYNAMICS_ORACLE_REQUIRED=1 its test fails rather than skips.
+DYNAMICS_ORACLE_PYTHON=$(scripts/oracle-venv.sh)
+export DYNAMICS_ORACLE_PYTHON DYNAMICS_ORACLE_REQUIRED=1
 cargo test --release --workspace "$@"
