@@ -42,7 +42,7 @@ fi
 bindir="${CARGO_TARGET_DIR:-$root/target}/release"   # where cargo just built them
 case "$bindir" in /*) ;; *) bindir="$root/$bindir" ;; esac   # a relative CARGO_TARGET_DIR is relative to the workspace
 bin="$bindir/bench-floor"
-for b in bench-floor plant-sim trajectory-gen controller-daemon armctl; do
+for b in bench-floor bench-dynamics plant-sim trajectory-gen controller-daemon armctl; do
   [ -x "$bindir/$b" ] || { echo "bench.sh: $bindir/$b missing (run without --no-build)" >&2; exit 1; }
 done
 
@@ -89,7 +89,8 @@ echo "command: scripts/bench.sh $([ "$quick" = 1 ] && echo --quick) (binaries: $
 echo
 
 rows_file=$(mktemp "${TMPDIR:-/tmp}/bench-rows.XXXXXX")
-trap 'rm -f "$rows_file"' EXIT
+dyn_ratios=$(mktemp "${TMPDIR:-/tmp}/bench-dynamics.XXXXXX")
+trap 'rm -f "$rows_file" "$dyn_ratios"' EXIT
 failed=0
 
 # row CMD ARGS...: runs one row command, keeps its JSON line for the table.
@@ -210,6 +211,12 @@ run_all() {
   # loopback TCP, measured from a zenoh client session (bench/src/remote.rs)
   row "$bindir/bench-remote" --row remote-status-rtt --bin-dir "$bindir" --n "${N_REMOTE:-500}"
   row "$bindir/bench-remote" --row remote-telemetry-latency --bin-dir "$bindir" --n "${N_REMOTE:-500}"
+  # dynamics vs Pinocchio's C++ (built once: scripts/pinocchio-bench.sh); the
+  # timing, interleaving and ratios are bench-dynamics' (bench/src/dynamics.rs)
+  echo "  running: bench-dynamics" >&2
+  pin_bin=$("$root/scripts/pinocchio-bench.sh") && "$bindir/bench-dynamics" $([ "$quick" = 1 ] && echo --quick) \
+    --pinocchio "$pin_bin" --robots "$root/robots" --rows-out "$rows_file" --ratios-out "$dyn_ratios" \
+    || { echo "bench.sh: bench-dynamics failed" >&2; failed=1; }
 }
 
 run_all
@@ -399,4 +406,7 @@ if json_path:
 PY
 py_rc=$?
 [ $py_rc -eq 0 ] || { echo "bench.sh: could not assemble the table" >&2; exit 1; }
+if [ -n "$json" ] && [ -s "$dyn_ratios" ]; then
+  "$bindir/bench-dynamics" merge --json "$json" --ratios "$dyn_ratios" || failed=1
+fi
 exit $failed

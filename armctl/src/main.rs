@@ -5,6 +5,7 @@ mod events;
 mod foxglove;
 mod gateway_cmd;
 mod inspect;
+mod model;
 mod record;
 mod remote;
 mod render;
@@ -243,6 +244,9 @@ enum Cmd {
     /// faults, resets, plant changes), one JSON object per line, as in a
     /// recording's /events; locally or through a gateway (--remote).
     Events(events::EventsArgs),
+    /// A URDF arm's dynamics at one state: M, C q̇, g, τ (RNEA), q̈ (ABA), Y, π
+    /// (docs/dynamics.md).
+    Model(model::Args),
 }
 
 #[derive(Debug, Subcommand)]
@@ -363,6 +367,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Inspect(a) => inspect::run(a),
         Cmd::Replay(a) => replay::run(a),
         Cmd::Foxglove(a) => foxglove::run(a),
+        Cmd::Model(a) => model::run(a),
         Cmd::List {
             namespace: Some(ns),
             json,
