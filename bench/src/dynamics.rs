@@ -209,12 +209,21 @@ fn arm(name: &'static str, robots: &Path, rng: &mut Rng) -> Result<Arm> {
 }
 
 /// Our side: `samples` samples of `batch` calls each.
-fn measure_ours(a: &Arm, data: &mut Data, algo: &str, samples: usize, batch: usize) -> Vec<f64> {
+fn measure_ours(a: &Arm, data: &mut Data, algo: &str, samples: usize, batch: usize) -> Result<Vec<f64>> {
     let n = a.states.len();
     let mut k = 0usize;
     let mut out = Vec::with_capacity(samples);
     let s = &a.states;
     let m = &a.model;
+    // every call below must do the work: an error would return early and time nothing
+    let [q, qd, qdd, tau] = &s[0];
+    match algo {
+        "rnea" => rnea(m, data, q, qd, qdd).map(|_| ())?,
+        "crba" => crba(m, data, q).map(|_| ())?,
+        "aba" => aba(m, data, q, qd, tau).map(|_| ())?,
+        "regressor" => compute_joint_torque_regressor(m, data, q, qd, qdd).map(|_| ())?,
+        other => bail!("unknown algorithm {other}"),
+    }
     for _ in 0..samples {
         let t0 = Instant::now();
         for _ in 0..batch {
@@ -230,7 +239,7 @@ fn measure_ours(a: &Arm, data: &mut Data, algo: &str, samples: usize, batch: usi
         }
         out.push(t0.elapsed().as_nanos() as f64 / batch as f64);
     }
-    out
+    Ok(out)
 }
 
 /// Pinocchio's side, over the protocol of bench_pinocchio.cpp.
@@ -359,7 +368,7 @@ fn main() -> Result<()> {
                         theirs = Some(p.measure(a.name, algo, samples, batch)?);
                     }
                 }
-                let ours = measure_ours(a, &mut data, algo, samples, batch);
+                let ours = measure_ours(a, &mut data, algo, samples, batch)?;
                 if ours_first {
                     if let Some(p) = pin.as_mut() {
                         theirs = Some(p.measure(a.name, algo, samples, batch)?);
