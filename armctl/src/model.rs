@@ -26,19 +26,45 @@ pub struct Args {
     #[arg(long, value_name = "LINK")]
     pub tip: Option<String>,
     /// A point-mass payload at the tip link's origin, kg.
-    #[arg(long, value_name = "KG", default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(
+        long,
+        value_name = "KG",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
     pub payload: f64,
     /// Reflected rotor inertia n² J_m per joint, kg m² (default: zero).
-    #[arg(long, value_name = "A,...", value_delimiter = ',', allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "A,...",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     pub armature: Option<Vec<f64>>,
     /// Joint positions, rad or m (one per joint, comma-separated).
-    #[arg(long, value_name = "Q,...", value_delimiter = ',', allow_hyphen_values = true, required = true)]
+    #[arg(
+        long,
+        value_name = "Q,...",
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        required = true
+    )]
     pub q: Vec<f64>,
     /// Joint velocities (default: zero).
-    #[arg(long, value_name = "QD,...", value_delimiter = ',', allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "QD,...",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     pub qd: Option<Vec<f64>>,
     /// Joint accelerations (default: zero).
-    #[arg(long, value_name = "QDD,...", value_delimiter = ',', allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "QDD,...",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     pub qdd: Option<Vec<f64>>,
     /// Machine-readable JSON (every float exact).
     #[arg(long)]
@@ -58,7 +84,11 @@ fn per_joint(what: &str, v: Option<Vec<f64>>, model: &Model) -> anyhow::Result<V
         );
     }
     if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-        bail!("--{what}: value {} ({}) = {x} is not finite", i + 1, model.joints[i].name);
+        bail!(
+            "--{what}: value {} ({}) = {x} is not finite",
+            i + 1,
+            model.joints[i].name
+        );
     }
     Ok(v)
 }
@@ -74,8 +104,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         base: a.base.clone(),
         tip: a.tip.clone(),
     };
-    let mut model = from_urdf_file(&a.urdf, &spec)
-        .with_context(|| format!("--urdf {}", a.urdf.display()))?;
+    let mut model =
+        from_urdf_file(&a.urdf, &spec).with_context(|| format!("--urdf {}", a.urdf.display()))?;
     model
         .set_payload(Payload::point(a.payload, Vector3::zeros()))
         .with_context(|| format!("--payload {}", a.payload))?;
@@ -165,11 +195,22 @@ fn print_text(d: &Value) {
         println!("  {}", vec_line(r));
     }
     println!("pi (tau = Y pi + armature qdd):");
-    for (k, chunk) in d["pi"].as_array().into_iter().flatten().collect::<Vec<_>>().chunks(10).enumerate() {
+    for (k, chunk) in d["pi"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .collect::<Vec<_>>()
+        .chunks(10)
+        .enumerate()
+    {
         let line: Vec<String> = chunk
             .iter()
             .map(|x| format!("{:>12.6}", x.as_f64().unwrap_or(f64::NAN)))
             .collect();
-        println!("  {:<14} {}", names.get(k).copied().unwrap_or(""), line.join(" "));
+        println!(
+            "  {:<14} {}",
+            names.get(k).copied().unwrap_or(""),
+            line.join(" ")
+        );
     }
 }

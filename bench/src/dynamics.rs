@@ -22,7 +22,9 @@ use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, Subcommand};
-use dynamics::{aba, compute_joint_torque_regressor, crba, from_urdf_file, rnea, ChainSpec, Data, Model};
+use dynamics::{
+    aba, compute_joint_torque_regressor, crba, from_urdf_file, rnea, ChainSpec, Data, Model,
+};
 use serde::Serialize;
 use serde_json::{json, Value};
 
@@ -33,7 +35,10 @@ const N_STATES: usize = 64;
 const TARGET: f64 = 1.5;
 
 #[derive(Debug, Parser)]
-#[command(name = "bench-dynamics", about = "dynamics vs Pinocchio's C++, interleaved")]
+#[command(
+    name = "bench-dynamics",
+    about = "dynamics vs Pinocchio's C++, interleaved"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Option<Cmd>,
@@ -190,13 +195,20 @@ struct Arm {
 
 fn arm(name: &'static str, robots: &Path, rng: &mut Rng) -> Result<Arm> {
     let urdf = robots.join(format!("{name}.urdf"));
-    let model = from_urdf_file(&urdf, &ChainSpec::default())
-        .with_context(|| urdf.display().to_string())?;
+    let model =
+        from_urdf_file(&urdf, &ChainSpec::default()).with_context(|| urdf.display().to_string())?;
     let mut data = Data::new(&model);
     let mut states = Vec::with_capacity(N_STATES);
     for _ in 0..N_STATES {
         let mut draw = |f: &dyn Fn(&dynamics::JointLimits) -> (f64, f64)| -> Vec<f64> {
-            model.joints.iter().map(|j| { let (a, b) = f(&j.limits); rng.uniform(a, b) }).collect()
+            model
+                .joints
+                .iter()
+                .map(|j| {
+                    let (a, b) = f(&j.limits);
+                    rng.uniform(a, b)
+                })
+                .collect()
         };
         let q = draw(&|l| (l.lower.max(-3.0), l.upper.min(3.0)));
         let qd = draw(&|l| (-l.velocity.min(3.0), l.velocity.min(3.0)));
@@ -205,11 +217,22 @@ fn arm(name: &'static str, robots: &Path, rng: &mut Rng) -> Result<Arm> {
         let tau = rnea(&model, &mut data, &q, &qd, &other)?.to_vec();
         states.push([q, qd, qdd, tau]);
     }
-    Ok(Arm { name, urdf, model, states })
+    Ok(Arm {
+        name,
+        urdf,
+        model,
+        states,
+    })
 }
 
 /// Our side: `samples` samples of `batch` calls each.
-fn measure_ours(a: &Arm, data: &mut Data, algo: &str, samples: usize, batch: usize) -> Result<Vec<f64>> {
+fn measure_ours(
+    a: &Arm,
+    data: &mut Data,
+    algo: &str,
+    samples: usize,
+    batch: usize,
+) -> Result<Vec<f64>> {
     let n = a.states.len();
     let mut k = 0usize;
     let mut out = Vec::with_capacity(samples);
@@ -258,7 +281,11 @@ impl Pinocchio {
             .with_context(|| format!("start {}", bin.display()))?;
         let stdin = child.stdin.take().expect("piped");
         let stdout = BufReader::new(child.stdout.take().expect("piped"));
-        Ok(Self { child, stdin, stdout })
+        Ok(Self {
+            child,
+            stdin,
+            stdout,
+        })
     }
 
     fn answer(&mut self) -> Result<String> {
@@ -274,7 +301,13 @@ impl Pinocchio {
     }
 
     fn load(&mut self, a: &Arm) -> Result<()> {
-        let mut msg = format!("arm {} {} {} {}\n", a.name, a.urdf.display(), a.model.nv(), a.states.len());
+        let mut msg = format!(
+            "arm {} {} {} {}\n",
+            a.name,
+            a.urdf.display(),
+            a.model.nv(),
+            a.states.len()
+        );
         for s in &a.states {
             let nums: Vec<String> = s.iter().flatten().map(|x| format!("{x:?}")).collect();
             msg.push_str(&nums.join(" "));
@@ -326,7 +359,9 @@ fn merge_into(doc: &mut Value, ratios: Value) -> Result<()> {
         .get("dynamics_over_pinocchio")
         .ok_or_else(|| anyhow!("no dynamics_over_pinocchio in the ratios file"))?
         .clone();
-    let obj = doc.as_object_mut().ok_or_else(|| anyhow!("bench JSON is not an object"))?;
+    let obj = doc
+        .as_object_mut()
+        .ok_or_else(|| anyhow!("bench JSON is not an object"))?;
     let r = obj.entry("ratios").or_insert_with(|| json!({}));
     r.as_object_mut()
         .ok_or_else(|| anyhow!("ratios is not an object"))?
@@ -343,7 +378,10 @@ fn main() -> Result<()> {
     let samples = cli.samples.unwrap_or(if cli.quick { 2000 } else { 10000 });
     let batch = cli.batch.max(1);
     let mut rng = Rng(20261221);
-    let arms: Vec<Arm> = ARMS.iter().map(|n| arm(n, &cli.robots, &mut rng)).collect::<Result<_>>()?;
+    let arms: Vec<Arm> = ARMS
+        .iter()
+        .map(|n| arm(n, &cli.robots, &mut rng))
+        .collect::<Result<_>>()?;
     let mut pin = match &cli.pinocchio {
         Some(bin) => {
             let mut p = Pinocchio::start(bin)?;
@@ -393,30 +431,60 @@ fn main() -> Result<()> {
         for (gi, algo) in ALGOS.iter().enumerate() {
             let r = &results[ai * ALGOS.len() + gi];
             let key = format!("{algo}-{}", a.name);
-            rows.push(row(format!("dynamics-{key}"), &r.ours.concat(), note.clone()));
+            rows.push(row(
+                format!("dynamics-{key}"),
+                &r.ours.concat(),
+                note.clone(),
+            ));
             if !r.theirs.is_empty() {
-                rows.push(row(format!("pinocchio-{key}"), &r.theirs.concat(), format!("Pinocchio 4.1.0 C++ (pin wheel, g++ -O3); {note}")));
+                rows.push(row(
+                    format!("pinocchio-{key}"),
+                    &r.theirs.concat(),
+                    format!("Pinocchio 4.1.0 C++ (pin wheel, g++ -O3); {note}"),
+                ));
             }
             if let Some(v) = ratio(&key, r) {
                 ratios.insert(key, v);
             }
         }
     }
-    let lines: String = rows.iter().map(|r| serde_json::to_string(r).unwrap() + "\n").collect();
+    let lines: String = rows
+        .iter()
+        .map(|r| serde_json::to_string(r).unwrap() + "\n")
+        .collect();
     match &cli.rows_out {
-        Some(p) => std::fs::OpenOptions::new().create(true).append(true).open(p)?.write_all(lines.as_bytes())?,
+        Some(p) => std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(p)?
+            .write_all(lines.as_bytes())?,
         None => print!("{lines}"),
     }
     eprintln!("dynamics / Pinocchio (median of {pairs} interleaved pairs of p50s):");
     for (k, v) in &ratios {
         let target = match v.get("met") {
-            Some(m) => format!("  target <= {TARGET}: {}", if m.as_bool() == Some(true) { "met" } else { "NOT met" }),
+            Some(m) => format!(
+                "  target <= {TARGET}: {}",
+                if m.as_bool() == Some(true) {
+                    "met"
+                } else {
+                    "NOT met"
+                }
+            ),
             None => String::new(),
         };
-        eprintln!("  {k:<16} {:.3}x (min {:.3}, max {:.3}){target}", v["value"].as_f64().unwrap_or(f64::NAN), v["min"].as_f64().unwrap_or(f64::NAN), v["max"].as_f64().unwrap_or(f64::NAN));
+        eprintln!(
+            "  {k:<16} {:.3}x (min {:.3}, max {:.3}){target}",
+            v["value"].as_f64().unwrap_or(f64::NAN),
+            v["min"].as_f64().unwrap_or(f64::NAN),
+            v["max"].as_f64().unwrap_or(f64::NAN)
+        );
     }
     if let Some(p) = &cli.ratios_out {
-        std::fs::write(p, serde_json::to_string_pretty(&json!({ "dynamics_over_pinocchio": ratios }))? + "\n")?;
+        std::fs::write(
+            p,
+            serde_json::to_string_pretty(&json!({ "dynamics_over_pinocchio": ratios }))? + "\n",
+        )?;
     }
     Ok(())
 }
@@ -439,10 +507,17 @@ mod tests {
 
     #[test]
     fn rows_pool_samples_and_round_to_ns() {
-        let r = row("dynamics-rnea-panda".into(), &[100.4, 99.6, 300.0, 101.0], "n".into());
+        let r = row(
+            "dynamics-rnea-panda".into(),
+            &[100.4, 99.6, 300.0, 101.0],
+            "n".into(),
+        );
         assert_eq!((r.n, r.p50_ns, r.p99_ns, r.max_ns), (4, 100, 300, 300));
         let j = serde_json::to_string(&r).unwrap();
-        assert!(j.starts_with(r#"{"name":"dynamics-rnea-panda","n":4,"p50_ns":100,"p99_ns":300"#), "{j}");
+        assert!(
+            j.starts_with(r#"{"name":"dynamics-rnea-panda","n":4,"p50_ns":100,"p99_ns":300"#),
+            "{j}"
+        );
     }
 
     #[test]
@@ -467,15 +542,25 @@ mod tests {
         // only the Panda's RNEA and ABA carry the goal
         assert!(ratio("crba-ur5", &slow).unwrap().get("met").is_none());
         // no Pinocchio side: no ratio
-        let alone = Pairs { ours: vec![vec![1.0]], theirs: vec![] };
+        let alone = Pairs {
+            ours: vec![vec![1.0]],
+            theirs: vec![],
+        };
         assert!(ratio("rnea-panda", &alone).is_none());
     }
 
     #[test]
     fn merge_puts_the_ratios_under_ratios() {
         let mut doc = json!({"rows": [], "ratios": {"e2e_spin_over_floor": {"value": 1.1}}});
-        merge_into(&mut doc, json!({"dynamics_over_pinocchio": {"rnea-panda": {"value": 1.2}}})).unwrap();
-        assert_eq!(doc["ratios"]["dynamics_over_pinocchio"]["rnea-panda"]["value"], json!(1.2));
+        merge_into(
+            &mut doc,
+            json!({"dynamics_over_pinocchio": {"rnea-panda": {"value": 1.2}}}),
+        )
+        .unwrap();
+        assert_eq!(
+            doc["ratios"]["dynamics_over_pinocchio"]["rnea-panda"]["value"],
+            json!(1.2)
+        );
         assert_eq!(doc["ratios"]["e2e_spin_over_floor"]["value"], json!(1.1));
         let mut bare = json!({"rows": []});
         merge_into(&mut bare, json!({"dynamics_over_pinocchio": {}})).unwrap();

@@ -72,7 +72,8 @@ pub fn load_robot(path: impl AsRef<Path>) -> Result<Model, ConfigError> {
     let path = path.as_ref();
     let shown = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read(shown.clone(), e))?;
-    let cfg: RobotConfig = toml::from_str(&text).map_err(|e| ConfigError::Toml(shown.clone(), e))?;
+    let cfg: RobotConfig =
+        toml::from_str(&text).map_err(|e| ConfigError::Toml(shown.clone(), e))?;
     let urdf = path.parent().unwrap_or(Path::new(".")).join(&cfg.urdf);
     let spec = ChainSpec {
         base: cfg.base.clone(),

@@ -289,7 +289,14 @@ impl<'a> Tree<'a> {
         let mut tip_placement = Se3::IDENTITY;
         for (step, &k) in path.iter().enumerate() {
             let next_on_path = Some(k);
-            self.merge_side_branches(at, next_on_path, &link_in_body, &mut bodies, joints.len(), &tip)?;
+            self.merge_side_branches(
+                at,
+                next_on_path,
+                &link_in_body,
+                &mut bodies,
+                joints.len(),
+                &tip,
+            )?;
             let j = self.joint(k);
             let origin = Se3::from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0);
             if moving(j) {
@@ -374,7 +381,9 @@ impl<'a> Tree<'a> {
         let l = &self.robot.links[self.link[name]];
         let inl = &l.inertial;
         let t = &inl.inertia;
-        let i_c = Matrix3::new(t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz);
+        let i_c = Matrix3::new(
+            t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz,
+        );
         check_inertia(inl.mass.value, &i_c).map_err(|error| ModelError::Inertia {
             link: name.to_string(),
             error,

@@ -47,7 +47,13 @@ static GLOBAL: Counting = Counting;
 fn no_algorithm_allocates_after_data_new() {
     for arm in ["panda", "ur5", "xarm7", "paper"] {
         let fx = common::load_fixture(arm);
-        let mut model = common::model_for(&fx.urdf, &fx.tip, &fx.armature, fx.payload.as_ref(), fx.gravity);
+        let mut model = common::model_for(
+            &fx.urdf,
+            &fx.tip,
+            &fx.armature,
+            fx.payload.as_ref(),
+            fx.gravity,
+        );
         let mut data = Data::new(&model);
         let states: Vec<_> = fx.states.iter().take(50).cloned().collect();
         let mut fr = vec![0.0; model.nv()];
@@ -61,22 +67,37 @@ fn no_algorithm_allocates_after_data_new() {
             sink += compute_generalized_gravity(&model, &mut data, &s.q).unwrap()[0];
             sink += nonlinear_effects(&model, &mut data, &s.q, &s.qd).unwrap()[0];
             sink += compute_coriolis_matrix(&model, &mut data, &s.q, &s.qd).unwrap()[(0, 0)];
-            sink += compute_joint_torque_regressor(&model, &mut data, &s.q, &s.qd, &s.qdd).unwrap()[(0, 0)];
+            sink += compute_joint_torque_regressor(&model, &mut data, &s.q, &s.qd, &s.qdd).unwrap()
+                [(0, 0)];
             sink += payload_regressor(&model, &mut data, &s.q, &s.qd, &s.qdd).unwrap()[(0, 0)];
             sink += compute_kinetic_energy(&model, &mut data, &s.q, &s.qd).unwrap();
             sink += compute_potential_energy(&model, &mut data, &s.q).unwrap();
             friction_torque(&model, &s.qd, &mut fr).unwrap();
-            model.set_payload(Payload::point(sink.abs().min(3.0), nalgebra::Vector3::zeros())).unwrap();
+            model
+                .set_payload(Payload::point(
+                    sink.abs().min(3.0),
+                    nalgebra::Vector3::zeros(),
+                ))
+                .unwrap();
         }
         COUNTING.store(false, Ordering::SeqCst);
         let n = ALLOCS.load(Ordering::SeqCst);
         assert!(sink.is_finite());
-        assert_eq!(n, 0, "{arm}: {n} allocations in {} rounds of every algorithm", states.len());
+        assert_eq!(
+            n,
+            0,
+            "{arm}: {n} allocations in {} rounds of every algorithm",
+            states.len()
+        );
         // the counter counts: one Vec is seen
         COUNTING.store(true, Ordering::SeqCst);
         let v = std::hint::black_box(vec![1u8; 16]);
         COUNTING.store(false, Ordering::SeqCst);
         drop(v);
-        assert_eq!(ALLOCS.load(Ordering::SeqCst), 1, "the counting allocator counts");
+        assert_eq!(
+            ALLOCS.load(Ordering::SeqCst),
+            1,
+            "the counting allocator counts"
+        );
     }
 }

@@ -62,13 +62,26 @@ fn draw(model: &Model, rng: &mut Rng) -> Vec<Value> {
     (0..STATES_PER_ARM)
         .map(|_| {
             let mut v = |f: &dyn Fn(&dynamics::Joint) -> (f64, f64)| -> Vec<f64> {
-                model.joints.iter().map(|j| { let (lo, hi) = f(j); rng.uniform(lo, hi) }).collect()
+                model
+                    .joints
+                    .iter()
+                    .map(|j| {
+                        let (lo, hi) = f(j);
+                        rng.uniform(lo, hi)
+                    })
+                    .collect()
             };
             let q = v(&|j| {
                 let l = j.limits;
-                (if l.lower.is_finite() { l.lower } else { -3.14 }, if l.upper.is_finite() { l.upper } else { 3.14 })
+                (
+                    if l.lower.is_finite() { l.lower } else { -3.14 },
+                    if l.upper.is_finite() { l.upper } else { 3.14 },
+                )
             });
-            let qd = v(&|j| { let m = j.limits.velocity.min(10.0); (-m, m) });
+            let qd = v(&|j| {
+                let m = j.limits.velocity.min(10.0);
+                (-m, m)
+            });
             let qdd = v(&|_| (-10.0, 10.0));
             let other = v(&|_| (-10.0, 10.0));
             let tau_in = rnea(model, &mut data, &q, &qd, &other).unwrap().to_vec();
@@ -130,7 +143,12 @@ fn live_pinocchio_agrees_on_new_random_states() {
     let seed = std::env::var("DYNAMICS_ORACLE_SEED")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64);
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64
+        });
     let mut rng = Rng(seed);
     let arms = ["panda", "ur5", "xarm7", "paper"];
     let mut models = Vec::new();
@@ -138,7 +156,13 @@ fn live_pinocchio_agrees_on_new_random_states() {
     for arm in arms {
         // the fixtures' configuration (tip, armature, payload), new states
         let fx = common::load_fixture(arm);
-        let model = model_for(&fx.urdf, &fx.tip, &fx.armature, fx.payload.as_ref(), fx.gravity);
+        let model = model_for(
+            &fx.urdf,
+            &fx.tip,
+            &fx.armature,
+            fx.payload.as_ref(),
+            fx.gravity,
+        );
         let states = draw(&model, &mut rng);
         request.push(json!({
             "urdf": root().join(&fx.urdf), "tip": fx.tip, "armature": fx.armature,
@@ -153,8 +177,12 @@ fn live_pinocchio_agrees_on_new_random_states() {
         let model = &models[k];
         let mut data = Data::new(model);
         let mut worst = 0.0f64;
-        for (i, (req, ans)) in request[k]["states"].as_array().unwrap().iter()
-            .zip(answer["arms"][k].as_array().unwrap()).enumerate()
+        for (i, (req, ans)) in request[k]["states"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(answer["arms"][k].as_array().unwrap())
+            .enumerate()
         {
             let mut s = req.as_object().unwrap().clone();
             s.extend(ans.as_object().unwrap().clone());

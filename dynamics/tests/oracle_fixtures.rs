@@ -9,16 +9,32 @@ use dynamics::Data;
 
 fn check_arm(arm: &str) {
     let fx = load_fixture(arm);
-    assert!(fx.states.len() >= 200, "{arm}: only {} states", fx.states.len());
-    assert_eq!(fx.pinocchio, "4.1.0", "{arm}: fixtures from another Pinocchio");
-    let model = model_for(&fx.urdf, &fx.tip, &fx.armature, fx.payload.as_ref(), fx.gravity);
+    assert!(
+        fx.states.len() >= 200,
+        "{arm}: only {} states",
+        fx.states.len()
+    );
+    assert_eq!(
+        fx.pinocchio, "4.1.0",
+        "{arm}: fixtures from another Pinocchio"
+    );
+    let model = model_for(
+        &fx.urdf,
+        &fx.tip,
+        &fx.armature,
+        fx.payload.as_ref(),
+        fx.gravity,
+    );
     assert_eq!(model.nv(), fx.nv, "{arm}: dof");
     let names: Vec<&str> = model.joint_names().collect();
     assert_eq!(names, fx.joints, "{arm}: joint names and order");
     // the inertial parameters read from the URDF (links merged, payload added)
     let pi = model.parameters();
     let e = rel_err(&pi[..10 * fx.nv], &fx.pi);
-    assert!(e <= TOL, "{arm}: parameters differ from Pinocchio's by {e:.3e}");
+    assert!(
+        e <= TOL,
+        "{arm}: parameters differ from Pinocchio's by {e:.3e}"
+    );
     let mut data = Data::new(&model);
     let mut worst = ("", 0.0f64, 0usize);
     for (k, s) in fx.states.iter().enumerate() {

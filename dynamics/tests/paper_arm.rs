@@ -34,7 +34,8 @@ fn paper_model(p: &ArmParams) -> Model {
     let mut m = from_urdf_file(root().join("robots/paper.urdf"), &spec).unwrap();
     m.set_armature(&[p.jm1 * p.n1 * p.n1, p.jm2 * p.n2 * p.n2])
         .unwrap();
-    m.set_payload(Payload::point(p.mp, Vector3::zeros())).unwrap();
+    m.set_payload(Payload::point(p.mp, Vector3::zeros()))
+        .unwrap();
     m.set_friction(&[p.v1, p.v2], &[p.c1, p.c2]).unwrap();
     m.set_gravity(Vector3::new(0.0, 0.0, -p.g)).unwrap();
     m
@@ -54,7 +55,10 @@ fn mat(m: &nalgebra::Matrix2<f64>) -> Vec<f64> {
 
 fn check(what: &str, ours: &[f64], theirs: &[f64]) -> Result<(), TestCaseError> {
     let e = rel_err(ours, theirs);
-    prop_assert!(e <= TOL, "{what}: {ours:?} vs closed form {theirs:?}: {e:.3e}");
+    prop_assert!(
+        e <= TOL,
+        "{what}: {ours:?} vs closed form {theirs:?}: {e:.3e}"
+    );
     Ok(())
 }
 
@@ -63,7 +67,11 @@ fn agree(p: &ArmParams, q: [f64; 2], qd: [f64; 2], qdd: [f64; 2]) -> Result<(), 
     let arm = ArmModel::new(*p);
     let mut data = Data::new(&model);
     let (vq, vqd, vqdd) = (v2(&q), v2(&qd), v2(&qdd));
-    check("M", &m2(crba(&model, &mut data, &q).unwrap()), &mat(&arm.inertia(&vq)))?;
+    check(
+        "M",
+        &m2(crba(&model, &mut data, &q).unwrap()),
+        &mat(&arm.inertia(&vq)),
+    )?;
     check(
         "C",
         &m2(compute_coriolis_matrix(&model, &mut data, &q, &qd).unwrap()),
@@ -110,7 +118,11 @@ fn agree(p: &ArmParams, q: [f64; 2], qd: [f64; 2], qdd: [f64; 2]) -> Result<(), 
         check(name, &[y[(0, col)], y[(1, col)]], r.column(k).as_slice())?;
     }
     let yp = payload_regressor(&model, &mut data, &q, &qd, &qdd).unwrap();
-    check("payload column", &[yp[(0, 0)], yp[(1, 0)]], r.column(0).as_slice())?;
+    check(
+        "payload column",
+        &[yp[(0, 0)], yp[(1, 0)]],
+        r.column(0).as_slice(),
+    )?;
     let ke = compute_kinetic_energy(&model, &mut data, &q, &qd).unwrap();
     check("kinetic", &[ke], &[arm.kinetic_energy(&vq, &vqd)])?;
     let pe = compute_potential_energy(&model, &mut data, &q).unwrap()

@@ -16,7 +16,13 @@ use proptest::prelude::*;
 
 fn arm(name: &str) -> Model {
     let fx = common::load_fixture(name);
-    model_for(&fx.urdf, &fx.tip, &fx.armature, fx.payload.as_ref(), fx.gravity)
+    model_for(
+        &fx.urdf,
+        &fx.tip,
+        &fx.armature,
+        fx.payload.as_ref(),
+        fx.gravity,
+    )
 }
 
 fn state(n: usize) -> impl Strategy<Value = (Vec<f64>, Vec<f64>, Vec<f64>)> {
@@ -56,13 +62,21 @@ fn check_state(model: &Model, q: &[f64], qd: &[f64], qdd: &[f64]) -> Result<(), 
     let cx = mat(compute_coriolis_matrix(model, &mut d, q, x.as_slice()).unwrap());
     let lhs = &cx * &y;
     let rhs = &c * &x;
-    prop_assert!(rel_err(lhs.as_slice(), rhs.as_slice()) < 1e-12, "C is not Christoffel");
+    prop_assert!(
+        rel_err(lhs.as_slice(), rhs.as_slice()) < 1e-12,
+        "C is not Christoffel"
+    );
     // ABA inverts RNEA
     let tau = rnea(model, &mut d, q, qd, qdd).unwrap().to_vec();
     let back = aba(model, &mut d, q, qd, &tau).unwrap().to_vec();
-    prop_assert!(rel_err(&back, qdd) < 1e-9, "aba(rnea(qdd)) = {back:?} != {qdd:?}");
+    prop_assert!(
+        rel_err(&back, qdd) < 1e-9,
+        "aba(rnea(qdd)) = {back:?} != {qdd:?}"
+    );
     // M's columns are RNEA's: τ(q, 0, e_j) − g
-    let g = compute_generalized_gravity(model, &mut d, q).unwrap().to_vec();
+    let g = compute_generalized_gravity(model, &mut d, q)
+        .unwrap()
+        .to_vec();
     let zero = vec![0.0; n];
     for j in 0..n {
         let mut e = zero.clone();
@@ -74,13 +88,23 @@ fn check_state(model: &Model, q: &[f64], qd: &[f64], qdd: &[f64]) -> Result<(), 
             .map(|(a, b)| a - b)
             .collect();
         // the subtraction cancels g: measure against g's size too
-        let scale = g.iter().chain(m.column(j).iter()).fold(1e-3f64, |a, b| a.max(b.abs()));
-        let e = col.iter().zip(m.column(j).iter()).fold(0.0f64, |a, (x, y)| a.max((x - y).abs())) / scale;
+        let scale = g
+            .iter()
+            .chain(m.column(j).iter())
+            .fold(1e-3f64, |a, b| a.max(b.abs()));
+        let e = col
+            .iter()
+            .zip(m.column(j).iter())
+            .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
+            / scale;
         prop_assert!(e < 1e-12, "M column {j}: {e:.2e}");
     }
     // τ = M q̈ + C q̇ + g
     let sum = &m * DVector::from_column_slice(qdd) + &c * &y + DVector::from_column_slice(&g);
-    prop_assert!(rel_err(&tau, sum.as_slice()) < 1e-12, "tau != M qdd + C qd + g");
+    prop_assert!(
+        rel_err(&tau, sum.as_slice()) < 1e-12,
+        "tau != M qdd + C qd + g"
+    );
     // g = ∂V/∂q
     for j in 0..n {
         let mut qp = q.to_vec();
@@ -90,7 +114,11 @@ fn check_state(model: &Model, q: &[f64], qd: &[f64], qdd: &[f64]) -> Result<(), 
         let dv = (compute_potential_energy(model, &mut d, &qp).unwrap()
             - compute_potential_energy(model, &mut d, &qm).unwrap())
             / 2e-6;
-        prop_assert!((dv - g[j]).abs() < 1e-6 * g.iter().fold(1.0f64, |a, b| a.max(b.abs())), "dV/dq{j} {dv} vs g {}", g[j]);
+        prop_assert!(
+            (dv - g[j]).abs() < 1e-6 * g.iter().fold(1.0f64, |a, b| a.max(b.abs())),
+            "dV/dq{j} {dv} vs g {}",
+            g[j]
+        );
     }
     // kinetic energy is ½ q̇ᵀ M q̇
     let ke = compute_kinetic_energy(model, &mut d, q, qd).unwrap();
@@ -100,7 +128,9 @@ fn check_state(model: &Model, q: &[f64], qd: &[f64], qdd: &[f64]) -> Result<(), 
     let ypi = &yfull * DVector::from_vec(model.parameters());
     let mut fr = vec![0.0; n];
     friction_torque(model, qd, &mut fr).unwrap();
-    let lhs: Vec<f64> = (0..n).map(|i| ypi[i] + model.armature()[i] * qdd[i]).collect();
+    let lhs: Vec<f64> = (0..n)
+        .map(|i| ypi[i] + model.armature()[i] * qdd[i])
+        .collect();
     let rhs: Vec<f64> = (0..n).map(|i| tau[i] + fr[i]).collect();
     prop_assert!(rel_err(&lhs, &rhs) < 1e-12, "Y pi");
     let _ = flat;
@@ -158,7 +188,9 @@ proptest! {
 fn a_bad_payload_is_refused_and_the_model_kept() {
     let mut model = arm("panda");
     let before = model.clone();
-    let e = model.set_payload(Payload::point(-1.0, Vector3::zeros())).unwrap_err();
+    let e = model
+        .set_payload(Payload::point(-1.0, Vector3::zeros()))
+        .unwrap_err();
     assert!(e.to_string().contains("negative mass -1"), "{e}");
     let e = model
         .set_payload(Payload::point(1.0, Vector3::new(f64::NAN, 0.0, 0.0)))
@@ -166,8 +198,13 @@ fn a_bad_payload_is_refused_and_the_model_kept() {
     assert!(matches!(e, SetError::PayloadCom(_)), "{e}");
     assert_eq!(model, before);
     let e = model.set_armature(&[0.1; 3]).unwrap_err();
-    assert!(e.to_string().contains("3 values given, the model has 7"), "{e}");
-    let e = model.set_armature(&[0.1, 0.1, -0.1, 0.1, 0.1, 0.1, 0.1]).unwrap_err();
+    assert!(
+        e.to_string().contains("3 values given, the model has 7"),
+        "{e}"
+    );
+    let e = model
+        .set_armature(&[0.1, 0.1, -0.1, 0.1, 0.1, 0.1, 0.1])
+        .unwrap_err();
     assert!(e.to_string().contains("panda_joint3"), "{e}");
 }
 
@@ -177,7 +214,14 @@ fn wrong_input_lengths_are_errors_not_panics() {
     let mut d = Data::new(&model);
     let z6 = [0.0; 6];
     let e = rnea(&model, &mut d, &[0.0; 5], &z6, &z6).unwrap_err();
-    assert_eq!(e, DynamicsError::WrongLength { what: "q", got: 5, want: 6 });
+    assert_eq!(
+        e,
+        DynamicsError::WrongLength {
+            what: "q",
+            got: 5,
+            want: 6
+        }
+    );
     let other = arm("panda");
     let e = crba(&other, &mut d, &[0.0; 7]).unwrap_err();
     assert_eq!(e, DynamicsError::DataMismatch { data: 6, model: 7 });
@@ -200,9 +244,15 @@ fn gravity_is_pinocchios_default_and_configurable() {
     assert_eq!(model.gravity(), Vector3::new(0.0, 0.0, -9.81));
     let mut d = Data::new(&model);
     let q = [0.3, -1.0, 0.5, 0.2, 0.1, 0.0];
-    let g1 = compute_generalized_gravity(&model, &mut d, &q).unwrap().to_vec();
-    model.set_gravity(Vector3::new(0.0, 0.0, -2.0 * 9.81)).unwrap();
-    let g2 = compute_generalized_gravity(&model, &mut d, &q).unwrap().to_vec();
+    let g1 = compute_generalized_gravity(&model, &mut d, &q)
+        .unwrap()
+        .to_vec();
+    model
+        .set_gravity(Vector3::new(0.0, 0.0, -2.0 * 9.81))
+        .unwrap();
+    let g2 = compute_generalized_gravity(&model, &mut d, &q)
+        .unwrap()
+        .to_vec();
     for (a, b) in g1.iter().zip(&g2) {
         assert!((2.0 * a - b).abs() < 1e-12);
     }

@@ -21,7 +21,10 @@ fn joint(name: &str, kind: &str, parent: &str, child: &str) -> String {
 const BOX: [f64; 6] = [0.02, 0.0, 0.0, 0.03, 0.0, 0.04];
 
 fn robot(parts: &[String]) -> String {
-    format!(r#"<robot name="t"><link name="base"/>{}</robot>"#, parts.concat())
+    format!(
+        r#"<robot name="t"><link name="base"/>{}</robot>"#,
+        parts.concat()
+    )
 }
 
 /// base -j1- a -j2- b, with `b` given.
@@ -67,14 +70,20 @@ fn branching_tree_is_refused_naming_both_joints() {
             second: "right".into()
         }
     );
-    assert!(e.to_string().contains("'left'") && e.to_string().contains("'right'"), "{e}");
+    assert!(
+        e.to_string().contains("'left'") && e.to_string().contains("'right'"),
+        "{e}"
+    );
     // with the tip on one branch, the other is still a moving branch: refused
     let spec = ChainSpec {
         base: None,
         tip: Some("b".into()),
     };
     let e = from_urdf_str(&urdf, &spec).unwrap_err();
-    assert!(matches!(e, ModelError::Branching { ref second, .. } if second == "right"), "{e}");
+    assert!(
+        matches!(e, ModelError::Branching { ref second, .. } if second == "right"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -142,17 +151,45 @@ fn negative_mass_is_refused_naming_the_link() {
 #[test]
 fn inertia_not_positive_definite_is_refused_naming_the_link() {
     // a negative principal moment
-    let e = build(&two_link(link("b", 2.0, [0.02, 0.0, 0.0, -0.01, 0.0, 0.02]))).unwrap_err();
+    let e = build(&two_link(link(
+        "b",
+        2.0,
+        [0.02, 0.0, 0.0, -0.01, 0.0, 0.02],
+    )))
+    .unwrap_err();
     assert!(
         matches!(e, ModelError::Inertia { ref link, error: InertiaError::NotPositiveDefinite(_) } if link == "b"),
         "{e}"
     );
     // a zero moment in a non-zero tensor (a rod): not a point mass, refused
     let e = build(&two_link(link("b", 2.0, [0.0, 0.0, 0.0, 0.01, 0.0, 0.01]))).unwrap_err();
-    assert!(matches!(e, ModelError::Inertia { error: InertiaError::NotPositiveDefinite(_), .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            ModelError::Inertia {
+                error: InertiaError::NotPositiveDefinite(_),
+                ..
+            }
+        ),
+        "{e}"
+    );
     // off-diagonal terms that make it indefinite though the diagonal is positive
-    let e = build(&two_link(link("b", 2.0, [0.01, 0.02, 0.0, 0.01, 0.0, 0.01]))).unwrap_err();
-    assert!(matches!(e, ModelError::Inertia { error: InertiaError::NotPositiveDefinite(_), .. }), "{e}");
+    let e = build(&two_link(link(
+        "b",
+        2.0,
+        [0.01, 0.02, 0.0, 0.01, 0.0, 0.01],
+    )))
+    .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ModelError::Inertia {
+                error: InertiaError::NotPositiveDefinite(_),
+                ..
+            }
+        ),
+        "{e}"
+    );
 }
 
 #[test]
@@ -170,7 +207,16 @@ fn triangle_inequality_violation_is_refused_naming_the_link() {
 fn point_mass_is_accepted_and_massless_inertia_refused() {
     build(&two_link(link("b", 2.0, [0.0; 6]))).unwrap();
     let e = build(&two_link(link("b", 0.0, BOX))).unwrap_err();
-    assert!(matches!(e, ModelError::Inertia { error: InertiaError::MasslessWithInertia, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            ModelError::Inertia {
+                error: InertiaError::MasslessWithInertia,
+                ..
+            }
+        ),
+        "{e}"
+    );
 }
 
 #[test]
@@ -191,13 +237,19 @@ fn missing_tip_or_base_link_is_refused_naming_it() {
         base: Some("pedestal".into()),
         tip: None,
     };
-    assert!(matches!(from_urdf_str(&urdf, &spec), Err(ModelError::UnknownLink { role: "base", .. })));
+    assert!(matches!(
+        from_urdf_str(&urdf, &spec),
+        Err(ModelError::UnknownLink { role: "base", .. })
+    ));
     // a tip that is not below the base
     let spec = ChainSpec {
         base: Some("b".into()),
         tip: Some("a".into()),
     };
-    assert!(matches!(from_urdf_str(&urdf, &spec), Err(ModelError::TipNotBelowBase { .. })));
+    assert!(matches!(
+        from_urdf_str(&urdf, &spec),
+        Err(ModelError::TipNotBelowBase { .. })
+    ));
 }
 
 #[test]
@@ -224,16 +276,34 @@ fn mimic_zero_axis_and_too_many_joints_are_refused() {
         1,
     );
     assert_eq!(build(&urdf).unwrap_err(), ModelError::Mimic("j2".into()));
-    let urdf = two_link(link("b", 2.0, BOX)).replacen(r#"<axis xyz="0 1 0"/>"#, r#"<axis xyz="0 0 0"/>"#, 1);
-    assert!(matches!(build(&urdf).unwrap_err(), ModelError::BadAxis { ref joint, .. } if joint == "j1"));
+    let urdf = two_link(link("b", 2.0, BOX)).replacen(
+        r#"<axis xyz="0 1 0"/>"#,
+        r#"<axis xyz="0 0 0"/>"#,
+        1,
+    );
+    assert!(
+        matches!(build(&urdf).unwrap_err(), ModelError::BadAxis { ref joint, .. } if joint == "j1")
+    );
     let n = dynamics::MAX_JOINTS + 1;
     let mut parts = Vec::new();
     for i in 0..n {
         parts.push(link(&format!("l{i}"), 1.0, BOX));
-        let parent = if i == 0 { "base".to_string() } else { format!("l{}", i - 1) };
-        parts.push(joint(&format!("j{i}"), "revolute", &parent, &format!("l{i}")));
+        let parent = if i == 0 {
+            "base".to_string()
+        } else {
+            format!("l{}", i - 1)
+        };
+        parts.push(joint(
+            &format!("j{i}"),
+            "revolute",
+            &parent,
+            &format!("l{i}"),
+        ));
     }
-    assert_eq!(build(&robot(&parts)).unwrap_err(), ModelError::TooManyJoints(n));
+    assert_eq!(
+        build(&robot(&parts)).unwrap_err(),
+        ModelError::TooManyJoints(n)
+    );
 }
 
 #[test]

@@ -4,6 +4,8 @@
         --q 0.1,... [--qd ...] [--qdd ...] [--tip LINK] [--payload KG] [--armature a,...]
 prints {"dof", "joints", "M", "C_qd", "g", "tau", "qdd_aba", "Y", "pi", ...}
 with tau = rnea(q, qd, qdd) and qdd_aba = aba(q, qd, tau), friction left out.
+With --against FILE (the output of `armctl model ... --json`), prints instead
+each quantity's relative difference, max|ours - pin| / max(max|pin|, 1e-3).
 """
 import argparse
 import json
@@ -30,6 +32,7 @@ def main():
     ap.add_argument("--q", type=floats, required=True)
     ap.add_argument("--qd", type=floats)
     ap.add_argument("--qdd", type=floats)
+    ap.add_argument("--against")
     a = ap.parse_args()
     probe = pin.buildModelFromUrdf(a.urdf)
     nv = probe.nv
@@ -52,6 +55,14 @@ def main():
         "tau": ans["tau"], "qdd_aba": ans["qdd_aba"],
         "Y": np.array(ans["Y"]).reshape(n, 10 * n).tolist(), "pi": oracle.parameters(model).tolist(),
     }
+    if a.against:
+        ours = json.load(open(a.against))
+        assert ours["joints"] == doc["joints"], "joint names differ"
+        for k in ("M", "C_qd", "g", "tau", "qdd_aba", "Y", "pi"):
+            o, p = np.array(ours[k], dtype=float), np.array(doc[k], dtype=float)
+            err = np.abs(o - p).max() / max(np.abs(p).max(), 1e-3)
+            print(f"{k:8s} max|pin| {np.abs(p).max():10.4g}  relative difference {err:.2e}")
+        return
     print(json.dumps(doc, indent=2))
 
 

@@ -62,7 +62,9 @@ pub fn aba<'d>(
     // pass 3: accelerations, base to tip
     let mut a_parent = Motion::new(nalgebra::Vector3::zeros(), -model.gravity);
     for i in 0..n {
-        let a = data.li_m_i[i].act_inv_motion(&a_parent).add(&data.c_bias[i]);
+        let a = data.li_m_i[i]
+            .act_inv_motion(&a_parent)
+            .add(&data.c_bias[i]);
         let qdd = data.d_inv[i] * (data.u[i] - a.dot(&data.u_col[i]));
         data.qdd[i] = qdd;
         let a = a.add(&model.s[i].scale(qdd));

@@ -8,7 +8,11 @@ use crate::model::Model;
 
 /// The joint-space inertia matrix M(q), armature on the diagonal, both triangles
 /// filled. The result is also in `data.m()`.
-pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<MatView<'d>, DynamicsError> {
+pub fn crba<'d>(
+    model: &Model,
+    data: &'d mut Data,
+    q: &[f64],
+) -> Result<MatView<'d>, DynamicsError> {
     let n = check(model, data, &[("q", q)])?;
     for i in 0..n {
         data.li_m_i[i] = model.joint_placement(i, q[i]);

@@ -13,8 +13,8 @@ pub use aba::aba;
 pub use coriolis::compute_coriolis_matrix;
 pub use crba::crba;
 pub use energy::{compute_kinetic_energy, compute_potential_energy};
-pub use regressor::{compute_joint_torque_regressor, payload_regressor, payload_transform};
 pub(crate) use regressor::sgn;
+pub use regressor::{compute_joint_torque_regressor, payload_regressor, payload_transform};
 pub use rnea::{compute_generalized_gravity, nonlinear_effects, rnea};
 
 use crate::data::Data;

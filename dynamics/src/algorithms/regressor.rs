@@ -67,8 +67,17 @@ pub fn payload_regressor<'d>(
     q: &[f64],
     qd: &[f64],
     qdd: &[f64],
-) -> Result<nalgebra::MatrixView<'d, f64, nalgebra::Dyn, nalgebra::Const<10>, nalgebra::U1, nalgebra::Const<{ crate::MAX_JOINTS }>>, DynamicsError>
-{
+) -> Result<
+    nalgebra::MatrixView<
+        'd,
+        f64,
+        nalgebra::Dyn,
+        nalgebra::Const<10>,
+        nalgebra::U1,
+        nalgebra::Const<{ crate::MAX_JOINTS }>,
+    >,
+    DynamicsError,
+> {
     let n = check(model, data, &[("q", q), ("qd", qd), ("qdd", qdd)])?;
     kinematics(model, data, n, q, qd, qdd);
     let t = &model.payload_t;
@@ -92,7 +101,10 @@ pub fn payload_transform(tip_in_body: &Se3) -> SMatrix<f64, 10, 10> {
         let mut e = [0.0; 10];
         e[k] = 1.0;
         let moved = tip_in_body.act_inertia(&Inertia::from_dynamic_parameters(&e));
-        t.set_column(k, &SMatrix::<f64, 10, 1>::from(moved.to_dynamic_parameters()));
+        t.set_column(
+            k,
+            &SMatrix::<f64, 10, 1>::from(moved.to_dynamic_parameters()),
+        );
     }
     t
 }

@@ -30,7 +30,10 @@ pub fn rel_err(ours: &[f64], reference: &[f64]) -> f64 {
     ours.iter()
         .zip(reference)
         .map(|(a, b)| (a - b).abs())
-        .fold(0.0f64, |m, e| if e.is_nan() { f64::INFINITY } else { m.max(e) })
+        .fold(
+            0.0f64,
+            |m, e| if e.is_nan() { f64::INFINITY } else { m.max(e) },
+        )
         / scale
 }
 
@@ -81,8 +84,7 @@ pub struct State {
 
 pub fn load_fixture(arm: &str) -> Fixture {
     let path = root().join(format!("dynamics/tests/fixtures/{arm}.json"));
-    let text = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
@@ -96,7 +98,13 @@ pub fn payload_of(p: &PayloadJson) -> Payload {
 }
 
 /// Our model of a fixture's arm, configured as Pinocchio's was.
-pub fn model_for(urdf: &str, tip: &str, armature: &[f64], payload: Option<&PayloadJson>, gravity: [f64; 3]) -> Model {
+pub fn model_for(
+    urdf: &str,
+    tip: &str,
+    armature: &[f64],
+    payload: Option<&PayloadJson>,
+    gravity: [f64; 3],
+) -> Model {
     let spec = ChainSpec {
         base: None,
         tip: Some(tip.to_string()),
@@ -133,11 +141,20 @@ fn row_major(v: dynamics::MatView<'_>) -> Vec<f64> {
     out
 }
 
-pub fn ours(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64], tau_in: &[f64]) -> Ours {
+pub fn ours(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    qd: &[f64],
+    qdd: &[f64],
+    tau_in: &[f64],
+) -> Ours {
     let n = model.nv();
     let m = row_major(crba(model, data, q).unwrap());
     let tau = rnea(model, data, q, qd, qdd).unwrap().to_vec();
-    let g = compute_generalized_gravity(model, data, q).unwrap().to_vec();
+    let g = compute_generalized_gravity(model, data, q)
+        .unwrap()
+        .to_vec();
     let nle = nonlinear_effects(model, data, q, qd).unwrap().to_vec();
     let cqd = nle.iter().zip(&g).map(|(a, b)| a - b).collect();
     let qdd_aba = aba(model, data, q, qd, tau_in).unwrap().to_vec();
@@ -147,7 +164,17 @@ pub fn ours(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64], 
     let c = row_major(compute_coriolis_matrix(model, data, q, qd).unwrap());
     let kinetic = compute_kinetic_energy(model, data, q, qd).unwrap();
     let potential = compute_potential_energy(model, data, q).unwrap();
-    Ours { m, tau, g, cqd, qdd_aba, y, c, kinetic, potential }
+    Ours {
+        m,
+        tau,
+        g,
+        cqd,
+        qdd_aba,
+        y,
+        c,
+        kinetic,
+        potential,
+    }
 }
 
 /// Compares every quantity of one state; returns the worst (name, error).
