@@ -124,7 +124,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let tau = rnea(&model, &mut d, &q, &qd, &qdd)?.to_vec();
     let qdd_aba = aba(&model, &mut d, &q, &qd, &tau)?.to_vec();
     let y = compute_joint_torque_regressor(&model, &mut d, &q, &qd, &qdd)?;
-    let y = rows(y.columns(0, 10 * n).into());
+    let y = rows(y.columns(0, 10 * n));
     let pi = model.parameters()[..10 * n].to_vec();
     let doc = json!({
         "urdf": a.urdf.display().to_string(),

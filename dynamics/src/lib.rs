@@ -13,6 +13,10 @@
 //! let tau = rnea(&model, &mut data, &z, &z, &z).unwrap();
 //! ```
 
+// The algorithms index several per-joint arrays (model, data, q, q̇) by the
+// joint index, as Featherstone's tables do; iterator zips would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod algorithms;
 pub mod config;
 pub mod data;

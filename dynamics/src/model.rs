@@ -371,7 +371,7 @@ impl Model {
         coulomb: Vec<f64>,
     ) -> Model {
         let n = joints.len();
-        debug_assert!(n >= 1 && n <= MAX_JOINTS && bodies.len() == n);
+        debug_assert!((1..=MAX_JOINTS).contains(&n) && bodies.len() == n);
         let mut m = Model {
             name,
             base_link,

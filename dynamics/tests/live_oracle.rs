@@ -74,8 +74,16 @@ fn draw(model: &Model, rng: &mut Rng) -> Vec<Value> {
             let q = v(&|j| {
                 let l = j.limits;
                 (
-                    if l.lower.is_finite() { l.lower } else { -3.14 },
-                    if l.upper.is_finite() { l.upper } else { 3.14 },
+                    if l.lower.is_finite() {
+                        l.lower
+                    } else {
+                        -std::f64::consts::PI
+                    },
+                    if l.upper.is_finite() {
+                        l.upper
+                    } else {
+                        std::f64::consts::PI
+                    },
                 )
             });
             let qd = v(&|j| {

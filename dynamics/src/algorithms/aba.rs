@@ -38,7 +38,8 @@ pub fn aba<'d>(
         let ia = data.ia[i];
         let uc = ia.mul_motion(s);
         let d = s.dot(&uc) + model.armature[i];
-        if !(d > 0.0) {
+        // also catches NaN: d <= 0.0 would not
+        if d.is_nan() || d <= 0.0 {
             return Err(DynamicsError::Singular { joint: i, d });
         }
         let d_inv = 1.0 / d;

@@ -160,7 +160,7 @@ pub fn ours(
     let qdd_aba = aba(model, data, q, qd, tau_in).unwrap().to_vec();
     let y = compute_joint_torque_regressor(model, data, q, qd, qdd).unwrap();
     // Pinocchio's Y has the 10 n inertial columns only
-    let y = row_major(y.columns(0, 10 * n).into());
+    let y = row_major(y.columns(0, 10 * n));
     let c = row_major(compute_coriolis_matrix(model, data, q, qd).unwrap());
     let kinetic = compute_kinetic_energy(model, data, q, qd).unwrap();
     let potential = compute_potential_energy(model, data, q).unwrap();
