@@ -87,7 +87,7 @@ fn per_joint(what: &str, v: Option<Vec<f64>>, model: &Model) -> anyhow::Result<V
         bail!(
             "--{what}: value {} ({}) = {x} is not finite",
             i + 1,
-            model.joints[i].name
+            model.joints()[i].name
         );
     }
     Ok(v)
@@ -128,9 +128,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let pi = model.parameters()[..10 * n].to_vec();
     let doc = json!({
         "urdf": a.urdf.display().to_string(),
-        "robot": model.name,
-        "base": model.base_link,
-        "tip": model.tip_link,
+        "robot": model.name(),
+        "base": model.base_link(),
+        "tip": model.tip_link(),
         "dof": n,
         "joints": model.joint_names().collect::<Vec<_>>(),
         "payload_kg": a.payload,

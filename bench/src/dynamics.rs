@@ -89,7 +89,8 @@ struct Row {
     max_ns: u64,
     cpu_pct: f64,
     missed: u64,
-    note: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    note: Option<String>,
 }
 
 /// The `p`-quantile (0..=1) of sorted values, nearest rank.
@@ -119,8 +120,9 @@ fn median(v: &[f64]) -> f64 {
     }
 }
 
-/// One row from every sample of one side (all pairs pooled).
-fn row(name: String, samples: &[f64], note: String) -> Row {
+/// One row from every sample of one side (all pairs pooled); `cpu_pct` is the
+/// side's CPU time over its measuring windows' wall time, × 100.
+fn row(name: String, samples: &[f64], cpu_pct: f64, note: Option<String>) -> Row {
     let s = sorted(samples);
     let ns = |p: f64| quantile(&s, p).round() as u64;
     Row {
@@ -130,7 +132,7 @@ fn row(name: String, samples: &[f64], note: String) -> Row {
         p99_ns: ns(0.99),
         p999_ns: ns(0.999),
         max_ns: s.last().map(|x| x.round() as u64).unwrap_or(0),
-        cpu_pct: 100.0,
+        cpu_pct: (cpu_pct * 10.0).round() / 10.0,
         missed: 0,
         note,
     }
@@ -141,6 +143,36 @@ fn row(name: String, samples: &[f64], note: String) -> Row {
 struct Pairs {
     ours: Vec<Vec<f64>>,
     theirs: Vec<Vec<f64>>,
+    /// (CPU ns, wall ns) summed over the measuring windows, per side.
+    ours_cpu: (u64, u64),
+    theirs_cpu: (u64, u64),
+}
+
+/// This thread's CPU time, ns.
+fn thread_cpu_ns() -> u64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid clock id and a valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+/// A process's run time so far, ns (first field of /proc/PID/schedstat).
+fn process_cpu_ns(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/schedstat"))
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+fn pct((cpu, wall): (u64, u64)) -> f64 {
+    if wall == 0 {
+        0.0
+    } else {
+        cpu as f64 / wall as f64 * 100.0
+    }
 }
 
 /// `{value, pairs, min, max, ours_p50_ns, pinocchio_p50_ns, target, met}`: the
@@ -202,7 +234,7 @@ fn arm(name: &'static str, robots: &Path, rng: &mut Rng) -> Result<Arm> {
     for _ in 0..N_STATES {
         let mut draw = |f: &dyn Fn(&dynamics::JointLimits) -> (f64, f64)| -> Vec<f64> {
             model
-                .joints
+                .joints()
                 .iter()
                 .map(|j| {
                     let (a, b) = f(&j.limits);
@@ -318,7 +350,15 @@ impl Pinocchio {
         self.answer().map(|_| ())
     }
 
-    fn measure(&mut self, arm: &str, algo: &str, samples: usize, batch: usize) -> Result<Vec<f64>> {
+    /// The samples, and the child's (CPU ns, wall ns) over the request.
+    fn measure(
+        &mut self,
+        arm: &str,
+        algo: &str,
+        samples: usize,
+        batch: usize,
+    ) -> Result<(Vec<f64>, (u64, u64))> {
+        let (cpu0, t0) = (process_cpu_ns(self.child.id()), Instant::now());
         writeln!(self.stdin, "run {arm} {algo} {samples} {batch}")?;
         self.stdin.flush()?;
         let v: Vec<f64> = self
@@ -329,7 +369,8 @@ impl Pinocchio {
         if v.len() != samples {
             bail!("bench-pinocchio gave {} samples, asked {samples}", v.len());
         }
-        Ok(v)
+        let cpu = process_cpu_ns(self.child.id()).saturating_sub(cpu0);
+        Ok((v, (cpu, t0.elapsed().as_nanos() as u64)))
     }
 }
 
@@ -406,7 +447,9 @@ fn main() -> Result<()> {
                         theirs = Some(p.measure(a.name, algo, samples, batch)?);
                     }
                 }
+                let (cpu0, t0) = (thread_cpu_ns(), Instant::now());
                 let ours = measure_ours(a, &mut data, algo, samples, batch)?;
+                let ours_cpu = (thread_cpu_ns() - cpu0, t0.elapsed().as_nanos() as u64);
                 if ours_first {
                     if let Some(p) = pin.as_mut() {
                         theirs = Some(p.measure(a.name, algo, samples, batch)?);
@@ -414,8 +457,10 @@ fn main() -> Result<()> {
                 }
                 if pair > 0 {
                     r.ours.push(ours);
-                    if let Some(t) = theirs {
+                    r.ours_cpu = (r.ours_cpu.0 + ours_cpu.0, r.ours_cpu.1 + ours_cpu.1);
+                    if let Some((t, c)) = theirs {
                         r.theirs.push(t);
+                        r.theirs_cpu = (r.theirs_cpu.0 + c.0, r.theirs_cpu.1 + c.1);
                     }
                 }
             }
@@ -431,16 +476,23 @@ fn main() -> Result<()> {
         for (gi, algo) in ALGOS.iter().enumerate() {
             let r = &results[ai * ALGOS.len() + gi];
             let key = format!("{algo}-{}", a.name);
+            // the method once per side, on the first row
+            let first = ai == 0 && gi == 0;
             rows.push(row(
                 format!("dynamics-{key}"),
                 &r.ours.concat(),
-                note.clone(),
+                pct(r.ours_cpu),
+                first.then(|| note.clone()),
             ));
             if !r.theirs.is_empty() {
+                let n = first.then(|| {
+                    "Pinocchio 4.1.0's C++ (pin wheel, g++ -O3), same method; cpu % is its process over each request".to_string()
+                });
                 rows.push(row(
                     format!("pinocchio-{key}"),
                     &r.theirs.concat(),
-                    format!("Pinocchio 4.1.0 C++ (pin wheel, g++ -O3); {note}"),
+                    pct(r.theirs_cpu),
+                    n,
                 ));
             }
             if let Some(v) = ratio(&key, r) {
@@ -510,9 +562,13 @@ mod tests {
         let r = row(
             "dynamics-rnea-panda".into(),
             &[100.4, 99.6, 300.0, 101.0],
-            "n".into(),
+            99.94,
+            None,
         );
         assert_eq!((r.n, r.p50_ns, r.p99_ns, r.max_ns), (4, 100, 300, 300));
+        assert_eq!(r.cpu_pct, 99.9);
+        assert_eq!(pct((50, 100)), 50.0);
+        assert_eq!(pct((50, 0)), 0.0);
         let j = serde_json::to_string(&r).unwrap();
         assert!(
             j.starts_with(r#"{"name":"dynamics-rnea-panda","n":4,"p50_ns":100,"p99_ns":300"#),
@@ -526,6 +582,7 @@ mod tests {
         let p = Pairs {
             ours: vec![vec![120.0; 3], vec![360.0; 3], vec![130.0; 3]],
             theirs: vec![vec![100.0; 3], vec![300.0; 3], vec![100.0; 3]],
+            ..Pairs::default()
         };
         let r = ratio("rnea-panda", &p).unwrap();
         assert_eq!(r["pairs"], json!([1.2, 1.2, 1.3]));
@@ -535,6 +592,7 @@ mod tests {
         let slow = Pairs {
             ours: vec![vec![200.0], vec![160.0]],
             theirs: vec![vec![100.0], vec![100.0]],
+            ..Pairs::default()
         };
         let r = ratio("aba-panda", &slow).unwrap();
         assert_eq!(r["value"], json!(1.8));
@@ -544,7 +602,7 @@ mod tests {
         // no Pinocchio side: no ratio
         let alone = Pairs {
             ours: vec![vec![1.0]],
-            theirs: vec![],
+            ..Pairs::default()
         };
         assert!(ratio("rnea-panda", &alone).is_none());
     }

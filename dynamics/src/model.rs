@@ -173,13 +173,13 @@ pub enum SetError {
 /// the algorithms write.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
-    pub name: String,
+    pub(crate) name: String,
     /// The fixed link the chain starts from (its frame is the base frame).
-    pub base_link: String,
+    pub(crate) base_link: String,
     /// The link the payload is held by, and its frame in the last body's frame.
-    pub tip_link: String,
-    pub tip_placement: Se3,
-    pub joints: Vec<Joint>,
+    pub(crate) tip_link: String,
+    pub(crate) tip_placement: Se3,
+    pub(crate) joints: Vec<Joint>,
     pub(crate) nv: usize,
     /// Per joint: motion subspace `S` in the body frame, `(axis, 0)` revolute,
     /// `(0, axis)` prismatic.
@@ -217,6 +217,32 @@ impl Model {
     #[inline]
     pub fn nv(&self) -> usize {
         self.nv
+    }
+
+    /// The URDF `<robot name>`.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The fixed link the chain starts from; its frame is the base frame.
+    pub fn base_link(&self) -> &str {
+        &self.base_link
+    }
+
+    /// The link that holds the payload.
+    pub fn tip_link(&self) -> &str {
+        &self.tip_link
+    }
+
+    /// The tip link's frame in the last body's frame.
+    pub fn tip_placement(&self) -> &Se3 {
+        &self.tip_placement
+    }
+
+    /// The moving joints, base to tip (read-only: the algorithms' arrays are
+    /// built from them once).
+    pub fn joints(&self) -> &[Joint] {
+        &self.joints
     }
 
     pub fn joint_names(&self) -> impl Iterator<Item = &str> {

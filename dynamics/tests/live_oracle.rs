@@ -63,7 +63,7 @@ fn draw(model: &Model, rng: &mut Rng) -> Vec<Value> {
         .map(|_| {
             let mut v = |f: &dyn Fn(&dynamics::Joint) -> (f64, f64)| -> Vec<f64> {
                 model
-                    .joints
+                    .joints()
                     .iter()
                     .map(|j| {
                         let (lo, hi) = f(j);

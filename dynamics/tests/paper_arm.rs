@@ -143,7 +143,7 @@ fn urdf_holds_canonical_masses_lengths_and_friction() {
     // point masses at the link ends: h = m c along −z
     assert_eq!(pi[3], -p.m1 * p.l1);
     assert_eq!(pi[13], -p.m20 * p.l2);
-    assert_eq!(m.joints[1].placement.p.z, -p.l1);
+    assert_eq!(m.joints()[1].placement.p.z, -p.l1);
 }
 
 proptest! {

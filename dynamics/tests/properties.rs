@@ -175,7 +175,7 @@ proptest! {
         prop_assert!(rel_err(added.as_slice(), &diff) < 1e-12, "{added:?} vs {diff:?}");
         // and they are the tip body's columns of the full regressor, moved to the tip frame
         let y = mat(compute_joint_torque_regressor(&model, &mut d, &s.0, &s.1, &s.2).unwrap());
-        let t = dynamics::payload_transform(&model.tip_placement);
+        let t = dynamics::payload_transform(model.tip_placement());
         let tip = model.tip_body();
         let cols = y.columns(10 * tip, 10) * DMatrix::from_fn(10, 10, |i, j| t[(i, j)]);
         let yp = payload_regressor(&model, &mut d, &s.0, &s.1, &s.2).unwrap();

@@ -35,7 +35,7 @@ fn armature_payload_and_gravity_come_from_the_toml() {
         *m.payload(),
         Payload::point(2.0, nalgebra::Vector3::new(0.0, 0.0, 0.01))
     );
-    assert_eq!(m.tip_link, "tip");
+    assert_eq!(m.tip_link(), "tip");
 }
 
 #[test]

@@ -46,9 +46,9 @@ fn a_two_link_chain_builds_with_its_limits() {
     let m = build(&two_link(link("b", 2.0, BOX))).unwrap();
     assert_eq!(m.nv(), 2);
     assert_eq!(m.joint_names().collect::<Vec<_>>(), ["j1", "j2"]);
-    assert_eq!(m.joints[0].limits.lower, -1.0);
-    assert_eq!(m.joints[0].limits.effort, 10.0);
-    assert_eq!(m.tip_link, "b");
+    assert_eq!(m.joints()[0].limits.lower, -1.0);
+    assert_eq!(m.joints()[0].limits.effort, 10.0);
+    assert_eq!(m.tip_link(), "b");
 }
 
 #[test]
@@ -110,10 +110,10 @@ fn continuous_joint_is_a_revolute_without_position_limits() {
     );
     assert!(urdf.contains("continuous"));
     let m = build(&urdf).unwrap();
-    assert_eq!(m.joints[1].kind, JointKind::Revolute);
-    assert_eq!(m.joints[1].limits.lower, f64::NEG_INFINITY);
-    assert_eq!(m.joints[1].limits.upper, f64::INFINITY);
-    assert_eq!(m.joints[1].limits.effort, 10.0);
+    assert_eq!(m.joints()[1].kind, JointKind::Revolute);
+    assert_eq!(m.joints()[1].limits.lower, f64::NEG_INFINITY);
+    assert_eq!(m.joints()[1].limits.upper, f64::INFINITY);
+    assert_eq!(m.joints()[1].limits.effort, 10.0);
 }
 
 #[test]
