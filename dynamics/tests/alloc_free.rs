@@ -45,7 +45,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn no_algorithm_allocates_after_data_new() {
-    for arm in ["panda", "ur5", "xarm7", "paper"] {
+    for arm in ["panda", "ur5", "xarm7", "paper", "xarm7_continuous"] {
         let fx = common::load_fixture(arm);
         let mut model = common::model_for(
             &fx.urdf,

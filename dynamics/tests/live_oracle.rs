@@ -158,7 +158,7 @@ fn live_pinocchio_agrees_on_new_random_states() {
                 .as_nanos() as u64
         });
     let mut rng = Rng(seed);
-    let arms = ["panda", "ur5", "xarm7", "paper"];
+    let arms = ["panda", "ur5", "xarm7", "paper", "xarm7_continuous"];
     let mut models = Vec::new();
     let mut request = Vec::new();
     for arm in arms {

@@ -79,3 +79,22 @@ fn xarm7_matches_pinocchio_fixtures() {
 fn paper_arm_matches_pinocchio_fixtures() {
     check_arm("paper");
 }
+
+/// Continuous joints: one angle for us, (cos q, sin q) for Pinocchio (the
+/// fixture script converts); the xArm7 with four joints made continuous.
+#[test]
+fn continuous_joints_match_pinocchio_fixtures() {
+    let fx = load_fixture("xarm7_continuous");
+    let model = model_for(
+        &fx.urdf,
+        &fx.tip,
+        &fx.armature,
+        fx.payload.as_ref(),
+        fx.gravity,
+    );
+    for j in [0, 2, 4, 6] {
+        let l = model.joints()[j].limits;
+        assert_eq!((l.lower, l.upper), (f64::NEG_INFINITY, f64::INFINITY));
+    }
+    check_arm("xarm7_continuous");
+}

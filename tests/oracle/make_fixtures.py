@@ -37,26 +37,51 @@ ARMS = {
     "xarm7": {"tip": "link_eef", "armature": [0.0] * 7, "payload": None},
     "paper": {"tip": "tip", "armature": [0.625, 0.625],
               "payload": {"mass": 2.0, "com": [0.0, 0.0, 0.0], "inertia": [0.0] * 6}},
+    # continuous joints (one angle for us, (cos, sin) for Pinocchio): the xArm7
+    # with its four unlimited-range joints made continuous, written below
+    "xarm7_continuous": {"tip": "link_eef", "armature": [0.05] * 7,
+                         "payload": {"mass": 0.5, "com": [0.0, 0.0, 0.05], "inertia": [0.0] * 6},
+                         "urdf": "dynamics/tests/fixtures/xarm7_continuous.urdf"},
 }
+CONTINUOUS = ["joint1", "joint3", "joint5", "joint7"]
+
+
+def write_continuous_xarm():
+    text = (ROOT / "robots" / "xarm7.urdf").read_text()
+    for j in CONTINUOUS:
+        old = f'<joint name="{j}" type="revolute">'
+        assert old in text, old
+        text = text.replace(old, f'<joint name="{j}" type="continuous">')
+    text = text.replace("<robot ", "<!-- robots/xarm7.urdf with joint1, joint3, joint5, joint7 made "
+                        "continuous by tests/oracle/make_fixtures.py -->\n<robot ", 1)
+    (OUT / "xarm7_continuous.urdf").write_text(text)
 
 
 def draw(model, rng):
-    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
-    lo = np.where(np.isfinite(lo), lo, -np.pi)
-    hi = np.where(np.isfinite(hi), hi, np.pi)
+    """One angle per joint within its limits (a continuous joint: in ±pi)."""
+    lo, hi = [], []
+    for j in model.joints[1:]:
+        if j.nq == 2:
+            lo.append(-np.pi)
+            hi.append(np.pi)
+        else:
+            lo.append(model.lowerPositionLimit[j.idx_q])
+            hi.append(model.upperPositionLimit[j.idx_q])
     vmax = np.minimum(model.velocityLimit, 10.0)
     q = rng.uniform(lo, hi)
     qd = rng.uniform(-vmax, vmax)
     qdd = rng.uniform(-10.0, 10.0, model.nv)
     # ABA's input: the torque of another random acceleration
-    tau_in = pin.rnea(model, model.createData(), q, qd, rng.uniform(-10.0, 10.0, model.nv))
+    tau_in = pin.rnea(model, model.createData(), oracle.config(model, q), qd,
+                      rng.uniform(-10.0, 10.0, model.nv))
     return q, qd, qdd, tau_in
 
 
 def main():
     OUT.mkdir(parents=True, exist_ok=True)
+    write_continuous_xarm()
     for seed, (name, arm) in enumerate(ARMS.items(), start=1):
-        urdf = f"robots/{name}.urdf"
+        urdf = arm.get("urdf", f"robots/{name}.urdf")
         gravity = [0.0, 0.0, -9.81]
         model = oracle.build(str(ROOT / urdf), arm["tip"], arm["armature"], arm["payload"], gravity)
         rng = np.random.default_rng(seed)

@@ -13,8 +13,6 @@ def build(urdf, tip, armature, payload, gravity):
     by frame `tip` (mass, com in the tip frame, inertia about the com as
     [ixx, ixy, ixz, iyy, iyz, izz])."""
     model = pin.buildModelFromUrdf(urdf)
-    if model.nq != model.nv:
-        raise SystemExit(f"{urdf}: nq {model.nq} != nv {model.nv} (continuous joints need cos/sin)")
     model.armature = np.asarray(armature, dtype=float)
     model.gravity.linear = np.asarray(gravity, dtype=float)
     if payload and payload["mass"] > 0.0:
@@ -33,10 +31,22 @@ def parameters(model):
     return np.concatenate([model.inertias[i].toDynamicParameters() for i in range(1, model.njoints)])
 
 
+def config(model, q):
+    """Our configuration (one angle per joint) as Pinocchio's: a continuous
+    joint is (cos q, sin q) there."""
+    out = []
+    for j in model.joints[1:]:
+        x = float(q[j.idx_v])
+        out += [np.cos(x), np.sin(x)] if j.nq == 2 else [x]
+    return np.array(out)
+
+
 def answer(model, q, qd, qdd, tau_in):
-    """Everything the fixtures hold for one state, as plain lists."""
+    """Everything the fixtures hold for one state, as plain lists. `q` is ours
+    (one number per joint)."""
     d = model.createData()
     q, qd, qdd, tau_in = (np.asarray(x, dtype=float) for x in (q, qd, qdd, tau_in))
+    q = config(model, q)
     m = pin.crba(model, d, q)
     m = np.triu(m) + np.triu(m, 1).T  # older versions fill the upper triangle only
     tau = pin.rnea(model, d, q, qd, qdd).copy()
