@@ -57,7 +57,7 @@ raw_type!(RawTorque, TorqueCommand, "arm::TorqueCommand.v1");
 // ControlRequest is 4-aligned: the stand-in must not ask for more.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("arm::ControlRequest.v2")]
+#[type_name("arm::ControlRequest.v3")]
 struct RawRequest {
     _align: [u32; 0],
     bytes: [u8; core::mem::size_of::<ControlRequest>()],
@@ -66,6 +66,31 @@ const _: () = assert!(
     core::mem::size_of::<RawRequest>() == core::mem::size_of::<ControlRequest>()
         && core::mem::align_of::<RawRequest>() <= core::mem::align_of::<ControlRequest>()
 );
+
+/// The stand-ins carry their real type's name by hand (the derive takes a
+/// literal); a layout bump in `ipc-types` that is not repeated here would make
+/// every raw port fail to open with `Incompatible...Type`. Checked at start,
+/// so the tool names the stale stand-in instead.
+fn check_stand_in_names() -> Result<(), String> {
+    // SAFETY: `type_name` only returns a static string (it is `unsafe` in
+    // iceoryx2's trait because implementors promise its uniqueness).
+    let pairs = unsafe {
+        [
+            (RawState::type_name(), JointState::type_name()),
+            (RawSetpoint::type_name(), Setpoint::type_name()),
+            (RawTorque::type_name(), TorqueCommand::type_name()),
+            (RawRequest::type_name(), ControlRequest::type_name()),
+        ]
+    };
+    for (raw, real) in pairs {
+        if raw != real {
+            return Err(format!(
+                "hostile-peer: stand-in type name {raw:?} is not the real type's {real:?}"
+            ));
+        }
+    }
+    Ok(())
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
 enum Service {
@@ -136,6 +161,10 @@ fn main() -> ExitCode {
     shutdown::install();
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
+    if let Err(e) = check_stand_in_names() {
+        eprintln!("{e}");
+        return ExitCode::from(2);
+    }
     let r = match cli.cmd {
         Cmd::Fuzz {
             namespace,
