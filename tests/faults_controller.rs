@@ -797,6 +797,7 @@ fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
         closest > period / 2,
         "two ticks {closest} ns apart: a burst to catch up"
     );
+    let alarms = s["alarms"].as_array().unwrap();
     assert_eq!(alarms.len(), 1, "{s}");
     assert!(
         alarms[0]["fault"].as_str().unwrap().contains("overran"),
