@@ -170,7 +170,9 @@ fn when_plant_is_killed_controller_holds_once_the_state_latch_has_passed() {
             "the dead plant's node was not cleaned: {plant_left:?}"
         );
         assert!(
-            sys.ctrl.log_text().contains("removed the resources of 1 dead node(s)"),
+            sys.ctrl
+                .log_text()
+                .contains("removed the resources of 1 dead node(s)"),
             "the supervisor did not say it cleaned: {}",
             sys.ctrl.log_text()
         );
@@ -561,7 +563,12 @@ fn duplicated_and_out_of_order_setpoints_are_ignored_and_counted_as_not_newer() 
         "controller-daemon",
         &with_args(
             &c,
-            &["--status-interval", "0", "--summary-json", summary.to_str().unwrap()],
+            &[
+                "--status-interval",
+                "0",
+                "--summary-json",
+                summary.to_str().unwrap(),
+            ],
         ),
         dir.path("ctrl.log"),
     );
@@ -599,7 +606,10 @@ fn duplicated_and_out_of_order_setpoints_are_ignored_and_counted_as_not_newer() 
     stop_ok(&mut ctrl, T);
     stop_ok(&mut plant, T);
     let s = read_json(&summary);
-    println!("injector sent {sent} ({bad} not newer): {}", s["rejected_setpoints"]);
+    println!(
+        "injector sent {sent} ({bad} not newer): {}",
+        s["rejected_setpoints"]
+    );
     assert_eq!(s["rejected_setpoints"]["not_newer"], bad, "{s}");
     assert_eq!(s["rejected_setpoints"]["non_finite"], 0, "{s}");
     assert_eq!(s["rejected_setpoints"]["other_stream"], 0, "{s}");
@@ -677,12 +687,20 @@ fn a_torque_request_of_1e9_comes_out_bounded() {
             j + 1
         );
         // the request reached the limiter: saturated at tau_max from some tick on
-        assert_eq!(max, tau_max[j], "joint {}: the 1e9 request never arrived", j + 1);
+        assert_eq!(
+            max,
+            tau_max[j],
+            "joint {}: the 1e9 request never arrived",
+            j + 1
+        );
         let steepest = taus
             .windows(2)
             .map(|w| (tau(&w[1]) - tau(&w[0])).abs())
             .fold(0.0, f64::max);
-        println!("joint {}: |tau| <= {max} N m, steepest step {steepest} N m", j + 1);
+        println!(
+            "joint {}: |tau| <= {max} N m, steepest step {steepest} N m",
+            j + 1
+        );
         // the slew limit held on every tick, and was reached (the step to
         // saturation takes several ticks)
         assert!(
@@ -737,7 +755,11 @@ fn a_tracking_error_beyond_tolerance_aborts_the_trajectory_and_holds() {
         .skip(1)
         .map(|l| {
             let v: Vec<&str> = l.split(',').collect();
-            (v[0].parse().unwrap(), v[1].parse().unwrap(), v[2].parse().unwrap())
+            (
+                v[0].parse().unwrap(),
+                v[1].parse().unwrap(),
+                v[2].parse().unwrap(),
+            )
         })
         .collect();
     let latch = s["safe_states"][0]["tick"].as_u64().unwrap() as usize;
@@ -792,7 +814,10 @@ fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
         "after the slow law: {} ticks, {overran} after an overrun, closest wakes {closest} ns apart",
         slow.len()
     );
-    assert!(overran >= 5, "only {overran} overruns seen in the telemetry");
+    assert!(
+        overran >= 5,
+        "only {overran} overruns seen in the telemetry"
+    );
     assert!(
         closest > period / 2,
         "two ticks {closest} ns apart: a burst to catch up"

@@ -61,8 +61,8 @@ fn a_foxglove_client_subscribes_to_telemetry_and_gets_live_messages_with_our_sch
     wait_for("the bridge's port", Duration::from_secs(30), || {
         port_of(&bridge.log_text()).is_some() || !bridge.alive()
     });
-    let port = port_of(&bridge.log_text())
-        .unwrap_or_else(|| panic!("no port: {}", bridge.log_text()));
+    let port =
+        port_of(&bridge.log_text()).unwrap_or_else(|| panic!("no port: {}", bridge.log_text()));
 
     let mut req = format!("ws://127.0.0.1:{port}")
         .into_client_request()

@@ -238,7 +238,11 @@ fn after_sigkill_of_the_daemon_during_a_request_cleanup_finds_nothing_and_a_new_
     let (code, out, err) = armctl(&["cleanup", "--namespace", &ns, "--json"]);
     assert_eq!(code, 0, "cleanup: {out} {err}");
     let j: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-    assert_eq!((j["removed"].as_u64(), j["failed"].as_u64()), (Some(0), Some(0)), "{j}");
+    assert_eq!(
+        (j["removed"].as_u64(), j["failed"].as_u64()),
+        (Some(0), Some(0)),
+        "{j}"
+    );
     assert!(err.contains("no dead node to remove"), "{err}");
     ex.assert_nothing_left("after armctl cleanup");
     // A new daemon starts in the namespace without manual steps.
@@ -256,7 +260,11 @@ fn after_sigkill_of_the_daemon_during_a_request_cleanup_finds_nothing_and_a_new_
     let (code, out, err) = armctl(&["cleanup", "--namespace", &ns, "--json"]);
     assert_eq!(code, 3, "cleanup after a crash: {out} {err}");
     let j: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-    assert_eq!((j["removed"].as_u64(), j["failed"].as_u64()), (Some(1), Some(0)), "{j}");
+    assert_eq!(
+        (j["removed"].as_u64(), j["failed"].as_u64()),
+        (Some(1), Some(0)),
+        "{j}"
+    );
     assert_eq!(j["services_left"].as_array().map(Vec::len), Some(0), "{j}");
     assert!(err.contains("removed 1 dead node(s), 0 failed"), "{err}");
     ex.assert_nothing_left("after armctl cleanup removed the crashed daemon");

@@ -389,7 +389,10 @@ fn the_bumpless_table_of_the_readme_end_to_end_with_blend_ticks() {
             "blend {blend}: the README's row"
         );
         if blend == "0" {
-            assert_eq!(to, "nn-nonmodel", "the largest step is the one to nn-nonmodel");
+            assert_eq!(
+                to, "nn-nonmodel",
+                "the largest step is the one to nn-nonmodel"
+            );
         }
         got.push((largest, f(&s, "i2")));
     }
@@ -400,7 +403,11 @@ fn the_bumpless_table_of_the_readme_end_to_end_with_blend_ticks() {
         removed * 100.0,
         cost * 100.0
     );
-    assert_eq!(format!("{:.0}", removed * 100.0), "95", "README: removes 95 %");
+    assert_eq!(
+        format!("{:.0}", removed * 100.0),
+        "95",
+        "README: removes 95 %"
+    );
     assert_eq!(format!("{:+.1}", cost * 100.0), "+0.7", "README: I2 +0.7 %");
     ex.assert_nothing_left("after the three runs");
 }

@@ -213,4 +213,3 @@ fn sigint_in_every_phase_of_a_launch_stops_in_order_exits_0_and_leaves_nothing()
         sigint_in(&ex, &bin("arm-launch"), &[], false, phase);
     }
 }
-

@@ -164,8 +164,8 @@ impl Leftovers {
                     .iter()
                     .map(|f| format!("{name}/{}", f.file_name().to_string_lossy()))
                     .collect();
-                let details = std::fs::read_to_string(e.path().join("iox2_node.details"))
-                    .unwrap_or_default();
+                let details =
+                    std::fs::read_to_string(e.path().join("iox2_node.details")).unwrap_or_default();
                 node_entry(&mut nodes, &name).pid = field(&details, "process")
                     .and_then(|p| p.parse().ok())
                     .unwrap_or(0);
@@ -261,7 +261,10 @@ fn remove_stale_domains() {
     let root_tag = format!("iceoryx2-{uid}-{DOMAIN_TAG}");
     let shm_tag = format!("iox2_{uid}_{DOMAIN_TAG}");
     let pid_after = |rest: &str| -> Option<u32> {
-        rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+        rest.split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse()
+            .ok()
     };
     for e in entries(Path::new("/dev/shm")) {
         let name = e.file_name().to_string_lossy().into_owned();

@@ -238,14 +238,23 @@ fn a_lost_output_fails_armctl_summary_and_the_launcher() {
     );
     let st = l.wait_ok(T);
     let log = l.log_text();
-    assert!(!st.success(), "the launcher exited 0 after losing output:\n{log}");
-    assert!(log.contains("OUTPUT LOST") && log.contains("/dev/full"), "{log}");
+    assert!(
+        !st.success(),
+        "the launcher exited 0 after losing output:\n{log}"
+    );
+    assert!(
+        log.contains("OUTPUT LOST") && log.contains("/dev/full"),
+        "{log}"
+    );
     let m = read_json(&merged);
     assert_eq!(m["outputs_failed"][0]["path"], "/dev/full", "{m}");
     // armctl summary alone says the same with its exit status
     let ctrl = dir.path("run/controller.json");
     let (code, out, err) = armctl(&["summary", "--controller", ctrl.to_str().unwrap()]);
-    assert_eq!(code, 1, "armctl summary of a run that lost output: {out} {err}");
+    assert_eq!(
+        code, 1,
+        "armctl summary of a run that lost output: {out} {err}"
+    );
     assert!(out.contains("OUTPUT LOST"), "{out}");
 }
 

@@ -464,10 +464,13 @@ fn a_second_well_formed_torque_stream_beside_a_live_controller_is_rejected_as_an
     assert_eq!(p["joint_limit"], serde_json::Value::Null, "{p}");
 }
 
-/// Records every joint state of a namespace (plant stamp, q̇) in a thread.
+/// A joint state as (plant stamp, q̇).
+type StampedQd = (u64, [f64; 2]);
+
+/// Records every joint state of a namespace in a thread.
 struct StateLog {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    handle: Option<std::thread::JoinHandle<Vec<(u64, [f64; 2])>>>,
+    handle: Option<std::thread::JoinHandle<Vec<StampedQd>>>,
 }
 
 impl StateLog {
@@ -490,13 +493,14 @@ impl StateLog {
             }
             v
         });
-        rx.recv_timeout(Duration::from_secs(10)).expect("state log started");
+        rx.recv_timeout(Duration::from_secs(10))
+            .expect("state log started");
         Self {
             stop,
             handle: Some(handle),
         }
     }
-    fn finish(mut self) -> Vec<(u64, [f64; 2])> {
+    fn finish(mut self) -> Vec<StampedQd> {
         self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
         self.handle.take().unwrap().join().unwrap()
     }
@@ -514,10 +518,8 @@ fn past_the_command_latch_the_plant_brakes_when_a_brake_is_configured() {
         let test = format!("brake{b}");
         let ns = namespace(&test);
         let dir = Scratch::new(&test);
-        let cfg = scenario::CANONICAL_TOML.replace(
-            "brake_damping = 0.0",
-            &format!("brake_damping = {b:?}"),
-        );
+        let cfg = scenario::CANONICAL_TOML
+            .replace("brake_damping = 0.0", &format!("brake_damping = {b:?}"));
         std::fs::write(dir.path("cfg.toml"), cfg).unwrap();
         let summary = dir.path("plant.json");
         let mut plant = Proc::spawn(
@@ -541,8 +543,18 @@ fn past_the_command_latch_the_plant_brakes_when_a_brake_is_configured() {
         let (st, out) = run_to_end(
             "fault-inject",
             &[
-                "--namespace", &ns, "--topic", "torque", "--fault", "valid", "--value", "50",
-                "--duration", "1.0", "--delay", "0.3",
+                "--namespace",
+                &ns,
+                "--topic",
+                "torque",
+                "--fault",
+                "valid",
+                "--value",
+                "50",
+                "--duration",
+                "1.0",
+                "--delay",
+                "0.3",
             ],
             T,
         );

@@ -303,7 +303,9 @@ fn a_realtime_recording_stopped_by_sigint_is_a_complete_mcap_file() {
     );
     // Until the controller has run a second of ticks (bounded).
     wait_for_daemon(&ns, Duration::from_secs(30));
-    wait_for("1000 ticks", Duration::from_secs(30), || tick_of(&ns) > 1000);
+    wait_for("1000 ticks", Duration::from_secs(30), || {
+        tick_of(&ns) > 1000
+    });
     launch.signal(libc::SIGINT);
     let status = launch.wait_ok(Duration::from_secs(60));
     let text = std::fs::read_to_string(dir.path("launch.log")).unwrap();

@@ -125,13 +125,20 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
     wait_for("the remote armctl's first sample", T, || {
         tele.log_text().contains("\"tick\"")
     });
-    assert!(tele.alive(), "it ended before the check: {}", tele.log_text());
+    assert!(
+        tele.alive(),
+        "it ended before the check: {}",
+        tele.log_text()
+    );
     let mine: Vec<_> = Leftovers::now()
         .nodes
         .into_iter()
         .filter(|n| n.pid == tele_pid)
         .collect();
-    assert!(mine.is_empty(), "the remote armctl created an iceoryx2 node: {mine:?}");
+    assert!(
+        mine.is_empty(),
+        "the remote armctl created an iceoryx2 node: {mine:?}"
+    );
     let open: Vec<String> = std::fs::read_dir(format!("/proc/{tele_pid}/fd"))
         .unwrap()
         .flatten()
@@ -139,7 +146,10 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
         .map(|p| p.display().to_string())
         .filter(|p| p.starts_with("/dev/shm/"))
         .collect();
-    assert!(open.is_empty(), "the remote armctl has shared memory open: {open:?}");
+    assert!(
+        open.is_empty(),
+        "the remote armctl has shared memory open: {open:?}"
+    );
     assert!(tele.wait_ok(T).success(), "{}", tele.log_text());
     let ticks: Vec<u64> = tele
         .log_text()

@@ -183,7 +183,8 @@ pub fn sigint_in(ex: &Exclusive, program: &Path, pre_args: &[&str], probe: bool,
         }
     }
     let sent_ns = rt_timing::now_ns();
-    let probe_alive = probe_pid.is_some_and(|p| std::path::Path::new(&format!("/proc/{p}")).exists());
+    let probe_alive =
+        probe_pid.is_some_and(|p| std::path::Path::new(&format!("/proc/{p}")).exists());
     l.signal(libc::SIGINT);
     let st = l.wait_ok(Duration::from_secs(30));
     let log = l.log_text();
@@ -209,13 +210,19 @@ pub fn sigint_in(ex: &Exclusive, program: &Path, pre_args: &[&str], probe: bool,
             }
         }
         Phase::Starting => {
-            assert!(started && log.contains("stopping (signal)"), "{what}:\n{log}");
+            assert!(
+                started && log.contains("stopping (signal)"),
+                "{what}:\n{log}"
+            );
             // Before tick 0: no tick ran (a summary, if the daemon got as
             // far as writing one, has none).
             if out_dir.join("controller.json").is_file() {
                 assert_eq!(summary()["ticks"], 0, "{what}: {}", summary());
             } else {
-                assert!(log.contains("stopped before the run started"), "{what}:\n{log}");
+                assert!(
+                    log.contains("stopped before the run started"),
+                    "{what}:\n{log}"
+                );
             }
         }
         Phase::BeforeTick0 => {
@@ -237,6 +244,9 @@ pub fn sigint_in(ex: &Exclusive, program: &Path, pre_args: &[&str], probe: bool,
     }
     eprintln!(
         "{what}: hit; {}",
-        log.lines().rev().find(|l| !l.starts_with("logs:")).unwrap_or("")
+        log.lines()
+            .rev()
+            .find(|l| !l.starts_with("logs:"))
+            .unwrap_or("")
     );
 }

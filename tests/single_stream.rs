@@ -151,9 +151,11 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
     let kill_ns = kill9_at(&mut sys.plant);
     let last_old_ns = watch.last_fresh_ns();
     sys.plant.restart();
-    wait_for("the new plant's first state", Duration::from_secs(10), || {
-        watch.last_fresh_ns() > kill_ns
-    });
+    wait_for(
+        "the new plant's first state",
+        Duration::from_secs(10),
+        || watch.last_fresh_ns() > kill_ns,
+    );
     let first_new_ns = watch.last_fresh_ns();
     let early = (last_old_ns + latch_ns).saturating_sub(first_new_ns);
     println!(
@@ -173,7 +175,9 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
     });
     // The new plant's states are used from the takeover on.
     wait_for("a takeover", Duration::from_secs(5), || {
-        status(&ns)["takeovers"].as_array().is_some_and(|t| !t.is_empty())
+        status(&ns)["takeovers"]
+            .as_array()
+            .is_some_and(|t| !t.is_empty())
     });
     let s = status(&ns);
     assert_eq!(
@@ -200,8 +204,16 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
         .iter()
         .filter(|r| r.flags & TELEMETRY_TAKEOVER != 0)
         .collect();
-    assert_eq!(flagged.len(), 1, "takeover flags {:?}", flagged.iter().map(|r| r.tick).collect::<Vec<_>>());
-    let i_take = tele.iter().position(|r| r.flags & TELEMETRY_TAKEOVER != 0).unwrap();
+    assert_eq!(
+        flagged.len(),
+        1,
+        "takeover flags {:?}",
+        flagged.iter().map(|r| r.tick).collect::<Vec<_>>()
+    );
+    let i_take = tele
+        .iter()
+        .position(|r| r.flags & TELEMETRY_TAKEOVER != 0)
+        .unwrap();
     assert!(
         tele[i_old..i_take].iter().all(|r| r.state_seq == old_seq),
         "a state of the new plant was used before the takeover"
@@ -300,12 +312,17 @@ fn a_new_stream_is_followed_only_at_its_third_increasing_sample_past_the_latch()
     // seq 500, 501, 501 (a repeat), 502: never three increasing in a row.
     for seq in [500, 501, 501, 502] {
         send_state(&new, seq, 2);
-        wait_for(&format!("state {seq} counted"), Duration::from_secs(5), || {
-            counters().0 > other
-        });
+        wait_for(
+            &format!("state {seq} counted"),
+            Duration::from_secs(5),
+            || counters().0 > other,
+        );
         let (o, t) = counters();
         assert_eq!(o, other + 1, "state {seq}");
-        assert_eq!(t, 0, "followed at state {seq}: before its third increasing sample");
+        assert_eq!(
+            t, 0,
+            "followed at state {seq}: before its third increasing sample"
+        );
         other = o;
     }
     // 503: the third increasing sample in a row (501, 502, 503).
@@ -313,7 +330,10 @@ fn a_new_stream_is_followed_only_at_its_third_increasing_sample_past_the_latch()
     wait_for("the takeover", Duration::from_secs(5), || counters().1 == 1);
     assert_eq!(counters().0, other, "the third sample was refused");
     let s = status(&ns);
-    assert_eq!(s["safe_state"], "stale_state", "a takeover is no reset: {s}");
+    assert_eq!(
+        s["safe_state"], "stale_state",
+        "a takeover is no reset: {s}"
+    );
     drop((old, new, ev, svc, node));
     stop_ok(&mut sys.ctrl, Duration::from_secs(10));
     let c = sys.controller_summary();

@@ -202,7 +202,10 @@ fn plant_refuses_a_joint_state_service_with_an_incompatible_layout() {
 /// with another layout: refused at start, naming the layout and the service.
 fn assert_layout_refused(bin_name: &str, ns: &str, service: &str) {
     let (st, out) = run_to_end(bin_name, &["--namespace", ns, "--duration", "1"], T);
-    assert!(!st.success(), "{bin_name} accepted a foreign layout of {service}:\n{out}");
+    assert!(
+        !st.success(),
+        "{bin_name} accepted a foreign layout of {service}:\n{out}"
+    );
     assert!(
         out.contains("incompatible message layout") && out.contains(service),
         "{bin_name}: {out}"
@@ -361,7 +364,10 @@ fn plant_killed_and_restarted_ten_times_while_controller_and_trajectory_run_work
         // let it run a little, then crash it
         std::thread::sleep(Duration::from_millis(150 + 37 * i as u64));
         kill9(&mut p);
-        ex.assert_node_of(*killed.last().unwrap(), &format!("after plant {i}'s SIGKILL"));
+        ex.assert_node_of(
+            *killed.last().unwrap(),
+            &format!("after plant {i}'s SIGKILL"),
+        );
     }
     let summary = dir.path("plant-final.json");
     let mut p = Proc::spawn(

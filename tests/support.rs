@@ -752,7 +752,8 @@ impl StateWatch {
     /// The instant (`rt_timing::now_ns`) of the last poll that saw a new
     /// state (0 before any).
     pub fn last_fresh_ns(&self) -> u64 {
-        self.last_fresh_ns.load(std::sync::atomic::Ordering::Relaxed)
+        self.last_fresh_ns
+            .load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// Polls so far that saw a new state.

@@ -87,13 +87,35 @@ fn ct_exact_in_lockstep_matches_the_closed_form_within_2_percent_and_the_readme_
     let sci = |x: f64| format!("{x:.3e}");
     let pct = |x: f64, c: f64, d: usize| format!("{:+.d$} %", (x / c - 1.0) * 100.0);
     let table = [
-        ("closed form", sci(cf[0]), sci(cf[1]), "8.422e-5", "8.225e-5"),
-        ("ct-exact", sci(f(&s, "i1")), sci(f(&s, "i2")), "8.423e-5", "8.176e-5"),
-        ("ct-nominal", sci(f(&n, "i1")), sci(f(&n, "i2")), "2.114e-4", "3.502e-3"),
+        (
+            "closed form",
+            sci(cf[0]),
+            sci(cf[1]),
+            "8.422e-5",
+            "8.225e-5",
+        ),
+        (
+            "ct-exact",
+            sci(f(&s, "i1")),
+            sci(f(&s, "i2")),
+            "8.423e-5",
+            "8.176e-5",
+        ),
+        (
+            "ct-nominal",
+            sci(f(&n, "i1")),
+            sci(f(&n, "i2")),
+            "2.114e-4",
+            "3.502e-3",
+        ),
     ];
     for (row, i1, i2, want1, want2) in &table {
         println!("{row}: I1 {i1}, I2 {i2}");
-        assert_eq!((i1.as_str(), i2.as_str()), (*want1, *want2), "README ground truth, {row}");
+        assert_eq!(
+            (i1.as_str(), i2.as_str()),
+            (*want1, *want2),
+            "README ground truth, {row}"
+        );
     }
     // and the row's comparisons, as printed
     assert_eq!(pct(f(&s, "i1"), cf[0], 2), "+0.01 %");

@@ -42,7 +42,6 @@ fn free_port() -> anyhow::Result<u16> {
         .port())
 }
 
-
 fn measure(cli: &Cli) -> anyhow::Result<row::Row> {
     use launcher::{BinDir, Mode, Pinning, Stdout, SystemBuilder};
     let ns = format!("bench-remote-{}", std::process::id());

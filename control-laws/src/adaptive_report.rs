@@ -41,13 +41,11 @@ fn the_printed_sign_of_eq_13_is_held_in_the_box_corner_and_tracks_poorly() {
     for (k, (got, want)) in th.iter().zip(corner).enumerate() {
         assert!((got - want).abs() < 1e-6, "θ̂[{k}] = {got}, not {want}");
     }
-    for j in 0..2 {
+    for (j, (got, derived)) in i.iter().zip(derived.i.iter()).enumerate() {
         assert!(
-            i[j] > 1e3 * derived.i[j],
-            "I{} = {} with the printed sign, {} with the derived one",
+            *got > 1e3 * derived,
+            "I{} = {got} with the printed sign, {derived} with the derived one",
             j + 1,
-            i[j],
-            derived.i[j]
         );
     }
 }

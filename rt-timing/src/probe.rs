@@ -85,6 +85,9 @@ mod tests {
         // 50 periods, fewer if the machine stalled (skipped, never burst):
         // at most one wake per period that passed, and at least one.
         let periods = (took.as_secs_f64() * 1000.0).ceil() as u64;
-        assert!(r.wakes >= 1 && r.wakes <= 50.min(periods), "{r:?} in {took:?}");
+        assert!(
+            r.wakes >= 1 && r.wakes <= 50.min(periods),
+            "{r:?} in {took:?}"
+        );
     }
 }

@@ -73,7 +73,7 @@ struct NanTicks {
 impl NanTicks {
     fn contains(&self, tick: u64) -> bool {
         tick >= self.from
-            && (tick - self.from) % self.every == 0
+            && (tick - self.from).is_multiple_of(self.every)
             && (tick - self.from) / self.every < self.count
     }
 }

@@ -318,19 +318,37 @@ fn a_non_finite_setpoint_is_refused() {
 #[test]
 fn a_setpoint_not_newer_than_the_streams_newest_is_refused_until_a_new_stream() {
     let (mut c, _) = core(Fake::new("a", [0.0, 0.0]), None);
-    assert_eq!(c.offer_setpoint(setpoint(5, [0.1, 0.0])), SetpointOffer::Accepted);
-    assert_eq!(c.offer_setpoint(setpoint(6, [0.2, 0.0])), SetpointOffer::Accepted);
+    assert_eq!(
+        c.offer_setpoint(setpoint(5, [0.1, 0.0])),
+        SetpointOffer::Accepted
+    );
+    assert_eq!(
+        c.offer_setpoint(setpoint(6, [0.2, 0.0])),
+        SetpointOffer::Accepted
+    );
     // a duplicate: dropped
-    assert_eq!(c.offer_setpoint(setpoint(6, [9.0, 0.0])), SetpointOffer::NotNewer);
+    assert_eq!(
+        c.offer_setpoint(setpoint(6, [9.0, 0.0])),
+        SetpointOffer::NotNewer
+    );
     // a tick one ring ahead takes 6's slot; the old tick 6 arriving late
     // again must not take it back from the tick to come
     let ahead = 6 + SETPOINT_SLOTS as u64;
-    assert_eq!(c.offer_setpoint(setpoint(ahead, [0.3, 0.0])), SetpointOffer::Accepted);
-    assert_eq!(c.offer_setpoint(setpoint(6, [9.0, 0.0])), SetpointOffer::NotNewer);
+    assert_eq!(
+        c.offer_setpoint(setpoint(ahead, [0.3, 0.0])),
+        SetpointOffer::Accepted
+    );
+    assert_eq!(
+        c.offer_setpoint(setpoint(6, [9.0, 0.0])),
+        SetpointOffer::NotNewer
+    );
     assert!(c.has_setpoint(ahead) && !c.has_setpoint(6));
     // a new publisher numbers its own stream
     c.new_setpoint_stream();
-    assert_eq!(c.offer_setpoint(setpoint(7, [0.4, 0.0])), SetpointOffer::Accepted);
+    assert_eq!(
+        c.offer_setpoint(setpoint(7, [0.4, 0.0])),
+        SetpointOffer::Accepted
+    );
 }
 
 #[test]
