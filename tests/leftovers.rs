@@ -128,12 +128,12 @@ impl Exclusive {
 }
 
 /// One node's files in the root: its directory (`nodes/<id>/`, with
-/// `iox2_node.details`, service and port tags) and its monitor files
-/// (`nodes/iox2_<id>.node_monitor*`).
+/// `<prefix>node.details`, service and port tags) and its monitor files
+/// (`nodes/<prefix><id>.node_monitor*`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct NodeFiles {
     pub id: String,
-    /// From `iox2_node.details` (0 if it is missing or unreadable: a node
+    /// From `<prefix>node.details` (0 if it is missing or unreadable: a node
     /// half made).
     pub pid: u32,
     pub executable: String,
@@ -164,8 +164,12 @@ impl Leftovers {
                     .iter()
                     .map(|f| format!("{name}/{}", f.file_name().to_string_lossy()))
                     .collect();
-                let details =
-                    std::fs::read_to_string(e.path().join("iox2_node.details")).unwrap_or_default();
+                // `<prefix>node.details`: iceoryx2 prefixes every file name
+                let details = entries(&e.path())
+                    .iter()
+                    .find(|f| f.file_name().to_string_lossy().ends_with("node.details"))
+                    .and_then(|f| std::fs::read_to_string(f.path()).ok())
+                    .unwrap_or_default();
                 node_entry(&mut nodes, &name).pid = field(&details, "process")
                     .and_then(|p| p.parse().ok())
                     .unwrap_or(0);
@@ -173,9 +177,9 @@ impl Leftovers {
                     field(&details, "executable").unwrap_or_default();
                 node_entry(&mut nodes, &name).files.extend(files);
             } else {
-                // iox2_<id>.node_monitor, ..._owner_lock, ..._context
+                // <prefix><id>.node_monitor, ..._owner_lock, ..._context
                 let id = name
-                    .strip_prefix("iox2_")
+                    .strip_prefix(&ipc_types::iox_prefix())
                     .and_then(|r| r.split('.').next())
                     .unwrap_or(&name)
                     .to_string();

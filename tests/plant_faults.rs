@@ -539,7 +539,10 @@ fn past_the_command_latch_the_plant_brakes_when_a_brake_is_configured() {
             plant.log_text().contains("plant-sim: namespace ")
         });
         let log = StateLog::start(&ns);
-        // 50 N m on both joints for 1 s: the arm swings; then nothing
+        // 15 N m on both joints for 1 s, then nothing: the arm swings as a
+        // pendulum. (Below joint 2's largest gravity torque, about 22 N m:
+        // more, e.g. 50, drives it over the top into its joint limit, a
+        // safe state of its own.)
         let (st, out) = run_to_end(
             "fault-inject",
             &[
@@ -550,7 +553,7 @@ fn past_the_command_latch_the_plant_brakes_when_a_brake_is_configured() {
                 "--fault",
                 "valid",
                 "--value",
-                "50",
+                "15",
                 "--duration",
                 "1.0",
                 "--delay",

@@ -214,8 +214,19 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
         .iter()
         .position(|r| r.flags & TELEMETRY_TAKEOVER != 0)
         .unwrap();
+    // Once the old stream had gone silent (the first bridged tick after
+    // the kill: the kill lands a little after kill_ns), no new state was
+    // used until the takeover, although the new plant streamed meanwhile.
+    let i_silent = i_old
+        + tele[i_old..i_take]
+            .iter()
+            .position(|r| r.flags & TELEMETRY_STATE_BRIDGED != 0)
+            .expect("no bridged tick before the takeover");
+    let silent_seq = tele[i_silent].state_seq;
     assert!(
-        tele[i_old..i_take].iter().all(|r| r.state_seq == old_seq),
+        tele[i_silent..i_take]
+            .iter()
+            .all(|r| r.state_seq == silent_seq),
         "a state of the new plant was used before the takeover"
     );
     assert!(tele[i_take].state_seq > old_seq, "{:?}", tele[i_take]);
