@@ -109,10 +109,10 @@ fn parse_reply<T: serde::de::DeserializeOwned>(a: &Answer, what: &str) -> Option
 }
 
 /// The list as the daemon would give it, from a scenario file (the daemon
-/// builds it the same way, `api::List::of_registry`).
+/// builds it the same way, `api::List::new`).
 fn local_list(cfg: &scenario::ScenarioConfig) -> api::List {
-    api::List::of_registry(
-        |name| cfg.law_params(name),
+    api::List::new(
+        cfg.describe_laws(),
         api::Gains {
             kp: cfg.gains.kp,
             kv: cfg.gains.kv,

@@ -30,7 +30,7 @@ mod registry;
 pub mod slotine_li;
 pub mod spec;
 
-pub use registry::{build, find, parameters_markdown, REGISTRY};
+pub use registry::{build, describe, find, parameters_markdown, REGISTRY};
 pub use spec::{ConfigError, LawSpec};
 
 use arm_model::{ArmModel, Theta};
@@ -180,8 +180,9 @@ impl<T: Controller + ?Sized> Controller for &mut T {
     }
 }
 
-/// Most numbers any law's learned state has (the daemon preallocates this).
-pub const MAX_STATE: usize = 4096;
+/// Most numbers any law's learned state has (the daemon preallocates this;
+/// one learned-state message carries it).
+pub use vocab::MAX_STATE;
 
 /// Sequential writer/reader of a flat learned-state vector (no allocation).
 pub mod state_io {

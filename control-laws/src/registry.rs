@@ -69,9 +69,52 @@ pub fn parameters_markdown() -> String {
     out
 }
 
+/// Every law as it describes itself, each parameter with its value:
+/// `law_params(name)` (the scenario's `[laws.<name>]`) over the law's
+/// defaults. What `list` answers.
+pub fn describe(law_params: impl Fn(&str) -> toml::Table) -> Vec<vocab::LawDescription> {
+    REGISTRY
+        .iter()
+        .map(|l| {
+            let mut params = (l.defaults)();
+            params.extend(law_params(l.name));
+            vocab::LawDescription {
+                name: l.name,
+                summary: l.summary,
+                params: l
+                    .param_docs
+                    .iter()
+                    .map(|(key, doc)| vocab::ParamDescription {
+                        key,
+                        value: params.get(*key).map(|v| v.to_string()),
+                        doc,
+                    })
+                    .collect(),
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_description_lists_every_law_with_the_scenario_s_value_over_the_default() {
+        let mut over = toml::Table::new();
+        over.insert("lambda".into(), toml::Value::Float(9.5));
+        let d = describe(|name| if name == "slotine-li" { over.clone() } else { toml::Table::new() });
+        assert_eq!(d.len(), REGISTRY.len());
+        for (l, spec) in d.iter().zip(REGISTRY) {
+            assert_eq!(l.name, spec.name);
+            let keys: Vec<&str> = l.params.iter().map(|p| p.key).collect();
+            let docs: Vec<&str> = spec.param_docs.iter().map(|(k, _)| *k).collect();
+            assert_eq!(keys, docs, "{}: in the documentation's order", l.name);
+        }
+        let sl = d.iter().find(|l| l.name == "slotine-li").unwrap();
+        let lambda = sl.params.iter().find(|p| p.key == "lambda").unwrap();
+        assert_eq!(lambda.value.as_deref(), Some("9.5"));
+    }
 
     /// The defaults and the documented keys are the same set for every law:
     /// `armctl list` shows each parameter once, with its value.

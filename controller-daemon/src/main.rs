@@ -256,7 +256,7 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         Some(Ok(stats)) => stats,
         Some(Err(_)) => {
             s.unresponsive_threads.push("supervisor".into());
-            s.exit = "error: the supervisor thread panicked".into();
+            s.exit = scenario::Exit::Error("the supervisor thread panicked".into());
             return Ok(s);
         }
         None => {
@@ -266,10 +266,10 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
                 SUPERVISOR_STOP_GRACE.as_secs_f64()
             );
             s.unresponsive_threads.push("supervisor".into());
-            s.exit = format!(
-                "error: the supervisor thread did not answer within {} s after the run",
+            s.exit = scenario::Exit::Error(format!(
+                "the supervisor thread did not answer within {} s after the run",
                 SUPERVISOR_STOP_GRACE.as_secs_f64()
-            );
+            ));
             return Ok(s);
         }
     };

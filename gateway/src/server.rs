@@ -477,6 +477,41 @@ fn reply(q: &zenoh::query::Query, r: &Reply) {
 
 /// Where under `arm/<ns>/` a query asks, and as whom.
 #[derive(Debug, PartialEq, Eq)]
+/// Why a request was not forwarded (told to the sender, logged).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+enum Refused {
+    #[error("{0} is not forwarded by this gateway (it forwards only: {})", wire::forwarded_kinds())]
+    NotForwarded(String),
+    #[error("this gateway is read-only: start it with --allow-control (and --auth) to accept changes")]
+    ReadOnly,
+    #[error(
+        "a change needs an operator identity: send it on {key} as the user or certificate \
+         you authenticated with (`armctl --remote-auth FILE`)"
+    )]
+    NoOperator { key: String },
+    #[error("{0} is not an operator of this gateway")]
+    NotAnOperator(String),
+}
+
+/// Why a forwarded request reached no local server.
+#[derive(Debug, thiserror::Error)]
+enum SendError {
+    #[error("no controller daemon is running in namespace {0:?}")]
+    NoDaemon(String),
+    #[error("the controller daemon of namespace {0:?} is not serving")]
+    DaemonNotServing(String),
+    #[error("no plant is running in namespace {namespace:?} (no {service} service)")]
+    NoPlant { namespace: String, service: String },
+    #[error("no plant is serving in namespace {0:?}")]
+    PlantNotServing(String),
+    #[error(transparent)]
+    Open(#[from] ipc_types::IpcError),
+    #[error("cannot create client: {0}")]
+    Client(String),
+    #[error("cannot send: {0}")]
+    Send(String),
+}
+
 enum Asked {
     Stats,
     /// `control`: nobody in particular (read-only requests only).
@@ -545,7 +580,7 @@ impl Gateway {
         let who = format!("{who} (claims zid {})", esc(&req.zid));
         if let Err(why) = self.admit(&req, op.as_deref()) {
             log(&format!("REFUSED {what} from {who}: {why}"));
-            return reply(q, &refusal(&why));
+            return reply(q, &refusal(&why.to_string()));
         }
         let local = match req.to_local() {
             Ok(l) => l,
@@ -558,6 +593,7 @@ impl Gateway {
             Ok(f) => f,
             Err(reason) => {
                 log(&format!("NO ANSWER for {what} from {who}: {reason}"));
+                let reason = reason.to_string();
                 return reply(q, &Reply::NoAnswer { reason });
             }
         };
@@ -610,42 +646,31 @@ impl Gateway {
     }
 
     /// Whether this gateway forwards this request from this sender.
-    fn admit(&self, req: &Request, op: Option<&str>) -> Result<(), String> {
+    fn admit(&self, req: &Request, op: Option<&str>) -> Result<(), Refused> {
         if !req.on_allow_list() {
-            return Err(format!(
-                "{} is not forwarded by this gateway (it forwards only: {})",
-                esc(&req.kind),
-                wire::forwarded_kinds()
-            ));
+            return Err(Refused::NotForwarded(esc(&req.kind)));
         }
         if !req.changes_the_system() {
             return Ok(());
         }
         if !self.opts.allow_control {
-            return Err("this gateway is read-only: start it with --allow-control (and --auth) to accept changes".into());
+            return Err(Refused::ReadOnly);
         }
         match op {
-            None => Err(format!(
-                "a change needs an operator identity: send it on {} as the user or certificate \
-                 you authenticated with (`armctl --remote-auth FILE`)",
-                acl::op_key(self.ns.as_str(), "<name>")
-            )),
+            None => Err(Refused::NoOperator {
+                key: acl::op_key(self.ns.as_str(), "<name>"),
+            }),
             // zenoh's access control already kept everyone else off this key
-            Some(n) if !self.operators.contains(n) => {
-                Err(format!("{} is not an operator of this gateway", esc(n)))
-            }
+            Some(n) if !self.operators.contains(n) => Err(Refused::NotAnOperator(esc(n))),
             Some(_) => Ok(()),
         }
     }
 
-    fn send(&mut self, local: Local) -> Result<InFlight, String> {
+    fn send(&mut self, local: Local) -> Result<InFlight, SendError> {
         match local {
             Local::Control(r) => {
                 let Some(a) = &self.attached else {
-                    return Err(format!(
-                        "no controller daemon is running in namespace {:?}",
-                        self.ns.as_str()
-                    ));
+                    return Err(SendError::NoDaemon(self.ns.as_str().to_string()));
                 };
                 let sent = a.control.send_copy(r);
                 if let Some(w) = &a.wake {
@@ -653,20 +678,15 @@ impl Gateway {
                 }
                 match sent {
                     Ok(p) if p.number_of_server_connections() > 0 => Ok(InFlight::Control(p)),
-                    Ok(_) => Err(format!(
-                        "the controller daemon of namespace {:?} is not serving",
-                        self.ns.as_str()
-                    )),
-                    Err(e) => Err(format!("cannot send: {e:?}")),
+                    Ok(_) => Err(SendError::DaemonNotServing(self.ns.as_str().to_string())),
+                    Err(e) => Err(SendError::Send(format!("{e:?}"))),
                 }
             }
             Local::Plant(r) => self.plant_send(r).map(InFlight::Plant),
         }
     }
 
-    /// Sends to the plant's control service through the one kept client
-    /// (opened when a plant serves, dropped when it no longer does).
-    fn plant_send(&mut self, r: PlantRequest) -> Result<Pending<PlantRequest, PlantReply>, String> {
+    fn plant_send(&mut self, r: PlantRequest) -> Result<Pending<PlantRequest, PlantReply>, SendError> {
         use iceoryx2::prelude::PortFactory as _;
         let ns = &self.ns;
         if self
@@ -681,30 +701,26 @@ impl Gateway {
             // only a plant creates its service: opening it here would keep a
             // stopped plant's service alive
             if !ipc_types::services_left(ns).contains(&name) {
-                return Err(format!(
-                    "no plant is running in namespace {:?} (no {name} service)",
-                    ns.as_str()
-                ));
+                return Err(SendError::NoPlant {
+                    namespace: ns.as_str().to_string(),
+                    service: name,
+                });
             }
-            let svc =
-                ipc_types::plant_control_service(&self.node, ns).map_err(|e| e.to_string())?;
+            let svc = ipc_types::plant_control_service(&self.node, ns)?;
             let client = svc
                 .client_builder()
                 .create()
-                .map_err(|e| format!("cannot create client: {e:?}"))?;
+                .map_err(|e| SendError::Client(format!("{e:?}")))?;
             self.plant = Some(PlantPort { svc, client });
         }
         let p = self.plant.as_ref().expect("opened above");
         let pending = p
             .client
             .send_copy(r)
-            .map_err(|e| format!("cannot send: {e:?}"))?;
+            .map_err(|e| SendError::Send(format!("{e:?}")))?;
         if pending.number_of_server_connections() == 0 {
             self.plant = None;
-            return Err(format!(
-                "no plant is serving in namespace {:?}",
-                ns.as_str()
-            ));
+            return Err(SendError::PlantNotServing(ns.as_str().to_string()));
         }
         Ok(pending)
     }

@@ -319,28 +319,27 @@ pub struct List {
 }
 
 impl List {
-    /// Every law of the registry with its parameters (`law_params(name)`,
-    /// the scenario's `[laws.<name>]`, over the law's defaults) and their
-    /// docs: what the daemon answers, and what `armctl list` prints without one.
-    pub fn of_registry(law_params: impl Fn(&str) -> toml::Table, gains: Gains) -> Self {
-        let laws = control_laws::REGISTRY
-            .iter()
-            .map(|l| {
-                let mut params = (l.defaults)();
-                params.extend(law_params(l.name));
-                Law {
-                    name: l.name.to_string(),
-                    summary: l.summary.to_string(),
-                    params: l
-                        .param_docs
-                        .iter()
-                        .map(|(k, doc)| {
-                            let value = params.get(*k).map(|v| v.to_string());
-                            let doc = doc.to_string();
-                            (k.to_string(), Param { value, doc })
-                        })
-                        .collect(),
-                }
+    /// The reply to `list`: every law as the law registry describes it
+    /// (`control_laws::describe`, with the scenario's parameters over the
+    /// law's defaults). What the daemon answers, and what `armctl list`
+    /// prints without one.
+    pub fn new(laws: Vec<vocab::LawDescription>, gains: Gains) -> Self {
+        let laws = laws
+            .into_iter()
+            .map(|l| Law {
+                name: l.name.to_string(),
+                summary: l.summary.to_string(),
+                params: l
+                    .params
+                    .into_iter()
+                    .map(|p| {
+                        let param = Param {
+                            value: p.value,
+                            doc: p.doc.to_string(),
+                        };
+                        (p.key.to_string(), param)
+                    })
+                    .collect(),
             })
             .collect();
         Self { laws, gains }

@@ -1,6 +1,7 @@
-/// The safe-state vocabulary is the control core's; on the wire it travels
-/// as its code (`LoopTelemetry::safe_state`, `LoopStats::safe_state`).
-pub use control_laws::control_core::SafeCause;
+/// The safe-state vocabulary the core and the messages share (`vocab`); on
+/// the wire it travels as its code (`LoopTelemetry::safe_state`,
+/// `LoopStats::safe_state`).
+pub use vocab::SafeCause;
 
 use iceoryx2::prelude::*;
 

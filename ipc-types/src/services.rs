@@ -26,6 +26,12 @@ pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
 pub type Notif = Notifier<ipc::Service>;
 pub type Listen = Listener<ipc::Service>;
 pub type IpcNode = Node<ipc::Service>;
+/// A publish-subscribe service of `T` (its ports are made from it).
+pub type PubSubFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+/// A request-response service of `Req` and `Rep`.
+pub type ReqResFactory<Req, Rep> =
+    iceoryx2::service::port_factory::request_response::PortFactory<ipc::Service, Req, (), Rep, ()>;
 
 /// Most setpoints a subscriber can hold: the trajectory's lead must stay below.
 pub const SETPOINT_BUFFER: usize = 1024;
@@ -490,10 +496,7 @@ fn pubsub<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
     node: &IpcNode,
     name: &str,
     qos: Qos,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
-    IpcError,
-> {
+) -> Result<PubSubFactory<T>, IpcError> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .subscriber_max_buffer_size(qos.buffer)
@@ -531,8 +534,7 @@ fn event(
         })
 }
 
-type StateFactory =
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, JointState, ()>;
+type StateFactory = PubSubFactory<JointState>;
 
 /// Joint states: latest value only (buffer 1, safe overflow), so a slow reader
 /// never blocks the plant; two publishers so a restarted plant can overlap its
@@ -554,10 +556,7 @@ pub fn state_service(node: &IpcNode, ns: &Namespace) -> Result<StateFactory, Ipc
 pub fn setpoint_service(
     node: &IpcNode,
     ns: &Namespace,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Setpoint, ()>,
-    IpcError,
-> {
+) -> Result<PubSubFactory<Setpoint>, IpcError> {
     pubsub::<Setpoint>(
         node,
         &ns.service(topic::SETPOINT),
@@ -578,14 +577,7 @@ pub const TORQUE_RECORD_BUFFER: usize = 1024;
 pub fn torque_service(
     node: &IpcNode,
     ns: &Namespace,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-        ipc::Service,
-        TorqueCommand,
-        (),
-    >,
-    IpcError,
-> {
+) -> Result<PubSubFactory<TorqueCommand>, IpcError> {
     pubsub::<TorqueCommand>(
         node,
         &ns.service(topic::TORQUE),
@@ -603,14 +595,7 @@ pub fn torque_service(
 pub fn telemetry_service(
     node: &IpcNode,
     ns: &Namespace,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-        ipc::Service,
-        LoopTelemetry,
-        (),
-    >,
-    IpcError,
-> {
+) -> Result<PubSubFactory<LoopTelemetry>, IpcError> {
     pubsub::<LoopTelemetry>(
         node,
         &ns.service(topic::TELEMETRY),
@@ -666,7 +651,7 @@ pub fn control_wake(node: &IpcNode, ns: &Namespace, listen: bool) -> Result<Wake
 
 /// Creates a publisher, naming the service on failure.
 pub fn publisher<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
-    f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    f: &PubSubFactory<T>,
     name: &str,
 ) -> Result<Pub<T>, IpcError> {
     f.publisher_builder()
@@ -676,7 +661,7 @@ pub fn publisher<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
 
 /// Creates a subscriber with the given queue length.
 pub fn subscriber<T: ZeroCopySend + crate::AnyBitPattern + fmt::Debug>(
-    f: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    f: &PubSubFactory<T>,
     name: &str,
     buffer: usize,
 ) -> Result<Sub<T>, IpcError> {
@@ -823,46 +808,53 @@ pub fn alive_nodes() -> Vec<(String, u32)> {
     v
 }
 
-pub type ControlService = iceoryx2::service::port_factory::request_response::PortFactory<
-    ipc::Service,
-    ControlRequest,
-    (),
-    ControlReply,
-    (),
->;
+pub type ControlService = ReqResFactory<ControlRequest, ControlReply>;
+
+/// A request-response service with one server (its owner: a daemon, a
+/// plant) and at most `max_clients` operator clients, each with at most
+/// `max_active` requests in flight.
+fn reqres<Req, Rep>(
+    node: &IpcNode,
+    name: &str,
+    max_clients: usize,
+    max_active: usize,
+) -> Result<ReqResFactory<Req, Rep>, IpcError>
+where
+    Req: ZeroCopySend + fmt::Debug + 'static,
+    Rep: ZeroCopySend + fmt::Debug + 'static,
+{
+    node.service_builder(&service_name(name)?)
+        .request_response::<Req, Rep>()
+        // One server: the single active commander of a namespace.
+        .max_servers(1)
+        .max_clients(max_clients)
+        .max_nodes(64)
+        .max_active_requests_per_client(max_active)
+        .open_or_create()
+        .map_err(|e| {
+            let ours = || {
+                let (req, rep) = (core::any::type_name::<Req>(), core::any::type_name::<Rep>());
+                let short = |t: &'static str| t.rsplit("::").next().unwrap_or(t);
+                format!(
+                    "{}/{} ({}/{} bytes)",
+                    short(req),
+                    short(rep),
+                    core::mem::size_of::<Req>(),
+                    core::mem::size_of::<Rep>()
+                )
+            };
+            open_failed(name, classify_rr(&e), ours, e)
+        })
+}
 
 /// The daemon's control service (request-response): exactly one server (the
 /// daemon; a second daemon in the namespace cannot become one and refuses to
 /// start), a few operator clients.
 pub fn control_service(node: &IpcNode, ns: &Namespace) -> Result<ControlService, IpcError> {
-    let name = ns.service(topic::CONTROL);
-    node.service_builder(&service_name(&name)?)
-        .request_response::<ControlRequest, ControlReply>()
-        // One server: the single active commander of a namespace.
-        .max_servers(1)
-        .max_clients(16)
-        .max_nodes(64)
-        .max_active_requests_per_client(4)
-        .open_or_create()
-        .map_err(|e| {
-            let ours = || {
-                format!(
-                    "ControlRequest/ControlReply ({}/{} bytes)",
-                    core::mem::size_of::<ControlRequest>(),
-                    core::mem::size_of::<ControlReply>()
-                )
-            };
-            open_failed(&name, classify_rr(&e), ours, e)
-        })
+    reqres::<ControlRequest, ControlReply>(node, &ns.service(topic::CONTROL), 16, 4)
 }
 
-pub type LearnedStateService = iceoryx2::service::port_factory::request_response::PortFactory<
-    ipc::Service,
-    StateRequest,
-    (),
-    StateReply,
-    (),
->;
+pub type LearnedStateService = ReqResFactory<StateRequest, StateReply>;
 
 /// The daemon's learned-state service (request-response): one server (the
 /// daemon's supervisor), a few operator clients, one request in flight per
@@ -871,33 +863,10 @@ pub fn learned_state_service(
     node: &IpcNode,
     ns: &Namespace,
 ) -> Result<LearnedStateService, IpcError> {
-    let name = ns.service(topic::LEARNED_STATE);
-    node.service_builder(&service_name(&name)?)
-        .request_response::<StateRequest, StateReply>()
-        .max_servers(1)
-        .max_clients(8)
-        .max_nodes(64)
-        .max_active_requests_per_client(1)
-        .open_or_create()
-        .map_err(|e| {
-            let ours = || {
-                format!(
-                    "StateRequest/StateReply ({}/{} bytes)",
-                    core::mem::size_of::<StateRequest>(),
-                    core::mem::size_of::<StateReply>()
-                )
-            };
-            open_failed(&name, classify_rr(&e), ours, e)
-        })
+    reqres::<StateRequest, StateReply>(node, &ns.service(topic::LEARNED_STATE), 8, 1)
 }
 
-pub type PlantControlService = iceoryx2::service::port_factory::request_response::PortFactory<
-    ipc::Service,
-    PlantRequest,
-    (),
-    PlantReply,
-    (),
->;
+pub type PlantControlService = ReqResFactory<PlantRequest, PlantReply>;
 
 /// The plant's control service (request-response): one server (the
 /// namespace's plant, which polls it off its step every few ms), a few
@@ -906,24 +875,7 @@ pub fn plant_control_service(
     node: &IpcNode,
     ns: &Namespace,
 ) -> Result<PlantControlService, IpcError> {
-    let name = ns.service(topic::PLANT_CONTROL);
-    node.service_builder(&service_name(&name)?)
-        .request_response::<PlantRequest, PlantReply>()
-        .max_servers(1)
-        .max_clients(16)
-        .max_nodes(64)
-        .max_active_requests_per_client(4)
-        .open_or_create()
-        .map_err(|e| {
-            let ours = || {
-                format!(
-                    "PlantRequest/PlantReply ({}/{} bytes)",
-                    core::mem::size_of::<PlantRequest>(),
-                    core::mem::size_of::<PlantReply>()
-                )
-            };
-            open_failed(&name, classify_rr(&e), ours, e)
-        })
+    reqres::<PlantRequest, PlantReply>(node, &ns.service(topic::PLANT_CONTROL), 16, 4)
 }
 
 impl Wake {
@@ -967,10 +919,7 @@ impl Wake {
 pub fn stats_service(
     node: &IpcNode,
     ns: &Namespace,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, LoopStats, ()>,
-    IpcError,
-> {
+) -> Result<PubSubFactory<LoopStats>, IpcError> {
     pubsub::<LoopStats>(
         node,
         &ns.service(topic::STATS),
@@ -996,10 +945,7 @@ pub const EVENTS_HISTORY: usize = 64;
 pub fn events_service(
     node: &IpcNode,
     ns: &Namespace,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, ControlEvent, ()>,
-    IpcError,
-> {
+) -> Result<PubSubFactory<ControlEvent>, IpcError> {
     pubsub::<ControlEvent>(
         node,
         &ns.service(topic::EVENTS),

@@ -12,8 +12,8 @@ use iceoryx2::prelude::*;
 use crate::messages::{checked_text, LawName, TextError};
 
 /// Most numbers in one learned state: every law's state fits
-/// (`control_laws::MAX_STATE`; the daemon checks the two agree at compile time).
-pub const STATE_NUMBERS: usize = 4096;
+/// (`vocab::MAX_STATE`, which the core preallocates too).
+pub const STATE_NUMBERS: usize = vocab::MAX_STATE;
 /// Bytes of the law's parameters (TOML) that go with a state.
 pub const STATE_PARAMS_TEXT: usize = 4096;
 /// Bytes of text in a state reply (the outcome, for a person).

@@ -11,5 +11,5 @@ pub mod read;
 pub mod record;
 
 pub use meta::RunMeta;
-pub use read::{inspect, Inspection, Recording, Tel};
-pub use record::{record, Options, Report};
+pub use read::{inspect, Inspection, ReadError, Recording, Tel};
+pub use record::{record, Options, RecordError, Report};

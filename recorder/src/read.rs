@@ -5,11 +5,38 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::record::{channel, record_name};
+
+/// Reading a recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    #[error("read {}: {source}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: not a valid MCAP file: {source}", path.display())]
+    NotMcap {
+        path: std::path::PathBuf,
+        source: mcap::McapError,
+    },
+    #[error("{}: no summary section (the recording was not finalised)", path.display())]
+    NotFinalised { path: std::path::PathBuf },
+    /// A record of the file could not be read.
+    #[error("the recording: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error("no `{0}` metadata record")]
+    NoRecord(&'static str),
+    /// A message of a JSON channel is not what its schema says.
+    #[error("a {topic} message: {source}")]
+    Decode {
+        topic: String,
+        source: serde_json::Error,
+    },
+}
 
 /// A recording, read into memory.
 pub struct Recording {
@@ -59,15 +86,18 @@ pub struct Sp {
 
 impl Recording {
     /// Reads `path`; fails if it is not a complete MCAP file with a summary.
-    pub fn open(path: &Path) -> anyhow::Result<Self> {
-        let bytes = std::fs::read(path).with_context(|| format!("read {}", path.display()))?;
+    pub fn open(path: &Path) -> Result<Self, ReadError> {
+        let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let summary = mcap::Summary::read(&bytes)
-            .with_context(|| format!("{}: not a valid MCAP file", path.display()))?
-            .ok_or_else(|| {
-                anyhow::anyhow!(
-                    "{}: no summary section (the recording was not finalised)",
-                    path.display()
-                )
+            .map_err(|source| ReadError::NotMcap {
+                path: path.to_path_buf(),
+                source,
+            })?
+            .ok_or_else(|| ReadError::NotFinalised {
+                path: path.to_path_buf(),
             })?;
         Ok(Self { bytes, summary })
     }
@@ -77,7 +107,7 @@ impl Recording {
     }
 
     /// The metadata record `name`, if any.
-    pub fn metadata(&self, name: &str) -> anyhow::Result<Option<BTreeMap<String, String>>> {
+    pub fn metadata(&self, name: &str) -> Result<Option<BTreeMap<String, String>>, ReadError> {
         for ix in &self.summary.metadata_indexes {
             if ix.name == name {
                 let m = mcap::read::metadata(&self.bytes, ix)?;
@@ -88,13 +118,13 @@ impl Recording {
     }
 
     /// The `run` record (how to run it again).
-    pub fn run(&self) -> anyhow::Result<BTreeMap<String, String>> {
+    pub fn run(&self) -> Result<BTreeMap<String, String>, ReadError> {
         self.metadata(record_name::RUN)?
-            .ok_or_else(|| anyhow::anyhow!("no `run` metadata record"))
+            .ok_or(ReadError::NoRecord(record_name::RUN))
     }
 
     /// Every message of `topic` in file order: (log time, bytes).
-    pub fn raw(&self, topic: &str) -> anyhow::Result<Vec<(u64, Vec<u8>)>> {
+    pub fn raw(&self, topic: &str) -> Result<Vec<(u64, Vec<u8>)>, ReadError> {
         let mut v = Vec::new();
         for m in mcap::MessageStream::new(&self.bytes)? {
             let m = m?;
@@ -106,19 +136,26 @@ impl Recording {
     }
 
     /// The messages of a JSON channel, decoded as `T`, in file order.
-    pub fn json<T: for<'a> Deserialize<'a>>(&self, topic: &str) -> anyhow::Result<Vec<T>> {
+    pub fn json<T: for<'a> Deserialize<'a>>(&self, topic: &str) -> Result<Vec<T>, ReadError> {
         self.raw(topic)?
             .iter()
-            .map(|(_, d)| serde_json::from_slice(d).with_context(|| format!("a {topic} message")))
+            .map(|(_, d)| decode(topic, d))
             .collect()
     }
 
     /// The telemetry, by tick.
-    pub fn telemetry(&self) -> anyhow::Result<Vec<Tel>> {
+    pub fn telemetry(&self) -> Result<Vec<Tel>, ReadError> {
         let mut v: Vec<Tel> = self.json(channel::TELEMETRY)?;
         v.sort_by_key(|t| t.tick);
         Ok(v)
     }
+}
+
+fn decode<T: for<'a> Deserialize<'a>>(topic: &str, d: &[u8]) -> Result<T, ReadError> {
+    serde_json::from_slice(d).map_err(|source| ReadError::Decode {
+        topic: topic.to_string(),
+        source,
+    })
 }
 
 /// A channel of the file.
@@ -198,7 +235,7 @@ struct SeqOnly {
     seq: u64,
 }
 
-pub fn inspect(rec: &Recording) -> anyhow::Result<Inspection> {
+pub fn inspect(rec: &Recording) -> Result<Inspection, ReadError> {
     let s = rec.summary();
     let counts = s
         .stats
@@ -243,8 +280,8 @@ pub fn inspect(rec: &Recording) -> anyhow::Result<Inspection> {
     raw.sort_by_key(|(lt, _)| *lt);
     let events: Vec<Value> = raw
         .iter()
-        .map(|(_, d)| serde_json::from_slice(d).context("a /events message"))
-        .collect::<anyhow::Result<_>>()?;
+        .map(|(_, d)| decode(channel::EVENTS, d))
+        .collect::<Result<_, _>>()?;
     let controller_summary = rec
         .metadata(record_name::CONTROLLER_SUMMARY)?
         .and_then(|m| m.get("json").and_then(|j| serde_json::from_str(j).ok()));

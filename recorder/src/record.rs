@@ -29,7 +29,6 @@ use std::path::PathBuf;
 use std::sync::mpsc;
 use std::time::Duration;
 
-use anyhow::Context;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::port_factory::PortFactory as _;
@@ -68,6 +67,42 @@ pub mod record_name {
     pub const RECORDER: &str = "recorder";
     /// The controller's summary JSON, when the launcher started the recorder.
     pub const CONTROLLER_SUMMARY: &str = "controller_summary";
+}
+
+/// Recording failed; each variant names what and where.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error(transparent)]
+    Ipc(#[from] ipc_types::IpcError),
+    #[error("service name {name}: {why}")]
+    ServiceName { name: String, why: String },
+    #[error("subscribe to {name}: {why}")]
+    Subscribe { name: String, why: String },
+    #[error("{what} {}: {source}", path.display())]
+    File {
+        what: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("the recorded scenario: {0}")]
+    Scenario(String),
+    #[error("the writer thread: {0}")]
+    Thread(std::io::Error),
+    #[error("the writer thread panicked")]
+    WriterPanicked,
+    #[error("the MCAP file: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error("foxglove.JointStates has no schema")]
+    NoJointSchema,
+    #[error("encode foxglove.JointStates: {0}")]
+    Encode(String),
+}
+
+fn file_error(what: &'static str, path: &std::path::Path) -> impl FnOnce(std::io::Error) -> RecordError {
+    let path = path.to_path_buf();
+    move |source| RecordError::File { what, path, source }
 }
 
 #[derive(Debug, Clone, Default)]
@@ -132,11 +167,14 @@ fn open<T>(
     name: &str,
     qos: Qos,
     fallback: impl FnOnce() -> Result<Factory<T>, ipc_types::IpcError>,
-) -> anyhow::Result<Factory<T>>
+) -> Result<Factory<T>, RecordError>
 where
     T: ZeroCopySend + ipc_types::AnyBitPattern + core::fmt::Debug + 'static,
 {
-    let sn = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name}: {e:?}"))?;
+    let sn = ServiceName::new(name).map_err(|e| RecordError::ServiceName {
+        name: name.to_string(),
+        why: format!("{e:?}"),
+    })?;
     let created = node
         .service_builder(&sn)
         .publish_subscribe::<T>()
@@ -151,7 +189,7 @@ where
         Ok(f) => Ok(f),
         // It exists (a running system, or a race with a starting process):
         // open it as everybody does.
-        Err(_) => fallback().with_context(|| format!("open {name}")),
+        Err(_) => Ok(fallback()?),
     }
 }
 
@@ -161,13 +199,16 @@ struct Port<T: ZeroCopySend + core::fmt::Debug + 'static> {
 }
 
 impl<T: ZeroCopySend + ipc_types::AnyBitPattern + core::fmt::Debug + Copy + 'static> Port<T> {
-    fn new(factory: &Factory<T>, name: &str, want: usize) -> anyhow::Result<Self> {
+    fn new(factory: &Factory<T>, name: &str, want: usize) -> Result<Self, RecordError> {
         let buffer = want.min(factory.static_config().subscriber_max_buffer_size());
         let sub = factory
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
-            .map_err(|e| anyhow::anyhow!("subscribe to {name}: {e:?}"))?;
+            .map_err(|e| RecordError::Subscribe {
+                name: name.to_string(),
+                why: format!("{e:?}"),
+            })?;
         Ok(Self { sub, buffer })
     }
     /// Hands everything queued to `f`; returns how many.
@@ -185,10 +226,9 @@ impl<T: ZeroCopySend + ipc_types::AnyBitPattern + core::fmt::Debug + Copy + 'sta
 /// `rt_timing::shutdown::install`) or, with `until_idle`, until the system
 /// is gone. The file is finalised (summary section) in every case but an
 /// error opening it.
-pub fn record(opts: &Options) -> anyhow::Result<Report> {
+pub fn record(opts: &Options) -> Result<Report, RecordError> {
     let ns = Namespace::new(&opts.namespace)?;
-    let file =
-        File::create(&opts.output).with_context(|| format!("create {}", opts.output.display()))?;
+    let file = File::create(&opts.output).map_err(file_error("create", &opts.output))?;
     let node = ipc_types::create_node("recorder")?;
     let s = |t: &str| ns.service(t);
     let q = |buffer, history, max_publishers, max_subscribers| Qos {
@@ -256,7 +296,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     .map(|(k, v)| (k.to_string(), v as u64))
     .collect();
     if let Some(p) = &opts.ready_file {
-        std::fs::write(p, b"ready\n").with_context(|| format!("write {}", p.display()))?;
+        std::fs::write(p, b"ready\n").map_err(file_error("write", p))?;
     }
 
     let (tx, rx) = mpsc::channel();
@@ -264,7 +304,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     let writer = std::thread::Builder::new()
         .name("mcap-writer".into())
         .spawn(move || write_all(BufWriter::new(file), header, rx))
-        .context("start the writer thread")?;
+        .map_err(RecordError::Thread)?;
 
     let mut seen = false;
     let mut controller_seen = false;
@@ -316,7 +356,7 @@ pub fn record(opts: &Options) -> anyhow::Result<Report> {
     drop(tx);
     let mut report = writer
         .join()
-        .map_err(|_| anyhow::anyhow!("the writer thread panicked"))??;
+        .map_err(|_| RecordError::WriterPanicked)??;
     report.stop = stop;
     report.path = opts.output.display().to_string();
     Ok(report)
@@ -341,17 +381,18 @@ impl Header {
         ns: &Namespace,
         joined_late: bool,
         buffers: BTreeMap<String, u64>,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, RecordError> {
         let run = opts.run.clone().unwrap_or_else(|| RunMeta {
             namespace: ns.as_str().to_string(),
             ..Default::default()
         });
         let toml_text = match run.config() {
-            Some(p) => std::fs::read_to_string(&p).with_context(|| format!("read scenario {p}"))?,
+            Some(p) => std::fs::read_to_string(&p)
+                .map_err(file_error("read scenario", std::path::Path::new(&p)))?,
             None => scenario::CANONICAL_TOML.to_string(),
         };
         let cfg = scenario::ScenarioConfig::parse("recorded scenario", &toml_text)
-            .map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+            .map_err(|e| RecordError::Scenario(e.message()))?;
         let rate: f64 = run
             .rate()
             .and_then(|r| r.parse().ok())
@@ -416,6 +457,7 @@ impl Seq {
     }
 }
 
+/// The file's channel ids.
 struct Ids {
     state: u16,
     setpoint: u16,
@@ -426,103 +468,145 @@ struct Ids {
     joints: u16,
 }
 
+type Mcap = mcap::Writer<BufWriter<File>>;
+
 fn add(
-    w: &mut mcap::Writer<BufWriter<File>>,
+    w: &mut Mcap,
     topic: &str,
     name: &str,
     encoding: &str,
     schema: &[u8],
     msg_encoding: &str,
-) -> anyhow::Result<u16> {
+) -> Result<u16, mcap::McapError> {
     let sid = w.add_schema(name, encoding, schema)?;
-    Ok(w.add_channel(sid, topic, msg_encoding, &BTreeMap::new())?)
+    w.add_channel(sid, topic, msg_encoding, &BTreeMap::new())
 }
 
-fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow::Result<Report> {
-    use foxglove::Encode;
-    let mut w = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .profile("")
-        .library(format!("arm-control recorder {}", meta::VERSION))
-        .create(out)?;
-    let jsch = "jsonschema";
-    let ids = Ids {
-        state: add(
-            &mut w,
-            channel::JOINT_STATE,
-            "arm.JointState",
-            jsch,
-            &json::joint_state_schema(),
-            "json",
-        )?,
-        setpoint: add(
-            &mut w,
-            channel::SETPOINT,
-            "arm.Setpoint",
-            jsch,
-            &json::setpoint_schema(),
-            "json",
-        )?,
-        torque: add(
-            &mut w,
-            channel::TORQUE,
-            "arm.TorqueCommand",
-            jsch,
-            &json::torque_schema(),
-            "json",
-        )?,
-        telemetry: add(
-            &mut w,
-            channel::TELEMETRY,
-            "arm.LoopTelemetry",
-            jsch,
-            &json::telemetry_schema(),
-            "json",
-        )?,
-        stats: add(
-            &mut w,
-            channel::STATS,
-            "arm.LoopStats",
-            jsch,
-            &json::stats_schema(),
-            "json",
-        )?,
-        events: add(
-            &mut w,
-            channel::EVENTS,
-            "arm.ControlEvent",
-            jsch,
-            &json::event_schema(),
-            "json",
-        )?,
-        joints: {
-            let s = foxglove::messages::JointStates::get_schema()
-                .ok_or_else(|| anyhow::anyhow!("foxglove.JointStates has no schema"))?;
-            add(
-                &mut w,
-                channel::JOINT_STATES,
-                &s.name,
-                &s.encoding,
-                &s.data,
-                &foxglove::messages::JointStates::get_message_encoding(),
-            )?
-        },
-    };
-    w.write_metadata(&mcap::records::Metadata {
-        name: record_name::RUN.into(),
-        metadata: h.run.clone(),
-    })?;
+impl Ids {
+    /// One JSON channel (with its JSON Schema) per topic, and Foxglove's
+    /// protobuf joint states.
+    fn add_all(w: &mut Mcap) -> Result<Self, RecordError> {
+        let mut js = |topic: &str, name: &str, schema: Vec<u8>| {
+            add(w, topic, name, "jsonschema", &schema, "json")
+        };
+        let state = js(channel::JOINT_STATE, "arm.JointState", json::joint_state_schema())?;
+        let setpoint = js(channel::SETPOINT, "arm.Setpoint", json::setpoint_schema())?;
+        let torque = js(channel::TORQUE, "arm.TorqueCommand", json::torque_schema())?;
+        let telemetry = js(channel::TELEMETRY, "arm.LoopTelemetry", json::telemetry_schema())?;
+        let stats = js(channel::STATS, "arm.LoopStats", json::stats_schema())?;
+        let events = js(channel::EVENTS, "arm.ControlEvent", json::event_schema())?;
+        let s = foxglove::messages::JointStates::get_schema().ok_or(RecordError::NoJointSchema)?;
+        let joints = add(
+            w,
+            channel::JOINT_STATES,
+            &s.name,
+            &s.encoding,
+            &s.data,
+            &foxglove::messages::JointStates::get_message_encoding(),
+        )?;
+        Ok(Self {
+            state,
+            setpoint,
+            torque,
+            telemetry,
+            stats,
+            events,
+            joints,
+        })
+    }
+}
 
-    let mut seqs: BTreeMap<u16, u32> = BTreeMap::new();
-    let mut put = |w: &mut mcap::Writer<BufWriter<File>>,
-                   ch: u16,
-                   log_time: u64,
-                   publish_time: u64,
-                   data: &[u8]|
-     -> anyhow::Result<()> {
-        let s = seqs.entry(ch).or_insert(0);
+/// `foxglove.JointStates` of one joint state (protobuf).
+fn joint_states(s: &JointState) -> Result<Vec<u8>, RecordError> {
+    use foxglove::Encode;
+    let names = ["joint1", "joint2"];
+    let msg = foxglove::messages::JointStates {
+        timestamp: Some(foxglove::messages::Timestamp::new(
+            (s.stamp_ns / 1_000_000_000) as u32,
+            (s.stamp_ns % 1_000_000_000) as u32,
+        )),
+        joints: (0..2)
+            .map(|j| foxglove::messages::JointState {
+                name: names[j].into(),
+                position: Some(s.q[j]),
+                velocity: Some(s.qd[j]),
+                acceleration: Some(s.qdd[j]),
+                effort: None,
+            })
+            .collect(),
+    };
+    let mut buf = Vec::with_capacity(128);
+    msg.encode(&mut buf)
+        .map_err(|e| RecordError::Encode(e.to_string()))?;
+    Ok(buf)
+}
+
+/// The writer thread's state: the file, its channels, and what it counts.
+struct Writer {
+    w: Mcap,
+    ids: Ids,
+    h: Header,
+    seqs: BTreeMap<u16, u32>,
+    r: Report,
+    s_state: Seq,
+    s_sp: Seq,
+    s_tq: Seq,
+    s_tm: Seq,
+    state_epoch: Option<u32>,
+    tm_lost: u64,
+    tm_skipped: u64,
+    last_misses: Option<u64>,
+    ev_log: EventLog,
+    /// Setpoints and stats carry simulated time only: their log time is t on
+    /// the run's origin, known from the first joint state; until then they wait.
+    origin: Option<u64>,
+    pending: Vec<(u16, f64, Vec<u8>, u64)>,
+}
+
+fn t_ns(t: f64) -> u64 {
+    (t.max(0.0) * 1e9).round() as u64
+}
+
+impl Writer {
+    fn new(out: BufWriter<File>, h: Header) -> Result<Self, RecordError> {
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .library(format!("arm-control recorder {}", meta::VERSION))
+            .create(out)?;
+        let ids = Ids::add_all(&mut w)?;
+        w.write_metadata(&mcap::records::Metadata {
+            name: record_name::RUN.into(),
+            metadata: h.run.clone(),
+        })?;
+        let r = Report {
+            joined_late: h.joined_late,
+            ..Default::default()
+        };
+        Ok(Self {
+            w,
+            ids,
+            h,
+            seqs: BTreeMap::new(),
+            r,
+            s_state: Seq::default(),
+            s_sp: Seq::default(),
+            s_tq: Seq::default(),
+            s_tm: Seq::default(),
+            state_epoch: None,
+            tm_lost: 0,
+            tm_skipped: 0,
+            last_misses: None,
+            ev_log: EventLog::default(),
+            origin: None,
+            pending: Vec::new(),
+        })
+    }
+
+    fn put(&mut self, ch: u16, log_time: u64, publish_time: u64, data: &[u8]) -> Result<(), RecordError> {
+        let s = self.seqs.entry(ch).or_insert(0);
         *s = s.wrapping_add(1);
-        w.write_to_known_channel(
+        self.w.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: ch,
                 sequence: *s,
@@ -532,195 +616,174 @@ fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> anyhow
             data,
         )?;
         Ok(())
-    };
+    }
 
-    let mut r = Report {
-        joined_late: h.joined_late,
-        ..Default::default()
-    };
-    let (mut s_state, mut s_sp, mut s_tq, mut s_tm) = (
-        Seq::default(),
-        Seq::default(),
-        Seq::default(),
-        Seq::default(),
-    );
-    let mut state_epoch = None;
-    let mut tm_lost = 0u64;
-    let mut tm_skipped = 0u64;
-    let mut last_misses: Option<u64> = None;
-    let mut ev_log = EventLog::default();
-    // Setpoints and stats carry simulated time only: their log time is
-    // t on the run's origin, known from the first joint state.
-    let mut origin: Option<u64> = None;
-    let mut pending: Vec<(u16, f64, Vec<u8>, u64)> = Vec::new();
-    let t_ns = |t: f64| (t.max(0.0) * 1e9).round() as u64;
-
-    for m in rx {
-        match m {
-            Msg::State(s, now) => {
-                bump(&mut r.received, channel::JOINT_STATE);
-                if state_epoch != Some(s.epoch) {
-                    state_epoch = Some(s.epoch);
-                    s_state.last = None;
-                }
-                s_state.see(s.seq);
-                if origin.is_none() {
-                    let o = s.stamp_ns.saturating_sub(s.seq.saturating_mul(h.period_ns));
-                    origin = Some(o);
-                    for (ch, t, d, pt) in pending.drain(..) {
-                        put(&mut w, ch, o + t_ns(t), pt, &d)?;
-                    }
-                }
-                put(
-                    &mut w,
-                    ids.state,
-                    s.stamp_ns,
-                    now,
-                    &serde_json::to_vec(&json::joint_state(&s))?,
-                )?;
-                let names = ["joint1", "joint2"];
-                let msg = foxglove::messages::JointStates {
-                    timestamp: Some(foxglove::messages::Timestamp::new(
-                        (s.stamp_ns / 1_000_000_000) as u32,
-                        (s.stamp_ns % 1_000_000_000) as u32,
-                    )),
-                    joints: (0..2)
-                        .map(|j| foxglove::messages::JointState {
-                            name: names[j].into(),
-                            position: Some(s.q[j]),
-                            velocity: Some(s.qd[j]),
-                            acceleration: Some(s.qdd[j]),
-                            effort: None,
-                        })
-                        .collect(),
-                };
-                let mut buf = Vec::with_capacity(128);
-                msg.encode(&mut buf)
-                    .map_err(|e| anyhow::anyhow!("encode foxglove.JointStates: {e}"))?;
-                put(&mut w, ids.joints, s.stamp_ns, now, &buf)?;
+    /// A message that carries simulated time only: on the origin once known.
+    fn put_sim(&mut self, ch: u16, t: f64, now: u64, d: Vec<u8>) -> Result<(), RecordError> {
+        match self.origin {
+            Some(o) => self.put(ch, o + t_ns(t), now, &d),
+            None => {
+                self.pending.push((ch, t, d, now));
+                Ok(())
             }
+        }
+    }
+
+    fn flush_pending(&mut self, o: u64) -> Result<(), RecordError> {
+        for (ch, t, d, pt) in core::mem::take(&mut self.pending) {
+            self.put(ch, o + t_ns(t), pt, &d)?;
+        }
+        Ok(())
+    }
+
+    fn write(&mut self, m: Msg) -> Result<(), RecordError> {
+        match m {
+            Msg::State(s, now) => self.state(&s, now),
             Msg::Setpoint(s, now) => {
-                bump(&mut r.received, channel::SETPOINT);
-                s_sp.see(s.seq);
+                bump(&mut self.r.received, channel::SETPOINT);
+                self.s_sp.see(s.seq);
                 let d = serde_json::to_vec(&json::setpoint(&s))?;
-                match origin {
-                    Some(o) => put(&mut w, ids.setpoint, o + t_ns(s.t), now, &d)?,
-                    None => pending.push((ids.setpoint, s.t, d, now)),
-                }
+                self.put_sim(self.ids.setpoint, s.t, now, d)
             }
             Msg::Torque(s, now) => {
-                bump(&mut r.received, channel::TORQUE);
-                s_tq.see(s.seq);
-                put(
-                    &mut w,
-                    ids.torque,
-                    s.stamp_ns,
-                    now,
-                    &serde_json::to_vec(&json::torque(&s))?,
-                )?;
+                bump(&mut self.r.received, channel::TORQUE);
+                self.s_tq.see(s.seq);
+                let d = serde_json::to_vec(&json::torque(&s))?;
+                self.put(self.ids.torque, s.stamp_ns, now, &d)
             }
-            Msg::Telemetry(s, now) => {
-                bump(&mut r.received, channel::TELEMETRY);
-                if r.first_tick.is_none() {
-                    r.first_tick = Some(s.tick);
-                }
-                r.last_tick = Some(s.tick);
-                let gap = s_tm.see(s.tick);
-                // A skipped controller period is a deadline miss, not a loss.
-                let missed = last_misses.map_or(0, |l| s.deadline_misses.saturating_sub(l));
-                last_misses = Some(s.deadline_misses);
-                let skipped = gap.min(missed);
-                tm_skipped += skipped;
-                tm_lost += gap - skipped;
-                put(
-                    &mut w,
-                    ids.telemetry,
-                    s.wake_ns,
-                    now,
-                    &serde_json::to_vec(&json::telemetry(&s))?,
-                )?;
-                for (lt, e, pt) in ev_log.tick(s.tick, s.wake_ns, s.t) {
-                    put(&mut w, ids.events, lt, pt, &e)?;
-                }
-            }
+            Msg::Telemetry(s, now) => self.telemetry(&s, now),
             Msg::Event(e, now) => {
-                bump(&mut r.received, channel::EVENTS);
-                if let Some((lt, d)) = ev_log.event(&e, now, h.period_ns) {
-                    put(&mut w, ids.events, lt, now, &d)?;
+                bump(&mut self.r.received, channel::EVENTS);
+                match self.ev_log.event(&e, now, self.h.period_ns) {
+                    Some((lt, d)) => self.put(self.ids.events, lt, now, &d),
+                    None => Ok(()),
                 }
             }
             Msg::Stats(s, now) => {
-                bump(&mut r.received, channel::STATS);
+                bump(&mut self.r.received, channel::STATS);
                 let d = serde_json::to_vec(&json::stats(&s))?;
-                match origin {
-                    Some(o) => put(&mut w, ids.stats, o + t_ns(s.t), now, &d)?,
-                    None => pending.push((ids.stats, s.t, d, now)),
-                }
+                self.put_sim(self.ids.stats, s.t, now, d)
             }
         }
     }
-    let o = origin.unwrap_or(0);
-    for (ch, t, d, pt) in pending.drain(..) {
-        put(&mut w, ch, o + t_ns(t), pt, &d)?;
-    }
-    for (lt, e, pt) in ev_log.finish() {
-        put(&mut w, ids.events, lt, pt, &e)?;
-    }
 
-    let gaps = [
-        (channel::JOINT_STATE, s_state.gaps),
-        (channel::SETPOINT, s_sp.gaps),
-        (channel::TORQUE, s_tq.gaps),
-        (channel::TELEMETRY, s_tm.gaps),
-    ];
-    for (k, g) in gaps {
-        r.gaps.insert(k.into(), g);
-    }
-    r.lost.insert(channel::JOINT_STATE.into(), s_state.gaps);
-    r.lost.insert(channel::SETPOINT.into(), s_sp.gaps);
-    // The torque stream skips the controller's skipped periods too.
-    r.lost
-        .insert(channel::TORQUE.into(), s_tq.gaps.saturating_sub(tm_skipped));
-    r.lost.insert(channel::TELEMETRY.into(), tm_lost);
-    r.lost.insert(channel::STATS.into(), 0);
-    r.gaps.insert(channel::EVENTS.into(), ev_log.gaps());
-    r.lost.insert(channel::EVENTS.into(), ev_log.gaps());
-
-    let mut m = BTreeMap::new();
-    m.insert("received".into(), serde_json::to_string(&r.received)?);
-    m.insert("gaps".into(), serde_json::to_string(&r.gaps)?);
-    m.insert("lost".into(), serde_json::to_string(&r.lost)?);
-    m.insert("lost_total".into(), r.total_lost().to_string());
-    m.insert("skipped_periods".into(), tm_skipped.to_string());
-    m.insert(
-        "subscriber_buffers".into(),
-        serde_json::to_string(&h.buffers)?,
-    );
-    m.insert("joined_late".into(), r.joined_late.to_string());
-    m.insert(
-        "first_tick".into(),
-        r.first_tick.map(|t| t.to_string()).unwrap_or_default(),
-    );
-    m.insert(
-        "last_tick".into(),
-        r.last_tick.map(|t| t.to_string()).unwrap_or_default(),
-    );
-    w.write_metadata(&mcap::records::Metadata {
-        name: record_name::RECORDER.into(),
-        metadata: m,
-    })?;
-    if let Some(p) = &h.summary_path {
-        if let Ok(text) = std::fs::read_to_string(p) {
-            let mut m = BTreeMap::new();
-            m.insert("json".into(), text);
-            w.write_metadata(&mcap::records::Metadata {
-                name: record_name::CONTROLLER_SUMMARY.into(),
-                metadata: m,
-            })?;
+    fn state(&mut self, s: &JointState, now: u64) -> Result<(), RecordError> {
+        bump(&mut self.r.received, channel::JOINT_STATE);
+        if self.state_epoch != Some(s.epoch) {
+            self.state_epoch = Some(s.epoch);
+            self.s_state.last = None;
         }
+        self.s_state.see(s.seq);
+        if self.origin.is_none() {
+            let o = s.stamp_ns.saturating_sub(s.seq.saturating_mul(self.h.period_ns));
+            self.origin = Some(o);
+            self.flush_pending(o)?;
+        }
+        let d = serde_json::to_vec(&json::joint_state(s))?;
+        self.put(self.ids.state, s.stamp_ns, now, &d)?;
+        let j = joint_states(s)?;
+        self.put(self.ids.joints, s.stamp_ns, now, &j)
     }
-    w.finish()?;
-    Ok(r)
+
+    fn telemetry(&mut self, s: &LoopTelemetry, now: u64) -> Result<(), RecordError> {
+        bump(&mut self.r.received, channel::TELEMETRY);
+        if self.r.first_tick.is_none() {
+            self.r.first_tick = Some(s.tick);
+        }
+        self.r.last_tick = Some(s.tick);
+        let gap = self.s_tm.see(s.tick);
+        // A skipped controller period is a deadline miss, not a loss.
+        let missed = self
+            .last_misses
+            .map_or(0, |l| s.deadline_misses.saturating_sub(l));
+        self.last_misses = Some(s.deadline_misses);
+        let skipped = gap.min(missed);
+        self.tm_skipped += skipped;
+        self.tm_lost += gap - skipped;
+        let d = serde_json::to_vec(&json::telemetry(s))?;
+        self.put(self.ids.telemetry, s.wake_ns, now, &d)?;
+        for (lt, e, pt) in self.ev_log.tick(s.tick, s.wake_ns, s.t) {
+            self.put(self.ids.events, lt, pt, &e)?;
+        }
+        Ok(())
+    }
+
+    /// What is still waiting, the recorder's own record, the controller's
+    /// summary; then the summary section.
+    fn finish(mut self) -> Result<Report, RecordError> {
+        let o = self.origin.unwrap_or(0);
+        self.flush_pending(o)?;
+        for (lt, e, pt) in self.ev_log.finish() {
+            self.put(self.ids.events, lt, pt, &e)?;
+        }
+        let r = &mut self.r;
+        for (k, g) in [
+            (channel::JOINT_STATE, self.s_state.gaps),
+            (channel::SETPOINT, self.s_sp.gaps),
+            (channel::TORQUE, self.s_tq.gaps),
+            (channel::TELEMETRY, self.s_tm.gaps),
+        ] {
+            r.gaps.insert(k.into(), g);
+        }
+        r.lost.insert(channel::JOINT_STATE.into(), self.s_state.gaps);
+        r.lost.insert(channel::SETPOINT.into(), self.s_sp.gaps);
+        // The torque stream skips the controller's skipped periods too.
+        r.lost.insert(
+            channel::TORQUE.into(),
+            self.s_tq.gaps.saturating_sub(self.tm_skipped),
+        );
+        r.lost.insert(channel::TELEMETRY.into(), self.tm_lost);
+        r.lost.insert(channel::STATS.into(), 0);
+        r.gaps.insert(channel::EVENTS.into(), self.ev_log.gaps());
+        r.lost.insert(channel::EVENTS.into(), self.ev_log.gaps());
+        let m = self.recorder_record()?;
+        self.w.write_metadata(&mcap::records::Metadata {
+            name: record_name::RECORDER.into(),
+            metadata: m,
+        })?;
+        if let Some(p) = &self.h.summary_path {
+            if let Ok(text) = std::fs::read_to_string(p) {
+                let mut m = BTreeMap::new();
+                m.insert("json".into(), text);
+                self.w.write_metadata(&mcap::records::Metadata {
+                    name: record_name::CONTROLLER_SUMMARY.into(),
+                    metadata: m,
+                })?;
+            }
+        }
+        self.w.finish()?;
+        Ok(self.r)
+    }
+
+    /// The `recorder` metadata record: counts, gaps, losses.
+    fn recorder_record(&self) -> Result<BTreeMap<String, String>, RecordError> {
+        let r = &self.r;
+        let mut m = BTreeMap::new();
+        m.insert("received".into(), serde_json::to_string(&r.received)?);
+        m.insert("gaps".into(), serde_json::to_string(&r.gaps)?);
+        m.insert("lost".into(), serde_json::to_string(&r.lost)?);
+        m.insert("lost_total".into(), r.total_lost().to_string());
+        m.insert("skipped_periods".into(), self.tm_skipped.to_string());
+        m.insert(
+            "subscriber_buffers".into(),
+            serde_json::to_string(&self.h.buffers)?,
+        );
+        m.insert("joined_late".into(), r.joined_late.to_string());
+        let tick = |t: Option<u64>| t.map(|t| t.to_string()).unwrap_or_default();
+        m.insert("first_tick".into(), tick(r.first_tick));
+        m.insert("last_tick".into(), tick(r.last_tick));
+        Ok(m)
+    }
+}
+
+/// The writer thread: every message into the file, in arrival order, then
+/// the records that close it.
+fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> Result<Report, RecordError> {
+    let mut w = Writer::new(out, h)?;
+    for m in rx {
+        w.write(m)?;
+    }
+    w.finish()
 }
 
 /// The control events on their way into the file. A daemon event's log

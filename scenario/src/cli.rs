@@ -164,9 +164,9 @@ pub fn init_logging() {
         .try_init();
 }
 
-/// A run's summary knows how it ended ("completed", "SIGTERM", "error: ...").
+/// A run's summary knows how it ended.
 pub trait RunOutcome: serde::Serialize {
-    fn exit(&self) -> &str;
+    fn exit(&self) -> &vocab::Exit;
     /// True if some output of the run was lost (the process then fails).
     fn lost_output(&self) -> bool {
         false
@@ -174,7 +174,7 @@ pub trait RunOutcome: serde::Serialize {
 }
 
 impl RunOutcome for crate::ControllerSummary {
-    fn exit(&self) -> &str {
+    fn exit(&self) -> &vocab::Exit {
         &self.exit
     }
     fn lost_output(&self) -> bool {
@@ -182,12 +182,12 @@ impl RunOutcome for crate::ControllerSummary {
     }
 }
 impl RunOutcome for crate::PlantSummary {
-    fn exit(&self) -> &str {
+    fn exit(&self) -> &vocab::Exit {
         &self.exit
     }
 }
 impl RunOutcome for crate::TrajectorySummary {
-    fn exit(&self) -> &str {
+    fn exit(&self) -> &vocab::Exit {
         &self.exit
     }
 }
@@ -213,7 +213,7 @@ pub fn finish<S: RunOutcome, E: core::fmt::Display>(
             if s.lost_output() {
                 tracing::error!("output was lost (outputs_failed in the summary): failing the run");
                 ExitCode::FAILURE
-            } else if s.exit().starts_with("error") {
+            } else if s.exit().is_error() {
                 ExitCode::FAILURE
             } else {
                 ExitCode::SUCCESS

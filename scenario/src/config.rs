@@ -450,6 +450,12 @@ impl ScenarioConfig {
         }
     }
 
+    /// Every law with its parameters (this scenario's over the law's
+    /// defaults) and their docs: the `list` reply's laws.
+    pub fn describe_laws(&self) -> Vec<vocab::LawDescription> {
+        control_laws::describe(|name| self.law_params(name))
+    }
+
     /// The `[laws.<name>]` table (empty if absent: all defaults).
     pub fn law_params(&self, name: &str) -> toml::Table {
         self.laws

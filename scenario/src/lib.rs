@@ -16,3 +16,5 @@ pub use config::*;
 pub use errors::*;
 pub use summary::*;
 pub use world::*;
+/// How a run ended, typed (its serde form is the summaries' `exit` text).
+pub use vocab::{Exit, StopSignal};

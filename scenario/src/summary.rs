@@ -97,8 +97,8 @@ pub struct ControllerSummary {
     /// The last command was the final zero torque (flagged for the plant).
     #[serde(default)]
     pub final_zero_torque: bool,
-    /// Why the run ended ("completed", "SIGTERM", an error...).
-    pub exit: String,
+    /// How the run ended (`"completed"`, `"SIGTERM"`, `"error: …"`).
+    pub exit: vocab::Exit,
 }
 
 /// What the plant writes at the end of a run.
@@ -117,7 +117,7 @@ pub struct PlantSummary {
     /// Plant publish of state k → plant receipt of the torque answering k.
     pub e2e_ns: Distribution,
     pub wake_lateness_ns: Distribution,
-    pub exit: String,
+    pub exit: vocab::Exit,
     /// The plant's fault bookkeeping (safe state, detections, rejected-by-cause).
     #[serde(flatten)]
     pub faults: serde_json::Map<String, serde_json::Value>,
@@ -128,7 +128,7 @@ pub struct PlantSummary {
 pub struct TrajectorySummary {
     pub mode: String,
     pub setpoints_published: u64,
-    pub exit: String,
+    pub exit: vocab::Exit,
 }
 
 /// Writes `value` as pretty JSON, atomically (temp file + rename).

@@ -103,66 +103,9 @@ impl SafetyCfg {
     }
 }
 
-/// Why the core is in its **hold** safe state (telemetry code = discriminant).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum SafeCause {
-    /// No new joint state for `safety.state_latch_ms`.
-    StaleState = 1,
-    /// No setpoint for `safety.setpoint_latch_ms`.
-    SetpointTimeout = 2,
-    /// A persistent stream of non-finite joint states.
-    NonFiniteInput = 3,
-    /// A joint left its position or velocity limits.
-    JointLimit = 4,
-    /// |e| beyond `tracking_tolerance`: the trajectory is aborted.
-    TrackingError = 5,
-    /// SIGINT/SIGTERM: controlled stop, then a final zero torque.
-    Shutdown = 6,
-    /// The law failed and so did the fallback (or the fallback is `hold`).
-    LawFault = 7,
-    /// The plant's integration failed: its states are flagged
-    /// (`FLAG_PLANT_FAULT`), frozen at the last finite one.
-    PlantFault = 8,
-}
-
-impl SafeCause {
-    pub const ALL: [SafeCause; 8] = [
-        Self::StaleState,
-        Self::SetpointTimeout,
-        Self::NonFiniteInput,
-        Self::JointLimit,
-        Self::TrackingError,
-        Self::Shutdown,
-        Self::LawFault,
-        Self::PlantFault,
-    ];
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::StaleState => "stale_state",
-            Self::SetpointTimeout => "setpoint_timeout",
-            Self::NonFiniteInput => "non_finite_input",
-            Self::JointLimit => "joint_limit",
-            Self::TrackingError => "tracking_error",
-            Self::Shutdown => "shutdown",
-            Self::LawFault => "law_fault",
-            Self::PlantFault => "plant_fault",
-        }
-    }
-    /// The telemetry code (0 is "running").
-    pub fn code(self) -> u32 {
-        self as u32
-    }
-    pub fn from_code(c: u32) -> Option<Self> {
-        Self::ALL.into_iter().find(|s| s.code() == c)
-    }
-}
-
-impl core::fmt::Display for SafeCause {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
+/// Why the core is in its **hold** safe state: the shared vocabulary (the
+/// messages carry its code), defined below both laws and messages.
+pub use vocab::SafeCause;
 
 /// Why a law was replaced by the fallback.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

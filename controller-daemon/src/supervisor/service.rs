@@ -894,8 +894,8 @@ fn decode(
 
 /// Every law with its parameters (scenario over default) and docs.
 pub fn list(cfg: &ScenarioConfig) -> api::List {
-    api::List::of_registry(
-        |name| cfg.law_params(name),
+    api::List::new(
+        cfg.describe_laws(),
         api::Gains {
             kp: cfg.gains.kp,
             kv: cfg.gains.kv,
