@@ -103,7 +103,13 @@ mod tests {
     fn a_description_lists_every_law_with_the_scenario_s_value_over_the_default() {
         let mut over = toml::Table::new();
         over.insert("lambda".into(), toml::Value::Float(9.5));
-        let d = describe(|name| if name == "slotine-li" { over.clone() } else { toml::Table::new() });
+        let d = describe(|name| {
+            if name == "slotine-li" {
+                over.clone()
+            } else {
+                toml::Table::new()
+            }
+        });
         assert_eq!(d.len(), REGISTRY.len());
         for (l, spec) in d.iter().zip(REGISTRY) {
             assert_eq!(l.name, spec.name);

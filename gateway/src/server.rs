@@ -475,14 +475,14 @@ fn reply(q: &zenoh::query::Query, r: &Reply) {
     }
 }
 
-/// Where under `arm/<ns>/` a query asks, and as whom.
-#[derive(Debug, PartialEq, Eq)]
 /// Why a request was not forwarded (told to the sender, logged).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 enum Refused {
-    #[error("{0} is not forwarded by this gateway (it forwards only: {})", wire::forwarded_kinds())]
+    #[error("{0} is not forwarded by this gateway (it forwards only: {kinds})", kinds = wire::forwarded_kinds())]
     NotForwarded(String),
-    #[error("this gateway is read-only: start it with --allow-control (and --auth) to accept changes")]
+    #[error(
+        "this gateway is read-only: start it with --allow-control (and --auth) to accept changes"
+    )]
     ReadOnly,
     #[error(
         "a change needs an operator identity: send it on {key} as the user or certificate \
@@ -512,6 +512,8 @@ enum SendError {
     Send(String),
 }
 
+/// Where under `arm/<ns>/` a query asks, and as whom.
+#[derive(Debug, PartialEq, Eq)]
 enum Asked {
     Stats,
     /// `control`: nobody in particular (read-only requests only).
@@ -686,7 +688,10 @@ impl Gateway {
         }
     }
 
-    fn plant_send(&mut self, r: PlantRequest) -> Result<Pending<PlantRequest, PlantReply>, SendError> {
+    fn plant_send(
+        &mut self,
+        r: PlantRequest,
+    ) -> Result<Pending<PlantRequest, PlantReply>, SendError> {
         use iceoryx2::prelude::PortFactory as _;
         let ns = &self.ns;
         if self

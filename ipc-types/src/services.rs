@@ -916,10 +916,7 @@ impl Wake {
 }
 
 /// The daemon's once-per-second rolling summary: latest value only.
-pub fn stats_service(
-    node: &IpcNode,
-    ns: &Namespace,
-) -> Result<PubSubFactory<LoopStats>, IpcError> {
+pub fn stats_service(node: &IpcNode, ns: &Namespace) -> Result<PubSubFactory<LoopStats>, IpcError> {
     pubsub::<LoopStats>(
         node,
         &ns.service(topic::STATS),

@@ -322,7 +322,7 @@ fn real_main() -> Result<ExitCode> {
             match &results[i] {
                 Some(Ok(o)) => {
                     let s = &o.summary;
-                    if s.exit.starts_with("error") {
+                    if s.exit.is_error() {
                         failures += 1;
                     }
                     rows.push(Row::from_summary(s, t));

@@ -98,8 +98,8 @@ pub fn honest_exit(s: &scenario::ControllerSummary) -> (String, bool) {
     for o in &s.outputs_failed {
         notes.push(format!("OUTPUT LOST {}: {}", o.path, o.error));
     }
-    let clean = s.exit == "completed" && notes.is_empty();
-    let mut text = s.exit.clone();
+    let clean = s.exit.is_completed() && notes.is_empty();
+    let mut text = s.exit.to_string();
     for n in notes {
         text.push_str("; ");
         text.push_str(&n);
@@ -230,7 +230,7 @@ mod tests {
     #[test]
     fn a_row_whose_law_fell_back_or_dropped_records_is_not_clean_and_says_why() {
         let mut s = scenario::ControllerSummary {
-            exit: "completed".into(),
+            exit: scenario::Exit::Completed,
             ..Default::default()
         };
         assert_eq!(honest_exit(&s), ("completed".to_string(), true));
@@ -257,7 +257,7 @@ mod tests {
         assert!(row.plot_mark().contains("fallback at tick 15"));
         // a clean row: no alarms, null fallback tick, and θ̂ when the law has one
         let ok = scenario::ControllerSummary {
-            exit: "completed".into(),
+            exit: scenario::Exit::Completed,
             theta_hat: Some(vec![2.0, 4.0, 2.0, 1.5, 0.8]),
             ..Default::default()
         };

@@ -282,10 +282,10 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
     // of its duration or a signal may come first).
     let exit = exit.and_then(|()| sim.fault_error().map_or(Ok(()), Err));
     sim.s.exit = match exit {
-        Ok(()) => shutdown::signal_name().unwrap_or("completed").to_string(),
+        Ok(()) => scenario::Exit::of_signal(shutdown::signal_name()),
         Err(e) => {
             error!("{e}");
-            format!("error: {e}")
+            scenario::Exit::Error(e.to_string())
         }
     };
     sim.s.e2e_ns = sim.e2e.summary();

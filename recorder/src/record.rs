@@ -100,7 +100,10 @@ pub enum RecordError {
     Encode(String),
 }
 
-fn file_error(what: &'static str, path: &std::path::Path) -> impl FnOnce(std::io::Error) -> RecordError {
+fn file_error(
+    what: &'static str,
+    path: &std::path::Path,
+) -> impl FnOnce(std::io::Error) -> RecordError {
     let path = path.to_path_buf();
     move |source| RecordError::File { what, path, source }
 }
@@ -354,9 +357,7 @@ pub fn record(opts: &Options) -> Result<Report, RecordError> {
     ss.drain(now, &tx, |s, t| Msg::Stats(Box::new(s), t));
     ev.drain(now, &tx, |e, t| Msg::Event(Box::new(e), t));
     drop(tx);
-    let mut report = writer
-        .join()
-        .map_err(|_| RecordError::WriterPanicked)??;
+    let mut report = writer.join().map_err(|_| RecordError::WriterPanicked)??;
     report.stop = stop;
     report.path = opts.output.display().to_string();
     Ok(report)
@@ -486,13 +487,22 @@ impl Ids {
     /// One JSON channel (with its JSON Schema) per topic, and Foxglove's
     /// protobuf joint states.
     fn add_all(w: &mut Mcap) -> Result<Self, RecordError> {
+        use foxglove::Encode;
         let mut js = |topic: &str, name: &str, schema: Vec<u8>| {
             add(w, topic, name, "jsonschema", &schema, "json")
         };
-        let state = js(channel::JOINT_STATE, "arm.JointState", json::joint_state_schema())?;
+        let state = js(
+            channel::JOINT_STATE,
+            "arm.JointState",
+            json::joint_state_schema(),
+        )?;
         let setpoint = js(channel::SETPOINT, "arm.Setpoint", json::setpoint_schema())?;
         let torque = js(channel::TORQUE, "arm.TorqueCommand", json::torque_schema())?;
-        let telemetry = js(channel::TELEMETRY, "arm.LoopTelemetry", json::telemetry_schema())?;
+        let telemetry = js(
+            channel::TELEMETRY,
+            "arm.LoopTelemetry",
+            json::telemetry_schema(),
+        )?;
         let stats = js(channel::STATS, "arm.LoopStats", json::stats_schema())?;
         let events = js(channel::EVENTS, "arm.ControlEvent", json::event_schema())?;
         let s = foxglove::messages::JointStates::get_schema().ok_or(RecordError::NoJointSchema)?;
@@ -603,7 +613,13 @@ impl Writer {
         })
     }
 
-    fn put(&mut self, ch: u16, log_time: u64, publish_time: u64, data: &[u8]) -> Result<(), RecordError> {
+    fn put(
+        &mut self,
+        ch: u16,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
         let s = self.seqs.entry(ch).or_insert(0);
         *s = s.wrapping_add(1);
         self.w.write_to_known_channel(
@@ -675,7 +691,9 @@ impl Writer {
         }
         self.s_state.see(s.seq);
         if self.origin.is_none() {
-            let o = s.stamp_ns.saturating_sub(s.seq.saturating_mul(self.h.period_ns));
+            let o = s
+                .stamp_ns
+                .saturating_sub(s.seq.saturating_mul(self.h.period_ns));
             self.origin = Some(o);
             self.flush_pending(o)?;
         }
@@ -725,7 +743,8 @@ impl Writer {
         ] {
             r.gaps.insert(k.into(), g);
         }
-        r.lost.insert(channel::JOINT_STATE.into(), self.s_state.gaps);
+        r.lost
+            .insert(channel::JOINT_STATE.into(), self.s_state.gaps);
         r.lost.insert(channel::SETPOINT.into(), self.s_sp.gaps);
         // The torque stream skips the controller's skipped periods too.
         r.lost.insert(
@@ -778,7 +797,11 @@ impl Writer {
 
 /// The writer thread: every message into the file, in arrival order, then
 /// the records that close it.
-fn write_all(out: BufWriter<File>, h: Header, rx: mpsc::Receiver<Msg>) -> Result<Report, RecordError> {
+fn write_all(
+    out: BufWriter<File>,
+    h: Header,
+    rx: mpsc::Receiver<Msg>,
+) -> Result<Report, RecordError> {
     let mut w = Writer::new(out, h)?;
     for m in rx {
         w.write(m)?;

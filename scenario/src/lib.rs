@@ -15,6 +15,6 @@ pub use bounds::*;
 pub use config::*;
 pub use errors::*;
 pub use summary::*;
-pub use world::*;
 /// How a run ended, typed (its serde form is the summaries' `exit` text).
 pub use vocab::{Exit, StopSignal};
+pub use world::*;

@@ -329,10 +329,10 @@ fn run(cli: &Cli) -> anyhow::Result<TrajectorySummary> {
     };
     summary.setpoints_published = g.published;
     summary.exit = match res {
-        Ok(()) => shutdown::signal_name().unwrap_or("completed").to_string(),
+        Ok(()) => scenario::Exit::of_signal(shutdown::signal_name()),
         Err(e) => {
             error!("{e}");
-            format!("error: {e}")
+            scenario::Exit::Error(e.to_string())
         }
     };
     info!(

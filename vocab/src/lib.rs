@@ -211,7 +211,8 @@ mod tests {
         }
         assert_eq!(SafeCause::from_code(0), None);
         assert_eq!(SafeCause::from_code(9), None);
-        let names: std::collections::BTreeSet<_> = SafeCause::ALL.iter().map(|c| c.as_str()).collect();
+        let names: std::collections::BTreeSet<_> =
+            SafeCause::ALL.iter().map(|c| c.as_str()).collect();
         assert_eq!(names.len(), SafeCause::ALL.len(), "names are distinct");
     }
 
@@ -222,7 +223,10 @@ mod tests {
             (Exit::Stopped(StopSignal::Int), "SIGINT"),
             (Exit::Stopped(StopSignal::Term), "SIGTERM"),
             (Exit::Stopped(StopSignal::Other), "signal"),
-            (Exit::Error("no setpoint for tick 0".into()), "error: no setpoint for tick 0"),
+            (
+                Exit::Error("no setpoint for tick 0".into()),
+                "error: no setpoint for tick 0",
+            ),
             (Exit::Error(String::new()), "error"),
         ] {
             let json = serde_json::to_string(&e).unwrap();
@@ -231,7 +235,10 @@ mod tests {
         }
         assert!(Exit::default().is_error());
         assert_eq!(Exit::of_signal(None), Exit::Completed);
-        assert_eq!(Exit::of_signal(Some("SIGTERM")), Exit::Stopped(StopSignal::Term));
+        assert_eq!(
+            Exit::of_signal(Some("SIGTERM")),
+            Exit::Stopped(StopSignal::Term)
+        );
         let e = serde_json::from_str::<Exit>("\"finished\"").unwrap_err();
         assert!(e.to_string().contains("exit \"finished\""), "{e}");
     }

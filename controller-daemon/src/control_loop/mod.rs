@@ -413,7 +413,12 @@ pub fn run(
             .map(|t| format!("{t} ticks"))
             .unwrap_or("until stopped".into())
     );
-    let pacing = Pacing::new(cfg, ticks, cli.common.start_ns(), cli.common.peer_timeout_ns());
+    let pacing = Pacing::new(
+        cfg,
+        ticks,
+        cli.common.start_ns(),
+        cli.common.peer_timeout_ns(),
+    );
     cli.common.rt_options().try_apply()?;
     if mode == Mode::Realtime {
         ports.open_torque()?;

@@ -52,7 +52,12 @@ pub struct Pacing {
 }
 
 impl Pacing {
-    pub fn new(cfg: &ScenarioConfig, ticks: Option<u64>, start_ns: u64, peer_timeout_ns: u64) -> Self {
+    pub fn new(
+        cfg: &ScenarioConfig,
+        ticks: Option<u64>,
+        start_ns: u64,
+        peer_timeout_ns: u64,
+    ) -> Self {
         let period_ns = cfg.period_ns();
         Self {
             period_ns,

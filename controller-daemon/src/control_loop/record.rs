@@ -80,15 +80,23 @@ mod tests {
             state_bridged: state,
             setpoint_bridged: sp,
             over_grace: grace,
-            ..Default::default()
         }
     }
 
     #[test]
     fn each_tick_flag_sets_its_own_telemetry_bit_and_no_other() {
-        assert_eq!(telemetry_flags(&flags(false, false, false, false), false), 0);
-        assert_eq!(telemetry_flags(&flags(false, false, false, false), true), TELEMETRY_TAKEOVER);
-        assert_eq!(telemetry_flags(&flags(true, false, false, false), false), TELEMETRY_SWAP);
+        assert_eq!(
+            telemetry_flags(&flags(false, false, false, false), false),
+            0
+        );
+        assert_eq!(
+            telemetry_flags(&flags(false, false, false, false), true),
+            TELEMETRY_TAKEOVER
+        );
+        assert_eq!(
+            telemetry_flags(&flags(true, false, false, false), false),
+            TELEMETRY_SWAP
+        );
         assert_eq!(
             telemetry_flags(&flags(false, true, false, false), false),
             TELEMETRY_STATE_BRIDGED

@@ -175,7 +175,8 @@ impl Ports for FakePorts {
         self.host.advance_to(until_ns.min(next_due(&self.states)));
     }
     fn wait_setpoint(&self, until_ns: u64) {
-        self.host.advance_to(until_ns.min(next_due(&self.setpoints)));
+        self.host
+            .advance_to(until_ns.min(next_due(&self.setpoints)));
     }
 }
 
@@ -366,10 +367,16 @@ fn lockstep_holds_its_answer_until_the_setpoint_of_that_tick_arrives() {
     assert_eq!(ran.res, Ok(()));
     let (at, c) = ran.ports.sent[5];
     assert_eq!(c.seq, 5);
-    assert!(at >= 40 * MS, "torque 5 went out at {at} ns, before its setpoint");
+    assert!(
+        at >= 40 * MS,
+        "torque 5 went out at {at} ns, before its setpoint"
+    );
     assert!(ran.ports.sent[4].0 < 40 * MS);
     assert_eq!(ran.records[5].e, late.q_d);
-    assert_eq!(ran.summary.missing_setpoints, 0, "no tick ran without its setpoint");
+    assert_eq!(
+        ran.summary.missing_setpoints, 0,
+        "no tick ran without its setpoint"
+    );
 }
 
 #[test]
@@ -384,7 +391,11 @@ fn realtime_ticks_on_its_own_deadlines_on_the_state_published_before_it() {
     for (k, rec) in ran.records.iter().enumerate() {
         let k = k as u64;
         assert_eq!(rec.tick, k);
-        assert_eq!(rec.wake_ns, START + k * MS + offset, "tick {k} woke off its deadline");
+        assert_eq!(
+            rec.wake_ns,
+            START + k * MS + offset,
+            "tick {k} woke off its deadline"
+        );
         assert_eq!(rec.lateness_ns, 0);
         assert_eq!(rec.state_seq, k, "tick {k} used another state");
         if k > 0 {
@@ -392,21 +403,28 @@ fn realtime_ticks_on_its_own_deadlines_on_the_state_published_before_it() {
         }
     }
     let t = ran.ports.torques();
-    assert_eq!(t.iter().map(|c| c.seq).collect::<Vec<_>>(), (0..30).collect::<Vec<_>>());
+    assert_eq!(
+        t.iter().map(|c| c.seq).collect::<Vec<_>>(),
+        (0..30).collect::<Vec<_>>()
+    );
     assert_eq!(ran.summary.deadline_misses, 0);
 }
 
 #[test]
 fn realtime_on_state_ticks_once_per_new_state_numbered_by_the_state() {
     // the plant's states come irregularly: 0, 1, 2, then 5, 6
-    let ran = Rig::new(1 << 12)
-        .setpoints(20)
-        .plant([0, 1, 2, 5, 6])
-        .run(Mode::Realtime, true, Some(7));
+    let ran =
+        Rig::new(1 << 12)
+            .setpoints(20)
+            .plant([0, 1, 2, 5, 6])
+            .run(Mode::Realtime, true, Some(7));
     assert_eq!(ran.res, Ok(()));
     let ticked: Vec<(u64, u64)> = ran.records.iter().map(|r| (r.tick, r.state_seq)).collect();
     // 3 and 4 are ticks of a silent plant (one and a half periods each), on state 2
-    assert_eq!(ticked, [(0, 0), (1, 1), (2, 2), (3, 2), (4, 2), (5, 5), (6, 6)]);
+    assert_eq!(
+        ticked,
+        [(0, 0), (1, 1), (2, 2), (3, 2), (4, 2), (5, 5), (6, 6)]
+    );
     for r in &ran.records {
         // lateness counts from the state's due instant
         assert!(r.lateness_ns >= 0, "{r:?}");
@@ -429,7 +447,9 @@ fn realtime_skips_the_periods_it_can_no_longer_meet_and_counts_them() {
 
 #[test]
 fn realtime_sends_no_torque_before_the_first_state() {
-    let ran = Rig::new(1 << 12).setpoints(40).run(Mode::Realtime, false, Some(20));
+    let ran = Rig::new(1 << 12)
+        .setpoints(40)
+        .run(Mode::Realtime, false, Some(20));
     assert_eq!(ran.res, Ok(()));
     assert!(ran.records.is_empty());
     assert!(ran.ports.torques().is_empty(), "a torque without a state");
@@ -448,7 +468,12 @@ fn realtime_bridges_a_silent_plant_then_latches_stale_state_and_holds() {
     assert_eq!(ran.records.len(), 400, "every tick ran, state or not");
     for r in &ran.records[5..] {
         assert_eq!(r.state_seq, 4, "tick {}: the last state", r.tick);
-        assert_ne!(r.flags & TELEMETRY_STATE_BRIDGED, 0, "tick {} not flagged", r.tick);
+        assert_ne!(
+            r.flags & TELEMETRY_STATE_BRIDGED,
+            0,
+            "tick {} not flagged",
+            r.tick
+        );
     }
     let first_held = ran
         .records
@@ -460,9 +485,18 @@ fn realtime_bridges_a_silent_plant_then_latches_stale_state_and_holds() {
         "latched at tick {}",
         first_held.tick
     );
-    assert!(ran.records.iter().rev().take(100).all(|r| r.safe_state == SafeCause::StaleState.code()));
+    assert!(ran
+        .records
+        .iter()
+        .rev()
+        .take(100)
+        .all(|r| r.safe_state == SafeCause::StaleState.code()));
     assert_eq!(ran.summary.safe_state.as_deref(), Some("stale_state"));
-    assert_eq!(ran.ports.torques().len(), 400, "the hold still sends its torque");
+    assert_eq!(
+        ran.ports.torques().len(),
+        400,
+        "the hold still sends its torque"
+    );
 }
 
 #[test]
@@ -474,8 +508,17 @@ fn realtime_on_state_gives_a_silent_plant_a_tick_every_period_and_a_half() {
     // ticks keep coming on the last state, and the watchdog latches
     assert!(ran.records.len() > 150, "{} ticks", ran.records.len());
     assert!(ran.records[3..].iter().all(|r| r.state_seq == 2));
-    let gaps: Vec<u64> = ran.records.windows(2).skip(3).map(|w| w[1].wake_ns - w[0].wake_ns).collect();
-    assert!(gaps.iter().all(|g| *g == 1_500_000), "waits: {:?}", &gaps[..5]);
+    let gaps: Vec<u64> = ran
+        .records
+        .windows(2)
+        .skip(3)
+        .map(|w| w[1].wake_ns - w[0].wake_ns)
+        .collect();
+    assert!(
+        gaps.iter().all(|g| *g == 1_500_000),
+        "waits: {:?}",
+        &gaps[..5]
+    );
     assert_eq!(ran.summary.safe_state.as_deref(), Some("stale_state"));
 }
 
@@ -519,7 +562,11 @@ fn a_non_finite_state_is_refused_counted_and_the_tick_runs_on_the_last_good_one(
     assert_eq!(ran.summary.rejected_messages, 1);
     assert_eq!(ran.records[3].state_seq, 2);
     assert_ne!(ran.records[3].flags & TELEMETRY_STATE_BRIDGED, 0);
-    assert!(ran.ports.torques().iter().all(|c| c.tau.iter().all(|x| x.is_finite())));
+    assert!(ran
+        .ports
+        .torques()
+        .iter()
+        .all(|c| c.tau.iter().all(|x| x.is_finite())));
     assert_eq!(ran.summary.safe_state, None, "one NaN is below the limit");
 }
 
@@ -535,10 +582,21 @@ fn a_second_publisher_is_refused_while_the_followed_one_lives_and_cannot_end_the
         r.ports.push_state(START + k * MS + 100_000, st, ROGUE);
     }
     let ran = r.run(Mode::Realtime, false, Some(15));
-    assert_eq!(ran.records.len(), 15, "the rogue's end-of-run flag ended the run");
-    assert!(ran.records.iter().enumerate().all(|(k, r)| r.state_seq == k as u64));
+    assert_eq!(
+        ran.records.len(),
+        15,
+        "the rogue's end-of-run flag ended the run"
+    );
+    assert!(ran
+        .records
+        .iter()
+        .enumerate()
+        .all(|(k, r)| r.state_seq == k as u64));
     assert!(ran.summary.rejected_states.other_stream >= 15);
-    assert_eq!(ran.summary.rejected.other_stream, ran.summary.rejected_states.other_stream);
+    assert_eq!(
+        ran.summary.rejected.other_stream,
+        ran.summary.rejected_states.other_stream
+    );
     assert!(ran.takeovers.is_empty());
 }
 
@@ -566,7 +624,11 @@ fn a_non_finite_setpoint_is_refused_and_the_tick_holds_the_last_setpoint() {
     let ran = r.run(Mode::Realtime, false, Some(8));
     assert_eq!(ran.summary.rejected_setpoints.non_finite, 1);
     assert_ne!(ran.records[4].flags & TELEMETRY_SETPOINT_BRIDGED, 0);
-    assert_eq!(ran.records[4].e, setpoint(&cfg, 3).q_d, "tick 4 held setpoint 3");
+    assert_eq!(
+        ran.records[4].e,
+        setpoint(&cfg, 3).q_d,
+        "tick 4 held setpoint 3"
+    );
     assert!(ran.records[4].tau.iter().all(|x| x.is_finite()));
     assert_eq!(ran.summary.missing_setpoints, 1);
 }
@@ -593,7 +655,10 @@ fn a_publisher_that_proves_itself_after_the_followed_one_fell_silent_takes_over(
         .collect();
     assert_eq!(flagged.len(), 1, "one tick carries the flag: {flagged:?}");
     assert!(flagged[0] >= tick);
-    assert!(ran.records.last().unwrap().state_seq >= 303, "the new stream is used");
+    assert!(
+        ran.records.last().unwrap().state_seq >= 303,
+        "the new stream is used"
+    );
 }
 
 // ---- a swap mid-run -----------------------------------------------------
@@ -624,10 +689,19 @@ fn a_swap_takes_effect_at_its_tick_and_the_old_law_leaves_the_loop_in_a_report()
     assert!(ran.records[5].swap && ran.records[5].flags & TELEMETRY_SWAP != 0);
     assert!(ran.records.iter().filter(|r| r.swap).count() == 1);
     assert_eq!(ran.records[5].law, "ct-nominal");
-    assert!(ran.events.iter().any(|e| matches!(e, Event::SwapDone { id: 7, tick: 5, .. })));
+    assert!(ran
+        .events
+        .iter()
+        .any(|e| matches!(e, Event::SwapDone { id: 7, tick: 5, .. })));
     // the old law is handed back, to be freed off the control thread
-    assert!(ran.events.iter().any(|e| matches!(e, Event::Returned { old, .. } if old.name() == "pd")));
-    assert_eq!(ran.summary.controller, "pd", "the summary names the law it started with");
+    assert!(ran
+        .events
+        .iter()
+        .any(|e| matches!(e, Event::Returned { old, .. } if old.name() == "pd")));
+    assert_eq!(
+        ran.summary.controller, "pd",
+        "the summary names the law it started with"
+    );
 }
 
 #[test]
@@ -673,13 +747,23 @@ fn sigterm_in_realtime_holds_for_stop_hold_s_then_sends_one_flagged_zero_torque(
     let last = ran.ports.last();
     assert_eq!(last.flags, FLAG_FINAL_COMMAND);
     assert_eq!(last.tau, [0.0, 0.0]);
-    assert_eq!(ran.ports.sent.iter().filter(|x| x.1.flags == FLAG_FINAL_COMMAND).count(), 1);
+    assert_eq!(
+        ran.ports
+            .sent
+            .iter()
+            .filter(|x| x.1.flags == FLAG_FINAL_COMMAND)
+            .count(),
+        1
+    );
     assert!(ran.summary.final_zero_torque);
     assert_eq!(ran.summary.exit, Exit::Stopped(StopSignal::Term));
-    assert!(ran
-        .events
-        .iter()
-        .any(|e| matches!(e, Event::SafeState { cause: SafeCause::Shutdown, .. })));
+    assert!(ran.events.iter().any(|e| matches!(
+        e,
+        Event::SafeState {
+            cause: SafeCause::Shutdown,
+            ..
+        }
+    )));
 }
 
 #[test]
@@ -698,7 +782,9 @@ fn sigterm_in_realtime_on_state_takes_the_same_controlled_stop() {
     // not 200 ticks in a burst
     let span = held[199].wake_ns - held[0].wake_ns;
     assert_eq!(span, 199 * MS, "the hold took {span} ns");
-    assert!(held.windows(2).all(|w| w[1].state_seq == w[0].state_seq + 1));
+    assert!(held
+        .windows(2)
+        .all(|w| w[1].state_seq == w[0].state_seq + 1));
     assert_eq!(ran.ports.last().flags, FLAG_FINAL_COMMAND);
 }
 
@@ -706,11 +792,15 @@ fn sigterm_in_realtime_on_state_takes_the_same_controlled_stop() {
 fn a_bounded_realtime_run_ends_with_the_flagged_zero_torque() {
     let mut r = Rig::new(1 << 12).setpoints(40).plant(0..30);
     // the plant's end-of-run state after the last tick
-    r.ports.push_state(START + 30 * MS, state(30, FLAG_END_OF_RUN), PLANT);
+    r.ports
+        .push_state(START + 30 * MS, state(30, FLAG_END_OF_RUN), PLANT);
     let ran = r.run(Mode::Realtime, false, Some(30));
     assert_eq!(ran.ports.torques().len(), 30);
     let last = ran.ports.last();
-    assert_eq!((last.flags, last.tau, last.seq), (FLAG_FINAL_COMMAND, [0.0; 2], 30));
+    assert_eq!(
+        (last.flags, last.tau, last.seq),
+        (FLAG_FINAL_COMMAND, [0.0; 2], 30)
+    );
     assert!(ran.summary.final_zero_torque);
     assert_eq!(ran.summary.exit, Exit::Completed);
 }
@@ -720,7 +810,8 @@ fn a_supervisor_that_takes_no_reports_never_blocks_the_realtime_loop() {
     // room for 4 reports, nobody reading: every tick still runs and
     // sends its torque; the records that find no room are counted
     let mut r = Rig::new(4).setpoints(60).plant(0..50);
-    r.ports.push_state(START + 50 * MS, state(50, FLAG_END_OF_RUN), PLANT);
+    r.ports
+        .push_state(START + 50 * MS, state(50, FLAG_END_OF_RUN), PLANT);
     let ran = r.run(Mode::Realtime, false, Some(50));
     assert_eq!(ran.ports.torques().len(), 50);
     assert_eq!(ran.ports.last().flags, FLAG_FINAL_COMMAND);
