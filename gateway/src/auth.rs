@@ -72,17 +72,26 @@ pub struct GatewayAuth {
 
 /// What may name an operator: it becomes one chunk of a zenoh key
 /// (`arm/NS/control/op/NAME`) and a subject of zenoh's access control.
-pub fn check_operator_name(name: &str) -> Result<(), String> {
+pub fn check_operator_name(name: &str) -> Result<(), BadOperatorName> {
     if name.is_empty() || name.len() > 64 {
-        return Err("must be 1 to 64 characters".into());
+        return Err(BadOperatorName::Length);
     }
     if !name
         .chars()
         .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
     {
-        return Err("only ASCII letters, digits, '-', '_' and '.' are allowed".into());
+        return Err(BadOperatorName::Characters);
     }
     Ok(())
+}
+
+/// Why a name cannot be an operator's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum BadOperatorName {
+    #[error("must be 1 to 64 characters")]
+    Length,
+    #[error("only ASCII letters, digits, '-', '_' and '.' are allowed")]
+    Characters,
 }
 
 /// TLS settings of a client.
@@ -213,7 +222,7 @@ impl GatewayAuth {
             warn_if_readable_by_others(&t.key);
             for n in &t.operators {
                 check_operator_name(n)
-                    .map_err(|why| bad(file, "tls.operators", Path::new(n), why))?;
+                    .map_err(|why| bad(file, "tls.operators", Path::new(n), why.to_string()))?;
             }
         }
         Ok(a)

@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::BinDirError;
-use crate::process::Process;
+use crate::role::Process;
 
 /// A directory holding the three binaries (and `armctl`).
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use crate::process::Process;
+use crate::role::Process;
 
 /// Starting one process.
 #[derive(Debug, thiserror::Error)]

@@ -25,6 +25,7 @@ pub mod bins;
 pub mod error;
 pub mod policy;
 pub mod process;
+pub mod role;
 pub mod signals;
 pub mod system;
 

@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use crate::error::PolicyError;
-use crate::process::Process;
+use crate::role::Process;
 
 /// What happens when a process exits with a failure (non-zero status or a
 /// signal). A clean exit (status 0) is never restarted.

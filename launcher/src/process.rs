@@ -1,4 +1,4 @@
-//! One child process: which of the three it is, how it was started (so that it
+//! One child process: how it was started (so that it
 //! can be started again alike), and a handle that reaps it with `wait4` (for
 //! its exit status and CPU time) and waits on a pidfd, never by spinning.
 
@@ -11,59 +11,8 @@ use std::process::{Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::error::{KillError, SpawnError};
+pub use crate::role::Process;
 use crate::signals::StopSignals;
-
-/// One of the three processes of a system.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Process {
-    /// `trajectory-gen`: publishes the setpoints.
-    Trajectory,
-    /// `controller-daemon`: runs the control law.
-    Controller,
-    /// `plant-sim`: the simulated arm.
-    Plant,
-}
-
-impl Process {
-    /// In the order they are started (the order of `scripts/launch.sh`).
-    pub const ALL: [Process; 3] = [Process::Trajectory, Process::Controller, Process::Plant];
-
-    /// The executable's file name.
-    pub fn bin_name(self) -> &'static str {
-        match self {
-            Self::Trajectory => "trajectory-gen",
-            Self::Controller => "controller-daemon",
-            Self::Plant => "plant-sim",
-        }
-    }
-
-    /// The short name: `trajectory`, `controller`, `plant` (the names of its
-    /// log and summary files, and of `--restart PROCESS=...`).
-    pub fn short(self) -> &'static str {
-        match self {
-            Self::Trajectory => "trajectory",
-            Self::Controller => "controller",
-            Self::Plant => "plant",
-        }
-    }
-
-    /// The process an executable name or short name stands for.
-    pub fn from_name(s: &str) -> Option<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|p| p.short() == s || p.bin_name() == s)
-    }
-
-    pub(crate) fn index(self) -> usize {
-        self as usize
-    }
-}
-
-impl std::fmt::Display for Process {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.bin_name())
-    }
-}
 
 /// Where a child's stdout or stderr goes.
 #[derive(Debug, Clone, PartialEq, Eq)]
