@@ -27,6 +27,9 @@ const START: u64 = 10 * MS;
 const PLANT: u128 = 0xA;
 const TRAJ: u128 = 0xB;
 const ROGUE: u128 = 0xC;
+/// No test runs this long in simulated time: a loop still waiting past it
+/// never ends, and the fake clock fails the test instead of hanging it.
+const NEVER_NS: u64 = 120_000 * MS;
 
 #[derive(Clone, Default)]
 struct FakeHost(Arc<HostState>);
@@ -41,9 +44,18 @@ struct HostState {
 impl FakeHost {
     fn advance_to(&self, t: u64) {
         self.0.now.fetch_max(t, Ordering::SeqCst);
+        self.bounded();
     }
     fn advance(&self, dt: u64) {
         self.0.now.fetch_add(dt, Ordering::SeqCst);
+        self.bounded();
+    }
+    fn bounded(&self) {
+        let now = self.now_ns();
+        assert!(
+            now < NEVER_NS,
+            "the loop still runs at {now} ns simulated: it never ends"
+        );
     }
     fn sigterm_at(&self, t: u64) {
         self.0.stop_at.store(t, Ordering::SeqCst);
