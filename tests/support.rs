@@ -362,15 +362,23 @@ impl<'a> Run<'a> {
 impl System {
     /// Waits for all three to exit successfully; panics with their logs otherwise.
     pub fn finish(&mut self, timeout: Duration) {
+        let mut failed = Vec::new();
         for p in [&mut self.plant, &mut self.ctrl, &mut self.traj] {
             let s = p.wait_ok(timeout);
-            assert!(
-                s.success(),
-                "{} exited with {s}; log:\n{}",
-                p.name,
-                p.log_text()
-            );
+            if !s.success() {
+                failed.push(format!("{} exited with {s}", p.name));
+            }
         }
+        // One process's failure is often another's cause: show all three logs.
+        assert!(
+            failed.is_empty(),
+            "{}; logs:\n{}",
+            failed.join(", "),
+            [&self.plant, &self.ctrl, &self.traj]
+                .iter()
+                .map(|p| format!("--- {} ---\n{}", p.name, p.log_text()))
+                .collect::<String>()
+        );
     }
 
     pub fn json(&self, f: &str) -> serde_json::Value {
