@@ -183,7 +183,11 @@ pub fn summary(s: &Value) -> String {
         f("mode"),
         f("rate_hz"),
         f("ticks"),
-        f("duration_s"),
+        // ticks × period in f64 prints as 115.81400000000001: the run's
+        // resolution is one tick, so three decimals at 1 kHz (ms) say it all
+        s.get("duration_s")
+            .and_then(Value::as_f64)
+            .map_or_else(|| f("duration_s"), |d| format!("{d:.3}")),
         f("exit")
     );
     let g = |k: &str| s.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
