@@ -15,4 +15,6 @@ pub use bounds::*;
 pub use config::*;
 pub use errors::*;
 pub use summary::*;
+/// How a run ended, typed (its serde form is the summaries' `exit` text).
+pub use vocab::{Exit, StopSignal};
 pub use world::*;
