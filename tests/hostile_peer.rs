@@ -255,6 +255,14 @@ fn after_sigkill_of_the_daemon_during_a_request_cleanup_finds_nothing_and_a_new_
     let pid2 = ctrl2.pid() as u32;
     kill9(&mut ctrl2);
     ex.assert_node_of(pid2, "after the second daemon's SIGKILL");
+    // The daemon has two nodes (the control loop's and the supervisor's):
+    // count them in the root, as cleanup will find them.
+    let dead = ex
+        .leftovers()
+        .nodes
+        .iter()
+        .filter(|n| n.pid == pid2)
+        .count() as u64;
     let left = ipc_types::services_left(&ipc_types::Namespace::new(&ns).unwrap());
     assert!(!left.is_empty(), "the crash left no service");
     let (code, out, err) = armctl(&["cleanup", "--namespace", &ns, "--json"]);
@@ -262,11 +270,14 @@ fn after_sigkill_of_the_daemon_during_a_request_cleanup_finds_nothing_and_a_new_
     let j: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(
         (j["removed"].as_u64(), j["failed"].as_u64()),
-        (Some(1), Some(0)),
+        (Some(dead), Some(0)),
         "{j}"
     );
     assert_eq!(j["services_left"].as_array().map(Vec::len), Some(0), "{j}");
-    assert!(err.contains("removed 1 dead node(s), 0 failed"), "{err}");
+    assert!(
+        err.contains(&format!("removed {dead} dead node(s), 0 failed")),
+        "{err}"
+    );
     ex.assert_nothing_left("after armctl cleanup removed the crashed daemon");
     // and once more: nothing to remove
     let (code, out, err) = armctl(&["cleanup", "--namespace", &ns]);

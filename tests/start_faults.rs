@@ -248,7 +248,20 @@ fn every_service_with_an_incompatible_layout_is_refused_naming_it() {
         .publish_subscribe::<foreign::LoopTelemetry>()
         .open_or_create()
         .unwrap();
-    assert_layout_refused("controller-daemon", &ns, &svc);
+    // Telemetry is an output for viewers: the daemon goes on controlling
+    // without it (supervisor/stats.rs), and says why, naming the service.
+    let (st, out) = run_to_end(
+        "controller-daemon",
+        &["--namespace", &ns, "--duration", "1"],
+        T,
+    );
+    assert!(
+        out.contains("telemetry topic unavailable")
+            && out.contains("incompatible message layout")
+            && out.contains(&svc),
+        "controller-daemon: {out}"
+    );
+    println!("controller-daemon: ran without {svc} ({st}), naming it");
     let ns = namespace("layout-control");
     let svc = name(&ns, ipc_types::topic::CONTROL);
     let d = node

@@ -370,11 +370,13 @@ fn lockstep_answers_each_state_once_in_order_with_the_setpoint_of_its_tick() {
 #[test]
 fn lockstep_holds_its_answer_until_the_setpoint_of_that_tick_arrives() {
     let mut r = lockstep_rig(10);
-    // setpoint 5 comes late, at 40 ms
-    let sp5 = r.ports.setpoints.iter().position(|x| x.1.seq == 5).unwrap();
-    r.ports.setpoints.remove(sp5);
-    let late = setpoint(&r.cfg, 5);
-    r.ports.push_setpoint(40 * MS, late, TRAJ);
+    // setpoints from 5 on come late, at 40 ms, in order (a stream that sent
+    // 6 before 5 would have 5 refused as not newer: README failure row 5)
+    r.ports.setpoints.retain(|x| x.1.seq < 5);
+    for k in 5..10 {
+        let late = setpoint(&r.cfg, k);
+        r.ports.push_setpoint(40 * MS, late, TRAJ);
+    }
     let ran = r.run(Mode::Lockstep, false, Some(10));
     assert_eq!(ran.res, Ok(()));
     let (at, c) = ran.ports.sent[5];
