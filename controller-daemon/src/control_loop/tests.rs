@@ -373,6 +373,7 @@ fn lockstep_holds_its_answer_until_the_setpoint_of_that_tick_arrives() {
     // setpoints from 5 on come late, at 40 ms, in order (a stream that sent
     // 6 before 5 would have 5 refused as not newer: README failure row 5)
     r.ports.setpoints.retain(|x| x.1.seq < 5);
+    let cfg = r.cfg.clone();
     for k in 5..10 {
         let late = setpoint(&r.cfg, k);
         r.ports.push_setpoint(40 * MS, late, TRAJ);
@@ -386,7 +387,7 @@ fn lockstep_holds_its_answer_until_the_setpoint_of_that_tick_arrives() {
         "torque 5 went out at {at} ns, before its setpoint"
     );
     assert!(ran.ports.sent[4].0 < 40 * MS);
-    assert_eq!(ran.records[5].e, late.q_d);
+    assert_eq!(ran.records[5].e, setpoint(&cfg, 5).q_d);
     assert_eq!(
         ran.summary.missing_setpoints, 0,
         "no tick ran without its setpoint"
