@@ -488,7 +488,9 @@ fn a_wedged_supervisor_does_not_keep_the_run_from_its_end_its_stop_or_its_summar
     );
     assert_eq!(c["final_zero_torque"], true, "{c}");
     assert!(c["exit"].as_str().unwrap().contains("supervisor"), "{c}");
-    assert!(c["ticks"].as_u64().unwrap() >= 2900, "{c}");
+    // It ran to its 3 s end (the wall time of its loop: a loaded machine
+    // skips late ticks, so their count is no measure of the run's length).
+    assert!(c["loop_wall_s"].as_f64().unwrap() >= 2.95, "{c}");
     assert!(sys.plant.wait_ok(T).success(), "{}", sys.plant.log_text());
     assert!(sys.traj.wait_ok(T).success(), "{}", sys.traj.log_text());
 
