@@ -192,11 +192,6 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
     let s = status(&ns);
     let (torques, tele) = rec.finish();
     assert!(s["safe_state"].is_null(), "{s}");
-    let max_e = tele
-        .iter()
-        .map(|r| r.e[0].abs().max(r.e[1].abs()))
-        .fold(0.0, f64::max);
-    assert!(max_e < 0.3, "re-entry error {max_e}");
     // Without a jump: the reset tick re-enters from the measured position, so
     // the tracking error (q_d - q in the telemetry) restarts from zero and
     // grows only as the trajectory moves on, while the trajectory itself was
@@ -213,6 +208,11 @@ fn when_plant_restarts_controller_resyncs_stays_latched_until_reset_then_tracks(
         .iter()
         .map(|r| norm(r.e))
         .fold(0.0, f64::max);
+    // The re-entry's own error, from the reset tick on. Before it the error is
+    // the distance from the held position to the trajectory, which keeps
+    // growing while `armctl reset` starts (longer on a loaded machine).
+    let max_e = tele[at..].iter().map(|r| norm(r.e)).fold(0.0, f64::max);
+    assert!(max_e < 0.3, "re-entry error {max_e} rad after the reset");
     let tq_step = |a: &TorqueCommand, b: &TorqueCommand| {
         (b.tau[0] - a.tau[0]).abs().max((b.tau[1] - a.tau[1]).abs())
     };

@@ -156,11 +156,54 @@ fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing()
     );
 
     // Tracking stays bounded throughout.
-    let max_e = tele
+    // Tracking stays bounded while the laws run. The run ends with the
+    // controlled stop (SIGTERM): its hold keeps the last position while the
+    // trajectory moves on, so its error is the trajectory's distance, not a
+    // law's; it must be the only safe state, and only at the end.
+    let running = tele
         .iter()
-        .map(|r| r.e[0].abs().max(r.e[1].abs()))
-        .fold(0.0, f64::max);
-    assert!(max_e < 0.2, "max |e| {max_e} rad");
+        .position(|r| r.safe_state != 0)
+        .unwrap_or(tele.len());
+    if let Some(r) = tele[running..]
+        .iter()
+        .find(|r| r.safe_state != SafeCause::Shutdown as u32)
+    {
+        panic!(
+            "safe state {} at tick {} (only the final controlled stop expected)",
+            r.safe_state, r.tick
+        );
+    }
+    assert!(
+        tele.len() - running <= 1000,
+        "the stop's hold began {} ticks before the end of the recording",
+        tele.len() - running
+    );
+    let norm = |r: &LoopTelemetry| r.e[0].abs().max(r.e[1].abs());
+    let worst = tele[..running]
+        .iter()
+        .max_by(|a, b| norm(a).total_cmp(&norm(b)))
+        .expect("telemetry recorded");
+    let max_e = norm(worst);
+    // Name where the worst error was: the law active then and how long after
+    // its swap, and what the loop saw on that tick.
+    let since = valid
+        .iter()
+        .rev()
+        .find(|(t, _)| *t <= worst.tick)
+        .map_or(worst.tick, |(t, _)| worst.tick - t);
+    println!(
+        "max |e| {max_e:.4} rad at tick {} ({}, {since} ticks after its swap)",
+        worst.tick,
+        law_at(worst.tick)
+    );
+    assert!(
+        max_e < 0.2,
+        "max |e| {max_e} rad at tick {} under {} ({since} ticks after its swap; flags {:#x}, work {} ns)",
+        worst.tick,
+        law_at(worst.tick),
+        worst.flags,
+        worst.work_ns
+    );
     let s = sys.controller_summary();
     assert_eq!(s["swaps"].as_array().unwrap().len(), valid.len());
     // Each armctl request woke the supervisor (ipc_types::control_wake)
