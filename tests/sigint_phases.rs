@@ -196,6 +196,21 @@ pub fn sigint_in(ex: &Exclusive, program: &Path, pre_args: &[&str], probe: bool,
     let started = log.contains(": started ");
     let summary = || read_json(&out_dir.join("controller.json"));
     match phase {
+        // Without the probe the launcher spawns the three as soon as its
+        // handler is in place: the first instant may fall before or after
+        // the spawn. Either way the run did not start: no tick ran.
+        Phase::First if !probe => {
+            if started {
+                assert!(log.contains("stopping (signal)"), "{what}:\n{log}");
+                let s = summary();
+                assert_eq!(s["ticks"], 0, "{what}: {s}");
+                assert_eq!(s["exit"], "SIGTERM", "{what}: {s}");
+            }
+            assert!(
+                log.contains("stopped before the run started"),
+                "{what}:\n{log}"
+            );
+        }
         Phase::First | Phase::Probe { .. } => {
             assert!(
                 !started && log.contains("stopped before the run started"),
@@ -215,15 +230,14 @@ pub fn sigint_in(ex: &Exclusive, program: &Path, pre_args: &[&str], probe: bool,
                 "{what}:\n{log}"
             );
             // Before tick 0: no tick ran (a summary, if the daemon got as
-            // far as writing one, has none).
+            // far as writing one, has none), and the launcher says so.
             if out_dir.join("controller.json").is_file() {
                 assert_eq!(summary()["ticks"], 0, "{what}: {}", summary());
-            } else {
-                assert!(
-                    log.contains("stopped before the run started"),
-                    "{what}:\n{log}"
-                );
             }
+            assert!(
+                log.contains("stopped before the run started"),
+                "{what}:\n{log}"
+            );
         }
         Phase::BeforeTick0 => {
             let tick0 = tick0.unwrap();

@@ -500,7 +500,16 @@ fn launch(prog: &str, args: Vec<OsString>, signals: StopSignals) -> Result<u8, U
     }
 
     let ctrl = sys.summary_path(Process::Controller);
-    if ctrl.is_file() {
+    // A stop before tick 0: the daemon ends with no tick (its summary, if
+    // written, says 0), so there is no run to summarise.
+    let no_tick_ran = ctrl.is_file()
+        && std::fs::read(&ctrl)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .is_some_and(|v| v["ticks"] == 0);
+    if interrupted && no_tick_ran {
+        out(&format!("{prog}: stopped before the run started"));
+    } else if ctrl.is_file() {
         let mut spec = ChildSpec::new_tool(bins.armctl())
             .arg("summary")
             .arg("--controller")

@@ -22,6 +22,9 @@ const REFRESH_POLLS: u32 = 64;
 const BLOCK_NS: u64 = 100_000_000;
 /// Lockstep start-up: one wait for setpoint 0, ns.
 const FIRST_SETPOINT_WAIT_NS: u64 = 10_000_000;
+/// Realtime start-up: the longest sleep towards tick 0 between two looks for
+/// a stop request, ns.
+const START_SLICE_NS: u64 = 5_000_000;
 
 /// Why a loop ended early.
 #[derive(Debug, thiserror::Error)]
@@ -176,7 +179,28 @@ impl<P: Ports, H: Host> Daemon<P, H> {
         }
     }
 
+    /// Realtime start-up: sleeps until tick 0's instant in slices, looking for
+    /// a stop request between them. A stop before tick 0 ends the run with no
+    /// tick: nothing was commanded yet, so there is nothing to hold (the
+    /// controlled stop's hold is for an arm in motion). False: a stop came.
+    fn await_start(&mut self, p: &Pacing) -> bool {
+        loop {
+            if self.host.stop_requested() {
+                return false;
+            }
+            let now = self.host.now_ns();
+            if now >= p.start_ns {
+                return true;
+            }
+            self.host
+                .wait_until(p.start_ns.min(now + START_SLICE_NS));
+        }
+    }
+
     pub(super) fn realtime(&mut self, p: &Pacing) -> Result<(), LoopError> {
+        if !self.await_start(p) {
+            return Ok(());
+        }
         let mut k: u64 = 0;
         crate::alloc_count::enter_loop();
         loop {
@@ -237,6 +261,9 @@ impl<P: Ports, H: Host> Daemon<P, H> {
     }
 
     pub(super) fn realtime_on_state(&mut self, p: &Pacing, spin: bool) -> Result<(), LoopError> {
+        if !self.await_start(p) {
+            return Ok(());
+        }
         crate::alloc_count::enter_loop();
         loop {
             // A silent plant still gets ticks, so the stale-state watchdog

@@ -782,6 +782,32 @@ fn sigterm_in_realtime_holds_for_stop_hold_s_then_sends_one_flagged_zero_torque(
 }
 
 #[test]
+fn sigterm_before_tick_0_ends_the_run_with_no_tick_and_no_hold() {
+    for on_state in [false, true] {
+        let r = Rig::new(1 << 12).setpoints(1000).plant(0..1000);
+        // 8 ms before tick 0 (the fake clock starts at 0): the loop is
+        // still sleeping towards it, in slices of 5 ms
+        r.host.sigterm_at(START - 8 * MS);
+        let ran = r.run(Mode::Realtime, on_state, None);
+        assert_eq!(ran.res, Ok(()));
+        assert!(ran.records.is_empty(), "ticks ran: {:?}", ran.records.len());
+        assert!(ran.ports.torques().is_empty(), "a law's torque was sent");
+        assert!(
+            !ran.events.iter().any(|e| matches!(e, Event::SafeState { .. })),
+            "a hold latched before the run started: {:?}",
+            ran.events
+        );
+        assert_eq!(ran.summary.exit, Exit::Stopped(StopSignal::Term));
+        // one final zero torque, sent when it noticed the stop: within one
+        // start-up slice of the signal, not at tick 0
+        assert_eq!(ran.ports.sent.len(), 1);
+        let (at, last) = ran.ports.sent[0];
+        assert_eq!((last.flags, last.tau), (FLAG_FINAL_COMMAND, [0.0; 2]));
+        assert!(at < START, "the loop slept until tick 0 before it looked");
+    }
+}
+
+#[test]
 fn sigterm_in_realtime_on_state_takes_the_same_controlled_stop() {
     let r = Rig::new(1 << 12).setpoints(1000).plant(0..1000);
     r.host.sigterm_at(START + 50 * MS + 100);
