@@ -802,10 +802,6 @@ fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
     sys.finish(T);
     let (_, tele) = rec.finish();
     let s = sys.controller_summary();
-    // Never burst: after each overrun the next tick waits for the next
-    // period of the clock, never one squeezed in to catch up (no two wakes
-    // closer than half a period).
-    let period = canonical().period_ns() as i64;
     let slow: Vec<&LoopTelemetry> = tele.iter().filter(|r| r.t >= 1.0).collect();
     assert!(slow.len() > 100, "{} ticks recorded after 1 s", slow.len());
     let closest = slow
@@ -825,10 +821,32 @@ fn repeated_overruns_switch_to_the_fallback_and_missed_periods_are_skipped() {
         overran >= 5,
         "only {overran} overruns seen in the telemetry"
     );
-    // Not asserted (issue 24, open): "never burst" as no two wakes closer
-    // than half a period failed here (two wakes 0.21 ms apart after an
-    // overrun); the README row says so.
-    let _ = period;
+    // Never burst: no tick runs whose deadline had already passed when the
+    // tick before it finished (wake + work, which ends before the loop picks
+    // its next deadline). Two wakes may still be close: a late wake is
+    // followed by an on-time one (0.21 ms apart was seen), which is no burst.
+    // A loop that caught up tick by tick would run each next tick at once,
+    // its deadline one period after a deadline 2 ms in the past.
+    let burst: Vec<(u64, u64, i64)> = slow
+        .windows(2)
+        .filter_map(|w| {
+            let end_a = (w[0].wake_ns + w[0].work_ns) as i64;
+            let deadline_b = w[1].wake_ns as i64 - w[1].wake_lateness_ns;
+            (deadline_b <= end_a).then_some((w[0].tick, w[1].tick, end_a - deadline_b))
+        })
+        .collect();
+    assert!(
+        burst.is_empty(),
+        "{} ticks ran with their deadline already past when the tick before ended \
+         (tick before, tick, ns past): {:?}",
+        burst.len(),
+        &burst[..burst.len().min(10)]
+    );
+    let skipped = slow
+        .windows(2)
+        .filter(|w| w[1].tick > w[0].tick + 1)
+        .count();
+    assert!(skipped >= 5, "only {skipped} skips of missed periods seen");
     let alarms = s["alarms"].as_array().unwrap();
     assert_eq!(alarms.len(), 1, "{s}");
     assert!(
