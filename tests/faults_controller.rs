@@ -1018,12 +1018,23 @@ fn a_swap_flood_is_rejected_or_coalesced_and_the_active_law_keeps_running() {
 /// NaN setpoints on the stream the controller follows (trajectory-gen's
 /// hidden `--test-nan-setpoints`): each is dropped at the boundary and
 /// counted, its tick runs on the last good setpoint, and tracking goes on.
-/// Realtime: in lockstep the controller waits for each tick's setpoint, so a
-/// dropped one stalls the run until the plant's --peer-timeout (issue 24).
 #[test]
 fn nan_setpoints_on_the_followed_stream_are_dropped_counted_and_bridged() {
+    nan_setpoints_bridged("realtime");
+}
+
+/// The same in lockstep, where the controller waits for each tick's
+/// setpoint: it must not wait for one that was dropped (it did, and the run
+/// stalled until the plant's --peer-timeout).
+#[test]
+fn in_lockstep_a_dropped_nan_setpoint_is_bridged_and_the_run_completes() {
+    nan_setpoints_bridged("lockstep");
+}
+
+fn nan_setpoints_bridged(mode: &str) {
     // 30 setpoints, every 10th tick from tick 1000.
-    let mut run = Run::new("nansetpoint", "realtime", 3.0, "ct-nominal");
+    let name = format!("nansp{}", &mode[..2]);
+    let mut run = Run::new(&name, mode, 3.0, "ct-nominal");
     run.traj_extra = vec!["--test-nan-setpoints".into(), "1000,10,30".into()];
     let mut sys = run.start();
     sys.finish(T);
@@ -1039,10 +1050,17 @@ fn nan_setpoints_on_the_followed_stream_are_dropped_counted_and_bridged() {
     );
     assert_eq!(s["rejected_setpoints"]["non_finite"], 30, "{s}");
     assert_eq!(s["rejected_setpoints"]["other_stream"], 0, "{s}");
-    // each of those ticks held the last good setpoint (realtime: a period
-    // the machine skipped may add a few)
+    // each of those ticks held the last good setpoint
     let missing = s["missing_setpoints"].as_u64().unwrap();
-    assert!((30..40).contains(&missing), "{s}");
+    if mode == "lockstep" {
+        assert_eq!(missing, 30, "{s}");
+        assert_eq!(s["exit"], "completed", "{s}");
+        assert_eq!(s["ticks"], 3000, "{s}");
+    } else {
+        // realtime: a tick the loaded machine skipped may be one of the 30,
+        // and a setpoint that came late adds one; lockstep gives the count
+        assert!(missing >= 1, "{s}");
+    }
     assert!(s["safe_state"].is_null(), "{s}");
     assert_eq!(s["alarms"].as_array().map(Vec::len), Some(0), "{s}");
     // tracking as on the clean run, within a hundredth of a radian

@@ -247,6 +247,11 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         self.setpoints.has(tick)
     }
 
+    /// `tick`'s setpoint is here or will never come ([`SetpointRing::settled`]).
+    pub fn setpoint_settled(&self, tick: u64) -> bool {
+        self.setpoints.settled(tick)
+    }
+
     /// True if the newest state has not been used by a tick yet.
     #[inline]
     pub fn has_fresh_state(&self) -> bool {

@@ -44,6 +44,8 @@ pub struct SetpointRing {
     last_used: Option<Setpoint>,
     /// The newest tick accepted from the stream.
     newest: Option<u64>,
+    /// The newest tick whose setpoint was refused as non-finite.
+    refused: Option<u64>,
 }
 
 impl Default for SetpointRing {
@@ -58,6 +60,7 @@ impl SetpointRing {
             slots: [None; SETPOINT_SLOTS],
             last_used: None,
             newest: None,
+            refused: None,
         }
     }
 
@@ -70,6 +73,7 @@ impl SetpointRing {
     /// the newest accepted one (then it is dropped).
     pub fn insert(&mut self, s: SetpointSample) -> SetpointOffer {
         if !s.is_finite() {
+            self.refused = self.refused.max(Some(s.tick));
             return SetpointOffer::NonFinite;
         }
         if self.newest.is_some_and(|n| s.tick <= n) {
@@ -84,10 +88,21 @@ impl SetpointRing {
     /// their own from here (the old stream's newest tick is forgotten).
     pub fn new_stream(&mut self) {
         self.newest = None;
+        self.refused = None;
     }
 
     pub fn has(&self, tick: u64) -> bool {
         matches!(self.slots[Self::slot(tick)], Some(s) if s.tick == tick)
+    }
+
+    /// `tick`'s setpoint is here, or will never be: it was refused as
+    /// non-finite, or the stream has already sent a later tick (a later one
+    /// makes an earlier one "not newer"). Lockstep waits only while this is
+    /// false; then the tick holds the last setpoint, as in realtime.
+    pub fn settled(&self, tick: u64) -> bool {
+        self.has(tick)
+            || self.newest.is_some_and(|n| n > tick)
+            || self.refused.is_some_and(|r| r >= tick)
     }
 
     /// The setpoint for `tick`, or (`false`) the last one used if it has not

@@ -161,8 +161,10 @@ impl<P: Ports, H: Host> Daemon<P, H> {
             if !self.core.has_setpoint(seq) {
                 self.drain_setpoints();
             }
-            // The setpoint for this state's tick must be here before we answer.
-            while !self.core.has_setpoint(seq) {
+            // The setpoint for this state's tick must be here before we
+            // answer, unless it never will be (refused as non-finite, or
+            // passed by a later one): then the tick holds the last one.
+            while !self.core.setpoint_settled(seq) {
                 if self.host.stop_requested() {
                     return Ok(());
                 }

@@ -649,6 +649,28 @@ fn a_non_finite_setpoint_is_refused_and_the_tick_holds_the_last_setpoint() {
 }
 
 #[test]
+fn lockstep_answers_a_tick_whose_setpoint_was_refused_with_the_last_setpoint() {
+    // A NaN setpoint for tick 4 is dropped at the boundary; lockstep must
+    // not wait for it (it never comes: the plant would end on its
+    // --peer-timeout), but hold setpoint 3 for that tick, as realtime does.
+    let mut r = lockstep_rig(10);
+    let cfg = r.cfg.clone();
+    for x in r.ports.setpoints.iter_mut() {
+        if x.1.seq == 4 {
+            x.1.q_d[0] = f64::NAN;
+        }
+    }
+    let ran = r.run(Mode::Lockstep, false, Some(10));
+    assert_eq!(ran.res, Ok(()));
+    assert_eq!(ran.ports.torques().len(), 10, "the run stalled");
+    assert_eq!(ran.summary.rejected_setpoints.non_finite, 1);
+    assert_ne!(ran.records[4].flags & TELEMETRY_SETPOINT_BRIDGED, 0);
+    assert_eq!(ran.records[4].e, setpoint(&cfg, 3).q_d, "tick 4 held setpoint 3");
+    assert_eq!(ran.records[5].e, setpoint(&cfg, 5).q_d);
+    assert_eq!(ran.summary.missing_setpoints, 1);
+}
+
+#[test]
 fn a_publisher_that_proves_itself_after_the_followed_one_fell_silent_takes_over() {
     // the first plant stops at 5; a restarted one starts at 300 ms (past the
     // 250 ms latch) with a new epoch
