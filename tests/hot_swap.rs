@@ -101,6 +101,8 @@ fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing()
         valid.len()
     );
 
+    // A fallback or a safe state would show here first: name it.
+    let summary = sys.controller_summary();
     // Every torque command names the law that was active at its tick.
     let law_at = |tick: u64| -> String {
         let mut law = "ct-nominal".to_string();
@@ -116,12 +118,20 @@ fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing()
         assert_eq!(
             c.controller.as_str(),
             law_at(c.seq),
-            "torque of tick {} named the wrong law",
-            c.seq
+            "torque of tick {} named the wrong law; alarms {}, safe states {}",
+            c.seq,
+            summary["alarms"],
+            summary["safe_states"]
         );
         checked += 1;
     }
-    assert!(checked > 8000, "recorded only {checked} torque commands");
+    // The check covered the run: the recording holds nearly every command
+    // the loop sent (a loaded machine skips periods; those send nothing).
+    let ticks = summary["ticks"].as_u64().unwrap();
+    assert!(
+        ticks > 5000 && checked * 10 >= ticks * 9,
+        "recorded {checked} torque commands of {ticks} ticks"
+    );
 
     // The swap ticks: the recorded telemetry marks each one.
     let swap_ticks: BTreeMap<u64, &LoopTelemetry> = tele
@@ -204,7 +214,7 @@ fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing()
         worst.flags,
         worst.work_ns
     );
-    let s = sys.controller_summary();
+    let s = summary;
     assert_eq!(s["swaps"].as_array().unwrap().len(), valid.len());
     // Each armctl request woke the supervisor (ipc_types::control_wake)
     // instead of waiting for its next 5 ms round; there were more requests

@@ -333,6 +333,7 @@ mod tests {
         let t = k as f64 * 1e-3;
         ControlInput {
             t,
+            seq: k,
             dt: 1e-3,
             q: Vector2::new(0.3 * (2.0 * t).sin(), 0.8 + 0.5 * (3.0 * t).cos()),
             qd: Vector2::new(0.6 * (2.0 * t).cos(), -1.5 * (3.0 * t).sin()),

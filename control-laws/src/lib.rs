@@ -41,6 +41,12 @@ use nalgebra::Vector2;
 pub struct ControlInput {
     /// Time of the tick, s.
     pub t: f64,
+    /// The number of the measurement below (the plant's tick that produced
+    /// it). Consecutive ticks normally see consecutive numbers; a tick that
+    /// bridged a late state sees the same number again, and a realtime loop
+    /// that skipped periods sees a jump. Laws that difference measurements
+    /// over time (`nn-feedback`) space their samples by it, not by `dt`.
+    pub seq: u64,
     /// Control period, s.
     pub dt: f64,
     /// Measured joint positions, velocities and the acceleration of the plant's

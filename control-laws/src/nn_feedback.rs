@@ -127,9 +127,16 @@ pub struct NnFeedback {
     net: Mlp<6, HIDDEN, 2>,
     last: Pass<6, HIDDEN, 2>,
     have_last: bool,
-    /// q(t−1), q(t−2).
+    /// q(t−1), q(t−2), and the numbers of those measurements
+    /// ([`ControlInput::seq`]): the differences are taken over the time
+    /// between the samples, which a realtime loop that bridged or skipped a
+    /// period makes other than `dt`.
     q1: Vector2<f64>,
     q2: Vector2<f64>,
+    seq1: u64,
+    seq2: u64,
+    /// The last network input (a tick on the same measurement reuses it).
+    last_x: SVector<f64, 6>,
     eta: f64,
     alpha: f64,
     eta_out_bias: f64,
@@ -151,6 +158,9 @@ impl NnFeedback {
             have_last: false,
             q1: Vector2::zeros(),
             q2: Vector2::zeros(),
+            seq1: 0,
+            seq2: 0,
+            last_x: SVector::zeros(),
             eta: p.eta,
             alpha: p.alpha,
             eta_out_bias: p.eta_out_bias,
@@ -194,12 +204,64 @@ impl NnFeedback {
         }
     }
 
-    /// The network input D·[q(t), q(t−1), q(t−2)].
+    /// The network input D·[q(t), q(t−1), q(t−2)] for the measurement `seq`.
+    /// On consecutive samples, the differences of the doc comment above.
+    /// Otherwise the same differences over the real spacing h1 = n1·dt and
+    /// h2 = n2·dt (n: how many ticks apart the samples are): the first
+    /// difference (q − q1)/h1 and the second 2((q − q1)/h1 − (q1 − q2)/h2)/(h1 + h2),
+    /// which are the uniform ones when n1 = n2 = 1. Differencing a skipped
+    /// period as if it were one gave a q̈ input too large by n1² (and a
+    /// bridged state one of order q̇/dt), which the network learnt from
+    /// until it diverged (seen in a loaded realtime run).
     #[inline]
-    fn input(&self, q: &Vector2<f64>, dt: f64) -> SVector<f64, 6> {
-        let d1 = (q - self.q1) / dt;
-        let d2 = (q - self.q1 * 2.0 + self.q2) / (dt * dt);
+    fn input(&self, q: &Vector2<f64>, seq: u64, dt: f64) -> SVector<f64, 6> {
+        let (n1, n2) = (
+            seq.wrapping_sub(self.seq1),
+            self.seq1.wrapping_sub(self.seq2),
+        );
+        let (d1, d2) = if n1 == 1 && n2 == 1 {
+            (
+                (q - self.q1) / dt,
+                (q - self.q1 * 2.0 + self.q2) / (dt * dt),
+            )
+        } else {
+            let (h1, h2) = (n1 as f64 * dt, n2 as f64 * dt);
+            let v1 = (q - self.q1) / h1;
+            let v2 = (self.q1 - self.q2) / h2;
+            (v1, (v1 - v2) * (2.0 / (h1 + h2)))
+        };
         SVector::<f64, 6>::from([q[0], q[1], d1[0], d1[1], d2[0], d2[1]])
+    }
+
+    /// The delay line as if the arm had been moving at its current velocity
+    /// up to the measurement `i.seq` (at rest: q(t−1) = q(t−2) = q(t)): no
+    /// jump in the inputs.
+    fn seed_delay_line(&mut self, i: &ControlInput) {
+        self.q1 = i.q - i.qd * i.dt;
+        self.q2 = i.q - i.qd * (2.0 * i.dt);
+        self.seq1 = i.seq.wrapping_sub(1);
+        self.seq2 = i.seq.wrapping_sub(2);
+    }
+
+    /// This tick's network input, moving the delay line on by one sample.
+    /// A tick on the measurement already used (a bridged state) brings no
+    /// new sample and reuses the last input; a measurement older than the
+    /// last (a restarted plant's new run of numbers) starts the line afresh.
+    #[inline]
+    fn next_input(&mut self, i: &ControlInput) -> SVector<f64, 6> {
+        if i.seq == self.seq1 {
+            return self.last_x;
+        }
+        if i.seq.wrapping_sub(self.seq1) > u32::MAX as u64 {
+            self.seed_delay_line(i);
+        }
+        let x = self.input(&i.q, i.seq, i.dt);
+        self.q2 = self.q1;
+        self.q1 = i.q;
+        self.seq2 = self.seq1;
+        self.seq1 = i.seq;
+        self.last_x = x;
+        x
     }
 
     /// The network (for inspection and tests).
@@ -220,10 +282,7 @@ impl Controller for NnFeedback {
         self.net.read_state(v)
     }
     fn activate(&mut self, i: &ControlInput) {
-        // Seed the delay line as if the arm had been moving at its current
-        // velocity (at rest: q(t−1) = q(t−2) = q(t)): no jump in the inputs.
-        self.q1 = i.q - i.qd * i.dt;
-        self.q2 = i.q - i.qd * (2.0 * i.dt);
+        self.seed_delay_line(i);
         self.have_last = false;
         self.net.clear_momentum();
     }
@@ -235,9 +294,7 @@ impl Controller for NnFeedback {
             self.project_accel_gain();
             self.net.check(self.bound)?;
         }
-        let x = self.input(&i.q, i.dt);
-        self.q2 = self.q1;
-        self.q1 = i.q;
+        let x = self.next_input(i);
         self.last = self.net.forward(&x);
         self.have_last = true;
         let tp = t_prime(i, &self.kp, &self.kv);
@@ -278,12 +335,63 @@ mod tests {
             ..Default::default()
         };
         law.activate(&i);
-        let x = law.input(&i.q, i.dt);
+        let x = law.input(&i.q, i.seq, i.dt);
         assert!(
             (x[2] - 0.5).abs() < 1e-9 && (x[3] + 0.4).abs() < 1e-9,
             "{x:?}"
         );
         assert!(x[4].abs() < 1e-6 && x[5].abs() < 1e-6, "{x:?}");
+    }
+
+    /// A realtime loop under load bridges late states (the same measurement
+    /// on two ticks) and skips periods (a jump in the measurement numbers).
+    /// The network's difference inputs must still be the motion's velocity
+    /// and acceleration, not q̇/dt or n²·q̈ (they were, and the law diverged).
+    #[test]
+    fn the_difference_inputs_follow_the_motion_through_bridged_and_skipped_samples() {
+        let c = ctx();
+        let mut law = NnFeedback::new(&NnFeedbackParams::default(), &c);
+        let (a, w) = (0.5, 2.0);
+        let at = |seq: u64| {
+            let t = seq as f64 * c.dt;
+            ControlInput {
+                t,
+                seq,
+                dt: c.dt,
+                q: Vector2::new(a * (w * t).sin(), -a * (w * t).cos()),
+                qd: Vector2::new(a * w * (w * t).cos(), a * w * (w * t).sin()),
+                ..Default::default()
+            }
+        };
+        law.activate(&at(100));
+        // measurements: consecutive (past the seeded line's two samples,
+        // which assume no acceleration), then repeated (bridged), then 3 and
+        // 5 periods apart (skipped), then consecutive again
+        for seq in 101..103 {
+            law.next_input(&at(seq));
+        }
+        let seqs = [103, 104, 104, 104, 107, 112, 113, 114, 114, 117, 118];
+        let mut worst = [0.0f64; 2];
+        for &seq in &seqs {
+            let i = at(seq);
+            let x = law.next_input(&i);
+            let t = seq as f64 * c.dt;
+            let qd = [a * w * (w * t).cos(), a * w * (w * t).sin()];
+            let qdd = [-a * w * w * (w * t).sin(), a * w * w * (w * t).cos()];
+            for j in 0..2 {
+                // the differences lag the motion by about half their span
+                // (at most 5 periods here): q̇ within 5·dt·|q̈|, q̈ within
+                // 10·dt·|q⃛| plus the rounding of q differences over dt²
+                worst[0] = worst[0].max((x[2 + j] - qd[j]).abs());
+                worst[1] = worst[1].max((x[4 + j] - qdd[j]).abs());
+            }
+        }
+        assert!(
+            worst[0] < 5.0 * c.dt * a * w * w,
+            "q̇ input off by {}",
+            worst[0]
+        );
+        assert!(worst[1] < 0.05, "q̈ input off by {} rad/s²", worst[1]);
     }
 
     /// Seed 16 of the envelope (issue 11; 8 of its 20 seeds diverge without

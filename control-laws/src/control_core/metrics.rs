@@ -6,11 +6,13 @@ use trajectory::{tick_time, Setpoint};
 
 use crate::ControlInput;
 
-/// The input of tick `k`.
+/// The input of tick `k`, on the measurement of tick `k` (a caller that used
+/// another sets `seq`).
 #[inline]
 pub fn control_input(k: u64, dt: f64, s: &PlantState, sp: &Setpoint) -> ControlInput {
     ControlInput {
         t: tick_time(k, dt),
+        seq: k,
         dt,
         q: s.q,
         qd: s.qd,

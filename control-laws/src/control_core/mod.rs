@@ -363,6 +363,7 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             self.guard.state_gap == Gap::OverGrace || self.guard.setpoint_gap == Gap::OverGrace;
         let sp = sp?;
         let mut input = control_input(tick, self.dt, &st.state, &sp);
+        input.seq = st.seq;
         if let Some(r) = self.reentry {
             if !r.apply(tick, self.dt, &mut input) {
                 self.reentry = None;
