@@ -553,8 +553,6 @@ fn stale_duplicated_and_out_of_order_states_are_ignored_and_counted() {
 /// plant): each is dropped and counted as not newer, exactly as many as the
 /// injector sent, and none takes the place of a setpoint still to come.
 #[test]
-#[ignore = "issue 24, unfinished: the set-up never reaches 100 ticks (\"100 ticks: not within 20s\"); \
-            the not-newer rule is covered by control_core::tests only"]
 fn duplicated_and_out_of_order_setpoints_are_ignored_and_counted_as_not_newer() {
     let ns = namespace("dupsetpoint");
     let dir = Scratch::new("dupsetpoint");
@@ -576,8 +574,14 @@ fn duplicated_and_out_of_order_setpoints_are_ignored_and_counted_as_not_newer() 
     );
     let mut plant = Proc::spawn("plant-sim", &c, dir.path("plant.log"));
     wait_for_daemon(&ns, Duration::from_secs(10));
-    wait_for("100 ticks", Duration::from_secs(20), || tick_of(&ns) > 100);
-    let from = (tick_of(&ns) + 50).to_string();
+    // No setpoint has come yet, so no tick runs a law (its status tick
+    // stays 0): wait for the run's clock instead, past tick 0, and start the
+    // injector's stream 50 ticks ahead of it, as trajectory-gen leads.
+    let now = rt_timing::now_ns();
+    std::thread::sleep(Duration::from_nanos(
+        (start + 100_000_000).saturating_sub(now),
+    ));
+    let from = ((rt_timing::now_ns() - start) / 1_000_000 + 50).to_string();
     let (st, out) = run_to_end(
         "fault-inject",
         &[

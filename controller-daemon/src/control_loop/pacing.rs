@@ -194,8 +194,7 @@ impl<P: Ports, H: Host> Daemon<P, H> {
             if now >= p.start_ns {
                 return true;
             }
-            self.host
-                .wait_until(p.start_ns.min(now + START_SLICE_NS));
+            self.host.wait_until(p.start_ns.min(now + START_SLICE_NS));
         }
     }
 

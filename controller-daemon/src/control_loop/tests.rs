@@ -665,7 +665,11 @@ fn lockstep_answers_a_tick_whose_setpoint_was_refused_with_the_last_setpoint() {
     assert_eq!(ran.ports.torques().len(), 10, "the run stalled");
     assert_eq!(ran.summary.rejected_setpoints.non_finite, 1);
     assert_ne!(ran.records[4].flags & TELEMETRY_SETPOINT_BRIDGED, 0);
-    assert_eq!(ran.records[4].e, setpoint(&cfg, 3).q_d, "tick 4 held setpoint 3");
+    assert_eq!(
+        ran.records[4].e,
+        setpoint(&cfg, 3).q_d,
+        "tick 4 held setpoint 3"
+    );
     assert_eq!(ran.records[5].e, setpoint(&cfg, 5).q_d);
     assert_eq!(ran.summary.missing_setpoints, 1);
 }
@@ -815,7 +819,9 @@ fn sigterm_before_tick_0_ends_the_run_with_no_tick_and_no_hold() {
         assert!(ran.records.is_empty(), "ticks ran: {:?}", ran.records.len());
         assert!(ran.ports.torques().is_empty(), "a law's torque was sent");
         assert!(
-            !ran.events.iter().any(|e| matches!(e, Event::SafeState { .. })),
+            !ran.events
+                .iter()
+                .any(|e| matches!(e, Event::SafeState { .. })),
             "a hold latched before the run started: {:?}",
             ran.events
         );
