@@ -3,7 +3,9 @@
 //! counted once per input and once in all. Fixed-size and allocation-free:
 //! it runs in the loop's drain.
 
-use control_laws::control_core::{Clock, ControlCore, Offer, SetpointSample, StateSample};
+use control_laws::control_core::{
+    Clock, ControlCore, Offer, SetpointOffer, SetpointSample, StateSample,
+};
 use ipc_types::{JointState, Setpoint, FLAG_END_OF_RUN, FLAG_PLANT_FAULT};
 use scenario::RejectCounts;
 
@@ -14,7 +16,8 @@ use crate::follow::{Follow, Verdict};
 pub enum Refused {
     /// NaN or infinity in it.
     NonFinite,
-    /// A joint state not newer than the last one used (same epoch).
+    /// Not newer than the last one used (a joint state: in the same epoch;
+    /// a setpoint: a tick already held, from the followed stream).
     NotNewer,
     /// From a publisher other than the one followed.
     OtherStream,
@@ -122,20 +125,25 @@ impl Intake {
         };
         let takeover = match verdict {
             Verdict::Followed => None,
-            Verdict::TakeOver { from } => Some(Takeover {
-                input: Input::Setpoint,
-                from,
-                to: origin,
-            }),
+            Verdict::TakeOver { from } => {
+                // A new stream numbers its ticks afresh: the old stream's
+                // newest tick must not make its setpoints "not newer".
+                core.new_setpoint_stream();
+                Some(Takeover {
+                    input: Input::Setpoint,
+                    from,
+                    to: origin,
+                })
+            }
             Verdict::Other => {
                 self.rejected.count(Input::Setpoint, Refused::OtherStream);
                 return None;
             }
         };
-        if core.offer_setpoint(sample) {
-            self.sp_follow.accepted(origin, now);
-        } else {
-            self.rejected.count(Input::Setpoint, Refused::NonFinite);
+        match core.offer_setpoint(sample) {
+            SetpointOffer::Accepted => self.sp_follow.accepted(origin, now),
+            SetpointOffer::NonFinite => self.rejected.count(Input::Setpoint, Refused::NonFinite),
+            SetpointOffer::NotNewer => self.rejected.count(Input::Setpoint, Refused::NotNewer),
         }
         takeover
     }

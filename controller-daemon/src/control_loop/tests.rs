@@ -370,11 +370,14 @@ fn lockstep_answers_each_state_once_in_order_with_the_setpoint_of_its_tick() {
 #[test]
 fn lockstep_holds_its_answer_until_the_setpoint_of_that_tick_arrives() {
     let mut r = lockstep_rig(10);
-    // setpoint 5 comes late, at 40 ms
-    let sp5 = r.ports.setpoints.iter().position(|x| x.1.seq == 5).unwrap();
-    r.ports.setpoints.remove(sp5);
-    let late = setpoint(&r.cfg, 5);
-    r.ports.push_setpoint(40 * MS, late, TRAJ);
+    // setpoints from 5 on come late, at 40 ms, in order (a stream that sent
+    // 6 before 5 would have 5 refused as not newer: README failure row 5)
+    r.ports.setpoints.retain(|x| x.1.seq < 5);
+    let cfg = r.cfg.clone();
+    for k in 5..10 {
+        let late = setpoint(&r.cfg, k);
+        r.ports.push_setpoint(40 * MS, late, TRAJ);
+    }
     let ran = r.run(Mode::Lockstep, false, Some(10));
     assert_eq!(ran.res, Ok(()));
     let (at, c) = ran.ports.sent[5];
@@ -384,7 +387,7 @@ fn lockstep_holds_its_answer_until_the_setpoint_of_that_tick_arrives() {
         "torque 5 went out at {at} ns, before its setpoint"
     );
     assert!(ran.ports.sent[4].0 < 40 * MS);
-    assert_eq!(ran.records[5].e, late.q_d);
+    assert_eq!(ran.records[5].e, setpoint(&cfg, 5).q_d);
     assert_eq!(
         ran.summary.missing_setpoints, 0,
         "no tick ran without its setpoint"
@@ -646,6 +649,32 @@ fn a_non_finite_setpoint_is_refused_and_the_tick_holds_the_last_setpoint() {
 }
 
 #[test]
+fn lockstep_answers_a_tick_whose_setpoint_was_refused_with_the_last_setpoint() {
+    // A NaN setpoint for tick 4 is dropped at the boundary; lockstep must
+    // not wait for it (it never comes: the plant would end on its
+    // --peer-timeout), but hold setpoint 3 for that tick, as realtime does.
+    let mut r = lockstep_rig(10);
+    let cfg = r.cfg.clone();
+    for x in r.ports.setpoints.iter_mut() {
+        if x.1.seq == 4 {
+            x.1.q_d[0] = f64::NAN;
+        }
+    }
+    let ran = r.run(Mode::Lockstep, false, Some(10));
+    assert_eq!(ran.res, Ok(()));
+    assert_eq!(ran.ports.torques().len(), 10, "the run stalled");
+    assert_eq!(ran.summary.rejected_setpoints.non_finite, 1);
+    assert_ne!(ran.records[4].flags & TELEMETRY_SETPOINT_BRIDGED, 0);
+    assert_eq!(
+        ran.records[4].e,
+        setpoint(&cfg, 3).q_d,
+        "tick 4 held setpoint 3"
+    );
+    assert_eq!(ran.records[5].e, setpoint(&cfg, 5).q_d);
+    assert_eq!(ran.summary.missing_setpoints, 1);
+}
+
+#[test]
 fn a_publisher_that_proves_itself_after_the_followed_one_fell_silent_takes_over() {
     // the first plant stops at 5; a restarted one starts at 300 ms (past the
     // 250 ms latch) with a new epoch
@@ -776,6 +805,34 @@ fn sigterm_in_realtime_holds_for_stop_hold_s_then_sends_one_flagged_zero_torque(
             ..
         }
     )));
+}
+
+#[test]
+fn sigterm_before_tick_0_ends_the_run_with_no_tick_and_no_hold() {
+    for on_state in [false, true] {
+        let r = Rig::new(1 << 12).setpoints(1000).plant(0..1000);
+        // 8 ms before tick 0 (the fake clock starts at 0): the loop is
+        // still sleeping towards it, in slices of 5 ms
+        r.host.sigterm_at(START - 8 * MS);
+        let ran = r.run(Mode::Realtime, on_state, None);
+        assert_eq!(ran.res, Ok(()));
+        assert!(ran.records.is_empty(), "ticks ran: {:?}", ran.records.len());
+        assert!(ran.ports.torques().is_empty(), "a law's torque was sent");
+        assert!(
+            !ran.events
+                .iter()
+                .any(|e| matches!(e, Event::SafeState { .. })),
+            "a hold latched before the run started: {:?}",
+            ran.events
+        );
+        assert_eq!(ran.summary.exit, Exit::Stopped(StopSignal::Term));
+        // one final zero torque, sent when it noticed the stop: within one
+        // start-up slice of the signal, not at tick 0
+        assert_eq!(ran.ports.sent.len(), 1);
+        let (at, last) = ran.ports.sent[0];
+        assert_eq!((last.flags, last.tau), (FLAG_FINAL_COMMAND, [0.0; 2]));
+        assert!(at < START, "the loop slept until tick 0 before it looked");
+    }
 }
 
 #[test]
