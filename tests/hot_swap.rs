@@ -103,15 +103,42 @@ fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing()
 
     // A fallback or a safe state would show here first: name it.
     let summary = sys.controller_summary();
+    // A learning law's guard may trip on a loaded machine (seen: nn-feedback
+    // and nn-feedforward "internal state diverged" during a parallel build):
+    // the prebuilt fallback then takes over in the same tick and an alarm
+    // names the law. That is the designed response, not a swap's failure,
+    // so it is accounted for here, and shown, never hidden: from its alarm's
+    // tick to the next swap, the torques must name the fallback.
+    let alarms: Vec<(u64, String, String)> = summary["alarms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| {
+            (
+                a["tick"].as_u64().unwrap(),
+                a["law"].as_str().unwrap().to_string(),
+                a["fallback"].as_str().unwrap_or("").to_string(),
+            )
+        })
+        .collect();
+    if !alarms.is_empty() {
+        println!("alarms (law fell back): {}", summary["alarms"]);
+    }
     // Every torque command names the law that was active at its tick.
     let law_at = |tick: u64| -> String {
-        let mut law = "ct-nominal".to_string();
+        let (mut since, mut law) = (0, "ct-nominal".to_string());
         for (t, l) in &valid {
             if *t <= tick {
-                law = l.clone();
+                (since, law) = (*t, l.clone());
             }
         }
-        law
+        match alarms
+            .iter()
+            .find(|(at, l, _)| *at >= since && *at <= tick && *l == law)
+        {
+            Some((_, _, fallback)) => fallback.clone(),
+            None => law,
+        }
     };
     let mut checked = 0;
     for c in &torques {

@@ -54,21 +54,7 @@ fn a_remote_armctl_reads_status_and_telemetry_and_swaps_only_when_authenticated(
 
     let port = free_port();
     let ep = format!("tls/127.0.0.1:{port}");
-    let mut gw = Proc::spawn(
-        "armctl",
-        &[
-            "gateway",
-            "--namespace",
-            &ns,
-            "--listen",
-            &ep,
-            "--allow-control",
-            "--auth",
-            auth.to_str().unwrap(),
-        ]
-        .map(String::from),
-        dir.join("gateway.log"),
-    );
+    let mut gw = spawn_gateway(&ns, &ep, &auth, &[], dir.join("gateway.log"));
     let remote = |auth: Option<&Path>, args: &[&str]| {
         let mut a = vec!["--remote", ep.as_str()];
         if let Some(f) = auth {

@@ -1,6 +1,8 @@
 //! What the remote tests share: free ports, certificates made at test time,
 //! files that hold secrets.
 
+#![allow(dead_code)] // each test binary that includes it uses a part
+
 use std::path::{Path, PathBuf};
 
 pub fn free_port() -> u16 {
@@ -58,4 +60,27 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     std::fs::write(&p, text).unwrap();
     std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
     p
+}
+
+/// `armctl gateway` for namespace `ns` on `ep`, control allowed, with the
+/// auth file `auth` and any `extra` flags, logging into `log`.
+pub fn spawn_gateway(
+    ns: &str,
+    ep: &str,
+    auth: &Path,
+    extra: &[&str],
+    log: PathBuf,
+) -> system_tests::Proc {
+    let mut args = vec![
+        "gateway",
+        "--namespace",
+        ns,
+        "--listen",
+        ep,
+        "--allow-control",
+    ];
+    args.extend_from_slice(extra);
+    args.extend(["--auth", auth.to_str().unwrap()]);
+    let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    system_tests::Proc::spawn("armctl", &args, log)
 }

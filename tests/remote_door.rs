@@ -255,21 +255,7 @@ fn a_peer_can_neither_touch_a_file_nor_pass_as_another_and_its_input_is_bounded(
     );
     wait_for_daemon(&ns, Duration::from_secs(15));
     let ep = format!("tls/127.0.0.1:{}", free_port());
-    let mut gw = Proc::spawn(
-        "armctl",
-        &[
-            "gateway",
-            "--namespace",
-            &ns,
-            "--listen",
-            &ep,
-            "--allow-control",
-            "--auth",
-            auth.to_str().unwrap(),
-        ]
-        .map(String::from),
-        d.join("gateway.log"),
-    );
+    let mut gw = spawn_gateway(&ns, &ep, &auth, &[], d.join("gateway.log"));
     let alice = Peer::open(&ep, &alice_auth, &ns);
     let bob = Peer::open(&ep, &bob_auth, &ns);
     wait_for("a status through the gateway", T, || {

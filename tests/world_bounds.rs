@@ -6,29 +6,15 @@
 //! plant-sim's test-only `--test-nonfinite-at-tick`) stops in order, and
 //! both summaries name the cause.
 
-use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use system_tests::*;
 
+#[path = "remote_common.rs"]
+mod remote_common;
+use remote_common::{free_port, spawn_gateway};
+
 const T: Duration = Duration::from_secs(60);
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// Writes a file only its owner reads (the gateway's auth files hold secrets).
-fn write_secret(dir: &Path, name: &str, text: &str) -> PathBuf {
-    use std::os::unix::fs::PermissionsExt;
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
-    p
-}
 
 /// The four changes of the issue, each with the key it breaks and its bound
 /// from the default config.
@@ -129,29 +115,20 @@ fn out_of_range_changes_are_refused_with_their_bound_locally_on_the_bus_and_thro
     assert_refused("raw mp=1e308", 1, &text, "mp", cases[0].2);
 
     // through the gateway, authenticated (user and password over loopback)
-    write_secret(&dir, "users.txt", "alice:correct-horse\n");
-    let auth = write_secret(&dir, "gateway-auth.toml", "users_file = \"users.txt\"\n");
-    let creds = write_secret(
+    remote_common::write(&dir, "users.txt", "alice:correct-horse\n");
+    let auth = remote_common::write(&dir, "gateway-auth.toml", "users_file = \"users.txt\"\n");
+    let creds = remote_common::write(
         &dir,
         "alice.toml",
         "user = \"alice\"\npassword = \"correct-horse\"\n",
     );
     let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let mut gw = Proc::spawn(
-        "armctl",
-        &[
-            "gateway",
-            "--namespace",
-            &ns,
-            "--listen",
-            &ep,
-            "--allow-control",
-            // user/password over loopback tcp: authenticated, not encrypted
-            "--insecure-plaintext",
-            "--auth",
-            auth.to_str().unwrap(),
-        ]
-        .map(String::from),
+    // user/password over loopback tcp: authenticated, not encrypted
+    let mut gw = spawn_gateway(
+        &ns,
+        &ep,
+        &auth,
+        &["--insecure-plaintext"],
         dir.join("gateway.log"),
     );
     let remote = |args: &[&str]| {
@@ -371,10 +348,19 @@ fn a_forced_non_finite_step_keeps_the_last_state_flags_it_and_the_controller_hol
         "logged once: {log}"
     );
     assert!(log.contains(&format!("step {FAULT_TICK}")), "{log}");
-    // it stopped right after the controller's answer: one flagged state
+    // It stopped right after the controller's answer: at the first tick
+    // boundary after the tick whose torque answered the flagged state (a
+    // tick or two later on a loaded machine, whose controller answers late;
+    // the controller's tick numbers are the plant's, one time origin).
+    let answered_at = tele
+        .iter()
+        .find(|r| r.state_seq > FAULT_TICK)
+        .map(|r| r.tick)
+        .expect("the controller answered the flagged state");
+    let steps = p["steps"].as_u64().unwrap();
     assert!(
-        p["steps"].as_u64().unwrap() <= FAULT_TICK + 3,
-        "steps after the fault: {p}"
+        steps > FAULT_TICK && steps <= answered_at + 3,
+        "{steps} steps; the controller answered the flagged state at tick {answered_at}: {p}"
     );
 
     // the states the controller used: 1500 as it was, 1501 the same state
