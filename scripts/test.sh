@@ -10,7 +10,16 @@ cargo build --release --workspace --bins
 # target/: with DYNAMICS_ORACLE_REQUIRED=1 its test fails rather than skips.
 DYNAMICS_ORACLE_PYTHON=$(scripts/oracle-venv.sh)
 export DYNAMICS_ORACLE_PYTHON DYNAMICS_ORACLE_REQUIRED=1
-cargo test --release --workspace "$@"
+# Unit, property and tool tests in parallel. The integration tests (each
+# starts real processes running a 1 kHz realtime loop) one at a time per
+# binary: two realtime systems side by side on a 2-vCPU machine skip periods
+# and starve each other's wake-ups (a fresh-clone run recorded 954 of 1200
+# ticks, and two learning laws tripped their guard), which is the machine's
+# load, not the behaviour under test. RUST_TEST_THREADS overrides.
+rc=0
+cargo test --release --workspace --exclude system-tests "$@" || rc=$?
+RUST_TEST_THREADS=${RUST_TEST_THREADS:-1} cargo test --release -p system-tests "$@" || rc=$?
+[ "$rc" -eq 0 ] || exit "$rc"
 if [ "$#" -eq 0 ]; then
   out=$(mktemp -d)
   trap 'rm -rf "$out"' EXIT

@@ -377,8 +377,16 @@ fn armctl_record_attached_mid_run_says_it_joined_late() {
     let r = Recording::open(&path).unwrap();
     assert_eq!(r.run().unwrap()["joined_late"], "true");
     let i = inspect(&r).unwrap();
-    let first = r.telemetry().unwrap()[0].tick;
+    let tele = r.telemetry().unwrap();
+    let (first, last) = (tele[0].tick, tele[tele.len() - 1].tick);
     assert!(first > 300, "first recorded tick {first}");
-    assert!(i.ticks > 1000, "{} ticks", i.ticks);
+    // It recorded the run from where it joined to the end: over 1200 ticks
+    // of the loop, without losing what it received (a loaded machine's loop
+    // skips periods, which leaves gaps in the tick numbers, not losses).
+    let recorder = r.metadata("recorder").unwrap().unwrap();
+    let lost: serde_json::Value = serde_json::from_str(&recorder["lost"]).unwrap();
+    assert_eq!(lost["/telemetry"], 0, "{recorder:?}");
+    assert!(last - first >= 1200, "recorded ticks {first}..{last}");
+    assert!(i.ticks > 0, "{} ticks", i.ticks);
     sys.cleanup().unwrap();
 }

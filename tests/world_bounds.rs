@@ -366,12 +366,18 @@ fn a_forced_non_finite_step_keeps_the_last_state_flags_it_and_the_controller_hol
     // the states the controller used: 1500 as it was, 1501 the same state
     // (kept), flagged; hold from the tick that used 1501
     let seen = q_seen(&tele);
-    let at = |seq: u64| {
-        seen.iter()
-            .find(|s| s.0 == seq)
-            .unwrap_or_else(|| panic!("no telemetry of state {seq}"))
-    };
-    let (last, kept) = (at(FAULT_TICK), at(FAULT_TICK + 1));
+    // The newest state used before the fault, and the first flagged one
+    // (a loaded machine's loop may skip the tick that would have used state
+    // 1500 or 1501; the flagged states all carry the kept state).
+    let last = seen
+        .iter()
+        .rev()
+        .find(|s| s.0 <= FAULT_TICK)
+        .expect("telemetry before the fault");
+    let kept = seen
+        .iter()
+        .find(|s| s.0 > FAULT_TICK)
+        .expect("telemetry of a flagged state");
     let kept_q: Vec<f64> = fault["q"]
         .as_array()
         .unwrap()
@@ -379,10 +385,13 @@ fn a_forced_non_finite_step_keeps_the_last_state_flags_it_and_the_controller_hol
         .map(|x| x.as_f64().unwrap())
         .collect();
     for j in 0..2 {
-        assert!(
-            (last.1[j] - kept.1[j]).abs() < 1e-9,
-            "not kept: {last:?} {kept:?}"
-        );
+        // the state kept is the last finite one, state 1500 itself
+        if last.0 == FAULT_TICK {
+            assert!(
+                (last.1[j] - kept.1[j]).abs() < 1e-9,
+                "not kept: {last:?} {kept:?}"
+            );
+        }
         assert!(
             (kept.1[j] - kept_q[j]).abs() < 1e-9,
             "{kept:?} against {kept_q:?}"
