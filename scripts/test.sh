@@ -10,15 +10,21 @@ cargo build --release --workspace --bins
 # target/: with DYNAMICS_ORACLE_REQUIRED=1 its test fails rather than skips.
 DYNAMICS_ORACLE_PYTHON=$(scripts/oracle-venv.sh)
 export DYNAMICS_ORACLE_PYTHON DYNAMICS_ORACLE_REQUIRED=1
-# Unit, property and tool tests in parallel. The integration tests (each
-# starts real processes running a 1 kHz realtime loop) one at a time per
+# Unit tests (lib and bin targets) in parallel. The integration tests (many
+# start real processes running a 1 kHz realtime loop) one at a time per
 # binary: two realtime systems side by side on a 2-vCPU machine skip periods
 # and starve each other's wake-ups (a fresh-clone run recorded 954 of 1200
 # ticks, and two learning laws tripped their guard), which is the machine's
 # load, not the behaviour under test. RUST_TEST_THREADS overrides.
+# Every invocation selects the whole workspace, so cargo resolves the same
+# features and builds each dependency once: selecting fewer packages
+# (--exclude system-tests) resolved other features and built a second copy of
+# some, which filled a CI machine's disk. Integration test targets (--test
+# '*': system-tests' and each crate's tests/) run one at a time.
 rc=0
-cargo test --release --workspace --exclude system-tests "$@" || rc=$?
-RUST_TEST_THREADS=${RUST_TEST_THREADS:-1} cargo test --release -p system-tests "$@" || rc=$?
+cargo test --release --workspace --lib --bins "$@" || rc=$?
+cargo test --release --workspace --doc "$@" || rc=$?
+RUST_TEST_THREADS=${RUST_TEST_THREADS:-1} cargo test --release --workspace --test '*' "$@" || rc=$?
 [ "$rc" -eq 0 ] || exit "$rc"
 if [ "$#" -eq 0 ]; then
   out=$(mktemp -d)
