@@ -37,6 +37,19 @@ pub(crate) fn check_positive_scalar(law: &str, key: &str, v: f64) -> Result<(), 
     }
 }
 
+/// The raw update of θ̂ (before any projection) must be finite. The
+/// projections map NaN to a bound and ±∞ to the box's edge, so a law that
+/// projected first would hide a non-finite update from [`check_theta`] and
+/// carry on from an arbitrary corner of Θ; this runs before them.
+#[inline]
+pub(crate) fn check_update_finite(theta: &Theta) -> Result<(), LawError> {
+    if theta.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(LawError::Diverged)
+    }
+}
+
 /// θ̂ must stay finite and inside |θ̂_i| ≤ bound; otherwise the law reports
 /// divergence and the manager falls back.
 #[inline]

@@ -15,7 +15,8 @@ use nalgebra::{Matrix4, SMatrix, Vector2, Vector4};
 use serde::{Deserialize, Serialize};
 
 use crate::adaptive_common::{
-    check_positive, check_positive_scalar, check_theta, inertia_pd, ThetaBox, DEFAULT_THETA_MAX,
+    check_positive, check_positive_scalar, check_theta, check_update_finite, inertia_pd, ThetaBox,
+    DEFAULT_THETA_MAX,
 };
 use crate::ct_common::t_prime;
 use crate::lyapunov::{error_dynamics, solve_lyapunov4};
@@ -165,6 +166,7 @@ impl Controller for AdaptiveDirect {
         let r = self.nominal.regressor(&i.q, &i.qd, &i.qdd);
         let theta_dot = self.omega.component_mul(&(r.transpose() * w)) * self.sign;
         self.theta_hat += theta_dot * self.dt;
+        check_update_finite(&self.theta_hat)?;
         // Projection onto Θ: Ω is diagonal, so the Ω⁻¹-metric projection is
         // the clamp of each entry (docs/controllers.md, "Projection").
         if self.theta_box.clip(&mut self.theta_hat) {

@@ -27,8 +27,8 @@ use nalgebra::{Cholesky, Matrix2, SMatrix, SymmetricEigen, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::adaptive_common::{
-    check_positive, check_positive_scalar, check_theta, inertia_pd, Matrix5, ThetaBox,
-    DEFAULT_THETA_MAX,
+    check_positive, check_positive_scalar, check_theta, check_update_finite, inertia_pd, Matrix5,
+    ThetaBox, DEFAULT_THETA_MAX,
 };
 use crate::ct_common::t_prime;
 use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
@@ -280,6 +280,11 @@ impl LeastSquares {
         self.gamma -= k * gpt.transpose() * dt;
         self.gamma = (self.gamma + self.gamma.transpose()) * 0.5;
         self.theta -= k * eps * dt;
+        // Before the projection, which would map a NaN to a bound.
+        check_update_finite(&self.theta)?;
+        if !self.gamma.iter().all(|x| x.is_finite()) {
+            return Err(LawError::Diverged);
+        }
         // Projection onto Θ in the metric of the updated Γ⁻¹ (the information
         // matrix): V = θ̃ᵀΓ⁻¹θ̃ can only shrink by it (docs/controllers.md,
         // "Projection").

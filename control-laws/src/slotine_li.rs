@@ -16,7 +16,8 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::adaptive_common::{
-    check_positive, check_positive_scalar, check_theta, ThetaBox, DEFAULT_THETA_MAX,
+    check_positive, check_positive_scalar, check_theta, check_update_finite, ThetaBox,
+    DEFAULT_THETA_MAX,
 };
 use crate::spec::{defaults_of, parse_params, ConfigError, LawSpec};
 use crate::{finite_or_err, ControlInput, Controller, LawContext, LawError};
@@ -176,6 +177,7 @@ impl Controller for SlotineLi {
         let tau = finite_or_err(y * self.theta_hat + known + self.kd.component_mul(&s))?;
         // θ̂̇ = Γ Yᵀ s, for the next tick
         self.theta_hat += self.gamma.component_mul(&(y.transpose() * s)) * self.dt;
+        check_update_finite(&self.theta_hat)?;
         // Projection onto Θ (Γ diagonal: the clamp is the Γ⁻¹-metric projection)
         if self.theta_box.clip(&mut self.theta_hat) {
             self.projections += 1;

@@ -101,3 +101,46 @@ fn only_pd_and_ct_exact_read_the_true_model() {
         );
     }
 }
+
+/// A finite input that makes the raw θ̂ update overflow (issue 28 item 4):
+/// the projection would map ±∞ to the edge of Θ and NaN to a bound, so the
+/// law must report it before projecting. `shape` writes the extreme input
+/// over a normal one taken after 500 ticks of the paper's run.
+fn raw_update_overflows(
+    law: &str,
+    shape: impl Fn(&mut ControlInput),
+) -> Result<(), crate::LawError> {
+    let c = ctx();
+    let spec = crate::find(law).unwrap();
+    let mut a = (spec.build)(&toml::Table::new(), &c).unwrap();
+    let mut input = drive(a.as_mut(), 500);
+    shape(&mut input);
+    assert!(input.is_finite(), "{law}: the input itself must be finite");
+    a.update(&input).map(|tau| {
+        assert!(
+            a.theta_hat().unwrap().iter().all(|x| x.is_finite()),
+            "{law}: a non-finite θ̂ was kept"
+        );
+        let _ = tau;
+    })
+}
+
+#[test]
+fn adaptive_direct_reports_a_non_finite_update_instead_of_projecting_it() {
+    // q̈ near f64::MAX: the regressor's inertia columns overflow, so does θ̂̇;
+    // the torque (eq 9 reads q and q̇ only) stays finite
+    let r = raw_update_overflows("adaptive-direct", |i| {
+        i.qdd = Vector2::new(1.7e308, -1.7e308)
+    });
+    assert_eq!(r, Err(crate::LawError::Diverged));
+}
+
+#[test]
+fn slotine_li_reports_a_non_finite_update_instead_of_projecting_it() {
+    // ė = s = 1e200: the torque Y θ̂ + K_d s is finite, Yᵀ s is not
+    let r = raw_update_overflows("slotine-li", |i| {
+        i.qd_d = i.qd + Vector2::new(1e200, 1e200);
+        i.q_d = i.q;
+    });
+    assert_eq!(r, Err(crate::LawError::Diverged));
+}
