@@ -436,6 +436,13 @@ impl Controller for AdaptiveIndirect {
         Ok(())
     }
 
+    /// The filtered torque τ_f of eq 23 must be of the torque the plant was
+    /// driven with: under saturation the one the law asked for is not it, and
+    /// ε_f would be biased by the difference (issue 28 item 3).
+    fn applied(&mut self, tau: &Vector2<f64>) {
+        self.prev_tau = *tau;
+    }
+
     /// Restarts the filters from the current state; keeps θ̂ and Γ.
     fn activate(&mut self, input: &ControlInput) {
         self.filt.reset(&input.q, &input.qd);
@@ -702,6 +709,105 @@ mod tests {
         assert!(
             (plain[0] - 5.0).abs() > 0.02 * 5.0,
             "no resetting, yet θ̂ {plain:?}"
+        );
+    }
+
+    /// The law with the manager's `applied` hidden from it: its filters see
+    /// the torque it asked for, as before issue 28 item 3.
+    struct Commanded(Box<dyn Controller>);
+    impl Controller for Commanded {
+        fn name(&self) -> &'static str {
+            self.0.name()
+        }
+        fn activate(&mut self, input: &ControlInput) {
+            self.0.activate(input)
+        }
+        fn update(&mut self, input: &ControlInput) -> Result<Vector2<f64>, LawError> {
+            self.0.update(input)
+        }
+        fn theta_hat(&self) -> Option<Theta> {
+            self.0.theta_hat()
+        }
+    }
+
+    /// adaptive-indirect on the paper trajectory for 20 s with the core's
+    /// limiter at `tau_max`: (max relative error of θ̂, ticks limited, peak |τ| per joint).
+    fn under_saturation(tau_max: [f64; 2], hide_applied: bool) -> (f64, u64, [f64; 2]) {
+        use crate::closed_loop::{run_guarded, RunSpec};
+        use crate::control_core::{CoreConfig, SafetyCfg};
+        let c = ctx();
+        let mut safety = SafetyCfg::unguarded();
+        safety.tau_max = tau_max;
+        let cfg = CoreConfig {
+            safety,
+            ctx: c,
+            period_ns: 1_000_000,
+            residual_from: 0,
+        };
+        let spec = RunSpec {
+            plant_model: c.true_model,
+            q0: Vector2::zeros(),
+            qd0: Vector2::zeros(),
+            dt: c.dt,
+            substeps: 10,
+            ticks: 20_000,
+            residual_from: 0,
+            trajectory: TrajectorySpec::paper().build().unwrap(),
+            record_series: true,
+        };
+        let law = crate::build(NAME, &toml::Table::new(), &c).unwrap();
+        let law: Box<dyn Controller> = if hide_applied {
+            Box::new(Commanded(law))
+        } else {
+            law
+        };
+        let r = run_guarded(&cfg, law, None, &spec, vec![]);
+        assert!(r.fault.is_none(), "{:?}", r.fault);
+        let limited = r
+            .series
+            .iter()
+            .filter(|row| (0..2).any(|j| row.tau[j].abs() >= tau_max[j]))
+            .count() as u64;
+        let peak = [0, 1].map(|j| {
+            r.series
+                .iter()
+                .map(|row| row.tau[j].abs())
+                .fold(0.0, f64::max)
+        });
+        let th = r.theta_hat.unwrap();
+        let rel = (th - true_theta()).component_div(&true_theta()).abs().max();
+        (rel, limited, peak)
+    }
+
+    /// Issue 28 item 3: under a torque limit the law's filters must see the
+    /// torque that left the limiter. With the commanded torque ε_f of eq 23
+    /// carries the clipped part as if the plant had received it, and θ̂
+    /// drifts; with the applied one the identity of eq 23 holds and θ̂ stays
+    /// within 2 % of the true θ.
+    #[test]
+    fn indirect_estimate_stays_true_when_the_limiter_saturates_the_torque() {
+        const FRACTION: f64 = 0.7;
+        let free = [f64::INFINITY; 2];
+        let (rel_free, _, peak) = under_saturation(free, false);
+        // joint 1 limited to FRACTION of the torque it asks for unlimited
+        let tau_max = [FRACTION * peak[0], f64::INFINITY];
+        let (drift, limited, _) = under_saturation(tau_max, true);
+        let (rel, limited_applied, _) = under_saturation(tau_max, false);
+        eprintln!(
+            "unlimited: θ̂ off by {:.3} %, peak τ {peak:?}; tau_max {tau_max:?}: commanded τ in the filters: θ̂ off by {:.2} % ({limited} ticks limited); applied τ: {:.3} % ({limited_applied} ticks limited)",
+            rel_free * 100.0,
+            drift * 100.0,
+            rel * 100.0
+        );
+        assert!(
+            limited > 500 && limited_applied > 500,
+            "the limit must bite: {limited}, {limited_applied} ticks"
+        );
+        assert!(drift > 0.05, "the commanded torque should bias θ̂: {drift}");
+        assert!(
+            rel < 0.02,
+            "θ̂ off by {:.2} % with the applied torque",
+            rel * 100.0
         );
     }
 

@@ -138,6 +138,13 @@ pub trait Controller: Send {
     /// One control period: the joint torque τ. No allocation, lock, log or syscall.
     fn update(&mut self, input: &ControlInput) -> Result<Vector2<f64>, LawError>;
 
+    /// The torque that left the limiter on this tick, after [`update`](Self::update)
+    /// (what the plant is sent). It differs from the law's own answer under
+    /// saturation, slew limiting or a swap's blend; a law whose estimator
+    /// reads τ (adaptive-indirect's filtered torque of eq 23) takes this one.
+    /// Called by the manager on the control thread: no allocation.
+    fn applied(&mut self, _tau: &Vector2<f64>) {}
+
     /// Current parameter estimate θ̂ = [m_p, v1, v2, C1, C2] for laws that have one.
     fn theta_hat(&self) -> Option<Theta> {
         None
@@ -174,6 +181,9 @@ impl<T: Controller + ?Sized> Controller for &mut T {
     #[inline]
     fn update(&mut self, input: &ControlInput) -> Result<Vector2<f64>, LawError> {
         (**self).update(input)
+    }
+    fn applied(&mut self, tau: &Vector2<f64>) {
+        (**self).applied(tau)
     }
     fn theta_hat(&self) -> Option<Theta> {
         (**self).theta_hat()

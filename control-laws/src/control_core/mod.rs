@@ -398,6 +398,10 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         let t1 = self.clock.now_ns();
         // Every command passes the limiter, always (a non-finite entry becomes 0).
         let (tau, _limited) = self.guard.limiter.apply(raw);
+        if self.guard.latched.is_none() {
+            // the law that answered learns what was sent, not what it asked
+            self.law.applied(&tau);
+        }
         let e = input.e();
         let step = self.prev_tau.map(|p| (tau - p).abs()).unwrap_or_default();
         self.prev_tau = Some(tau);
