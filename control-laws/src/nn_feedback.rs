@@ -109,7 +109,7 @@ pub const SPEC: LawSpec = LawSpec {
         ("weight_bound", "divergence guard: weight norm above this → Diverged"),
         (
             "accel_gain_max",
-            "projection bound in (0, 1) on the network's gain from its own second-difference (q̈) input",
+            "limit in (0, 1) on the network's gain from its own second-difference (q̈) input, enforced at the pass just trained (a heuristic, not a bound for every input)",
         ),
     ],
     defaults: defaults_of::<NnFeedbackParams>,
@@ -187,9 +187,11 @@ impl NnFeedback {
         g.norm()
     }
 
-    /// Projection: if the gain from the q̈ input exceeds `accel_gain_max`,
+    /// The gain limit: if the gain from the q̈ input exceeds `accel_gain_max`,
     /// scale the first-layer weights of that input down so that it is at the
-    /// bound (at the pass just trained: G is linear in those weights).
+    /// bound at the pass just trained (its activations, before the update).
+    /// Not a projection onto a convex set, and not a bound at the next input:
+    /// docs/controllers.md, "`nn-feedback`'s gain limit".
     #[inline]
     fn project_accel_gain(&mut self) {
         let g = self.accel_gain(&self.last);
