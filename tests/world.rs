@@ -26,10 +26,22 @@ fn lockstep(
     law: &str,
     seconds: f64,
 ) -> (Vec<String>, serde_json::Value) {
+    lockstep_with(test, config, law, seconds, &[])
+}
+
+/// [`lockstep`] with extra plant-sim arguments.
+fn lockstep_with(
+    test: &str,
+    config: &Path,
+    law: &str,
+    seconds: f64,
+    plant_extra: &[&str],
+) -> (Vec<String>, serde_json::Value) {
     let scratch = Scratch::new(&format!("{test}-cfg"));
     let csv = scratch.path("series.csv");
     let mut run = Run::new(test, "lockstep", seconds, law).with_config(config);
     run.ctrl_extra = vec!["--series-csv".into(), csv.display().to_string()];
+    run.plant_extra = plant_extra.iter().map(|s| s.to_string()).collect();
     let mut sys = run.start();
     sys.finish(T);
     let text = std::fs::read_to_string(&csv).unwrap();
@@ -208,6 +220,28 @@ fn seeded_sensor_noise_is_bit_identical_across_lockstep_runs() {
     );
     assert_eq!(p1["sensor"]["seed"], 7);
     assert_eq!(p1["sensor"]["noise_q"], 1e-4);
+}
+
+/// Issue 28: a robot sensor measures no q̈, so no law reads the state's.
+/// Under the sensor-noise scenario a plant that publishes the true,
+/// noise-free q̈ on the bus (as a forging peer would) changes no torque of
+/// nn-feedforward or adaptive-direct, whose updates read q̈ (eq 30, eq 13);
+/// the same scenario with an accelerometer (σ = 0: that same true q̈,
+/// measured) changes them, so the laws do read a q̈ when one is measured.
+#[test]
+fn under_sensor_noise_a_true_qdd_on_the_bus_changes_nothing_the_laws_do() {
+    let dir = Scratch::new("world-qdd");
+    let noisy = "base = \"canonical\"\n[sensor]\nnoise_q = 1e-4\nnoise_qd = 1e-3\nquantum_q = 9.587379924285257e-5\nseed = 1\n";
+    let a = write(&dir, "noise.toml", noisy);
+    let b = write(&dir, "accel.toml", &format!("{noisy}accel_noise = 0.0\n"));
+    for law in ["nn-feedforward", "adaptive-direct"] {
+        let (plain, _) = lockstep(&format!("world-qdd-{law}-1"), &a, law, 2.0);
+        let (forged, _) = lockstep_with(&format!("world-qdd-{law}-2"), &a, law, 2.0, &["--test-publish-true-qdd"]);
+        assert_eq!(plain, forged, "{law}: the q̈ on the bus changed the torques");
+        let (measured, _) = lockstep(&format!("world-qdd-{law}-3"), &b, law, 2.0);
+        let differ = plain.iter().zip(&measured).filter(|(x, y)| x != y).count();
+        assert!(differ > 1000, "{law}: a measured q̈ changed only {differ} of 2000 ticks");
+    }
 }
 
 /// A bad world is refused by every binary at start, naming the file, the

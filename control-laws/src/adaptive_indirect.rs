@@ -675,6 +675,7 @@ mod tests {
             ctx: c,
             period_ns: 1_000_000,
             residual_from: 10_000,
+            qdd: crate::control_core::QddSource::Measured,
         };
         let go = |reset_threshold: f64| {
             let p = AdaptiveIndirectParams {
@@ -743,6 +744,7 @@ mod tests {
             ctx: c,
             period_ns: 1_000_000,
             residual_from: 0,
+            qdd: crate::control_core::QddSource::Measured,
         };
         let spec = RunSpec {
             plant_model: c.true_model,

@@ -132,6 +132,7 @@ pub fn run(law: &mut dyn Controller, spec: &RunSpec) -> RunResult {
         ctx,
         period_ns: (spec.dt * 1e9).round() as u64,
         residual_from: spec.residual_from,
+        qdd: crate::control_core::QddSource::Measured,
     };
     drive(&cfg, Box::new(law), None, spec, Vec::new(), true, &[])
 }
@@ -343,6 +344,7 @@ mod tests {
             ctx: c,
             period_ns: 1_000_000,
             residual_from: 0,
+            qdd: crate::control_core::QddSource::Measured,
         };
         let spec = RunSpec {
             plant_model: c.true_model,

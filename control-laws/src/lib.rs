@@ -273,6 +273,8 @@ mod figures;
 #[cfg(test)]
 mod noalloc;
 #[cfg(test)]
+mod sensor_tests;
+#[cfg(test)]
 mod state_tests;
 #[cfg(test)]
 pub(crate) mod testutil;

@@ -72,6 +72,11 @@ struct Cli {
     /// does, to exercise the ordered stop. Not for use in a run.
     #[arg(long, value_name = "TICK", hide = true)]
     test_nonfinite_at_tick: Option<u64>,
+    /// Test only (tests/world.rs): publish the plant's true, noise-free q̈
+    /// even when `[sensor]` measures none, as a peer forging it on the bus
+    /// would, to show that the controller does not read it. Not for use in a run.
+    #[arg(long, hide = true)]
+    test_publish_true_qdd: bool,
 }
 
 fn main() -> ExitCode {
@@ -143,6 +148,8 @@ struct Sim {
     torque_stamp: u64,
     /// `--test-nonfinite-at-tick`.
     test_nonfinite_at: Option<u64>,
+    /// `--test-publish-true-qdd`.
+    test_true_qdd: bool,
 }
 
 /// Why the simulation stopped before the end of the run (the summary's
@@ -253,7 +260,7 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         spin: false,
         commander_done: false,
         changes: world::Changes::new(&cfg),
-        sensor: scenario::Sensor::new(cfg.sensor),
+        sensor: scenario::Sensor::new(cfg.sensor, cfg.dt()),
         actuator: scenario::Actuator::new(cfg.actuator),
         control,
         events: world::EventsOut::open(&node, &ns, cfg.plant),
@@ -261,6 +268,7 @@ fn run(cli: &Cli) -> anyhow::Result<PlantSummary> {
         handshake: cli.common.waiter(),
         torque_stamp: 0,
         test_nonfinite_at: cli.test_nonfinite_at_tick,
+        test_true_qdd: cli.test_publish_true_qdd,
     };
     let ticks = cli.common.ticks(&cfg);
     info!(
@@ -361,7 +369,11 @@ impl Sim {
             t: trajectory_time(self.k, self.plant.dt),
             q: st.q.into(),
             qd: st.qd.into(),
-            qdd: st.qdd.into(),
+            qdd: if self.test_true_qdd {
+                self.plant.state.qdd.into()
+            } else {
+                st.qdd.into()
+            },
             flags,
             epoch: self.epoch,
         };

@@ -2,7 +2,7 @@ use std::path::{Path, PathBuf};
 
 use arm_model::{ArmModel, ArmParams};
 use control_laws::closed_loop::{RunResult, RunSpec};
-use control_laws::control_core::CoreConfig;
+use control_laws::control_core::{CoreConfig, QddSource};
 pub use control_laws::control_core::{SafetyCfg, DEFAULT_GRACE_MS, DEFAULT_LATCH_MS};
 use control_laws::LawContext;
 use nalgebra::Vector2;
@@ -75,6 +75,12 @@ pub struct ControllerCfg {
     pub law: String,
     pub residual_window_s: f64,
     pub phase_offset: f64,
+    /// Cut-off of the core's q̈ estimate, Hz, used when `[sensor]` measures
+    /// no q̈ (a robot sensor without an accelerometer): the laws then get
+    /// the filtered backward difference of the measured q̇, delayed by
+    /// about 1/(2π f_c) (3.2 ms at 50 Hz and 1 kHz, `QddEstimator::delay_s`),
+    /// and never the message's.
+    pub qdd_cutoff_hz: f64,
 }
 
 impl Default for ControllerCfg {
@@ -83,6 +89,7 @@ impl Default for ControllerCfg {
             law: "ct-nominal".into(),
             residual_window_s: 5.0,
             phase_offset: 0.25,
+            qdd_cutoff_hz: control_laws::control_core::DEFAULT_QDD_CUTOFF_HZ,
         }
     }
 }
@@ -267,6 +274,14 @@ impl ScenarioConfig {
                 "controller.residual_window_s",
                 c.residual_window_s,
                 "must be >= 0",
+            ));
+        }
+        let nyquist = self.timing.rate_hz / 2.0;
+        if !(c.qdd_cutoff_hz.is_finite() && c.qdd_cutoff_hz > 0.0 && c.qdd_cutoff_hz <= nyquist) {
+            return Err(InvalidConfig::value(
+                "controller.qdd_cutoff_hz",
+                c.qdd_cutoff_hz,
+                format!("must be in (0, {nyquist}] Hz (half the rate)"),
             ));
         }
         if !(c.phase_offset.is_finite() && (0.0..1.0).contains(&c.phase_offset)) {
@@ -521,6 +536,13 @@ impl ScenarioConfig {
             ctx: self.law_context(),
             period_ns: self.period_ns(),
             residual_from: self.residual_from(ticks.unwrap_or(u64::MAX)),
+            qdd: if self.sensor.measures_qdd() {
+                QddSource::Measured
+            } else {
+                QddSource::Estimated {
+                    cutoff_hz: self.controller.qdd_cutoff_hz,
+                }
+            },
         }
     }
 

@@ -205,10 +205,42 @@ pub struct WorldEvent {
     pub plant: PlantChange,
 }
 
+/// `[sensor] model`: the paper's assumption, or what a robot's sensors give.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorModel {
+    /// The true q, q̇ and the plant's q̈, exactly and at once: the paper's
+    /// assumption (section 2, "the states are measured"). Every other key
+    /// must keep its default.
+    Ideal,
+    /// q from an encoder (`quantum_q`, `noise_q`), q̇ per `velocity`, and no
+    /// q̈ unless `accel_noise` adds an accelerometer: the controller
+    /// estimates q̈ itself (`[controller] qdd_cutoff_hz`).
+    Robot,
+}
+
+/// `[sensor] velocity`: how a robot sensor gives q̇.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VelocitySensor {
+    /// The true q̇ plus `noise_qd` (a tachometer, or a drive's estimate
+    /// taken as exact but noisy).
+    #[default]
+    Measured,
+    /// What a drive computes from its encoder: the backward difference of
+    /// the measured q through a first-order low-pass at
+    /// `velocity_cutoff_hz` (delay dt/2 + dt(1 − α)/α, α = 1 − exp(−2π f_c dt):
+    /// 0.9 ms at 200 Hz and 1 kHz); `noise_qd` is not used.
+    Differentiated,
+}
+
 /// `[sensor]`: what the plant publishes is the true state through this.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorCfg {
+    /// `ideal` or `robot`. Absent: `ideal` when every other key has its
+    /// default, else `robot` (so a scenario that adds noise gets no free q̈).
+    pub model: Option<SensorModel>,
     /// Gaussian noise on q, σ in rad (0: none).
     pub noise_q: f64,
     /// Gaussian noise on q̇, σ in rad/s (0: none).
@@ -219,17 +251,68 @@ pub struct SensorCfg {
     pub delay_ticks: u32,
     /// Seed of the noise generator: the same seed gives the same noise.
     pub seed: u64,
+    pub velocity: VelocitySensor,
+    /// Cut-off of the `differentiated` velocity's low-pass, Hz.
+    pub velocity_cutoff_hz: f64,
+    /// An accelerometer-like sensor: the plant's q̈ with Gaussian noise of
+    /// this σ, rad/s² (absent: q̈ is not measured).
+    pub accel_noise: Option<f64>,
 }
+
+/// Default cut-off of a `differentiated` velocity, Hz.
+pub const DEFAULT_VELOCITY_CUTOFF_HZ: f64 = 200.0;
 
 impl Default for SensorCfg {
     fn default() -> Self {
         Self {
+            model: None,
             noise_q: 0.0,
             noise_qd: 0.0,
             quantum_q: 0.0,
             delay_ticks: 0,
             seed: 1,
+            velocity: VelocitySensor::Measured,
+            velocity_cutoff_hz: DEFAULT_VELOCITY_CUTOFF_HZ,
+            accel_noise: None,
         }
+    }
+}
+
+impl SensorCfg {
+    /// The keys that differ from their defaults (but the seed), by name.
+    fn non_default_keys(&self) -> Vec<&'static str> {
+        let d = Self::default();
+        [
+            ("noise_q", self.noise_q != d.noise_q),
+            ("noise_qd", self.noise_qd != d.noise_qd),
+            ("quantum_q", self.quantum_q != d.quantum_q),
+            ("delay_ticks", self.delay_ticks != d.delay_ticks),
+            ("velocity", self.velocity != d.velocity),
+            (
+                "velocity_cutoff_hz",
+                self.velocity_cutoff_hz != d.velocity_cutoff_hz,
+            ),
+            ("accel_noise", self.accel_noise.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(k, differs)| differs.then_some(k))
+        .collect()
+    }
+
+    /// The model in effect (see [`SensorCfg::model`]).
+    pub fn model(&self) -> SensorModel {
+        match self.model {
+            Some(m) => m,
+            None if self.non_default_keys().is_empty() => SensorModel::Ideal,
+            None => SensorModel::Robot,
+        }
+    }
+
+    /// Whether the published q̈ is a measurement the laws may read: the
+    /// ideal sensor's, or an accelerometer's. Otherwise the controller
+    /// estimates q̈ and ignores the message's.
+    pub fn measures_qdd(&self) -> bool {
+        self.model() == SensorModel::Ideal || self.accel_noise.is_some()
     }
 }
 
@@ -302,6 +385,35 @@ pub(crate) fn validate(cfg: &crate::ScenarioConfig) -> Result<(), InvalidConfig>
             )
         })?;
     }
+    if sensor.model == Some(SensorModel::Ideal) {
+        if let Some(k) = sensor.non_default_keys().first() {
+            return Err(InvalidConfig::value(
+                format!("sensor.{k}"),
+                "set",
+                "the ideal sensor (sensor.model = \"ideal\") measures exactly: leave it out, or set sensor.model = \"robot\"",
+            ));
+        }
+    }
+    let rate = cfg.timing.rate_hz;
+    if !(sensor.velocity_cutoff_hz.is_finite()
+        && sensor.velocity_cutoff_hz > 0.0
+        && sensor.velocity_cutoff_hz <= rate / 2.0)
+    {
+        return Err(InvalidConfig::value(
+            "sensor.velocity_cutoff_hz",
+            sensor.velocity_cutoff_hz,
+            format!("must be in (0, {}] Hz (half the rate)", rate / 2.0),
+        ));
+    }
+    if let Some(a) = sensor.accel_noise {
+        if !(a.is_finite() && (0.0..=100.0).contains(&a)) {
+            return Err(InvalidConfig::value(
+                "sensor.accel_noise",
+                a,
+                "must be in [0, 100] rad/s²",
+            ));
+        }
+    }
     for (k, v) in [
         ("noise_q", sensor.noise_q),
         ("noise_qd", sensor.noise_qd),
@@ -349,8 +461,9 @@ pub fn plant_schedule(
         .collect()
 }
 
-/// What the plant publishes (`[sensor]`): the true state through noise, the encoder and
-/// a delay line.
+/// What the plant publishes (`[sensor]`): the true state through noise, the
+/// encoder, the velocity sensor, the accelerometer (if any) and a delay line.
+/// The ideal sensor publishes the true state itself.
 pub struct Sensor {
     cfg: SensorCfg,
     rng: SplitMix64,
@@ -360,20 +473,26 @@ pub struct Sensor {
     taken: u64,
     last: Option<(u64, PlantState)>,
     ideal: bool,
+    /// `differentiated` velocity: the last measured q and the filter's output.
+    diff: Option<(Vector2<f64>, Vector2<f64>)>,
+    /// α of the velocity's low-pass for one period.
+    alpha: f64,
+    dt: f64,
 }
 
 impl Sensor {
-    pub fn new(cfg: SensorCfg) -> Self {
+    /// `dt`: the period at which the plant publishes (the velocity's difference).
+    pub fn new(cfg: SensorCfg, dt: f64) -> Self {
         Self {
             cfg,
             rng: SplitMix64::new(cfg.seed),
             ring: vec![PlantState::default(); cfg.delay_ticks as usize + 1],
             taken: 0,
             last: None,
-            ideal: cfg.noise_q == 0.0
-                && cfg.noise_qd == 0.0
-                && cfg.quantum_q == 0.0
-                && cfg.delay_ticks == 0,
+            ideal: cfg.model() == SensorModel::Ideal,
+            diff: None,
+            alpha: 1.0 - (-2.0 * std::f64::consts::PI * cfg.velocity_cutoff_hz * dt).exp(),
+            dt,
         }
     }
 
@@ -389,7 +508,7 @@ impl Sensor {
                 return m;
             }
         }
-        let c = &self.cfg;
+        let c = self.cfg;
         let mut m = *st;
         // four draws per tick, always, so the stream depends on the tick only
         let n = [
@@ -406,6 +525,23 @@ impl Sensor {
                 m.q[j] = (m.q[j] / c.quantum_q).round() * c.quantum_q;
             }
         }
+        if c.velocity == VelocitySensor::Differentiated {
+            m.qd = match self.diff {
+                // the drive was running before the first reading: its filter
+                // starts at the true velocity
+                None => st.qd,
+                Some((q_prev, y)) => y + ((m.q - q_prev) / self.dt - y) * self.alpha,
+            };
+            self.diff = Some((m.q, m.qd));
+        }
+        m.qdd = match c.accel_noise {
+            // two more draws only with an accelerometer: the streams of
+            // scenarios without one stay as they were
+            Some(s) => st.qdd + Vector2::new(self.rng.gaussian(), self.rng.gaussian()) * s,
+            // not measured: the controller estimates it (it reads no q̈ from
+            // a robot sensor, whatever the message says)
+            None => Vector2::zeros(),
+        };
         let len = self.ring.len() as u64;
         if self.taken == 0 {
             // before the line has filled, the first measurement stands
@@ -457,11 +593,14 @@ impl Actuator {
 mod tests {
     #[test]
     fn the_sensor_delays_by_its_ticks_and_quantises() {
-        let mut s = Sensor::new(SensorCfg {
-            delay_ticks: 2,
-            quantum_q: 0.01,
-            ..SensorCfg::default()
-        });
+        let mut s = Sensor::new(
+            SensorCfg {
+                delay_ticks: 2,
+                quantum_q: 0.01,
+                ..SensorCfg::default()
+            },
+            1e-3,
+        );
         let st = |x: f64| PlantState {
             q: Vector2::new(x, -x),
             ..Default::default()
@@ -472,6 +611,81 @@ mod tests {
         // k = 0, 1 see the first reading, then two ticks late, on the 0.01 grid
         assert_eq!(out, vec![0.0, 0.0, 0.0, 0.1, 0.2]);
         assert_eq!(s.read(4, &st(9.0)).q[0], 0.2, "one reading per tick");
+    }
+
+    /// A robot sensor publishes no q̈ (issue 28): the plant's is replaced by
+    /// zeros, and the controller estimates its own. The ideal one hands the
+    /// true state over untouched, q̈ included; an accelerometer adds noise.
+    #[test]
+    fn only_the_ideal_sensor_and_an_accelerometer_publish_the_plant_s_acceleration() {
+        let st = PlantState {
+            q: Vector2::new(0.1, 0.2),
+            qd: Vector2::new(1.0, -1.0),
+            qdd: Vector2::new(3.0, -4.0),
+        };
+        let ideal = SensorCfg::default();
+        assert_eq!(ideal.model(), SensorModel::Ideal);
+        assert!(ideal.measures_qdd());
+        assert_eq!(Sensor::new(ideal, 1e-3).read(0, &st), st);
+        let noisy = SensorCfg {
+            noise_q: 1e-4,
+            ..SensorCfg::default()
+        };
+        assert_eq!(noisy.model(), SensorModel::Robot);
+        assert!(!noisy.measures_qdd());
+        assert_eq!(Sensor::new(noisy, 1e-3).read(0, &st).qdd, Vector2::zeros());
+        // a robot sensor with a perfect encoder: still no q̈
+        let exact_robot = SensorCfg {
+            model: Some(SensorModel::Robot),
+            ..SensorCfg::default()
+        };
+        assert!(!exact_robot.measures_qdd());
+        let m = Sensor::new(exact_robot, 1e-3).read(0, &st);
+        assert_eq!((m.q, m.qd, m.qdd), (st.q, st.qd, Vector2::zeros()));
+        let accel = SensorCfg {
+            accel_noise: Some(0.5),
+            ..SensorCfg::default()
+        };
+        assert!(accel.measures_qdd());
+        let a = Sensor::new(accel, 1e-3).read(0, &st).qdd;
+        assert!(a != st.qdd && (a - st.qdd).abs().max() < 5.0, "{a:?}");
+    }
+
+    /// `velocity = "differentiated"`: the filtered backward difference of the
+    /// measured q, so a ramp q = v t reads v once the filter has settled,
+    /// with no noise_qd drawn into it.
+    #[test]
+    fn a_differentiated_velocity_is_the_filtered_difference_of_the_encoder() {
+        let cfg = SensorCfg {
+            velocity: VelocitySensor::Differentiated,
+            noise_qd: 1.0,
+            ..SensorCfg::default()
+        };
+        let mut s = Sensor::new(cfg, 1e-3);
+        let v = 0.3;
+        let mut last = Vector2::zeros();
+        for k in 0..200u64 {
+            let t = k as f64 * 1e-3;
+            let st = PlantState {
+                q: Vector2::new(v * t, -v * t),
+                qd: Vector2::new(0.0, 0.0), // the true q̇ is not what it reads
+                qdd: Vector2::zeros(),
+            };
+            last = s.read(k, &st).qd;
+        }
+        assert!(
+            (last[0] - v).abs() < 1e-9 && (last[1] + v).abs() < 1e-9,
+            "{last:?}"
+        );
+    }
+
+    #[test]
+    fn an_ideal_sensor_with_noise_is_refused_by_name() {
+        let text = "base = \"canonical\"\n[sensor]\nmodel = \"ideal\"\nnoise_q = 1e-4\n";
+        let err = crate::ScenarioConfig::parse("t.toml", text)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("sensor.noise_q"), "{err}");
     }
 
     #[test]
@@ -495,7 +709,7 @@ mod tests {
             ..SensorCfg::default()
         };
         let run = |seed| {
-            let mut s = Sensor::new(cfg(seed));
+            let mut s = Sensor::new(cfg(seed), 1e-3);
             (0..100)
                 .map(|k| s.read(k, &PlantState::default()).q[0].to_bits())
                 .collect::<Vec<_>>()

@@ -27,6 +27,7 @@ mod clock;
 mod command;
 mod guard;
 mod metrics;
+mod qdd;
 mod reentry;
 mod setpoints;
 #[cfg(test)]
@@ -36,6 +37,7 @@ pub use clock::{Clock, MonotonicClock};
 pub use command::{state_buf, Command, Event, LawBox, Outbox, StateBuf, SwapCmd, OUTBOX};
 pub use guard::{Guard, LawFault, SafeCause, SafetyCfg, DEFAULT_GRACE_MS, DEFAULT_LATCH_MS};
 pub use metrics::{control_input, Metrics};
+pub use qdd::{QddEstimator, QddSource, DEFAULT_QDD_CUTOFF_HZ};
 pub use reentry::{Reentry, REENTRY_S};
 pub use setpoints::{SetpointOffer, SetpointRing, SetpointSample, SETPOINT_SLOTS};
 
@@ -55,6 +57,9 @@ pub struct CoreConfig {
     pub period_ns: u64,
     /// First tick of the residual window of the metrics.
     pub residual_from: u64,
+    /// Where the laws' q̈ comes from: the state's (an ideal sensor or an
+    /// accelerometer) or the core's estimate (every other sensor).
+    pub qdd: QddSource,
 }
 
 /// One joint state, as measured.
@@ -156,6 +161,8 @@ pub struct ControlCore<'l, C: Clock = MonotonicClock> {
     state: Option<StateSample>,
     last_used: Option<(u64, u32)>,
     reentry: Option<Reentry>,
+    /// `Some` when no sensor measures q̈: the laws get this estimate instead.
+    qdd_est: Option<QddEstimator>,
     prev_tau: Option<Vector2<f64>>,
     metrics: Metrics,
     /// The last tick's (k, e, τ), until `finish_tick` records it.
@@ -185,6 +192,12 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             state: None,
             last_used: None,
             reentry: None,
+            qdd_est: match cfg.qdd {
+                QddSource::Measured => None,
+                QddSource::Estimated { cutoff_hz } => {
+                    Some(QddEstimator::new(cutoff_hz, cfg.ctx.dt))
+                }
+            },
             prev_tau: None,
             metrics: Metrics::new(cfg.residual_from),
             unrecorded: None,
@@ -376,6 +389,10 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         let sp = sp?;
         let mut input = control_input(tick, self.dt, &st.state, &sp);
         input.seq = st.seq;
+        if let Some(est) = &mut self.qdd_est {
+            // the state's own q̈ is not read: no robot sensor measures it
+            input.qdd = est.update(st.seq, st.epoch, &input.qd);
+        }
         if let Some(r) = self.reentry {
             if !r.apply(tick, self.dt, &mut input) {
                 self.reentry = None;

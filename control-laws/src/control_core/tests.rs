@@ -118,6 +118,7 @@ fn cfg() -> CoreConfig {
         ctx: ctx(),
         period_ns: MS,
         residual_from: 0,
+        qdd: crate::control_core::QddSource::Measured,
     }
 }
 
