@@ -5,7 +5,11 @@
 # --strict (README, "Table 1": every row a clean completion; exit 2 if not).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-cargo build --release --workspace --bins
+# The binaries the integration tests start, and the test targets, in one
+# build: --tests turns the dev-dependencies on, so features resolve as in the
+# cargo test runs below and nothing is built twice (a plain --bins build
+# resolved without them, and cargo test then rebuilt zenoh and the rest).
+cargo build --release --workspace --bins --tests
 # The dynamics' live oracle (Pinocchio, pip pin==4.1.0) in a venv cached under
 # target/: with DYNAMICS_ORACLE_REQUIRED=1 its test fails rather than skips.
 DYNAMICS_ORACLE_PYTHON=$(scripts/oracle-venv.sh)

@@ -242,10 +242,14 @@ fn after_the_plant_is_killed_a_new_plant_takes_over_only_past_the_latch_and_the_
     assert_eq!(tk[0]["input"], "joint_state", "{c}");
     assert_ne!(tk[0]["from"], tk[0]["to"], "{c}");
     let at = tk[0]["tick"].as_u64().unwrap();
-    // (+1: the takeover is reported with the tick before the one it feeds.)
+    // The takeover is reported with the tick before the one it feeds, and
+    // flagged on the first tick that ran after it: at + 1 normally, later
+    // when a loaded machine made the loop skip periods (a CI run: reported
+    // at 989, flagged on 992, ticks 990 and 991 not run).
+    let before = tele[i_take - 1].tick;
     assert!(
-        [at, at + 1].contains(&tele[i_take].tick),
-        "takeover at tick {at}, flagged on tick {}",
+        tele[i_take].tick >= at && before <= at,
+        "takeover at tick {at}, flagged on tick {} (the tick before it ran: {before})",
         tele[i_take].tick
     );
     assert!(
