@@ -236,11 +236,20 @@ fn under_sensor_noise_a_true_qdd_on_the_bus_changes_nothing_the_laws_do() {
     let b = write(&dir, "accel.toml", &format!("{noisy}accel_noise = 0.0\n"));
     for law in ["nn-feedforward", "adaptive-direct"] {
         let (plain, _) = lockstep(&format!("world-qdd-{law}-1"), &a, law, 2.0);
-        let (forged, _) = lockstep_with(&format!("world-qdd-{law}-2"), &a, law, 2.0, &["--test-publish-true-qdd"]);
+        let (forged, _) = lockstep_with(
+            &format!("world-qdd-{law}-2"),
+            &a,
+            law,
+            2.0,
+            &["--test-publish-true-qdd"],
+        );
         assert_eq!(plain, forged, "{law}: the q̈ on the bus changed the torques");
         let (measured, _) = lockstep(&format!("world-qdd-{law}-3"), &b, law, 2.0);
         let differ = plain.iter().zip(&measured).filter(|(x, y)| x != y).count();
-        assert!(differ > 1000, "{law}: a measured q̈ changed only {differ} of 2000 ticks");
+        assert!(
+            differ > 1000,
+            "{law}: a measured q̈ changed only {differ} of 2000 ticks"
+        );
     }
 }
 

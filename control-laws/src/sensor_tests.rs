@@ -75,7 +75,12 @@ fn with_an_estimated_qdd_no_law_reads_the_state_s_acceleration() {
     }
     // the test can fail: with the state's q̈ passed through, the laws that
     // read q̈ (eq 13's regressor, eq 30's training signal) change
-    for law in ["adaptive-direct", "nn-feedforward", "nn-feedback", "nn-feedback-error"] {
+    for law in [
+        "adaptive-direct",
+        "nn-feedforward",
+        "nn-feedback",
+        "nn-feedback-error",
+    ] {
         assert!(
             ticks_changed_by_a_forged_qdd(law, QddSource::Measured) > 1000,
             "{law} does not read q̈ (test broken)"
