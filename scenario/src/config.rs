@@ -78,7 +78,7 @@ pub struct ControllerCfg {
     /// Cut-off of the core's q̈ estimate, Hz, used when `[sensor]` measures
     /// no q̈ (a robot sensor without an accelerometer): the laws then get
     /// the filtered backward difference of the measured q̇, delayed by
-    /// about 1/(2π f_c) (3.2 ms at 50 Hz and 1 kHz, `QddEstimator::delay_s`),
+    /// 0.9 ms at the default 200 Hz and 1 kHz (`QddEstimator::delay_s`),
     /// and never the message's.
     pub qdd_cutoff_hz: f64,
 }

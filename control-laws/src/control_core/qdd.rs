@@ -7,10 +7,16 @@
 use nalgebra::Vector2;
 
 /// Default cut-off of the q̈ estimate's low-pass, Hz (`[controller]
-/// qdd_cutoff_hz`). At 1 kHz the backward difference of a velocity with
-/// 1e-3 rad/s of noise has 1.4 rad/s² of noise; 50 Hz cuts it to about 0.3
-/// rad/s² at a delay of 3.2 ms (see [`QddEstimator::delay_s`]).
-pub const DEFAULT_QDD_CUTOFF_HZ: f64 = 50.0;
+/// qdd_cutoff_hz`): 200 Hz, a delay of 0.9 ms at 1 kHz
+/// ([`QddEstimator::delay_s`]). The model-based networks train on q̈
+/// (eq 30), and an LMS whose error signal lags its own effect is
+/// destabilised by the lag: on the sensor-noise scenario nn-feedforward
+/// tripped its guard on 3 of 3 seeds at 50 Hz (3.2 ms) and on 0 of 3 at
+/// 200 Hz, and with no noise at all still once at 50 Hz; with an exact
+/// accelerometer it never did (docs/controllers.md, "Where the laws'
+/// acceleration comes from"). So the estimate is as prompt as the noise
+/// allows, not as smooth.
+pub const DEFAULT_QDD_CUTOFF_HZ: f64 = 200.0;
 
 /// The source of the laws' q̈.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,7 +33,7 @@ pub enum QddSource {
 /// step, a bridged tick repeats the last estimate), through a first-order
 /// low-pass at `cutoff_hz`, discretised exactly for the step
 /// (α = 1 − exp(−2π f_c Δt)). Its delay for slow signals is in
-/// [`delay_s`](Self::delay_s): 3.2 ms at 50 Hz and 1 kHz. A new stream (a plant restart)
+/// [`delay_s`](Self::delay_s): 0.9 ms at 200 Hz, 3.2 ms at 50 Hz (1 kHz). A new stream (a plant restart)
 /// starts it again from zero. No allocation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct QddEstimator {
@@ -107,8 +113,8 @@ mod tests {
                 assert!((y[1] - 0.5 * y[0]).abs() < 1e-12);
             }
         }
-        // the filter's gain at ω/ω_c = 0.02 is 1 − 2e-4; a delay off by
-        // 0.5 ms (1/(2π f_c) taken for the discrete filter's) gives 3e-3
+        // the filter's gain at 1 Hz is 1 − 1e-5 (200 Hz); a delay off by
+        // 0.4 ms (1/(2π f_c) taken for the discrete filter's) gives 2.5e-3
         assert!(worst < 5e-4, "worst relative error {worst}");
     }
 
