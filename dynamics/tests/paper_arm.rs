@@ -2,11 +2,16 @@
 //! in `arm-model` (eqs 41-44), with the armature, friction and payload of
 //! config/canonical.toml: M, C, g, friction, inverse and forward dynamics,
 //! regressor and energies agree to 1e-12 relative over random states.
+//!
+//! "Relative" is against the size of the terms that sum to a quantity at that
+//! state ([`Scales`]), not against the sum alone: C at q2 = π, where sin q2 = 0,
+//! cancels to ~1e-16 in both codes, and holding that to 1e-12 of itself would
+//! test the rounding of nothing (a CI run drew such a state).
 
 mod common;
 
 use arm_model::{ArmModel, ArmParams};
-use common::{rel_err, root};
+use common::{root, SCALE_FLOOR};
 use dynamics::{
     aba, compute_coriolis_matrix, compute_generalized_gravity, compute_joint_torque_regressor,
     compute_kinetic_energy, compute_potential_energy, crba, friction_torque, from_urdf_file,
@@ -53,11 +58,74 @@ fn mat(m: &nalgebra::Matrix2<f64>) -> Vec<f64> {
     vec![m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]]
 }
 
-fn check(what: &str, ours: &[f64], theirs: &[f64]) -> Result<(), TestCaseError> {
-    let e = rel_err(ours, theirs);
+/// The largest term each quantity is a sum of, at one state, from the closed
+/// forms and the parameters (∞-norms): what its rounding is proportional to.
+struct Scales {
+    m: f64,
+    c: f64,
+    g: f64,
+    friction: f64,
+    tau: f64,
+    aba: f64,
+    payload: f64,
+    kinetic: f64,
+    potential: f64,
+}
+
+fn max_abs(x: &[f64]) -> f64 {
+    x.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+}
+
+impl Scales {
+    fn at(
+        p: &ArmParams,
+        arm: &ArmModel,
+        q: &Vector2<f64>,
+        qd: &[f64; 2],
+        qdd: &[f64; 2],
+        t: &[f64; 2],
+    ) -> Self {
+        let mq = arm.inertia(q);
+        let m = max_abs(mq.as_slice());
+        let minv = max_abs(mq.try_inverse().unwrap().as_slice());
+        let (qd_max, qdd_max) = (max_abs(qd), max_abs(qdd));
+        let c = m * qd_max;
+        // gravity's terms are largest with the links level: |g(q)| ≤ this
+        let length = p.l1 + p.l2;
+        let mass = p.m1 + p.m20 + p.mp;
+        let g = p.g * mass * length;
+        let friction = (p.v1 * qd[0].abs() + p.c1).max(p.v2 * qd[1].abs() + p.c2);
+        let bias = c * qd_max + g + friction;
+        Scales {
+            m,
+            c,
+            g,
+            friction,
+            tau: m * qdd_max + bias,
+            aba: minv * (max_abs(t) + bias),
+            payload: length * length * (qdd_max + qd_max * qd_max) + p.g * length,
+            kinetic: m * qd_max * qd_max,
+            potential: g,
+        }
+    }
+}
+
+/// `max_k |ours_k − ref_k| / max(max_k |ref_k|, scale, SCALE_FLOOR)` ≤ TOL
+/// (the floor for a state where every term is zero, e.g. friction at rest).
+fn check(what: &str, ours: &[f64], theirs: &[f64], scale: f64) -> Result<(), TestCaseError> {
+    assert_eq!(ours.len(), theirs.len(), "{what}: length differs");
+    let err = ours
+        .iter()
+        .zip(theirs)
+        .map(|(a, b)| (a - b).abs())
+        .fold(
+            0.0f64,
+            |m, e| if e.is_nan() { f64::INFINITY } else { m.max(e) },
+        );
+    let e = err / max_abs(theirs).max(scale).max(SCALE_FLOOR);
     prop_assert!(
         e <= TOL,
-        "{what}: {ours:?} vs closed form {theirs:?}: {e:.3e}"
+        "{what}: {ours:?} vs closed form {theirs:?}: {e:.3e} (of a scale {scale:.3e})"
     );
     Ok(())
 }
@@ -67,38 +135,43 @@ fn agree(p: &ArmParams, q: [f64; 2], qd: [f64; 2], qdd: [f64; 2]) -> Result<(), 
     let arm = ArmModel::new(*p);
     let mut data = Data::new(&model);
     let (vq, vqd, vqdd) = (v2(&q), v2(&qd), v2(&qdd));
+    let t = [30.0 * qdd[0], -20.0 * qdd[1]];
+    let s = Scales::at(p, &arm, &vq, &qd, &qdd, &t);
     check(
         "M",
         &m2(crba(&model, &mut data, &q).unwrap()),
         &mat(&arm.inertia(&vq)),
+        s.m,
     )?;
     check(
         "C",
         &m2(compute_coriolis_matrix(&model, &mut data, &q, &qd).unwrap()),
         &mat(&arm.coriolis_christoffel(&vq, &vqd)),
+        s.c,
     )?;
     check(
         "g",
         compute_generalized_gravity(&model, &mut data, &q).unwrap(),
         arm.gravity(&vq).as_slice(),
+        s.g,
     )?;
     let mut fr = [0.0; 2];
     friction_torque(&model, &qd, &mut fr).unwrap();
-    check("friction", &fr, arm.friction(&vqd).as_slice())?;
+    check("friction", &fr, arm.friction(&vqd).as_slice(), s.friction)?;
     let tau = rnea(&model, &mut data, &q, &qd, &qdd).unwrap();
     let with_friction = [tau[0] + fr[0], tau[1] + fr[1]];
     check(
         "tau + friction",
         &with_friction,
         arm.inverse_dynamics(&vq, &vqd, &vqdd).as_slice(),
+        s.tau,
     )?;
     // forward dynamics: arm-model's includes friction, ours leaves it to the caller
-    let t = [30.0 * qdd[0], -20.0 * qdd[1]];
     let qdd_aba = aba(&model, &mut data, &q, &qd, &[t[0] - fr[0], t[1] - fr[1]])
         .unwrap()
         .to_vec();
     let fd = arm.forward_dynamics(&vq, &vqd, &v2(&t)).unwrap();
-    check("ABA", &qdd_aba, fd.as_slice())?;
+    check("ABA", &qdd_aba, fd.as_slice(), s.aba)?;
     // the full regressor: Y π + armature q̈ = τ + friction
     let pi = model.parameters();
     let y = compute_joint_torque_regressor(&model, &mut data, &q, &qd, &qdd).unwrap();
@@ -109,25 +182,43 @@ fn agree(p: &ArmParams, q: [f64; 2], qd: [f64; 2], qdd: [f64; 2]) -> Result<(), 
         "Y pi + armature qdd",
         &[ypi[0] + a[0] * qdd[0], ypi[1] + a[1] * qdd[1]],
         arm_t.as_slice(),
+        s.tau,
     )?;
     // eq 8's columns: friction ones are ours verbatim, the payload's is the
     // mass column of the payload at the tip
     let r = arm.regressor(&vq, &vqd, &vqdd);
     for (k, name) in [(1, "v1"), (2, "v2"), (3, "C1"), (4, "C2")] {
         let col = 20 + (k - 1) % 2 + 2 * ((k - 1) / 2);
-        check(name, &[y[(0, col)], y[(1, col)]], r.column(k).as_slice())?;
+        // exact: q̇ and sgn q̇ themselves
+        check(
+            name,
+            &[y[(0, col)], y[(1, col)]],
+            r.column(k).as_slice(),
+            1.0,
+        )?;
     }
     let yp = payload_regressor(&model, &mut data, &q, &qd, &qdd).unwrap();
     check(
         "payload column",
         &[yp[(0, 0)], yp[(1, 0)]],
         r.column(0).as_slice(),
+        s.payload,
     )?;
     let ke = compute_kinetic_energy(&model, &mut data, &q, &qd).unwrap();
-    check("kinetic", &[ke], &[arm.kinetic_energy(&vq, &vqd)])?;
+    check(
+        "kinetic",
+        &[ke],
+        &[arm.kinetic_energy(&vq, &vqd)],
+        s.kinetic,
+    )?;
     let pe = compute_potential_energy(&model, &mut data, &q).unwrap()
         - compute_potential_energy(&model, &mut data, &[0.0, 0.0]).unwrap();
-    check("potential", &[pe], &[arm.potential_energy(&vq)])?;
+    check(
+        "potential",
+        &[pe],
+        &[arm.potential_energy(&vq)],
+        s.potential,
+    )?;
     Ok(())
 }
 
@@ -166,4 +257,20 @@ proptest! {
     ) {
         agree(&canonical("nominal"), q, qd, qdd)?;
     }
+}
+
+/// The two states a CI run drew (q2 at π and at 0, where C's entries cancel to
+/// rounding): held to the same tolerance as every other state.
+#[test]
+fn states_where_c_cancels_to_rounding_agree() {
+    let q1 = 2.2497459148580483;
+    let qd1 = -7.399467967737101;
+    agree(
+        &canonical("nominal"),
+        [q1, 3.141677443920249],
+        [qd1, -4.821106865724479],
+        [0.0, 0.0],
+    )
+    .unwrap();
+    agree(&canonical("plant"), [q1, 0.0], [qd1, 0.0], [0.0, 0.0]).unwrap();
 }

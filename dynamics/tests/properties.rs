@@ -172,7 +172,14 @@ proptest! {
         let yp = payload_regressor(&model, &mut d, &s.0, &s.1, &s.2).unwrap();
         let added = yp * nalgebra::SVector::<f64, 10>::from(pi_p);
         let diff: Vec<f64> = loaded.iter().zip(&bare).map(|(a, b)| a - b).collect();
-        prop_assert!(rel_err(added.as_slice(), &diff) < 1e-12, "{added:?} vs {diff:?}");
+        // the difference is as exact as the two torques it is taken from: the
+        // error is held against their size (a light payload's ~1e-4 N·m out of
+        // ~10 N·m is rounding at 1e-12 of itself; a 5000-case run found one)
+        let scale = loaded.iter().chain(&bare).fold(1e-3f64, |m, x| m.max(x.abs()));
+        let err = added.iter().zip(&diff).map(|(a, b)| (a - b).abs()).fold(0.0f64, |m, e| {
+            if e.is_nan() { f64::INFINITY } else { m.max(e) }
+        });
+        prop_assert!(err / scale < 1e-12, "{added:?} vs {diff:?}: {:.3e}", err / scale);
         // and they are the tip body's columns of the full regressor, moved to the tip frame
         let y = mat(compute_joint_torque_regressor(&model, &mut d, &s.0, &s.1, &s.2).unwrap());
         let t = dynamics::payload_transform(model.tip_placement());
