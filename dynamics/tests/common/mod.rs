@@ -22,11 +22,20 @@ pub const SCALE_FLOOR: f64 = 1e-3;
 /// `max_k |ours_k − ref_k| / max(max_k |ref_k|, SCALE_FLOOR)`: one number per
 /// quantity (vector or matrix) per state, the ∞-norm relative error.
 pub fn rel_err(ours: &[f64], reference: &[f64]) -> f64 {
+    rel_err_of(ours, reference, 0.0)
+}
+
+fn max_abs(x: &[f64]) -> f64 {
+    x.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+}
+
+/// As [`rel_err`], against `max(max_k |ref_k|, terms, SCALE_FLOOR)`: `terms`
+/// is the size of what the quantity is a sum of, for a quantity that can
+/// cancel to rounding (C·q̇ at a pose where the Coriolis terms oppose each
+/// other), so that it is held to the rounding of its terms, not of nothing.
+pub fn rel_err_of(ours: &[f64], reference: &[f64], terms: f64) -> f64 {
     assert_eq!(ours.len(), reference.len(), "length differs");
-    let scale = reference
-        .iter()
-        .fold(0.0f64, |m, x| m.max(x.abs()))
-        .max(SCALE_FLOOR);
+    let scale = max_abs(reference).max(terms).max(SCALE_FLOOR);
     ours.iter()
         .zip(reference)
         .map(|(a, b)| (a - b).abs())
@@ -179,15 +188,23 @@ pub fn ours(
 
 /// Compares every quantity of one state; returns the worst (name, error).
 pub fn compare(o: &Ours, s: &State) -> Vec<(&'static str, f64)> {
+    // the reference's own M, C and g size the terms of τ = M q̈ + C q̇ + g
+    let cqd_terms = max_abs(&s.c) * max_abs(&s.qd);
+    let tau_terms = max_abs(&s.m) * max_abs(&s.qdd) + cqd_terms + max_abs(&s.g);
     vec![
         ("M", rel_err(&o.m, &s.m)),
-        ("tau", rel_err(&o.tau, &s.tau)),
+        ("tau", rel_err_of(&o.tau, &s.tau, tau_terms)),
         ("g", rel_err(&o.g, &s.g)),
-        ("C*qd", rel_err(&o.cqd, &s.cqd)),
+        ("C*qd", rel_err_of(&o.cqd, &s.cqd, cqd_terms)),
         ("ABA", rel_err(&o.qdd_aba, &s.qdd_aba)),
         ("Y", rel_err(&o.y, &s.y)),
         ("C", rel_err(&o.c, &s.c)),
         ("kinetic", rel_err(&[o.kinetic], &[s.kinetic])),
-        ("potential", rel_err(&[o.potential], &[s.potential])),
+        // Σ m g z cancels where the bodies sit either side of the base's
+        // height; g(q) (N·m, like the energy) is the size of its terms there
+        (
+            "potential",
+            rel_err_of(&[o.potential], &[s.potential], max_abs(&s.g)),
+        ),
     ]
 }
