@@ -7,12 +7,13 @@
 
 use std::path::PathBuf;
 
+use arm_sim::gains::sampled_error_integral;
 use arm_sim::{Gains, JointSines, Plant, PlantError, RobotChoice, SineSpec};
 use dynamics::{
     compute_kinetic_energy, compute_potential_energy, friction_torque, rnea, Data, Model, Payload,
     MAX_JOINTS,
 };
-use nalgebra::{Matrix2, Matrix4, Vector2, Vector3, Vector4};
+use nalgebra::Vector3;
 
 fn robots() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../robots"))
@@ -38,44 +39,6 @@ fn loaded(name: &str) -> Model {
         .unwrap();
     m.set_friction(&vec![0.5; n], &vec![0.0; n]).unwrap();
     m
-}
-
-/// The error metric's closed form: (1/N) Σ_{k<N} e(k·dt)² for
-/// ë + K_v ė + K_p e = 0 from x0 = (e0, ė0), sampled at the ticks as the
-/// controller's metric samples it (eq 45 as a sum over ticks). With
-/// Φ = e^{A dt}: Σ_k x_kᵀ Q x_k = x0ᵀ (P − Φ^Nᵀ P Φ^N) x0, P solving the
-/// discrete Lyapunov equation Φᵀ P Φ − P = −Q, Q = diag(1, 0).
-fn closed_form_i(kp: f64, kv: f64, e0: f64, ed0: f64, dt: f64, n: i32) -> f64 {
-    let phi = (Matrix2::new(0.0, 1.0, -kp, -kv) * dt).exp();
-    // vec(ΦᵀPΦ) = (Φᵀ ⊗ Φᵀ) vec(P)
-    let k = phi.transpose().kronecker(&phi.transpose()) - Matrix4::identity();
-    let q = Vector4::new(-1.0, 0.0, 0.0, 0.0);
-    let v = k.lu().solve(&q).unwrap();
-    let p = Matrix2::new(v[0], v[2], v[1], v[3]);
-    let phin = phi.pow(n as u32);
-    let x0 = Vector2::new(e0, ed0);
-    let xn = phin * x0;
-    (x0.dot(&(p * x0)) - xn.dot(&(p * xn))) / f64::from(n)
-}
-
-/// The same sum taken numerically, as a check of the closed form itself.
-#[test]
-fn the_sampled_closed_form_is_the_sum_over_samples() {
-    let (kp, kv, e0, ed0, dt) = (158.0, 25.1, 0.05, 0.4, 1e-3);
-    let a = Matrix2::new(0.0, 1.0, -kp, -kv);
-    let phi = (a * dt).exp();
-    let mut x = Vector2::new(e0, ed0);
-    let mut sum = 0.0;
-    for _ in 0..3000 {
-        sum += x[0] * x[0];
-        x = phi * x;
-    }
-    let cf = closed_form_i(kp, kv, e0, ed0, dt, 3000);
-    assert!(
-        (sum / 3000.0 - cf).abs() < 1e-12 * cf.max(1e-9),
-        "{} vs {cf}",
-        sum / 3000.0
-    );
 }
 
 /// Exact computed torque from the plant's own model (the test's law, not a
@@ -116,7 +79,7 @@ fn exact_computed_torque_on_panda_and_ur5_gives_the_closed_form_error_integrals(
             .map(|j| sp0.q[j] + if j % 2 == 0 { 0.05 } else { -0.05 })
             .collect();
         let qd0 = vec![0.0; n];
-        let (dt, ticks) = (1e-3, 5000i32);
+        let (dt, ticks) = (1e-3, 5000u32);
         let mut plant = Plant::new(model.clone(), &q0, &qd0, dt, 10).unwrap();
         let mut d = Data::new(&model);
         let mut sum_e2 = [0.0; MAX_JOINTS];
@@ -142,7 +105,7 @@ fn exact_computed_torque_on_panda_and_ur5_gives_the_closed_form_error_integrals(
         let mut worst = 0.0f64;
         for j in 0..n {
             let ours = sum_e2[j] / f64::from(ticks);
-            let want = closed_form_i(
+            let want = sampled_error_integral(
                 gains.kp[j],
                 gains.kv[j],
                 sp0.q[j] - q0[j],

@@ -10,6 +10,7 @@ mod record;
 mod remote;
 mod render;
 mod replay;
+mod sim;
 mod state_file;
 
 use std::path::{Path, PathBuf};
@@ -297,6 +298,10 @@ enum Cmd {
     /// A URDF arm's dynamics at one state: M, C q̇, g, τ (RNEA), q̈ (ABA), Y, π
     /// (docs/dynamics.md).
     Model(model::Args),
+    /// Any arm in-process: the plant, the default trajectory and a law for n
+    /// joints (pd, ct-exact, ct-nominal) in lockstep, scored per joint
+    /// (docs/dynamics.md, "Running any arm").
+    Sim(sim::Args),
 }
 
 #[derive(Debug, Subcommand)]
@@ -418,6 +423,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Replay(a) => replay::run(a),
         Cmd::Foxglove(a) => foxglove::run(a),
         Cmd::Model(a) => model::run(a),
+        Cmd::Sim(a) => sim::run(a),
         Cmd::List {
             namespace: Some(ns),
             json,

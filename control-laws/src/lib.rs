@@ -11,6 +11,7 @@
 mod adaptive_common;
 pub mod adaptive_direct;
 pub mod adaptive_indirect;
+pub mod any_arm;
 pub mod closed_loop;
 pub mod control_core;
 pub mod ct;

@@ -67,3 +67,41 @@ fn neural_law_updates_do_not_allocate() {
         );
     }
 }
+
+/// The laws for any arm do not allocate in `update()` either (Panda, 2000
+/// ticks of the in-process loop, each law).
+#[test]
+fn any_arm_law_updates_do_not_allocate() {
+    use crate::any_arm::{build, ArmContext, ArmInput, ARM_LAWS};
+    use arm_sim::{JointSines, Plant, RobotChoice, SineSpec};
+    let dir = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../robots"));
+    let model = RobotChoice::parse("panda", &dir).unwrap().model().unwrap();
+    let ctx = ArmContext::new(model.clone(), 1e-3);
+    let traj = JointSines::within_limits(&model, &SineSpec::default());
+    for name in ARM_LAWS {
+        let mut law = build(name, &toml::Table::new(), &ctx).unwrap();
+        let sp0 = traj.at(0.0);
+        let mut plant = Plant::new(model.clone(), &sp0.q[..7], &[0.0; 7], 1e-3, 10).unwrap();
+        let mut tau = [0.0; 7];
+        let before = ALLOCS.with(|a| a.get());
+        for k in 0..2000u64 {
+            let sp = traj.at(k as f64 * 1e-3);
+            let st = *plant.state();
+            let i = ArmInput {
+                dof: 7,
+                q: st.q,
+                qd: st.qd,
+                q_d: sp.q,
+                qd_d: sp.qd,
+                qdd_d: sp.qdd,
+            };
+            if k == 0 {
+                law.activate(&i);
+            }
+            law.update(&i, &mut tau).unwrap();
+            plant.step(&tau).unwrap();
+        }
+        let after = ALLOCS.with(|a| a.get());
+        assert_eq!(after, before, "{name}: {} allocations", after - before);
+    }
+}
