@@ -390,3 +390,123 @@ fn armctl_record_attached_mid_run_says_it_joined_late() {
     assert!(i.ticks > 0, "{} ticks", i.ticks);
     sys.cleanup().unwrap();
 }
+
+/// `armctl ARGS --namespace NS`, which must succeed.
+fn operator(ns: &str, args: &[&str]) -> String {
+    let mut all = args.to_vec();
+    all.extend(["--namespace", ns]);
+    let (code, out, err) = armctl(&all);
+    assert_eq!(code, 0, "armctl {args:?}: {out}{err}");
+    out
+}
+
+#[test]
+fn replay_re_applies_the_operators_swap_set_reset_and_plant_set_at_their_ticks_bit_for_bit() {
+    let ex = exclusive();
+    let test = "rec-cmds";
+    let dir = Scratch::new(test);
+    let ns = namespace(test);
+    let path = dir.path("run.mcap");
+    // A report channel of 4 makes the lockstep loop wait for the supervisor's
+    // 5 ms rounds (about 800 ticks a second), so that commands typed during
+    // the run land in its middle; the tick each lands at is whatever it is,
+    // and the replay must repeat it.
+    let mut sys = system_builder(&ns, &dir)
+        .mode(launcher::Mode::Lockstep)
+        .duration(6.0)
+        .controller("ct-nominal")
+        .args(
+            launcher::Process::Controller,
+            ["--status-interval", "0", "--test-report-capacity", "4"],
+        )
+        .record(&path)
+        .spawn()
+        .unwrap_or_else(|e| panic!("start: {e}"));
+    wait_for_daemon(&ns, T);
+    let past = |k: u64| wait_for(&format!("tick {k}"), T, || tick_of(&ns) >= k);
+    past(800);
+    let swap = operator(&ns, &["swap", "adaptive-indirect"]);
+    let swap_tick = tick_of(&ns);
+    past(swap_tick + 500);
+    operator(&ns, &["set", "omega_f=25.0"]);
+    operator(&ns, &["plant", "set", "mp=3.0"]);
+    past(tick_of(&ns) + 300);
+    operator(&ns, &["reset"]);
+    let outcome = sys.run(
+        &launcher::RunOptions {
+            deadline: Some(Instant::now() + T),
+            ..Default::default()
+        },
+        &mut |_, _| {},
+    );
+    assert_eq!(outcome, launcher::Outcome::Finished, "{test}");
+    ex.assert_nothing_left(&format!("{test}: after the recorded run"));
+    let summary = sys.summary(launcher::Process::Controller).unwrap();
+    assert_eq!(summary["exit"], "completed", "{summary}");
+    let swaps = summary["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 2, "the swap and the set: {summary}\n{swap}");
+    assert!(
+        swaps[1]["tick"].as_u64() < summary["ticks"].as_u64(),
+        "{summary}"
+    );
+
+    let p = path.to_str().unwrap();
+    let bin = bin_dir();
+    let replay = |tag: &str, extra: &[&str]| {
+        let out = dir.path(&format!("replay-{tag}.json"));
+        let ns = format!("{}-{tag}", namespace(test));
+        let mut args = vec![
+            "replay",
+            p,
+            "--summary-json",
+            out.to_str().unwrap(),
+            "--namespace",
+            &ns,
+            "--bin-dir",
+            bin.to_str().unwrap(),
+        ];
+        let logs = dir.path(&format!("replay-{tag}"));
+        args.extend(["--out-dir", logs.to_str().unwrap()]);
+        args.extend(extra);
+        let (code, o, e) = armctl(&args);
+        assert_eq!(code, 0, "replay {tag}: {o}{e}");
+        ex.assert_nothing_left(&format!("after the replay {tag}"));
+        (read_json(&out), format!("{o}{e}"))
+    };
+    // Without --controller: the recorded law, every command at its tick.
+    let again = dir.path("replay.mcap");
+    let (same, out) = replay("recorded", &["--record", again.to_str().unwrap()]);
+    let bad = same_figures(&summary, &same);
+    assert!(bad.is_empty(), "{}\n{out}", bad.join("\n"));
+    assert_eq!(same["controller"], "ct-nominal", "{same}");
+    assert_eq!(same["swaps"], summary["swaps"], "{out}");
+    assert!(out.contains("4 recorded, 4 re-applied, 0 skipped"), "{out}");
+    assert!(
+        out.contains("replay vs recording: identical (bit-identical"),
+        "{out}"
+    );
+    // The torques too, tick by tick: the replay's own recording.
+    let tau = |p: &Path| -> Vec<(u64, [u64; 2])> {
+        Recording::open(p)
+            .unwrap()
+            .telemetry()
+            .unwrap()
+            .iter()
+            .map(|t| (t.tick, t.tau.map(f64::to_bits)))
+            .collect()
+    };
+    let (a, b) = (tau(&path), tau(&again));
+    assert_eq!(a.len(), b.len());
+    let first = a.iter().zip(&b).find(|(x, y)| x != y);
+    assert!(first.is_none(), "first differing torque: {first:?}");
+    // With --commands none: the recorded scenario only, and it says so.
+    let (none, out) = replay("none", &["--commands", "none"]);
+    assert!(none["swaps"].as_array().unwrap().is_empty(), "{none}");
+    assert_ne!(bits(&none, "i1"), bits(&summary, "i1"), "{out}");
+    assert!(
+        out.contains("replay vs recording: different: 4 recorded commands skipped")
+            && out.contains("swap adaptive-indirect (--commands none)")
+            && out.contains("plant set mp=3 (--commands none)"),
+        "{out}"
+    );
+}

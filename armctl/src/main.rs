@@ -10,6 +10,7 @@ mod record;
 mod remote;
 mod render;
 mod replay;
+mod replay_commands;
 mod state_file;
 
 use std::path::{Path, PathBuf};

@@ -3,9 +3,11 @@
 //! - Closed loop (default): the recorded scenario (its TOML text, rate,
 //!   duration, trajectory options, scheduled swaps and blend) re-run in
 //!   lockstep through the real processes (`launcher::SystemBuilder`), with
-//!   the same or another law. With the same law as a lockstep recording the
-//!   run is bit-identical; with another, the two runs' I1, I2 and max|e| side
-//!   by side.
+//!   the recorded or another starting law, and every operator command the
+//!   recording holds re-applied at the tick it took effect
+//!   ([`crate::replay_commands`]). Replaying a lockstep recording as it was
+//!   is bit-identical; otherwise the two runs' I1, I2 and max|e| side by
+//!   side, and what differs and why.
 //! - `--open-loop`: the recorded joint states and setpoints fed to LAW
 //!   in-process (`ControlCore`, the daemon's tick), tick by tick, and its
 //!   torques compared with the recorded ones: max and rms difference, and
@@ -26,12 +28,25 @@ use recorder::record::channel;
 use recorder::RunMeta;
 use serde_json::{json, Value};
 
+use crate::replay_commands;
+
 #[derive(Debug, clap::Args)]
 pub struct Args {
     pub path: PathBuf,
-    /// The law to run (`armctl list`).
+    /// The starting law (`armctl list`); default: the recorded one. The
+    /// recorded scheduled swaps (`--swap-at`) still run at their ticks, and
+    /// the operator's commands as `--commands` says: with `recorded`, a
+    /// swap the operator made later still replaces LAW at its tick.
     #[arg(long, value_name = "LAW")]
-    pub controller: String,
+    pub controller: Option<String>,
+    /// Closed loop: the operator's commands the recording holds (`armctl
+    /// swap`, `set`, `reset`, `plant set`): `recorded` re-applies each at
+    /// the tick it took effect; `none` skips them all (the replay then runs
+    /// the recorded scenario and scheduled swaps only). A `load-state`, or a
+    /// `swap --resume`, is never re-applied (the recording does not hold the
+    /// state it restored) and is named as skipped.
+    #[arg(long, value_enum, default_value = "recorded", value_name = "WHICH")]
+    pub commands: Commands,
     /// Parameter of LAW (repeatable), on top of the recorded scenario's.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -55,6 +70,13 @@ pub struct Args {
     /// Closed loop: where the binaries are (default: next to armctl).
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
+}
+
+/// Which of the recorded operator commands a closed-loop replay re-applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Commands {
+    Recorded,
+    None,
 }
 
 /// What the recording says about its run.
@@ -126,6 +148,14 @@ fn with_overrides(toml_text: &str, law: &str, set: &[String]) -> anyhow::Result<
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let rec = Recording::open(&a.path)?;
     let r = recorded(&rec)?;
+    if let Some(law) = &a.controller {
+        if control_laws::find(law).is_none() {
+            bail!(
+                "--controller {law:?}: unknown law; known: {}",
+                scenario::law_names().join(", ")
+            );
+        }
+    }
     if a.open_loop {
         open_loop(&a, &rec, &r)
     } else {
@@ -151,15 +181,90 @@ fn figures(v: &Value) -> [f64; 4] {
     ["i1", "i2", "max_abs_e1", "max_abs_e2"].map(|k| v[k].as_f64().unwrap_or(f64::NAN))
 }
 
+/// The figures of a controller summary that a bit-identical replay repeats.
+const SAME_KEYS: [&str; 8] = [
+    "i1",
+    "i2",
+    "residual_i1",
+    "residual_i2",
+    "max_abs_e1",
+    "max_abs_e2",
+    "rms_tau1",
+    "rms_tau2",
+];
+
+fn same_figures(orig: &Value, replay: &Value) -> bool {
+    SAME_KEYS.iter().all(|k| {
+        orig.get(*k)
+            .is_none_or(|v| v.as_f64().map(f64::to_bits) == replay[*k].as_f64().map(f64::to_bits))
+    }) && orig["ticks"] == replay["ticks"]
+}
+
+/// What differs between the recording and its replay, and why (one line).
+fn verdict(
+    same: bool,
+    mode: &str,
+    start: Option<(&str, &str)>,
+    set: &[String],
+    skipped: &[&replay_commands::Found],
+) -> String {
+    let mut why = Vec::new();
+    if let Some((law, recorded)) = start {
+        why.push(format!(
+            "the replay starts with {law} (recorded: {recorded})"
+        ));
+    }
+    if !set.is_empty() {
+        why.push(format!("--set {}", set.join(" ")));
+    }
+    if !skipped.is_empty() {
+        let list: Vec<String> = skipped
+            .iter()
+            .map(|f| {
+                format!(
+                    "tick {} {} ({})",
+                    f.tick,
+                    f.what,
+                    f.skipped().unwrap_or_default()
+                )
+            })
+            .collect();
+        why.push(format!(
+            "{} recorded command{} skipped: {}",
+            skipped.len(),
+            if skipped.len() == 1 { "" } else { "s" },
+            list.join("; ")
+        ));
+    }
+    match (same, why.is_empty()) {
+        (true, true) => "identical (bit-identical to the recording)".to_string(),
+        (true, false) => format!("identical figures, although {}", why.join("; ")),
+        (false, false) => format!("different: {}", why.join("; ")),
+        (false, true) if mode == "lockstep" => {
+            "DIFFERENT from the lockstep recording, with every command re-applied".to_string()
+        }
+        (false, true) => format!("timing only (the recording is {mode})"),
+    }
+}
+
 fn closed_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCode> {
     let ns = a
         .namespace
         .clone()
         .unwrap_or_else(|| format!("replay-{}", std::process::id()));
+    let law = a.controller.clone().unwrap_or_else(|| r.law.clone());
+    let mut found = replay_commands::find(rec, r.blend)?;
+    if a.commands == Commands::None {
+        for f in &mut found {
+            if f.skipped().is_none() {
+                f.action = replay_commands::Action::Skipped("--commands none".into());
+            }
+        }
+    }
     let mut b = launcher::SystemBuilder::new(ns.clone())
         .mode(launcher::Mode::Lockstep)
         .duration(r.duration_s)
-        .controller(&a.controller)
+        .controller(&law)
         .rate_hz(r.rate_hz.to_string())
         .stdout(launcher::Stdout::Log)
         .trajectory(r.meta.trajectory_args.iter().cloned());
@@ -169,8 +274,9 @@ fn closed_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCo
     if let Some(n) = &r.meta.blend_ticks {
         b = b.blend_ticks(n);
     }
-    // The recorded extras, but the scenario, the law and the rate are ours.
-    let own = ["--config", "--controller", "--rate-hz"];
+    // The recorded extras, but the scenario, the law, the rate and the
+    // commands are ours.
+    let own = ["--config", "--controller", "--rate-hz", "--commands-file"];
     for (p, extra) in launcher::Process::ALL.iter().zip(&r.meta.extra_args) {
         b = b.args(*p, without(extra, &own));
     }
@@ -183,18 +289,38 @@ fn closed_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCo
         b = b.record(p);
     }
     let out = b.prepare_out_dir()?;
+    let mut text = with_overrides(&r.toml, &law, &a.set)?;
+    let mut doc: toml::Table = toml::from_str(&text).context("the recorded scenario")?;
+    if replay_commands::with_plant_changes(&mut doc, &found, r.rate_hz)? {
+        text = toml::to_string(&doc)?;
+    }
     let scen = out.join("replay-scenario.toml");
-    std::fs::write(&scen, with_overrides(&r.toml, &a.controller, &a.set)?)
-        .with_context(|| scen.display().to_string())?;
+    std::fs::write(&scen, text).with_context(|| scen.display().to_string())?;
     b = b.config(&scen);
+    let commands = replay_commands::daemon_commands(&found);
+    if !commands.is_empty() {
+        let p = out.join("replay-commands.json");
+        let file = scenario::commands::CommandsFile { commands };
+        std::fs::write(&p, serde_json::to_string_pretty(&file)?)
+            .with_context(|| p.display().to_string())?;
+        b = b.args(
+            launcher::Process::Controller,
+            [std::ffi::OsString::from("--commands-file"), p.into()],
+        );
+    }
     eprintln!(
-        "armctl replay: {} s of {} in lockstep, law {} (recorded: {}), namespace {ns}, logs {}",
+        "armctl replay: {} s of {} in lockstep, law {law} (recorded: {}), namespace {ns}, logs {}",
         r.duration_s,
         a.path.display(),
-        a.controller,
         r.law,
         out.display()
     );
+    for f in &found {
+        match f.skipped() {
+            None => eprintln!("  tick {}: {}: re-applied", f.tick, f.what),
+            Some(why) => eprintln!("  tick {}: {}: skipped ({why})", f.tick, f.what),
+        }
+    }
     let mut sys = b.spawn()?;
     let signals = launcher::signals::install().ok();
     if let Some(s) = signals {
@@ -239,7 +365,7 @@ fn closed_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCo
     println!(
         "                 {:>24}  {:>24}",
         format!("recorded ({})", r.law),
-        format!("replay ({})", a.controller)
+        format!("replay ({law})")
     );
     for (k, (x, y)) in ["I1", "I2", "max|e1|", "max|e2|"]
         .iter()
@@ -254,36 +380,24 @@ fn closed_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCo
         summary["ticks"].to_string()
     );
     println!("(recorded figures: {from})");
-    if a.controller == r.law && a.set.is_empty() {
-        let keys = [
-            "i1",
-            "i2",
-            "residual_i1",
-            "residual_i2",
-            "max_abs_e1",
-            "max_abs_e2",
-            "rms_tau1",
-            "rms_tau2",
-        ];
-        let same = keys.iter().all(|k| {
-            orig.get(*k).is_none_or(|v| {
-                v.as_f64().map(f64::to_bits) == summary[*k].as_f64().map(f64::to_bits)
-            })
-        }) && orig["ticks"] == summary["ticks"];
-        println!(
-            "same law: {}",
-            if same {
-                "bit-identical".to_string()
-            } else if r.meta.mode == "lockstep" {
-                "DIFFERENT from the lockstep recording".to_string()
-            } else {
-                format!(
-                    "different (the recording is {}, timing-dependent)",
-                    r.meta.mode
-                )
-            }
-        );
-    }
+    let applied = found.iter().filter(|f| f.skipped().is_none()).count();
+    let skipped: Vec<_> = found.iter().filter(|f| f.skipped().is_some()).collect();
+    println!(
+        "operator commands: {} recorded, {applied} re-applied, {} skipped",
+        found.len(),
+        skipped.len()
+    );
+    let start = (law != r.law).then_some((law.as_str(), r.law.as_str()));
+    println!(
+        "replay vs recording: {}",
+        verdict(
+            same_figures(&orig, &summary),
+            &r.meta.mode,
+            start,
+            &a.set,
+            &skipped
+        )
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -303,7 +417,8 @@ pub struct OpenLoop {
 }
 
 fn open_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCode> {
-    let text = with_overrides(&r.toml, &a.controller, &a.set)?;
+    let law_name = a.controller.clone().unwrap_or_else(|| r.law.clone());
+    let text = with_overrides(&r.toml, &law_name, &a.set)?;
     let mut cfg = scenario::ScenarioConfig::parse("recorded scenario", &text)
         .map_err(|e| anyhow!("{}", e.message()))?;
     cfg.timing.rate_hz = r.rate_hz;
@@ -323,8 +438,8 @@ fn open_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCode
         .collect();
     let ticks = cfg.ticks_for(r.duration_s);
     let law = cfg
-        .build_law(&a.controller)
-        .map_err(|e| anyhow!("--controller {}: {e}", a.controller))?;
+        .build_law(&law_name)
+        .map_err(|e| anyhow!("--controller {law_name}: {e}"))?;
     let fallback = cfg.build_fallback().map_err(|e| anyhow!("fallback: {e}"))?;
     let mut swaps = Vec::new();
     for (id, item) in r.swaps.iter().enumerate() {
@@ -336,7 +451,7 @@ fn open_loop(a: &Args, rec: &Recording, r: &Recorded) -> anyhow::Result<ExitCode
     let mut next = swaps.next();
     let mut core = ControlCore::new(&cfg.core_config(Some(ticks)), law, fallback, MonotonicClock);
     let mut res = OpenLoop {
-        law: a.controller.clone(),
+        law: law_name.clone(),
         recorded_law: r.law.clone(),
         ticks: 0,
         differing_ticks: 0,

@@ -10,6 +10,7 @@
 mod alloc_count;
 mod control_loop;
 mod follow;
+mod schedule;
 mod supervisor;
 
 use std::path::PathBuf;
@@ -78,6 +79,11 @@ pub struct Cli {
     /// Repeatable; applied at exactly that tick, so lockstep runs stay deterministic.
     #[arg(long = "swap-at", value_name = "T:LAW[:OVERRIDES]")]
     pub swap_at: Vec<String>,
+    /// Operator commands to re-apply, each at its tick (JSON,
+    /// `scenario::commands::CommandsFile`): what `armctl replay` writes from
+    /// a recording's swaps, sets and resets.
+    #[arg(long, value_name = "PATH")]
+    pub commands_file: Option<PathBuf>,
     /// Blend the old and new torque linearly over this many ticks at every swap
     /// (0 = switch at the tick boundary).
     #[arg(long, default_value_t = 0, value_name = "TICKS")]
@@ -153,48 +159,20 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         .build_law(&law_name)
         .map_err(|e| anyhow::anyhow!("--controller {law_name}: {e}"))?;
 
-    // Scheduled swaps are built now, before the loop starts, and queued in order.
-    let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
-    let mut next_id = 0;
-    for item in &cli.swap_at {
-        let (t, rest) = item
-            .split_once(':')
-            .ok_or_else(|| anyhow::anyhow!("--swap-at {item:?}: want T:LAW[:key=value,...]"))?;
-        let t: f64 = t
-            .parse()
-            .ok()
-            .filter(|t: &f64| t.is_finite() && *t >= 0.0)
-            .ok_or_else(|| {
-                anyhow::anyhow!("--swap-at {item:?}: {t:?} is not a time >= 0 in seconds")
-            })?;
-        let (name, overrides) = rest.split_once(':').unwrap_or((rest, ""));
-        let mut params = cfg.law_params(name);
-        for kv in overrides
-            .split(',')
-            .map(str::trim)
-            .filter(|x| !x.is_empty())
-        {
-            let (k, v) = kv.split_once('=').ok_or_else(|| {
-                anyhow::anyhow!("--swap-at {item:?}: override {kv:?} wants key=value")
-            })?;
-            let val: toml::Table = toml::from_str(&format!("v = {}", v.trim()))
-                .map_err(|_| anyhow::anyhow!("--swap-at {item:?}: {v:?} is not a value"))?;
-            params.insert(k.trim().to_string(), val["v"].clone());
-        }
-        let built = control_laws::build(name, &params, &cfg.law_context())
-            .map_err(|e| anyhow::anyhow!("--swap-at {item:?}: {e}"))?;
-        let cmd = supervisor::SwapCmd {
-            id: next_id,
-            law: built,
-            at_tick: Some(cfg.ticks_for(t)),
-            transfer: false,
-            blend_ticks: cli.blend_ticks,
-            buf: supervisor::state_buf(),
-        };
+    // Scheduled swaps (and a replay's commands) are built now, before the
+    // loop starts, and queued in the order the loop takes them.
+    let commands = match &cli.commands_file {
+        Some(p) => scenario::commands::CommandsFile::load(p)?.commands,
+        None => Vec::new(),
+    };
+    let scheduled = schedule::build(&cfg, &law_name, cli.blend_ticks, &cli.swap_at, &commands)?;
+    // Room for every scheduled command and for the requests behind them.
+    let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64 + commands.len());
+    let next_id = scheduled.len() as u64;
+    for cmd in scheduled {
         cmd_tx
-            .try_send(supervisor::LoopCmd::Swap(Box::new(cmd)))
+            .try_send(cmd)
             .map_err(|_| anyhow::anyhow!("too many --swap-at (at most 64)"))?;
-        next_id += 1;
     }
 
     let (tx, rx) = crossbeam_channel::bounded(cli.test_report_capacity.max(4));

@@ -18,6 +18,17 @@ pub const EVENT_KEY_LEN: usize = 32;
 /// Length of the free-text field (overrides, an error, a fault).
 pub const EVENT_DETAIL_LEN: usize = 160;
 
+/// `SwapRequested.key`: `armctl swap`.
+pub const REQUESTED_SWAP: &str = "swap";
+/// `SwapRequested.key`: `armctl set`.
+pub const REQUESTED_SET: &str = "set";
+/// `SwapRequested.key`: `armctl load-state`.
+pub const REQUESTED_LOAD_STATE: &str = "load_state";
+/// `SwapApplied.key`: a swap the daemon built at start.
+pub const SWAP_ORIGIN_SCHEDULED: &str = "scheduled";
+/// `SwapApplied.key`: a swap an operator requested.
+pub const SWAP_ORIGIN_REQUESTED: &str = "requested";
+
 /// Who published an event.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
@@ -50,9 +61,16 @@ pub enum EventKind {
     /// `armctl swap|set|load-state` accepted and handed to the loop. `law`:
     /// the law asked for, `other`: the running one, `detail`: the overrides
     /// (or the state file). `tick`: the newest tick the supervisor knew.
+    /// `key`: the request ([`REQUESTED_SWAP`], [`REQUESTED_SET`],
+    /// [`REQUESTED_LOAD_STATE`]); `values`: the blend the swap was handed
+    /// to the loop with (ticks) and 1 for `--resume` (else 0). Recordings
+    /// made before these were added have an empty key.
     SwapRequested = 1,
     /// A swap took effect (requested or scheduled). `other` → `law`,
     /// `values`: the torque step (new torque minus the previous tick's).
+    /// `key`: [`SWAP_ORIGIN_SCHEDULED`] (built at start: `--swap-at`, a
+    /// replay's commands) or [`SWAP_ORIGIN_REQUESTED`] (empty in older
+    /// recordings).
     SwapApplied = 2,
     /// A swap, set or load-state refused, by the supervisor (bad law, bad
     /// parameter, busy) or by the loop (the new law refused the state).

@@ -14,6 +14,7 @@ enum Kind {
     /// `[f64; 2]`
     Pair,
     Str,
+    Bool,
     Object,
 }
 
@@ -26,6 +27,7 @@ fn schema(title: &str, description: &str, fields: &[(&str, Kind, &str)]) -> Vec<
             Kind::Pair => json!({"type": "array", "items": {"type": "number"},
                                   "minItems": 2, "maxItems": 2, "description": doc}),
             Kind::Str => json!({"type": "string", "description": doc}),
+            Kind::Bool => json!({"type": "boolean", "description": doc}),
             Kind::Object => json!({"type": "object", "description": doc}),
         };
         props.insert((*name).to_string(), p);
@@ -247,11 +249,18 @@ pub fn event_schema() -> Vec<u8> {
             ("from", Str, "swap: the law before"),
             ("to", Str, "swap: the law after"),
             ("torque_step", Pair, "swap: the torque step, N m"),
+            (
+                "blend_ticks",
+                Num,
+                "swap_requested: the blend the swap was handed to the loop with, ticks",
+            ),
+            ("resume", Bool, "swap_requested: armctl swap --resume"),
             ("cause", Str, "safe state: its cause"),
             (
                 "key",
                 Str,
-                "a parameter, a cause, an input or a reset outcome",
+                "a parameter, a cause, an input, a reset outcome; swap_requested: swap | set | \
+                 load_state; swap: scheduled | requested",
             ),
             ("param", Str, "param_changed, plant_change: the parameter"),
             (
@@ -292,6 +301,11 @@ pub fn event(e: &ipc_types::ControlEvent, t: f64) -> Vec<u8> {
             m.insert("from".into(), json!(e.other.as_str()));
             m.insert("to".into(), json!(e.law.as_str()));
             m.insert("torque_step".into(), json!(e.values));
+        }
+        Some(K::SwapRequested) => {
+            // What a replay needs to re-apply it (`key` is the request's kind).
+            m.insert("blend_ticks".into(), json!(e.values[0]));
+            m.insert("resume".into(), json!(e.values[1] != 0.0));
         }
         Some(K::SafeStateEntered | K::SafeStateExited) => {
             m.insert("cause".into(), json!(key));

@@ -4,6 +4,7 @@
 
 mod bounds;
 pub mod cli;
+pub mod commands;
 mod config;
 mod errors;
 pub mod handshake;

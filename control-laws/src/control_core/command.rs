@@ -42,6 +42,8 @@ pub enum Command<'l> {
     /// Leave the latched safe state (if its condition has cleared).
     Reset {
         id: u64,
+        /// Take effect at this tick (a replayed `armctl reset`); `None`: the next tick.
+        at_tick: Option<u64>,
     },
     /// A fresh fallback law, after the previous one was used.
     Fallback(LawBox<'l>),

@@ -522,7 +522,12 @@ impl<'l, C: Clock> ControlCore<'l, C> {
                 }
                 None
             }
-            Command::Reset { id } => {
+            Command::Reset { id, at_tick } => {
+                // A scheduled reset waits for its tick, as a scheduled swap does.
+                if at_tick.is_some_and(|t| tick < t) {
+                    self.pending = Some(Command::Reset { id, at_tick });
+                    return None;
+                }
                 let result = self.guard.reset(input);
                 if let Ok(Some(_)) = result {
                     // Re-enter from what the hold was commanding: the setpoint

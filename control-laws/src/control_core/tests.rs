@@ -729,7 +729,12 @@ fn a_reset_leaves_the_hold_and_reenters_from_the_held_position() {
     let act = law.activations.clone();
     let (mut c, _) = core(law, None);
     latch_tracking_error(&mut c);
-    c.submit(Command::Reset { id: 9 }).ok().unwrap();
+    c.submit(Command::Reset {
+        id: 9,
+        at_tick: None,
+    })
+    .ok()
+    .unwrap();
     c.offer_state(state(1, [0.0, 0.0]), false);
     c.offer_setpoint(setpoint(1, [0.5, 0.0]));
     let out = c.tick(1, MS, MS).unwrap();
@@ -752,13 +757,50 @@ fn a_reset_leaves_the_hold_and_reenters_from_the_held_position() {
     assert_eq!(seen.lock().unwrap().unwrap().q_d, Vector2::new(0.5, 0.0));
 }
 
+/// A replayed `armctl reset` waits for the tick it was answered at in the
+/// recording, and holds the command slot until then, as a scheduled swap does.
+#[test]
+fn a_scheduled_reset_takes_effect_at_its_tick_and_not_before() {
+    let (mut c, _) = core(Fake::new("a", [0.0, 0.0]), None);
+    latch_tracking_error(&mut c);
+    c.submit(Command::Reset {
+        id: 3,
+        at_tick: Some(5),
+    })
+    .ok()
+    .unwrap();
+    for k in 1..5 {
+        c.offer_state(state(k, [0.0, 0.0]), false);
+        c.offer_setpoint(setpoint(k, [0.0, 0.0]));
+        assert!(c.tick(k, k * MS, k * MS).unwrap().safe_state.is_some());
+        assert!(!c.accepts_command(), "tick {k}: the reset still waits");
+        assert!(events(&mut c).is_empty(), "tick {k}");
+    }
+    c.offer_state(state(5, [0.0, 0.0]), false);
+    c.offer_setpoint(setpoint(5, [0.0, 0.0]));
+    assert!(c.tick(5, 5 * MS, 5 * MS).unwrap().safe_state.is_none());
+    let done: Vec<_> = events(&mut c)
+        .into_iter()
+        .filter_map(|e| match e {
+            Event::ResetDone { id, tick, result } => Some((id, tick, result)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(done, [(3, 5, Ok(Some(SafeCause::TrackingError)))]);
+}
+
 #[test]
 fn a_reset_is_refused_while_the_state_is_still_stale() {
     let (mut c, _) = core(Fake::new("a", [0.0, 0.0]), None);
     good_tick(&mut c, 0);
     silent_state_ticks(&mut c, 1..260);
     assert_eq!(c.latched(), Some(SafeCause::StaleState));
-    c.submit(Command::Reset { id: 1 }).ok().unwrap();
+    c.submit(Command::Reset {
+        id: 1,
+        at_tick: None,
+    })
+    .ok()
+    .unwrap();
     silent_state_ticks(&mut c, 260..261);
     assert_eq!(reset_result(&mut c), Err(SafeCause::StaleState));
     assert_eq!(c.latched(), Some(SafeCause::StaleState));
@@ -770,7 +812,12 @@ fn a_reset_is_refused_while_a_joint_is_out_of_limits() {
     c.offer_state(state(0, [3.3, 0.0]), false);
     c.offer_setpoint(setpoint(0, [3.3, 0.0]));
     c.tick(0, 0, 0).unwrap();
-    c.submit(Command::Reset { id: 1 }).ok().unwrap();
+    c.submit(Command::Reset {
+        id: 1,
+        at_tick: None,
+    })
+    .ok()
+    .unwrap();
     c.offer_state(state(1, [3.3, 0.0]), false);
     c.offer_setpoint(setpoint(1, [3.3, 0.0]));
     c.tick(1, MS, MS).unwrap();
@@ -792,11 +839,21 @@ fn a_plant_fault_flag_holds_at_once_and_a_reset_waits_for_unflagged_states() {
     let out = c.tick(2, 2 * MS, 2 * MS).unwrap();
     assert_eq!(out.safe_state, Some(SafeCause::PlantFault));
     assert_eq!(safe_states(&events(&mut c)), [SafeCause::PlantFault]);
-    c.submit(Command::Reset { id: 1 }).ok().unwrap();
+    c.submit(Command::Reset {
+        id: 1,
+        at_tick: None,
+    })
+    .ok()
+    .unwrap();
     good_tick(&mut c, 3);
     assert_eq!(reset_result(&mut c), Err(SafeCause::PlantFault));
     c.plant_fault(false);
-    c.submit(Command::Reset { id: 2 }).ok().unwrap();
+    c.submit(Command::Reset {
+        id: 2,
+        at_tick: None,
+    })
+    .ok()
+    .unwrap();
     good_tick(&mut c, 4);
     assert_eq!(reset_result(&mut c), Ok(Some(SafeCause::PlantFault)));
     assert_eq!(SafeCause::from_code(8), Some(SafeCause::PlantFault));
@@ -809,7 +866,12 @@ fn a_reset_without_a_safe_state_changes_nothing() {
     let act = law.activations.clone();
     let (mut c, _) = core(law, None);
     good_tick(&mut c, 0);
-    c.submit(Command::Reset { id: 1 }).ok().unwrap();
+    c.submit(Command::Reset {
+        id: 1,
+        at_tick: None,
+    })
+    .ok()
+    .unwrap();
     good_tick(&mut c, 1);
     assert_eq!(reset_result(&mut c), Ok(None));
     assert_eq!(act.load(Ordering::SeqCst), 1);
@@ -829,7 +891,12 @@ fn the_controlled_stop_holds_then_ends_and_cannot_be_reset() {
     assert_eq!(steps, 200, "stop_hold_s = 0.2 s at 1 kHz");
     assert_eq!(c.latched(), Some(SafeCause::Shutdown));
     assert_eq!(safe_states(&events(&mut c)), [SafeCause::Shutdown]);
-    c.submit(Command::Reset { id: 1 }).ok().unwrap();
+    c.submit(Command::Reset {
+        id: 1,
+        at_tick: None,
+    })
+    .ok()
+    .unwrap();
     good_tick(&mut c, 1);
     assert_eq!(reset_result(&mut c), Err(SafeCause::Shutdown));
 }
@@ -981,8 +1048,18 @@ fn save_state_copies_the_learned_state_out() {
 #[test]
 fn a_second_command_is_refused_while_one_waits() {
     let (mut c, _) = core(Fake::new("a", [0.0, 0.0]), None);
-    c.submit(Command::Reset { id: 1 }).ok().unwrap();
-    assert!(c.submit(Command::Reset { id: 2 }).is_err());
+    c.submit(Command::Reset {
+        id: 1,
+        at_tick: None,
+    })
+    .ok()
+    .unwrap();
+    assert!(c
+        .submit(Command::Reset {
+            id: 2,
+            at_tick: None
+        })
+        .is_err());
 }
 
 // ---- the outbox -------------------------------------------------------------

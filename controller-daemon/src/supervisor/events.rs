@@ -16,6 +16,17 @@ pub struct Outbox {
     pending: Vec<ControlEvent>,
 }
 
+/// How a swap-like request asked (what a replay needs to re-apply it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Requested {
+    /// `ipc_types::REQUESTED_*`.
+    pub kind: &'static str,
+    /// The blend the swap is handed to the loop with.
+    pub blend_ticks: u32,
+    /// `armctl swap --resume`.
+    pub resume: bool,
+}
+
 fn ev(kind: EventKind, tick: u64) -> ControlEvent {
     ControlEvent::new(EventSource::Daemon, kind, tick, rt_timing::now_ns())
 }
@@ -37,11 +48,20 @@ impl Outbox {
         self.pending.push(e);
     }
 
-    pub fn swap_requested(&mut self, tick: u64, law: &str, running: &str, detail: &str) {
+    pub fn swap_requested(
+        &mut self,
+        tick: u64,
+        law: &str,
+        running: &str,
+        detail: &str,
+        how: Requested,
+    ) {
         self.push(
             ev(EventKind::SwapRequested, tick)
                 .law(law)
                 .other(running)
+                .key(how.kind)
+                .values([how.blend_ticks as f64, if how.resume { 1.0 } else { 0.0 }])
                 .detail(detail),
         );
     }
@@ -53,11 +73,19 @@ impl Outbox {
                 .detail(why),
         );
     }
-    pub fn swap_applied(&mut self, tick: u64, from: &str, to: &str, torque_step: [f64; 2]) {
+    pub fn swap_applied(
+        &mut self,
+        tick: u64,
+        from: &str,
+        to: &str,
+        torque_step: [f64; 2],
+        origin: &str,
+    ) {
         self.push(
             ev(EventKind::SwapApplied, tick)
                 .law(to)
                 .other(from)
+                .key(origin)
                 .values(torque_step),
         );
     }

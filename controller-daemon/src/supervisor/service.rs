@@ -29,8 +29,10 @@ use ipc_types::{
 use scenario::ScenarioConfig;
 use serde::Serialize;
 
+use super::events::Requested;
 use super::protocol::{state_buf, Event, LoopCmd, Report, SwapCmd};
 use super::stats::{self, Alarm, Live, Stats, SwapRecord};
+use ipc_types::{REQUESTED_LOAD_STATE, REQUESTED_SET, REQUESTED_SWAP};
 
 // The state service's numbers are the laws' preallocated state buffer.
 const _: () = assert!(ipc_types::STATE_NUMBERS == control_laws::MAX_STATE);
@@ -296,6 +298,9 @@ pub struct Control<R> {
     cmd_tx: Sender<LoopCmd>,
     /// The next command id (the first ones went to scheduled swaps).
     next_id: u64,
+    /// Ids below this one were scheduled at start (`--swap-at`,
+    /// `--commands-file`); the others are requests.
+    first_request_id: u64,
     default_blend_ticks: u32,
     /// Parameters of the running law, and of the one in flight to the loop
     /// (they become the running law's when it lands).
@@ -321,6 +326,7 @@ impl<R> Control<R> {
             cfg,
             cmd_tx,
             next_id,
+            first_request_id: next_id,
             default_blend_ticks,
             params_in_flight: None,
             shelf: HashMap::new(),
@@ -349,13 +355,37 @@ impl<R> Control<R> {
         st: &mut Stats,
     ) -> Option<(R, Reply)> {
         let decoded = decode(r, max_blend_ticks(&self.cfg)).map_err(Refusal::from);
-        // Which law a swap-like request is about, for its event.
+        // Which law a swap-like request is about, for its event; with what
+        // a replay needs to re-apply it (the kind, the blend used, --resume).
+        let blend = |asked: u32| {
+            if asked > 0 {
+                asked
+            } else {
+                self.default_blend_ticks
+            }
+        };
         let asked = decoded
             .as_ref()
             .ok()
             .and_then(|(kind, law, text)| match kind {
-                RequestKind::Swap => Some((law.clone(), text.clone())),
-                RequestKind::Set => Some((live.law.clone(), text.clone())),
+                RequestKind::Swap => Some((
+                    law.clone(),
+                    text.clone(),
+                    Requested {
+                        kind: REQUESTED_SWAP,
+                        blend_ticks: blend(r.blend_ticks),
+                        resume: r.flags & REQUEST_RESUME != 0,
+                    },
+                )),
+                RequestKind::Set => Some((
+                    live.law.clone(),
+                    text.clone(),
+                    Requested {
+                        kind: REQUESTED_SET,
+                        blend_ticks: blend(0),
+                        resume: false,
+                    },
+                )),
                 _ => None,
             });
         let handled = decoded.and_then(|(kind, law, text)| {
@@ -365,8 +395,9 @@ impl<R> Control<R> {
         match handled {
             Ok((_, Handled::Now(reply))) => Some((req, reply)),
             Ok((kind, Handled::Wait(id))) => {
-                if let Some((law, text)) = &asked {
-                    self.events.swap_requested(live.tick, law, &live.law, text);
+                if let Some((law, text, how)) = &asked {
+                    self.events
+                        .swap_requested(live.tick, law, &live.law, text, *how);
                 }
                 let asked = Asked::Control(kind);
                 self.waiting.insert(id, Waiting { req, asked });
@@ -374,7 +405,7 @@ impl<R> Control<R> {
             }
             Err(e) => {
                 st.count_rejected(e.cause());
-                if let Some((law, _)) = &asked {
+                if let Some((law, _, _)) = &asked {
                     self.events
                         .swap_refused(live.tick, law, e.cause(), &e.to_string());
                 }
@@ -398,7 +429,7 @@ impl<R> Control<R> {
             RequestKind::Reset => {
                 let id = self.next_id;
                 self.cmd_tx
-                    .try_send(LoopCmd::Reset { id })
+                    .try_send(LoopCmd::Reset { id, at_tick: None })
                     .map_err(|_| Refusal::LoopBusy)?;
                 self.next_id += 1;
                 Ok(Handled::Wait(id))
@@ -434,8 +465,17 @@ impl<R> Control<R> {
             Ok(Handled::Now(reply)) => Some((req, reply)),
             Ok(Handled::Wait(id)) => {
                 if let Some(law) = &loaded {
+                    let how = Requested {
+                        kind: REQUESTED_LOAD_STATE,
+                        blend_ticks: if r.blend_ticks > 0 {
+                            r.blend_ticks
+                        } else {
+                            self.default_blend_ticks
+                        },
+                        resume: false,
+                    };
                     self.events
-                        .swap_requested(live.tick, law, &live.law, "(load-state)");
+                        .swap_requested(live.tick, law, &live.law, "(load-state)", how);
                 }
                 let asked = Asked::State(kind.unwrap_or(StateRequestKind::Save));
                 self.waiting.insert(id, Waiting { req, asked });
@@ -631,7 +671,13 @@ impl<R> Control<R> {
                 });
                 live.law = to.to_string();
                 live.last_swap_tick = Some(tick);
-                self.events.swap_applied(tick, from, to, torque_step);
+                let origin = if id < self.first_request_id {
+                    ipc_types::SWAP_ORIGIN_SCHEDULED
+                } else {
+                    ipc_types::SWAP_ORIGIN_REQUESTED
+                };
+                self.events
+                    .swap_applied(tick, from, to, torque_step, origin);
                 if let Some(params) = self.params_in_flight.take() {
                     if from == to {
                         self.events
