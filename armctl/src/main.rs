@@ -10,6 +10,7 @@ mod record;
 mod remote;
 mod render;
 mod replay;
+mod replay_commands;
 mod sim;
 mod state_file;
 
