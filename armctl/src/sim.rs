@@ -145,10 +145,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     );
     println!("  joint        I (rad²)    I closed form  residual     max|e| (rad)  rms τ (N m)");
     let names: Vec<&str> = spec.ctx.true_model.joint_names().collect();
-    for j in 0..r.dof {
+    for (j, name) in names.iter().enumerate().take(r.dof) {
         println!(
             "  {:<12} {:<11.4e} {:<14.4e} {:<12.4e} {:<13.4e} {:.3}",
-            names[j], r.i[j], r.i_closed_form[j], r.residual[j], r.max_abs_e[j], r.rms_tau[j]
+            name, r.i[j], r.i_closed_form[j], r.residual[j], r.max_abs_e[j], r.rms_tau[j]
         );
     }
     let verdict = match (&r.law_error, &r.plant_error) {
