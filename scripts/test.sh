@@ -29,6 +29,16 @@ rc=0
 cargo test --release --workspace --lib --bins "$@" || rc=$?
 cargo test --release --workspace --doc "$@" || rc=$?
 RUST_TEST_THREADS=${RUST_TEST_THREADS:-1} cargo test --release --workspace --test '*' "$@" || rc=$?
+# Each system-test binary runs in an iceoryx2 domain of its own and removes
+# the domains of earlier binaries that have ended (tests/leftovers.rs); the
+# last binary's empty root and its 16-byte management file are removed here,
+# once its process is gone, so that the suite leaves nothing in /dev/shm.
+for d in /dev/shm/iceoryx2-"$(id -u)"-systest* /dev/shm/iox2_"$(id -u)"_systest*; do
+  [ -e "$d" ] || continue
+  pid=${d##*systest}
+  pid=${pid%%[!0-9]*}
+  if [ -n "$pid" ] && [ ! -d "/proc/$pid" ]; then rm -rf -- "$d"; fi
+done
 [ "$rc" -eq 0 ] || exit "$rc"
 if [ "$#" -eq 0 ]; then
   out=$(mktemp -d)

@@ -11,6 +11,7 @@ mod remote;
 mod render;
 mod replay;
 mod replay_commands;
+mod set_args;
 mod sim;
 mod state_file;
 

@@ -134,14 +134,7 @@ fn with_overrides(toml_text: &str, law: &str, set: &[String]) -> anyhow::Result<
         .or_insert_with(|| toml::Value::Table(Default::default()))
         .as_table_mut()
         .ok_or_else(|| anyhow!("[laws.{law}] is not a table"))?;
-    for kv in set {
-        let (k, v) = kv
-            .split_once('=')
-            .ok_or_else(|| anyhow!("--set {kv:?}: want KEY=VALUE"))?;
-        let val: toml::Table = toml::from_str(&format!("v = {}", v.trim()))
-            .map_err(|_| anyhow!("--set {kv:?}: {v:?} is not a value"))?;
-        t.insert(k.trim().to_string(), val["v"].clone());
-    }
+    t.extend(crate::set_args::table(set)?);
     Ok(toml::to_string(&doc)?)
 }
 

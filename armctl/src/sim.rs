@@ -82,19 +82,6 @@ fn robots_dir(given: Option<&Path>) -> PathBuf {
         .unwrap_or(here)
 }
 
-fn params(set: &[String]) -> anyhow::Result<toml::Table> {
-    let mut t = toml::Table::new();
-    for kv in set {
-        let (k, v) = kv
-            .split_once('=')
-            .ok_or_else(|| anyhow!("--set {kv:?}: want KEY=VALUE"))?;
-        let val: toml::Table = toml::from_str(&format!("v = {}", v.trim()))
-            .map_err(|_| anyhow!("--set {kv:?}: {v:?} is not a value"))?;
-        t.insert(k.trim().to_string(), val["v"].clone());
-    }
-    Ok(t)
-}
-
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if !(a.duration > 0.0 && a.duration.is_finite()) {
         bail!("--duration {}: want seconds > 0", a.duration);
@@ -131,13 +118,14 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         substeps: a.substeps,
         residual_from: ticks / 2,
     };
-    let mut law = build(&a.controller, &params(&a.set)?, &spec.ctx).map_err(|e| {
-        anyhow!(
-            "--controller {}: {e} (laws for n joints: {})",
-            a.controller,
-            ARM_LAWS.join(", ")
-        )
-    })?;
+    let mut law =
+        build(&a.controller, &crate::set_args::table(&a.set)?, &spec.ctx).map_err(|e| {
+            anyhow!(
+                "--controller {}: {e} (laws for n joints: {})",
+                a.controller,
+                ARM_LAWS.join(", ")
+            )
+        })?;
     let r = run_arm(&spec, law.as_mut()).context("the plant")?;
     println!(
         "armctl sim: {} ({} joints), {}, {} ticks at {} Hz, in-process lockstep, ideal sensor",
