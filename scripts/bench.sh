@@ -122,8 +122,9 @@ sys() { row "$bin" system --bin-dir "$bindir" "$@"; }
 
 # Laws, as `armctl list` prints them: the unindented lines start with a law's
 # name (indented lines are its parameters; the last line is the shared gains).
+# Not `external`: it needs a law process (its rows: scripts/bench-external.sh).
 laws() {
-  "$bindir/armctl" list 2>/dev/null | grep -E '^[a-z][a-z0-9-]* ' | grep -v '^shared ' \
+  "$bindir/armctl" list 2>/dev/null | grep -E '^[a-z][a-z0-9-]* ' | grep -v -E '^(shared|external) ' \
     | awk '{print $1}' | head -n "$LAWS_MAX"
 }
 

@@ -58,7 +58,11 @@ fn compare(
 #[test]
 fn every_law_through_the_processes_is_bit_identical_to_the_in_process_core() {
     let mut bad = Vec::new();
-    for law in scenario::law_names() {
+    // `external` answers from another process: tests/external_law.rs
+    for law in scenario::law_names()
+        .into_iter()
+        .filter(|l| *l != control_laws::external::NAME)
+    {
         let mut sys = Run::new(&format!("core-{law}"), "lockstep", SECONDS, law).start();
         sys.finish(T);
         let s = sys.controller_summary();

@@ -18,7 +18,12 @@ fn accepted_tick(out: &str) -> u64 {
 
 #[test]
 fn fifty_swaps_in_realtime_cycle_every_law_and_invalid_requests_change_nothing() {
-    let laws: Vec<&str> = control_laws::REGISTRY.iter().map(|l| l.name).collect();
+    // every law of the daemon; `external` needs a law process (tests/external_law.rs)
+    let laws: Vec<&str> = control_laws::REGISTRY
+        .iter()
+        .map(|l| l.name)
+        .filter(|n| *n != control_laws::external::NAME)
+        .collect();
     // The three run until the work is done and are then stopped (SIGTERM, a
     // controlled stop): a fixed --duration would have to guess how long 50
     // swaps and their status checks take on a loaded machine.

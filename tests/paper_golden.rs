@@ -51,7 +51,15 @@ fn figures(law: &str, t: f64) -> BTreeMap<String, String> {
 fn laws() -> Vec<&'static str> {
     scenario::law_names()
         .into_iter()
-        .filter(|l| *l != control_laws::fault_injector::NAME)
+        // not the fault-injection law, nor `external` (computed by another
+        // process, docs/python.md): no law of the paper's table
+        .filter(|l| {
+            ![
+                control_laws::fault_injector::NAME,
+                control_laws::external::NAME,
+            ]
+            .contains(l)
+        })
         .collect()
 }
 

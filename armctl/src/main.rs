@@ -5,6 +5,7 @@ mod events;
 mod foxglove;
 mod gateway_cmd;
 mod inspect;
+mod layouts;
 mod model;
 mod record;
 mod remote;
@@ -304,6 +305,10 @@ enum Cmd {
     /// joints (pd, ct-exact, ct-nominal) in lockstep, scored per joint
     /// (docs/dynamics.md, "Running any arm").
     Sim(sim::Args),
+    /// Every bus message's memory layout (iceoryx2 type name, size,
+    /// alignment, each field's offset, size and type): for writing clients
+    /// in other languages (docs/python.md) and checking them against this build.
+    Layouts(layouts::Args),
 }
 
 #[derive(Debug, Subcommand)]
@@ -426,6 +431,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Foxglove(a) => foxglove::run(a),
         Cmd::Model(a) => model::run(a),
         Cmd::Sim(a) => sim::run(a),
+        Cmd::Layouts(a) => layouts::run(a),
         Cmd::List {
             namespace: Some(ns),
             json,

@@ -16,6 +16,7 @@ pub mod closed_loop;
 pub mod control_core;
 pub mod ct;
 mod ct_common;
+pub mod external;
 pub mod fault_injector;
 pub mod hold;
 pub mod limits;
@@ -111,6 +112,12 @@ pub enum LawError {
     /// A learned state handed to `read_state` does not fit this law (length,
     /// or a value that is not finite).
     IncompatibleState,
+    /// A law computed elsewhere (`external`) sent no answer for this tick
+    /// within its budget: the tick counts as an overrun and the fallback
+    /// stands in for it (`control_core`, "stand-in").
+    NoAnswer,
+    /// A law computed elsewhere reported that its update failed.
+    External,
 }
 
 impl core::fmt::Display for LawError {
@@ -120,6 +127,8 @@ impl core::fmt::Display for LawError {
             Self::Diverged => "internal state diverged",
             Self::SingularInertia => "estimated inertia is singular",
             Self::IncompatibleState => "learned state does not fit this law",
+            Self::NoAnswer => "no answer within its budget",
+            Self::External => "the law process reported an error in its update",
         })
     }
 }

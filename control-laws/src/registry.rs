@@ -19,6 +19,7 @@ pub static REGISTRY: &[LawSpec] = &[
     crate::nn_feedback_error::SPEC,
     crate::slotine_li::SPEC,
     crate::fault_injector::SPEC,
+    crate::external::SPEC,
 ];
 
 pub fn find(name: &str) -> Option<&'static LawSpec> {

@@ -29,6 +29,10 @@ fn drive(law: &mut dyn crate::Controller, ticks: u64) -> ControlInput {
 fn learned_state_moves_to_a_fresh_instance_exactly() {
     let c = ctx();
     for spec in REGISTRY {
+        if spec.name == crate::external::NAME {
+            // computed by another process: nothing of it is learned here
+            continue;
+        }
         let mut a = (spec.build)(&toml::Table::new(), &c).unwrap();
         let input = drive(a.as_mut(), 1500);
         let mut buf = vec![0.0; MAX_STATE];
@@ -78,6 +82,12 @@ fn only_pd_and_ct_exact_read_the_true_model() {
         .with_theta(&arm_model::Theta::from([7.0, 30.0, 11.0, 9.0, 5.0]));
     let traj = TrajectorySpec::paper().build().unwrap();
     for spec in REGISTRY {
+        if spec.name == crate::external::NAME {
+            // answers from another process; what that process is sent (the
+            // nominal model only) is tested where it is built, in
+            // controller-daemon's `external` module
+            continue;
+        }
         let mut a = (spec.build)(&toml::Table::new(), &c).unwrap();
         let mut b = (spec.build)(&toml::Table::new(), &other).unwrap();
         let mut plant = Plant::new(c.true_model, Vector2::zeros(), Vector2::zeros(), c.dt, 10);

@@ -9,6 +9,7 @@
 
 mod alloc_count;
 mod control_loop;
+mod external;
 mod follow;
 mod schedule;
 mod supervisor;
@@ -154,9 +155,10 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         .controller
         .clone()
         .unwrap_or_else(|| cfg.controller.law.clone());
-    // Built before anything touches IPC: a bad law or parameter stops us here.
-    let law = cfg
-        .build_law(&law_name)
+    let namespace = ipc_types::Namespace::new(&cli.common.namespace)?;
+    // Built before the loop and the control service: a bad law or parameter
+    // stops us here (`external` also needs its law process to be serving).
+    let law = external::build_law(&cfg, &namespace, &law_name, &cfg.law_params(&law_name))
         .map_err(|e| anyhow::anyhow!("--controller {law_name}: {e}"))?;
 
     // Scheduled swaps (and a replay's commands) are built now, before the
@@ -165,7 +167,14 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         Some(p) => scenario::commands::CommandsFile::load(p)?.commands,
         None => Vec::new(),
     };
-    let scheduled = schedule::build(&cfg, &law_name, cli.blend_ticks, &cli.swap_at, &commands)?;
+    let scheduled = schedule::build(
+        &cfg,
+        &namespace,
+        &law_name,
+        cli.blend_ticks,
+        &cli.swap_at,
+        &commands,
+    )?;
     // Room for every scheduled command and for the requests behind them.
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64 + commands.len());
     let next_id = scheduled.len() as u64;
@@ -190,7 +199,7 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         cfg: cfg.clone(),
         rx,
         cmd_tx,
-        namespace: ipc_types::Namespace::new(&cli.common.namespace)?,
+        namespace: namespace.clone(),
         status_interval: interval,
         series,
         default_blend_ticks: cli.blend_ticks,

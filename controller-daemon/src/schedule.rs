@@ -101,6 +101,7 @@ fn apply_overrides(
 /// by tick (`--swap-at` first on a tie).
 pub fn build(
     cfg: &ScenarioConfig,
+    ns: &ipc_types::Namespace,
     start_law: &str,
     default_blend: u32,
     swap_at: &[String],
@@ -140,7 +141,7 @@ pub fn build(
                         .map_err(|_| anyhow!("{what}: {v:?} is not a value"))?;
                     params.insert(k.trim().to_string(), val["v"].clone());
                 }
-                let law = control_laws::build(name, &params, &cfg.law_context())
+                let law = crate::external::build_law(cfg, ns, name, &params)
                     .map_err(|e| anyhow!("{what}: {e}"))?;
                 running = Running {
                     law: name.to_string(),
@@ -170,7 +171,7 @@ pub fn build(
                             cfg.law_params(law)
                         };
                         apply_overrides(&what, law, overrides, &mut params)?;
-                        let built = control_laws::build(law, &params, &cfg.law_context())
+                        let built = crate::external::build_law(cfg, ns, law, &params)
                             .map_err(|e| anyhow!("{what}: {e}"))?;
                         running = Running {
                             law: law.clone(),
@@ -184,7 +185,7 @@ pub fn build(
                     } => {
                         let mut params = running.params.clone();
                         apply_overrides(&what, &running.law, overrides, &mut params)?;
-                        let built = control_laws::build(&running.law, &params, &cfg.law_context())
+                        let built = crate::external::build_law(cfg, ns, &running.law, &params)
                             .map_err(|e| anyhow!("{what}: {e}"))?;
                         running.params = params;
                         swap(id, built, c.tick, true, *blend_ticks)
@@ -251,7 +252,15 @@ mod tests {
                 command: OperatorCommand::Reset,
             },
         ];
-        let built = build(&cfg, "ct-nominal", 0, &swap_at, &commands).unwrap();
+        let built = build(
+            &cfg,
+            &ipc_types::Namespace::new("unit").unwrap(),
+            "ct-nominal",
+            0,
+            &swap_at,
+            &commands,
+        )
+        .unwrap();
         let order: Vec<_> = built.iter().map(tick_of).collect();
         assert_eq!(
             order,
@@ -264,7 +273,15 @@ mod tests {
         );
         // Without commands, --swap-at keeps its command-line order.
         let two = vec!["3:pd".to_string(), "1:ct-exact".to_string()];
-        let built = build(&cfg, "ct-nominal", 0, &two, &[]).unwrap();
+        let built = build(
+            &cfg,
+            &ipc_types::Namespace::new("unit").unwrap(),
+            "ct-nominal",
+            0,
+            &two,
+            &[],
+        )
+        .unwrap();
         let order: Vec<_> = built.iter().map(tick_of).collect();
         assert_eq!(order, [(3000, "swap"), (1000, "swap")]);
         // A set of a parameter the running law does not have is named.
@@ -275,7 +292,17 @@ mod tests {
                 blend_ticks: 0,
             },
         }];
-        let e = build(&cfg, "pd", 0, &[], &bad).err().unwrap().to_string();
+        let e = build(
+            &cfg,
+            &ipc_types::Namespace::new("unit").unwrap(),
+            "pd",
+            0,
+            &[],
+            &bad,
+        )
+        .err()
+        .unwrap()
+        .to_string();
         assert!(
             e.contains("set nope = 1 at tick 10") && e.contains("\"nope\""),
             "{e}"

@@ -12,6 +12,7 @@
 //! message is therefore a compile error here.
 
 use crate::events::*;
+use crate::external::*;
 use crate::messages::*;
 use crate::state::*;
 
@@ -34,7 +35,8 @@ prim!(u8, u16, u32, u64, u128, i8, i16, i32, i64, i128, f32, f64);
 unsafe impl<T: AnyBitPattern, const N: usize> AnyBitPattern for [T; N] {}
 
 /// Implements [`AnyBitPattern`] for a message struct, checking every field at
-/// compile time. List *every* field with its type.
+/// compile time, and [`crate::layout::Described`] from the same list. List
+/// *every* field with its type (and add the type to [`crate::layout::all`]).
 #[macro_export]
 macro_rules! any_bit_pattern {
     ($t:ident { $($f:ident : $ft:ty),* $(,)? }) => {
@@ -51,6 +53,21 @@ macro_rules! any_bit_pattern {
                 $( let _: &$ft = $f; is_any_bit_pattern($f); )*
             }
         };
+        // The same exhaustive list, as data: what a foreign client must
+        // reproduce (`crate::layout`, `armctl layouts`).
+        impl $crate::layout::Described for $t {
+            fn layout() -> $crate::layout::TypeLayout {
+                $crate::layout::describe::<$t>(
+                    stringify!($t),
+                    vec![$($crate::layout::FieldLayout {
+                        name: stringify!($f),
+                        offset: core::mem::offset_of!($t, $f),
+                        size: core::mem::size_of::<$ft>(),
+                        rust_type: stringify!($ft),
+                    }),*],
+                )
+            }
+        }
     };
 }
 
@@ -217,6 +234,31 @@ pub fn from_bytes<T: AnyBitPattern>(bytes: &[u8]) -> T {
         v.assume_init()
     }
 }
+
+any_bit_pattern!(ExternalInput {
+    tick: u64,
+    seq: u64,
+    flags: u32,
+    params_len: u32,
+    t: f64,
+    dt: f64,
+    q: [f64; 2],
+    qd: [f64; 2],
+    qdd: [f64; 2],
+    q_d: [f64; 2],
+    qd_d: [f64; 2],
+    qdd_d: [f64; 2],
+    kp: [f64; 2],
+    kv: [f64; 2],
+    nominal: [f64; NOMINAL_NUMBERS],
+    params: [u8; EXTERNAL_PARAMS_TEXT],
+});
+any_bit_pattern!(ExternalOutput {
+    tick: u64,
+    tau: [f64; 2],
+    status: u32,
+    _pad: u32,
+});
 
 #[cfg(test)]
 mod tests {

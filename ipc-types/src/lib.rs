@@ -12,6 +12,8 @@
 pub mod api;
 pub mod bits;
 pub mod events;
+pub mod external;
+pub mod layout;
 pub mod messages;
 pub mod root;
 pub mod services;
@@ -19,6 +21,7 @@ pub mod state;
 
 pub use bits::AnyBitPattern;
 pub use events::*;
+pub use external::*;
 pub use messages::*;
 pub use root::{domain, ensure_root, iox_prefix, iox_root, RootError, DOMAIN_ENV};
 pub use services::*;

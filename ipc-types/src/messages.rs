@@ -176,6 +176,10 @@ pub const TELEMETRY_STATE_BRIDGED: u32 = 4;
 pub const TELEMETRY_SETPOINT_BRIDGED: u32 = 8;
 /// Telemetry flag: the gap bridged on this tick is longer than its grace.
 pub const TELEMETRY_OVER_GRACE: u32 = 16;
+/// Telemetry flag: the active law (`external`) gave no answer in time and
+/// the fallback's torque was sent on this tick (`controller` names the
+/// fallback); the law stays active until `overrun_limit` such ticks in a row.
+pub const TELEMETRY_STAND_IN: u32 = 32;
 
 /// One input stream's gaps over the run (README, "Watchdogs").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]

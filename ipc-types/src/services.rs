@@ -16,8 +16,9 @@ use iceoryx2::service::builder::request_response::{
 use iceoryx2::service::port_factory::server::ServerCreateError;
 
 use crate::{
-    ControlEvent, ControlReply, ControlRequest, JointState, LoopStats, LoopTelemetry, PlantReply,
-    PlantRequest, Setpoint, StateReply, StateRequest, TorqueCommand,
+    ControlEvent, ControlReply, ControlRequest, ExternalInput, ExternalOutput, JointState,
+    LoopStats, LoopTelemetry, PlantReply, PlantRequest, Setpoint, StateReply, StateRequest,
+    TorqueCommand,
 };
 
 /// Publisher/subscriber/notifier/listener of the inter-process (`ipc`) flavour.
@@ -357,17 +358,36 @@ pub mod topic {
     pub const PLANT_CONTROL: &str = "plant_control";
     /// The daemon's learned-state service (`armctl save-state|load-state`).
     pub const LEARNED_STATE: &str = "learned_state";
+    /// The external law's input, daemon to law process (`ExternalInput`).
+    pub const EXTERNAL_INPUT: &str = "external/input";
+    /// The external law's answer, law process to daemon (`ExternalOutput`).
+    pub const EXTERNAL_OUTPUT: &str = "external/output";
 }
 
 /// Every service name of a namespace (for cleanup checks and `armctl`).
 pub fn all_services(ns: &Namespace) -> Vec<(String, MessagingPattern)> {
     use topic::*;
-    let mut v: Vec<(String, MessagingPattern)> =
-        [JOINT_STATE, SETPOINT, TORQUE, TELEMETRY, STATS, EVENTS]
-            .iter()
-            .map(|t| (ns.service(t), MessagingPattern::PublishSubscribe))
-            .collect();
-    for t in [JOINT_STATE, SETPOINT, TORQUE, CONTROL] {
+    let mut v: Vec<(String, MessagingPattern)> = [
+        JOINT_STATE,
+        SETPOINT,
+        TORQUE,
+        TELEMETRY,
+        STATS,
+        EVENTS,
+        EXTERNAL_INPUT,
+        EXTERNAL_OUTPUT,
+    ]
+    .iter()
+    .map(|t| (ns.service(t), MessagingPattern::PublishSubscribe))
+    .collect();
+    for t in [
+        JOINT_STATE,
+        SETPOINT,
+        TORQUE,
+        CONTROL,
+        EXTERNAL_INPUT,
+        EXTERNAL_OUTPUT,
+    ] {
         v.push((ns.service(&format!("{t}/ev")), MessagingPattern::Event));
     }
     v.push((ns.service(CONTROL), MessagingPattern::RequestResponse));
@@ -607,6 +627,50 @@ pub fn telemetry_service(
         },
     )
 }
+
+/// The external law's input (daemon to law process): latest value only, so
+/// a law process that fell behind answers the newest tick, never a queue of
+/// old ones. Two publishers: an `external` being replaced by a new one (a
+/// `set`) overlaps it for a tick; two subscribers, so that a second law
+/// process can open it and be refused by name at the output instead.
+pub fn external_input_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<PubSubFactory<ExternalInput>, IpcError> {
+    pubsub::<ExternalInput>(
+        node,
+        &ns.service(topic::EXTERNAL_INPUT),
+        Qos {
+            buffer: 1,
+            history: 0,
+            max_publishers: 2,
+            max_subscribers: 2,
+        },
+    )
+}
+
+/// The external law's answers (law process to daemon): one publisher, which
+/// is what makes a namespace's law process the only one (a second one cannot
+/// create its publisher); a few answers queued, so that a late answer to an
+/// old tick never hides the one to the current tick.
+pub fn external_output_service(
+    node: &IpcNode,
+    ns: &Namespace,
+) -> Result<PubSubFactory<ExternalOutput>, IpcError> {
+    pubsub::<ExternalOutput>(
+        node,
+        &ns.service(topic::EXTERNAL_OUTPUT),
+        Qos {
+            buffer: EXTERNAL_OUTPUT_BUFFER,
+            history: 0,
+            max_publishers: 1,
+            max_subscribers: 2,
+        },
+    )
+}
+
+/// Answers the daemon's subscriber queues on the external law's output.
+pub const EXTERNAL_OUTPUT_BUFFER: usize = 4;
 
 /// Endpoints of one event service ("new data on topic X").
 pub struct Wake {

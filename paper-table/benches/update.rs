@@ -62,10 +62,13 @@ fn bench_update(c: &mut Criterion) {
     g.warm_up_time(Duration::from_millis(300))
         .measurement_time(Duration::from_millis(1500))
         .sample_size(30);
-    for law in scenario::law_names()
-        .into_iter()
-        .filter(|l| *l != control_laws::fault_injector::NAME)
-    {
+    for law in scenario::law_names().into_iter().filter(|l| {
+        ![
+            control_laws::fault_injector::NAME,
+            control_laws::external::NAME,
+        ]
+        .contains(l)
+    }) {
         let inputs = record(&cfg, law);
         g.bench_function(law, |b| {
             b.iter_custom(|iters| {

@@ -126,7 +126,13 @@ fn real_main() -> Result<ExitCode> {
         // every law of the paper and Slotine-Li; not the fault-injection test law
         known
             .iter()
-            .filter(|s| **s != control_laws::fault_injector::NAME)
+            .filter(|s| {
+                ![
+                    control_laws::fault_injector::NAME,
+                    control_laws::external::NAME,
+                ]
+                .contains(*s)
+            })
             .map(|s| s.to_string())
             .collect()
     } else {

@@ -83,7 +83,13 @@ fn check_seed(seed: u64, t: f64) -> (Vec<String>, Vec<String>) {
     cfg.trajectory = random_sines(seed);
     let laws: Vec<&str> = scenario::law_names()
         .into_iter()
-        .filter(|n| *n != control_laws::fault_injector::NAME)
+        .filter(|n| {
+            ![
+                control_laws::fault_injector::NAME,
+                control_laws::external::NAME,
+            ]
+            .contains(n)
+        })
         .collect();
     let rows: Vec<Row> = laws.iter().map(|l| run(&cfg, l, t)).collect();
     let get = |n: &str| rows.iter().find(|r| r.law == n).unwrap();

@@ -442,6 +442,15 @@ impl ScenarioConfig {
                 format!("want \"hold\" or a law: {}", law_names().join(", ")),
             ));
         }
+        if s.fallback == control_laws::external::NAME {
+            // the fallback stands in when a law does not answer in time: it
+            // must be a law of this process, built before the run
+            return Err(InvalidConfig::value(
+                "safety.fallback",
+                format!("{:?}", s.fallback),
+                "the fallback must be computed in the daemon (an external law can be the one that does not answer)",
+            ));
+        }
         Ok(())
     }
 

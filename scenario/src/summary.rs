@@ -78,8 +78,13 @@ pub struct ControllerSummary {
     pub safe_states: Vec<SafeStateEntry>,
     /// Laws that failed and what replaced them.
     pub alarms: Vec<AlarmEntry>,
-    /// Updates that exceeded safety.compute_budget_us.
+    /// Updates that exceeded safety.compute_budget_us (for `external`, a
+    /// tick its law process did not answer in time counts too).
     pub overruns: u64,
+    /// Ticks whose torque the fallback computed in place of an `external`
+    /// law that gave no answer in time (the law stayed active).
+    #[serde(default)]
+    pub stand_in_ticks: u64,
     /// Heap allocations made on the control thread while the loop ran
     /// (counted by the daemon's allocator; 0 is the design).
     pub loop_allocations: u64,

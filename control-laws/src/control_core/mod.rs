@@ -105,6 +105,9 @@ pub struct TickFlags {
     pub over_grace: bool,
     /// A swap took effect on this tick.
     pub swap: bool,
+    /// The active law gave no answer in time ([`LawError::NoAnswer`]): the
+    /// fallback's torque was sent instead, for this tick only.
+    pub stand_in: bool,
 }
 
 /// The result of one tick.
@@ -136,8 +139,11 @@ pub struct CoreCounters {
     pub stale_states: u64,
     /// Ticks whose setpoint had not arrived.
     pub missing_setpoints: u64,
-    /// Law updates over the compute budget.
+    /// Law updates over the compute budget (a missing answer included).
     pub overruns: u64,
+    /// Ticks whose torque the fallback computed because the active law gave
+    /// no answer in time.
+    pub stand_ins: u64,
 }
 
 /// A law being blended out: (law, elapsed ticks, total ticks), and the state
@@ -154,6 +160,9 @@ pub struct ControlCore<'l, C: Clock = MonotonicClock> {
     active: bool,
     /// Prebuilt law to switch to, within the tick, when the active one fails.
     fallback: Option<LawBox<'l>>,
+    /// The fallback answered the last tick in place of the active law (it
+    /// was activated then, and keeps its state while it stands in).
+    standing_in: bool,
     blend: Option<Blend<'l>>,
     guard: Guard,
     setpoints: SetpointRing,
@@ -186,6 +195,7 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             law,
             active: false,
             fallback,
+            standing_in: false,
             blend: None,
             guard: Guard::new(&cfg.safety, &cfg.ctx),
             setpoints: SetpointRing::new(),
@@ -408,9 +418,11 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         let t0 = self.clock.now_ns();
         let swapped = self.run_command(tick, &mut input);
         let raw = if self.guard.latched.is_some() {
+            // a later stand-in starts afresh from its own tick's measurement
+            self.standing_in = false;
             self.guard.hold.update(&input).unwrap_or_default()
         } else {
-            self.run_law(tick, &input, t0)
+            self.run_law(tick, &input, t0, &mut flags)
         };
         let t1 = self.clock.now_ns();
         // Every command passes the limiter, always (a non-finite entry becomes 0).
@@ -443,25 +455,52 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             safe_state: self.guard.latched,
             compute_ns: t1.saturating_sub(t0),
             torque_step: if flags.swap { step } else { Vector2::zeros() },
-            law: self.law.name(),
+            law: match (&self.fallback, flags.stand_in) {
+                (Some(fb), true) => fb.name(),
+                _ => self.law.name(),
+            },
         })
     }
 
     /// The active law's torque. If it fails (error, non-finite, panic, or
     /// `overrun_limit` overruns in a row) the fallback takes over within this
-    /// tick; if there is none, or it fails too, the core holds.
+    /// tick; if there is none, or it fails too, the core holds. A law that
+    /// gives no answer in time ([`LawError::NoAnswer`]: `external`) overran
+    /// this tick: the fallback stands in for it, and takes over at the
+    /// `overrun_limit`-th such tick in a row as for any overrun.
     #[inline]
-    fn run_law(&mut self, tick: u64, input: &ControlInput, t0: u64) -> Vector2<f64> {
+    fn run_law(
+        &mut self,
+        tick: u64,
+        input: &ControlInput,
+        t0: u64,
+        flags: &mut TickFlags,
+    ) -> Vector2<f64> {
         let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.law.update(input)));
-        let overran = self.clock.now_ns().saturating_sub(t0) > self.guard.budget_ns;
+        let no_answer = matches!(out, Ok(Err(LawError::NoAnswer)));
+        let overran = no_answer || self.clock.now_ns().saturating_sub(t0) > self.guard.budget_ns;
         self.guard.overruns = if overran { self.guard.overruns + 1 } else { 0 };
         if overran {
             self.counters.overruns += 1;
         }
         let fault = match out {
-            Ok(Ok(_)) if self.guard.overruns >= self.guard.cfg.overrun_limit => LawFault::Overran,
+            Ok(Ok(_)) | Ok(Err(LawError::NoAnswer))
+                if self.guard.overruns >= self.guard.cfg.overrun_limit =>
+            {
+                LawFault::Overran
+            }
+            Ok(Err(LawError::NoAnswer)) => match self.stand_in(input) {
+                Some(t) => {
+                    flags.stand_in = true;
+                    return t;
+                }
+                None => LawFault::Failed(LawError::NoAnswer),
+            },
             Ok(Ok(t)) if !t.iter().all(|x| x.is_finite()) => LawFault::Failed(LawError::NonFinite),
-            Ok(Ok(t)) => return self.blended(t, input),
+            Ok(Ok(t)) => {
+                self.standing_in = false;
+                return self.blended(t, input);
+            }
             Ok(Err(e)) => LawFault::Failed(e),
             Err(_) => LawFault::Panicked,
         };
@@ -471,7 +510,9 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         }
         match self.fallback.take() {
             Some(mut fb) => {
-                fb.activate(input);
+                if !core::mem::take(&mut self.standing_in) {
+                    fb.activate(input);
+                }
                 let failed = core::mem::replace(&mut self.law, fb);
                 let fallback = self.law.name();
                 self.outbox.push(Event::Faulted {
@@ -499,6 +540,27 @@ impl<'l, C: Clock> ControlCore<'l, C> {
                 self.enter_safe_state(SafeCause::LawFault, tick, input);
                 self.guard.hold.update(input).unwrap_or_default()
             }
+        }
+    }
+
+    /// The fallback's torque for one tick in place of a law that gave no
+    /// answer, the law staying active. The fallback is activated from this
+    /// tick's measurement on the first tick it stands in (bumpless, as at a
+    /// swap) and keeps its state over a run of such ticks. `None`: there is
+    /// no fallback, or it failed too.
+    #[inline]
+    fn stand_in(&mut self, input: &ControlInput) -> Option<Vector2<f64>> {
+        let fb = self.fallback.as_mut()?;
+        if !self.standing_in {
+            fb.activate(input);
+            self.standing_in = true;
+        }
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| fb.update(input))) {
+            Ok(Ok(t)) if t.iter().all(|x| x.is_finite()) => {
+                self.counters.stand_ins += 1;
+                Some(t)
+            }
+            _ => None,
         }
     }
 
@@ -584,6 +646,7 @@ impl<'l, C: Clock> ControlCore<'l, C> {
                     }
                 }
                 law.activate(input);
+                self.standing_in = false;
                 let old = core::mem::replace(&mut self.law, law);
                 let from = old.name();
                 if blend_ticks > 0 {

@@ -1098,3 +1098,103 @@ fn the_outbox_keeps_what_the_manager_cannot_take_in_order() {
     }
     assert_eq!((o.len(), o.lost), (OUTBOX, 2));
 }
+
+/// A law that answers some ticks and not others (`external` whose process
+/// is late): `silent[k]` says whether update k gives no answer.
+struct Patchy {
+    silent: Vec<bool>,
+    k: usize,
+}
+impl Controller for Patchy {
+    fn name(&self) -> &'static str {
+        "external"
+    }
+    fn activate(&mut self, _: &ControlInput) {}
+    fn update(&mut self, _: &ControlInput) -> Result<Vector2<f64>, LawError> {
+        let silent = self.silent.get(self.k).copied().unwrap_or(false);
+        self.k += 1;
+        if silent {
+            Err(LawError::NoAnswer)
+        } else {
+            Ok(Vector2::new(1.0, 1.0))
+        }
+    }
+}
+
+fn patchy_core(silent: Vec<bool>, fb: Fake) -> Core {
+    ControlCore::new(
+        &cfg(),
+        Box::new(Patchy { silent, k: 0 }),
+        Some(Box::new(fb)),
+        FakeClock::default(),
+    )
+}
+
+#[test]
+fn a_missing_answer_is_an_overrun_and_the_fallback_stands_in_for_that_tick_only() {
+    let fb = Fake::new("fb", [7.0, 7.0]);
+    let activations = fb.activations.clone();
+    let mut c = patchy_core(vec![false, true, true, false], fb);
+    let outs: Vec<TickOutput> = (0..4).map(|k| good_tick(&mut c, k)).collect();
+    let tau: Vec<f64> = outs.iter().map(|o| o.tau[0]).collect();
+    assert_eq!(
+        tau,
+        [1.0, 7.0, 7.0, 1.0],
+        "the fallback's torque on the silent ticks"
+    );
+    let law: Vec<&str> = outs.iter().map(|o| o.law).collect();
+    assert_eq!(
+        law,
+        ["external", "fb", "fb", "external"],
+        "the tick names who answered"
+    );
+    let flagged: Vec<bool> = outs.iter().map(|o| o.flags.stand_in).collect();
+    assert_eq!(flagged, [false, true, true, false]);
+    assert_eq!((c.counters().overruns, c.counters().stand_ins), (2, 2));
+    // activated once for the run of two silent ticks, bumpless from its first
+    assert_eq!(activations.load(Ordering::SeqCst), 1);
+    // no alarm: the law answered again before the limit, and is still the law
+    assert!(fault_of(&events(&mut c)).is_none());
+    assert_eq!(c.law().name(), "external");
+    assert_eq!(c.guard().overruns, 0, "an answer restarts the count");
+}
+
+#[test]
+fn overrun_limit_missing_answers_in_a_row_hand_over_to_the_fallback_with_an_alarm() {
+    let limit = SafetyCfg::default().overrun_limit as usize;
+    let mut c = patchy_core(vec![true; 100], Fake::new("fb", [7.0, 7.0]));
+    for k in 0..limit as u64 - 1 {
+        let out = good_tick(&mut c, k);
+        assert!(out.flags.stand_in && out.tau[0] == 7.0, "tick {k}");
+        assert_eq!(c.law().name(), "external", "tick {k}: still the law");
+    }
+    let out = good_tick(&mut c, limit as u64 - 1);
+    assert_eq!(out.tau[0], 7.0);
+    assert!(!out.flags.stand_in, "now the fallback is the law");
+    assert_eq!(c.law().name(), "fb");
+    let f = fault_of(&events(&mut c)).expect("an alarm");
+    assert_eq!((f.0, f.1), (limit as u64 - 1, LawFault::Overran));
+    assert_eq!(c.counters().overruns, limit as u64);
+}
+
+#[test]
+fn with_no_fallback_a_missing_answer_holds() {
+    let mut c: Core = ControlCore::new(
+        &cfg(),
+        Box::new(Patchy {
+            silent: vec![true],
+            k: 0,
+        }),
+        None,
+        FakeClock::default(),
+    );
+    assert_eq!(good_tick(&mut c, 0).safe_state, Some(SafeCause::LawFault));
+    assert!(events(&mut c).iter().any(|e| matches!(
+        e,
+        Event::FaultNoFallback {
+            law: "external",
+            fault: LawFault::Failed(LawError::NoAnswer),
+            ..
+        }
+    )));
+}

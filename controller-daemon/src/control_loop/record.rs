@@ -4,8 +4,8 @@
 
 use control_laws::control_core::{Clock, ControlCore, TickFlags};
 use ipc_types::{
-    TELEMETRY_OVER_GRACE, TELEMETRY_SETPOINT_BRIDGED, TELEMETRY_STATE_BRIDGED, TELEMETRY_SWAP,
-    TELEMETRY_TAKEOVER,
+    TELEMETRY_OVER_GRACE, TELEMETRY_SETPOINT_BRIDGED, TELEMETRY_STAND_IN, TELEMETRY_STATE_BRIDGED,
+    TELEMETRY_SWAP, TELEMETRY_TAKEOVER,
 };
 use scenario::ControllerSummary;
 
@@ -18,6 +18,7 @@ pub fn telemetry_flags(f: &TickFlags, takeover: bool) -> u32 {
         (f.state_bridged, TELEMETRY_STATE_BRIDGED),
         (f.setpoint_bridged, TELEMETRY_SETPOINT_BRIDGED),
         (f.over_grace, TELEMETRY_OVER_GRACE),
+        (f.stand_in, TELEMETRY_STAND_IN),
     ]
     .into_iter()
     .filter(|(on, _)| *on)
@@ -59,8 +60,12 @@ pub fn core_figures<C: Clock>(s: &mut ControllerSummary, core: &ControlCore<'sta
     s.state_gaps = core.state_gaps();
     s.setpoint_gaps = core.setpoint_gaps();
     let c = core.counters();
-    (s.stale_states, s.missing_setpoints, s.overruns) =
-        (c.stale_states, c.missing_setpoints, c.overruns);
+    (
+        s.stale_states,
+        s.missing_setpoints,
+        s.overruns,
+        s.stand_in_ticks,
+    ) = (c.stale_states, c.missing_setpoints, c.overruns, c.stand_ins);
     let m = core.metrics();
     let (i, r, mx, rms) = (m.i(), m.residual(), m.max_abs_e(), m.rms_tau());
     s.ticks = m.ticks();
@@ -80,6 +85,7 @@ mod tests {
             state_bridged: state,
             setpoint_bridged: sp,
             over_grace: grace,
+            stand_in: false,
         }
     }
 
@@ -109,14 +115,24 @@ mod tests {
             telemetry_flags(&flags(false, false, false, true), false),
             TELEMETRY_OVER_GRACE
         );
+        let stand_in = TickFlags {
+            stand_in: true,
+            ..flags(false, false, false, false)
+        };
+        assert_eq!(telemetry_flags(&stand_in, false), TELEMETRY_STAND_IN);
         let all = TELEMETRY_TAKEOVER
             | TELEMETRY_SWAP
             | TELEMETRY_STATE_BRIDGED
             | TELEMETRY_SETPOINT_BRIDGED
-            | TELEMETRY_OVER_GRACE;
-        assert_eq!(telemetry_flags(&flags(true, true, true, true), true), all);
-        // five distinct bits
-        assert_eq!(all.count_ones(), 5);
+            | TELEMETRY_OVER_GRACE
+            | TELEMETRY_STAND_IN;
+        let every = TickFlags {
+            stand_in: true,
+            ..flags(true, true, true, true)
+        };
+        assert_eq!(telemetry_flags(&every, true), all);
+        // six distinct bits
+        assert_eq!(all.count_ones(), 6);
     }
 
     #[test]

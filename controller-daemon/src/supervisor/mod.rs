@@ -96,8 +96,16 @@ impl Supervisor {
                 .ok()
         });
 
+        // The external law's services, for a law process to open (it never
+        // creates them), held for the run.
+        let _external = node.as_ref().and_then(|n| {
+            crate::external::Services::create(n, &self.namespace)
+                .map_err(|e| tracing::warn!("the external law is unavailable: {e}"))
+                .ok()
+        });
         let mut control = Control::new(
             self.cfg,
+            self.namespace.clone(),
             self.cmd_tx,
             self.next_id,
             self.default_blend_ticks,

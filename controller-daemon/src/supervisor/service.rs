@@ -295,6 +295,8 @@ enum Handled {
 /// replies out. `R` is how a waiting request is answered later.
 pub struct Control<R> {
     cfg: ScenarioConfig,
+    /// The daemon's namespace (where `external` finds its law process).
+    ns: ipc_types::Namespace,
     cmd_tx: Sender<LoopCmd>,
     /// The next command id (the first ones went to scheduled swaps).
     next_id: u64,
@@ -316,6 +318,7 @@ pub struct Control<R> {
 impl<R> Control<R> {
     pub fn new(
         cfg: ScenarioConfig,
+        ns: ipc_types::Namespace,
         cmd_tx: Sender<LoopCmd>,
         next_id: u64,
         default_blend_ticks: u32,
@@ -324,6 +327,7 @@ impl<R> Control<R> {
         Self {
             law_params: cfg.law_params(law),
             cfg,
+            ns,
             cmd_tx,
             next_id,
             first_request_id: next_id,
@@ -555,7 +559,8 @@ impl<R> Control<R> {
                 .split_once('=')
                 .ok_or_else(|| Refusal::NotKeyValue(item.to_string()))?;
             let (k, v) = (k.trim(), v.trim());
-            if !defaults.contains_key(k) {
+            // `external` takes any key: the law process's own parameters
+            if !defaults.contains_key(k) && law != control_laws::external::NAME {
                 let known: Vec<&str> = defaults.keys().map(String::as_str).collect();
                 return Err(Refusal::NoSuchParameter {
                     law: law.to_string(),
@@ -574,8 +579,8 @@ impl<R> Control<R> {
                 })?;
             params.insert(k.to_string(), value["v"].clone());
         }
-        let mut built =
-            control_laws::build(law, &params, &self.cfg.law_context()).map_err(Refusal::Config)?;
+        let mut built = crate::external::build_law(&self.cfg, &self.ns, law, &params)
+            .map_err(Refusal::Config)?;
         if resume {
             let saved = self
                 .shelf
@@ -605,7 +610,7 @@ impl<R> Control<R> {
         };
         let params: toml::Table =
             toml::from_str(params).map_err(|e| fail(LoadError::Params(e.to_string())))?;
-        let mut built = control_laws::build(law, &params, &self.cfg.law_context())
+        let mut built = crate::external::build_law(&self.cfg, &self.ns, law, &params)
             .map_err(|e| fail(LoadError::Build(e)))?;
         built
             .read_state(numbers)
@@ -1054,7 +1059,17 @@ mod tests {
     fn control(capacity: usize) -> (Control<u32>, Receiver<LoopCmd>) {
         let cfg = ScenarioConfig::load(None).unwrap();
         let (tx, rx) = crossbeam_channel::bounded(capacity);
-        (Control::new(cfg, tx, 0, 0, "ct-nominal"), rx)
+        (
+            Control::new(
+                cfg,
+                ipc_types::Namespace::new("unit").unwrap(),
+                tx,
+                0,
+                0,
+                "ct-nominal",
+            ),
+            rx,
+        )
     }
 
     fn ask(
