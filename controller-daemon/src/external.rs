@@ -60,6 +60,12 @@ pub struct IoxLink {
 // count is ever touched from two threads.
 unsafe impl Send for IoxLink {}
 
+/// The tick of the configuration message and of its acknowledgement.
+const CONFIGURE_TICK: u64 = u64::MAX;
+/// How long a swap to `external` waits for the law process to take its
+/// configuration (off the control thread: the supervisor's).
+const CONFIGURE_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// Why `external` cannot be built now.
 fn refused(ns: &Namespace, reason: impl Into<String>) -> ConfigError {
     ConfigError::new("external", ns.as_str(), reason)
@@ -128,14 +134,61 @@ impl IoxLink {
         // in the middle of the swap's tick.
         input.refresh();
         let _ = output.receive();
-        Ok(Self {
+        let input_ev = topic_event(&node, ns, topic::EXTERNAL_INPUT, false).map_err(fail)?;
+        let output_ev = topic_event(&node, ns, topic::EXTERNAL_OUTPUT, true).map_err(fail)?;
+        let mut link = Self {
             input,
-            input_ev: topic_event(&node, ns, topic::EXTERNAL_INPUT, false).map_err(fail)?,
+            input_ev,
             output,
-            output_ev: topic_event(&node, ns, topic::EXTERNAL_OUTPUT, true).map_err(fail)?,
+            output_ev,
             _node: node,
             template,
-        })
+        };
+        link.configure(ns)?;
+        Ok(link)
+    }
+
+    /// Configures the law now, off the control thread, and waits (bounded)
+    /// for the process to say it took the configuration: its parameters are
+    /// parsed and its model built before the swap, a refused parameter
+    /// refuses the swap, and the first answer of the swap's tick finds every
+    /// connection made (measured: without this the swap's tick often went
+    /// to the fallback, its answer 300-1000 µs late).
+    fn configure(&mut self, ns: &Namespace) -> Result<(), ConfigError> {
+        let m = ExternalInput {
+            tick: CONFIGURE_TICK,
+            flags: EXTERNAL_CONFIGURE,
+            ..self.template
+        };
+        if !self.input.send(m) {
+            return Err(refused(ns, "cannot send the law process its configuration"));
+        }
+        let _ = self.input_ev.notifier.notify();
+        self.input.prepare();
+        let deadline = rt_timing::now_ns() + CONFIGURE_WAIT.as_nanos() as u64;
+        loop {
+            match self.take_answer(CONFIGURE_TICK) {
+                Some(Ok(_)) => return Ok(()),
+                Some(Err(_)) => {
+                    return Err(refused(
+                        ns,
+                        "the law process refused its configuration (its log says why)",
+                    ))
+                }
+                None if rt_timing::now_ns() >= deadline => {
+                    return Err(refused(
+                        ns,
+                        format!(
+                            "the law process did not take its configuration within {} ms",
+                            CONFIGURE_WAIT.as_millis()
+                        ),
+                    ))
+                }
+                None => {
+                    self.output_ev.wait_until(deadline);
+                }
+            }
+        }
     }
 
     /// The answer to `tick` if it is in the queue; older answers are dropped.

@@ -22,8 +22,12 @@ pub const NOMINAL_NUMBERS: usize = 14;
 /// Input flag: (re)configure and activate the law from this input before
 /// its update (the first tick after a swap, or after a `set`).
 pub const EXTERNAL_ACTIVATE: u32 = 1;
+/// Input flag: configure the law with these parameters and model, and do
+/// not answer: sent once when the daemon builds `external`, off the control
+/// thread, so that the swap's tick only activates (its tick is `u64::MAX`).
+pub const EXTERNAL_CONFIGURE: u32 = 2;
 /// Every input flag the law process may see.
-pub const EXTERNAL_FLAGS: u32 = EXTERNAL_ACTIVATE;
+pub const EXTERNAL_FLAGS: u32 = EXTERNAL_ACTIVATE | EXTERNAL_CONFIGURE;
 
 /// Output status: the law answered with `tau`.
 pub const EXTERNAL_OK: u32 = 0;

@@ -46,6 +46,9 @@ from .model import PaperArm
 
 # How often a blocking wait looks at the stop flag.
 _STOP_POLL_S = 0.05
+# How often the process looks for its daemon: once the daemon it served has
+# gone, the process ends, so that it does not hold the namespace's services.
+_DAEMON_POLL_S = 1.0
 
 
 class AlreadyServed(ArmError):
@@ -171,10 +174,33 @@ class LawServer:
         self._active = False
         self._failed = False
         self.stop = False
+        self.daemon_seen = False
+        self.daemon_gone = False
+        self._next_daemon_check = 0.0
+
+    def _look_for_daemon(self) -> None:
+        """Ends the serving once a daemon was there and is gone (its control
+        service no longer exists)."""
+        now = time.monotonic()
+        if now < self._next_daemon_check:
+            return
+        self._next_daemon_check = now + _DAEMON_POLL_S
+        try:
+            svc = cfg.open_control(self.node, self.namespace)
+            del svc
+            self.daemon_seen = True
+        except cfg.NoSystem:
+            if self.daemon_seen:
+                self.daemon_gone = True
+                self.stop = True
+        except ArmError:
+            pass
 
     def _configure(self, msg: Any) -> None:
-        text = bytes(msg.params[: msg.params_len])
-        params = tomllib.loads(text.decode("utf-8"))
+        text = bytes(msg.params[: msg.params_len]) + bytes(msg.nominal) + bytes(msg.kp) + bytes(msg.kv)
+        if text == self._configured_with:
+            return
+        params = tomllib.loads(bytes(msg.params[: msg.params_len]).decode("utf-8"))
         ctx = LawContext(
             model=PaperArm.from_numbers(list(msg.nominal)),
             kp=np.array(msg.kp),
@@ -220,6 +246,32 @@ class LawServer:
             return False
         msg = m.ExternalInput.from_buffer_copy(ctypes.string_at(sample.payload_ptr, ctypes.sizeof(m.ExternalInput)))
         del sample
+        if msg.flags & m.EXTERNAL_CONFIGURE:
+            # The daemon builds `external`: configure now and acknowledge
+            # (status LAW_ERROR refuses the swap); the swap's tick then only
+            # activates, and every connection is made.
+            ack = m.ExternalOutput(tick=msg.tick, status=m.EXTERNAL_OK)
+            try:
+                self._configured_with = None
+                self._configure(msg)
+                self._failed = False
+                # One dry run before the acknowledgement, its torque thrown
+                # away: the first answer that counts (the swap's tick) would
+                # otherwise pay for cold code and caches after an idle spell
+                # (measured: late in 3 of 6 swaps). The swap's tick
+                # activates the law again, from its own measurement.
+                x = LawInput(msg)
+                self.law.activate(x)
+                self.law.update(x)
+            except Exception:
+                print(f"run_law: {self.law.name} refused its configuration:", file=sys.stderr)
+                traceback.print_exc()
+                self._configured_with = None
+                ack.status = m.EXTERNAL_LAW_ERROR
+            self._active = False
+            self.publisher.send_copy(ack)
+            self.notifier.notify()
+            return True
         self.publisher.send_copy(self._answer(msg))
         self.notifier.notify()
         self.stats.answered += 1
@@ -229,6 +281,7 @@ class LawServer:
         end = None if duration is None else time.monotonic() + duration
         timeout = cfg.iox2.Duration.from_secs_f64(_STOP_POLL_S)
         while not self.stop and (end is None or time.monotonic() < end):
+            self._look_for_daemon()
             if self.spin:
                 # the whole core, on purpose (bench: --wait spin)
                 self.serve_one()
@@ -282,8 +335,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     )
     server.run(a.duration)
     s = server.stats.as_dict()
+    why = f"the daemon of namespace {a.namespace} has stopped" if server.daemon_gone else "stopped"
     print(
-        f"run_law: stopped: {s['answered']} ticks answered, {s['activations']} activations, {s['errors']} errors",
+        f"run_law: {why}: {s['answered']} ticks answered, {s['activations']} activations, {s['errors']} errors",
         flush=True,
     )
     if a.stats_json:
