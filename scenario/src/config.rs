@@ -846,6 +846,24 @@ mod tests {
         );
     }
 
+    /// The fallback stands in when a law does not answer in time, so it must
+    /// be computed in the daemon: `external` is refused as the fallback.
+    #[test]
+    fn an_external_fallback_is_refused_naming_the_key() {
+        let text = CANONICAL_TOML.replace("fallback = \"pd\"", "fallback = \"external\"");
+        assert_ne!(
+            text, CANONICAL_TOML,
+            "the canonical scenario names its fallback"
+        );
+        let e = ScenarioConfig::parse("x.toml", &text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("safety.fallback") && e.contains("computed in the daemon"),
+            "{e}"
+        );
+    }
+
     #[test]
     fn missing_file_is_named() {
         let e = ScenarioConfig::load(Some(Path::new("/nonexistent/x.toml"))).unwrap_err();
