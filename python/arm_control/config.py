@@ -295,19 +295,27 @@ def _open(build, namespace: str, topic: str, wait: float):
             raise OpenError(err, reason) from None
 
 
-def open_pubsub(node: "iox2.Node", namespace: str, topic: str, wait: float = 0.0):
-    """Opens the pub-sub service ``arm/<namespace>/<topic>`` (a key of PUBSUB)."""
+def _open_or_create(builder, create: bool):
+    return builder.open_or_create() if create else builder.open()
+
+
+def open_pubsub(node: "iox2.Node", namespace: str, topic: str, wait: float = 0.0, create: bool = False):
+    """Opens the pub-sub service ``arm/<namespace>/<topic>`` (a key of PUBSUB).
+    ``create``: or creates it, with the Rust builder's settings (only the
+    external law's topics, which a law process may be first to need)."""
     q = PUBSUB[topic]
     return _open(
-        lambda n: node.service_builder(n)
-        .publish_subscribe(q.payload)
-        .subscriber_max_buffer_size(q.buffer)
-        .history_size(q.history)
-        .enable_safe_overflow(True)
-        .max_publishers(q.max_publishers)
-        .max_subscribers(q.max_subscribers)
-        .max_nodes(_MAX_NODES)
-        .open(),
+        lambda n: _open_or_create(
+            node.service_builder(n)
+            .publish_subscribe(q.payload)
+            .subscriber_max_buffer_size(q.buffer)
+            .history_size(q.history)
+            .enable_safe_overflow(True)
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .max_nodes(_MAX_NODES),
+            create,
+        ),
         namespace,
         topic,
         wait,
@@ -331,16 +339,19 @@ def open_reqres(node: "iox2.Node", namespace: str, topic: str, wait: float = 0.0
     )
 
 
-def open_event(node: "iox2.Node", namespace: str, topic: str, wait: float = 0.0):
-    """Opens the event service paired with a data topic, ``arm/<ns>/<topic>/ev``
-    (publishers notify it after sending; services.rs ``topic_event``)."""
+def open_event(node: "iox2.Node", namespace: str, topic: str, wait: float = 0.0, create: bool = False):
+    """Opens (``create``: or creates) the event service paired with a data
+    topic, ``arm/<ns>/<topic>/ev`` (publishers notify it after sending;
+    services.rs ``topic_event``)."""
     return _open(
-        lambda n: node.service_builder(n)
-        .event()
-        .max_notifiers(_EVENT_NOTIFIERS)
-        .max_listeners(_EVENT_LISTENERS)
-        .max_nodes(_MAX_NODES)
-        .open(),
+        lambda n: _open_or_create(
+            node.service_builder(n)
+            .event()
+            .max_notifiers(_EVENT_NOTIFIERS)
+            .max_listeners(_EVENT_LISTENERS)
+            .max_nodes(_MAX_NODES),
+            create,
+        ),
         namespace,
         f"{topic}/ev",
         wait,

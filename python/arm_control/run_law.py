@@ -81,46 +81,6 @@ def load_law(path: str, class_name: Optional[str] = None) -> Law:
     return found[0]()
 
 
-def _pubsub(node, namespace: str, topic: str):
-    """Opens, or creates with the daemon's own settings (ipc_types::services,
-    ``cfg.PUBSUB``), one of the external law's topics: whichever of the daemon
-    and this process comes first creates it, with the same settings, so a
-    law process can be up before a daemon that starts with it
-    (``--controller external``)."""
-    q = cfg.PUBSUB[topic]
-    name = cfg.service_name(namespace, topic)
-    try:
-        return (
-            node.service_builder(cfg.iox2.ServiceName.new(name))
-            .publish_subscribe(q.payload)
-            .subscriber_max_buffer_size(q.buffer)
-            .history_size(q.history)
-            .enable_safe_overflow(True)
-            .max_publishers(q.max_publishers)
-            .max_subscribers(q.max_subscribers)
-            .max_nodes(cfg._MAX_NODES)
-            .open_or_create()
-        )
-    except Exception as e:
-        raise ArmError(cfg._explain(cfg._reason(e), namespace, name, topic)) from None
-
-
-def _event(node, namespace: str, topic: str):
-    """The event paired with ``topic`` (services.rs ``topic_event``), opened or created."""
-    name = cfg.service_name(namespace, f"{topic}/ev")
-    try:
-        return (
-            node.service_builder(cfg.iox2.ServiceName.new(name))
-            .event()
-            .max_notifiers(cfg._EVENT_NOTIFIERS)
-            .max_listeners(cfg._EVENT_LISTENERS)
-            .max_nodes(cfg._MAX_NODES)
-            .open_or_create()
-        )
-    except Exception as e:
-        raise ArmError(cfg._explain(cfg._reason(e), namespace, name, f"{topic}/ev")) from None
-
-
 class Stats:
     """What the process did, for its exit line and ``--stats-json``."""
 
@@ -153,8 +113,11 @@ class LawServer:
         self.namespace = cfg.check_namespace(namespace)
         self.spin = spin
         self.node = cfg.create_node("arm-control-law")
-        inp = _pubsub(self.node, namespace, cfg.EXTERNAL_INPUT)
-        out = _pubsub(self.node, namespace, cfg.EXTERNAL_OUTPUT)
+        # Opened or created with the daemon's own settings: whichever of the
+        # daemon and this process comes first creates them, so a law process
+        # can be up before a daemon that starts with it.
+        inp = cfg.open_pubsub(self.node, namespace, cfg.EXTERNAL_INPUT, create=True)
+        out = cfg.open_pubsub(self.node, namespace, cfg.EXTERNAL_OUTPUT, create=True)
         # The claim first: the answer topic admits one publisher.
         try:
             self.publisher = out.publisher_builder().create()
@@ -167,8 +130,10 @@ class LawServer:
         self.subscriber = inp.subscriber_builder().buffer_size(1).create()
         self.listener = None
         if not spin:
-            self.listener = _event(self.node, namespace, cfg.EXTERNAL_INPUT).listener_builder().create()
-        self.notifier = _event(self.node, namespace, cfg.EXTERNAL_OUTPUT).notifier_builder().create()
+            ev = cfg.open_event(self.node, namespace, cfg.EXTERNAL_INPUT, create=True)
+            self.listener = ev.listener_builder().create()
+        ev = cfg.open_event(self.node, namespace, cfg.EXTERNAL_OUTPUT, create=True)
+        self.notifier = ev.notifier_builder().create()
         self.stats = Stats()
         self._configured_with: Optional[bytes] = None
         self._active = False
