@@ -20,6 +20,7 @@ It serves until SIGINT/SIGTERM (or ``--duration``) and then leaves cleanly.
 from __future__ import annotations
 
 import argparse
+import collections
 import ctypes
 import importlib.util
 import inspect
@@ -29,7 +30,7 @@ import sys
 import time
 import traceback
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Type
+from typing import Any, Deque, Dict, List, Optional, Type
 
 try:  # Python 3.11+
     import tomllib
@@ -46,6 +47,8 @@ from .model import PaperArm
 
 # How often a blocking wait looks at the stop flag.
 _STOP_POLL_S = 0.05
+# Update times kept for --stats-json (the newest; 10 min at 1 kHz).
+_UPDATE_SAMPLES = 600_000
 # How often the process looks for its daemon: once the daemon it served has
 # gone, the process ends, so that it does not hold the namespace's services.
 _DAEMON_POLL_S = 1.0
@@ -88,7 +91,9 @@ class Stats:
         self.answered = 0
         self.activations = 0
         self.errors = 0
-        self.update_ns: List[int] = []
+        # the newest updates only: a law process serves for hours, and one
+        # number per tick would grow without bound
+        self.update_ns: Deque[int] = collections.deque(maxlen=_UPDATE_SAMPLES)
 
     def as_dict(self) -> Dict[str, Any]:
         u = sorted(self.update_ns)
