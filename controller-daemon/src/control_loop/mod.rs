@@ -423,6 +423,11 @@ pub fn run(
     if mode == Mode::Realtime {
         ports.open_torque()?;
     }
+    // Everything of ours exists now: the supervisor may answer requests. The
+    // channel is empty here; a supervisor gone is seen at the first report.
+    let _ = setup
+        .tx
+        .send_timeout(Report::LoopUp, std::time::Duration::from_secs(1));
     let mut d = Daemon::new(cfg, ticks, ports, host, setup);
     let res = match (mode, cli.trigger) {
         (Mode::Lockstep, _) => d.lockstep(&pacing),

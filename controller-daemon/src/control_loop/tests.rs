@@ -313,7 +313,7 @@ impl Rig {
                     from,
                     to,
                 } => takeovers.push((tick, input, from, to)),
-                Report::Done => {}
+                Report::LoopUp | Report::Done => {}
             }
         }
         drop(self.cmd_tx);

@@ -117,6 +117,9 @@ impl Supervisor {
         let mut series = self.series.map(series::Series::new);
         let mut last_stats = Instant::now();
         let started = Instant::now();
+        // Requests wait (in the service's buffer, within their clients'
+        // timeouts) until the loop is up: see `Report::LoopUp`.
+        let mut loop_up = false;
         loop {
             if self
                 .test_wedge_after
@@ -154,6 +157,7 @@ impl Supervisor {
                         }
                         live.record(&r);
                     }
+                    Ok(Report::LoopUp) => loop_up = true,
                     Ok(Report::Done) | Err(TryRecvError::Disconnected) => {
                         st.final_safe_state = live.safe.map(|c| c.as_str());
                         for (req, reply) in control.stopping(live.tick) {
@@ -182,7 +186,9 @@ impl Supervisor {
                 window.reset();
                 last_stats = Instant::now();
             }
-            server.serve(&mut control, &live, &mut st);
+            if loop_up {
+                server.serve(&mut control, &live, &mut st);
+            }
             if let Some(t) = event_topic.as_mut() {
                 t.publish(&mut control.events);
             }

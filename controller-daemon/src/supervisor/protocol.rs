@@ -84,6 +84,11 @@ pub enum Report {
         from: u128,
         to: u128,
     },
+    /// The loop's node and ports exist. Requests are served from here on, so
+    /// an answer to `status` means the whole daemon is up: nothing of it is
+    /// still being created (a SIGKILL in the middle of iceoryx2 creating a
+    /// service leaves a segment no cleanup finds).
+    LoopUp,
     Done,
 }
 

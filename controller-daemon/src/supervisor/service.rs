@@ -653,7 +653,7 @@ impl<R> Control<R> {
     /// with its reply. Laws that come back end here, off the control thread.
     pub fn on_report(&mut self, r: Report, live: &mut Live, st: &mut Stats) -> Option<(R, Reply)> {
         match r {
-            Report::Tick(_) | Report::Done => None,
+            Report::Tick(_) | Report::LoopUp | Report::Done => None,
             Report::Event(Event::Returned { old, mut buf }) => {
                 // Its learned state stays on the shelf for a `--resume`.
                 let n = old.write_state(&mut buf[..]);
