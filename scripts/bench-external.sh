@@ -44,6 +44,15 @@ one() { # one MODE SECONDS
   "$py" -m arm_control.bench_external --namespace "$ns" --seconds "$secs" --label "$mode" \
     --json "$out/rows-$mode.json"
   wait "$sys" || { echo "bench-external.sh: the system failed: $out/system-$mode.log" >&2; exit 1; }
+  # the swaps' torque steps, from the daemon's summary
+  "$py" - "$out/system-$mode.json" <<'PY'
+import json, sys
+sw = json.load(open(sys.argv[1]))["swaps"]
+for to in ("external", "ct-nominal"):
+    st = [max(w["torque_step"]) for w in sw if w["to"] == to and w["from"] != to]
+    if st:
+        print(f"swaps to {to}: {len(st)}, largest torque step {max(st):.3f} N·m, median {sorted(st)[len(st) // 2]:.3f}")
+PY
   kill -TERM "$law" 2>/dev/null || true; wait "$law" || true
 }
 echo "== law process waits blocking on its input's event (${seconds} s) =="

@@ -303,3 +303,94 @@ fn a_second_law_process_is_refused_and_external_needs_one() {
         .unwrap()
         .is_empty());
 }
+
+/// Swaps into and out of the Python computed torque, from and to the same
+/// law in Rust (`ct-nominal`), mid-run: every swap is bumpless. A law
+/// process's first answers after a swap can be late (it wakes from idle);
+/// the law the swap replaces stands in until the first answer, and the swap
+/// takes effect there, so its step is between two computations of one law.
+/// (With the fallback, `pd`, standing in on the swap's tick, 3 of 8 such
+/// swaps had steps of 20-22 N·m.) A swap out right after a tick the fallback
+/// stood in for is a step from `pd`: those are left out.
+#[test]
+fn swaps_into_and_out_of_the_python_ct_are_bumpless() {
+    let mut sys = Run::new("extbump", "realtime", 0.0, "ct-nominal").start();
+    let ns = sys.ns.clone();
+    wait_for_daemon(&ns, T);
+    let dir = Scratch::new("extbump-law");
+    let mut law = law_process(&ns, &example("ct.py"), &dir, "ct");
+    let rec = Recorder::start(&ns);
+    let pause = |ms| std::thread::sleep(Duration::from_millis(ms));
+    let swap = |to: &str| {
+        let (code, out, err) = armctl(&["swap", to, "--namespace", &ns]);
+        assert_eq!(code, 0, "swap {to}: {out} {err}");
+    };
+    wait_for("the loop runs", T, || {
+        status(&ns)["tick"].as_u64().unwrap_or(0) > 500
+    });
+    let rounds = 4;
+    for _ in 0..rounds {
+        swap("external");
+        pause(400);
+        swap("ct-nominal");
+        // long enough for the law process to go cold (the bench's 5 s
+        // segments made its first answer late in 3 of 8 swaps in)
+        pause(2000);
+    }
+    for p in [&sys.traj, &sys.ctrl, &sys.plant] {
+        p.signal(libc::SIGTERM);
+    }
+    sys.finish(T);
+    let (_, tele) = rec.finish();
+    stop_ok(&mut law, Duration::from_secs(10));
+    let s = sys.controller_summary();
+    let swaps = s["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 2 * rounds, "{s}");
+    // A loaded machine may leave the law process unanswered for
+    // `overrun_limit` ticks in a row: the fallback (`pd`) takes over, with
+    // an alarm, and the swap after it is one from `pd`, not checked.
+    let alarms = s["alarms"].as_array().unwrap().len();
+    let flags_at = |tick: u64| tele.iter().find(|t| t.tick == tick).map(|t| t.flags);
+    let mut checked = (0, 0);
+    for w in swaps {
+        let (tick, from, to) = (w["tick"].as_u64().unwrap(), &w["from"], &w["to"]);
+        let step = w["torque_step"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .fold(0.0, f64::max);
+        let stood_in_before = flags_at(tick - 1).is_none_or(|f| f & TELEMETRY_STAND_IN != 0);
+        match (from.as_str().unwrap(), to.as_str().unwrap()) {
+            ("ct-nominal", "external") => checked.0 += 1,
+            ("external", "ct-nominal") if !stood_in_before => checked.1 += 1,
+            ("external", "ct-nominal") => continue,
+            ("pd", _) if alarms > 0 => continue,
+            other => panic!("a swap {other:?}: {s}"),
+        }
+        eprintln!("swap at {tick}: {from} -> {to}, step {step:.3} N·m");
+        assert!(
+            step < 1.0,
+            "swap at {tick} {from} -> {to}: step {step} N·m: {s}"
+        );
+    }
+    assert!(
+        checked.0 + alarms >= rounds,
+        "swaps in checked: {checked:?}: {s}"
+    );
+    // the ticks the law process missed before its first answer were
+    // answered by the law it replaced
+    let mut missed = 0;
+    for w in swaps.iter().filter(|w| w["to"] == "external") {
+        let mut k = w["tick"].as_u64().unwrap() - 1;
+        while let Some(t) = tele.iter().find(|t| t.tick == k) {
+            if t.flags & TELEMETRY_STAND_IN == 0 {
+                break;
+            }
+            assert_eq!(t.controller.as_str(), "ct-nominal", "tick {k}");
+            missed += 1;
+            k -= 1;
+        }
+    }
+    eprintln!("{missed} ticks before first answers, answered by ct-nominal");
+}

@@ -219,12 +219,13 @@ pub fn summary(s: &Value) -> String {
         f("rejected_messages"),
         f("dropped_records")
     );
-    // An external law the fallback had to stand in for says so.
+    // An external law another law had to stand in for says so.
     let stood_in = s.get("stand_in_ticks").and_then(Value::as_u64).unwrap_or(0);
     if stood_in > 0 {
         let _ = writeln!(
             o,
-            "FALLBACK STOOD IN for {stood_in} ticks the external law did not answer in time (overruns {})",
+            "STOOD IN for {stood_in} ticks the external law did not answer in time \
+             (the law a swap replaced until the first answer, else the fallback; overruns {})",
             f("overruns")
         );
     }

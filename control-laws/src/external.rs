@@ -108,7 +108,7 @@ impl<L: ExternalLink> External<L> {
 
 pub const SPEC: LawSpec = LawSpec {
     name: NAME,
-    summary: "a law computed by another process (python -m arm_control.run_law), answering within budget_us; a missing answer is an overrun and the fallback stands in",
+    summary: "a law computed by another process (python -m arm_control.run_law), answering within budget_us; a missing answer is an overrun, and the law a swap replaced (until the first answer) or else the fallback stands in",
     param_docs: &[(
         "budget_us",
         "wait for the law process's answer, µs (other keys go to the law process)",

@@ -6,8 +6,11 @@ segment it reads every tick's telemetry.
 
 Per law: the tick's compute time as the daemon measures it (for
 ``external`` the whole round trip daemon → Python → daemon), the deadline
-misses and, for ``external``, the ticks the fallback stood in for. The
+misses and, for ``external``, the ticks another law stood in for. The
 median over segment pairs of external's p50 over Rust's p50 is the ratio.
+Per swap into ``external``: the ticks the Rust law stood in for before the
+law process's first answer (the swap takes effect there) and the swap's
+torque step (from the daemon's summary, ``swaps``).
 
     python -m arm_control.bench_external --namespace NS --seconds 60 --rust ct-nominal
 """
@@ -40,13 +43,19 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="PATH", help="write the rows here")
     a = ap.parse_args(argv)
     segs: Dict[str, List[dict]] = {"external": [], a.rust: []}
+    swaps_in: List[dict] = []
     with ArmClient(a.namespace, timeout=5.0) as arm:
         tele = arm.telemetry(buffer=4096)
         n = max(2, int(round(a.seconds / a.segment)))
         for i in range(n):
             law = "external" if i % 2 == 0 else a.rust
-            arm.swap(law)
-            tele.drain()
+            ans = arm.swap(law)
+            # up to the swap's reply: the last segment's tail, then the ticks
+            # before the law's first answer (the old law stands in for those)
+            pre = tele.drain()
+            if law == "external":
+                before = sum(1 for r in pre if r.flags & m.TELEMETRY_STAND_IN and str(r.controller) == a.rust)
+                swaps_in.append({"tick": ans.tick, "old_law_stood_in": before})
             # half a second to settle after the swap, then the segment
             time.sleep(0.5)
             tele.drain()
@@ -80,13 +89,16 @@ def main(argv=None) -> int:
     pairs = list(zip(segs["external"], segs[a.rust]))
     ratio = statistics.median(e["p50"] / max(r["p50"], 1) for e, r in pairs)
     out = {"python": sys.version.split()[0], "rows": rows, "external_over_rust_p50_median": ratio,
-           "alarms": status.get("alarms", [])}
+           "alarms": status.get("alarms", []), "swaps_in": swaps_in}
     print(f"{'row':<22} {'ticks':>7} {'p50 µs':>9} {'p99 µs':>9} {'max µs':>9} {'misses':>7} {'miss %':>7} {'stand-ins':>9}")
     for r in rows:
         print(f"{r['row']:<22} {r['ticks']:>7} {r['compute_p50_us']:>9.1f} {r['compute_p99_us']:>9.1f} "
               f"{r['compute_max_us']:>9.1f} {r['deadline_misses']:>7} {100 * r['miss_rate']:>7.3f} {r['stand_in_ticks']:>9}")
     print(f"external / {a.rust} compute p50, median over {len(pairs)} interleaved pairs: {ratio:.0f}x; "
           f"Python {out['python']}; alarms: {len(out['alarms'])}")
+    late = [s["old_law_stood_in"] for s in swaps_in if s["old_law_stood_in"]]
+    print(f"swaps into external: {len(swaps_in)}; the law process missed its first tick(s) in {len(late)} "
+          f"({sum(late)} ticks, {a.rust} stood in); the steps are in the daemon's summary (swaps)")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(out, f, indent=2)

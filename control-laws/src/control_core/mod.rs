@@ -146,8 +146,12 @@ pub struct CoreCounters {
     pub stand_ins: u64,
 }
 
-/// A law being blended out: (law, elapsed ticks, total ticks), and the state
-/// buffer that goes back with it.
+/// The law a swap replaced, kept until the new law has taken over: for a
+/// blend of `n` ticks, mixed out over them; with `n` = 0, until the new law's
+/// first answer (a law that gives no answer in time, `external`, may miss
+/// the swap's tick: the old law, which ran the tick before, stands in, and
+/// the swap takes effect at the first answer). The state buffer goes back
+/// with it.
 struct Blend<'l> {
     old: LawBox<'l>,
     k: u32,
@@ -163,7 +167,14 @@ pub struct ControlCore<'l, C: Clock = MonotonicClock> {
     /// The fallback answered the last tick in place of the active law (it
     /// was activated then, and keeps its state while it stands in).
     standing_in: bool,
+    /// Who answered this tick in place of the active law (the old law of a
+    /// swap not yet taken over, or the fallback).
+    stood_in_by: &'static str,
     blend: Option<Blend<'l>>,
+    /// A swap waiting for its law's first answer: (request id, old law's
+    /// name, tick it was made). Its `SwapDone` (and its torque step) comes
+    /// with that answer.
+    swap_waiting: Option<(u64, &'static str, u64)>,
     guard: Guard,
     setpoints: SetpointRing,
     /// Newest good joint state, and the (seq, epoch) of the one last used.
@@ -196,7 +207,9 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             active: false,
             fallback,
             standing_in: false,
+            stood_in_by: "",
             blend: None,
+            swap_waiting: None,
             guard: Guard::new(&cfg.safety, &cfg.ctx),
             setpoints: SetpointRing::new(),
             state: None,
@@ -416,10 +429,13 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             self.enter_safe_state(cause, tick, &input);
         }
         let t0 = self.clock.now_ns();
-        let swapped = self.run_command(tick, &mut input);
+        if let Some((id, from)) = self.run_command(tick, &mut input) {
+            self.swap_waiting = Some((id, from, tick));
+        }
         let raw = if self.guard.latched.is_some() {
             // a later stand-in starts afresh from its own tick's measurement
             self.standing_in = false;
+            self.end_handover();
             self.guard.hold.update(&input).unwrap_or_default()
         } else {
             self.run_law(tick, &input, t0, &mut flags)
@@ -434,15 +450,19 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         let e = input.e();
         let step = self.prev_tau.map(|p| (tau - p).abs()).unwrap_or_default();
         self.prev_tau = Some(tau);
-        if let Some((id, from)) = swapped {
-            flags.swap = true;
-            self.outbox.push(Event::SwapDone {
-                id,
-                tick,
-                from,
-                to: self.law.name(),
-                torque_step: step.into(),
-            });
+        // The swap takes effect on the tick its law first commands (the
+        // swap's own tick, unless the old law stood in for it).
+        if self.handover_open().is_none() {
+            if let Some((id, from, _)) = self.swap_waiting.take() {
+                flags.swap = true;
+                self.outbox.push(Event::SwapDone {
+                    id,
+                    tick,
+                    from,
+                    to: self.law.name(),
+                    torque_step: step.into(),
+                });
+            }
         }
         self.unrecorded = Some((tick, e, tau));
         Some(TickOutput {
@@ -455,9 +475,10 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             safe_state: self.guard.latched,
             compute_ns: t1.saturating_sub(t0),
             torque_step: if flags.swap { step } else { Vector2::zeros() },
-            law: match (&self.fallback, flags.stand_in) {
-                (Some(fb), true) => fb.name(),
-                _ => self.law.name(),
+            law: if flags.stand_in {
+                self.stood_in_by
+            } else {
+                self.law.name()
             },
         })
     }
@@ -483,6 +504,10 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         if overran {
             self.counters.overruns += 1;
         }
+        if !no_answer || self.guard.overruns >= self.guard.cfg.overrun_limit {
+            // the new law answered, or failed: the old one has no more to do
+            self.end_handover();
+        }
         let fault = match out {
             Ok(Ok(_)) | Ok(Err(LawError::NoAnswer))
                 if self.guard.overruns >= self.guard.cfg.overrun_limit =>
@@ -507,6 +532,23 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         self.guard.overruns = 0;
         if let Some(th) = self.law.theta_hat() {
             self.faulted_theta = Some(th);
+        }
+        if let Some((id, from, made)) = self.swap_waiting {
+            if made < tick {
+                // The new law fails before its first answer (the old one
+                // stood in until now): its swap is reported first, with no
+                // step of its own (it never commanded), then the fault. A law
+                // that fails on the swap's own tick is reported as before:
+                // the fault, then the swap with the fallback's step.
+                self.swap_waiting = None;
+                self.outbox.push(Event::SwapDone {
+                    id,
+                    tick,
+                    from,
+                    to: self.law.name(),
+                    torque_step: [0.0; 2],
+                });
+            }
         }
         match self.fallback.take() {
             Some(mut fb) => {
@@ -548,9 +590,31 @@ impl<'l, C: Clock> ControlCore<'l, C> {
     /// tick's measurement on the first tick it stands in (bumpless, as at a
     /// swap) and keeps its state over a run of such ticks. `None`: there is
     /// no fallback, or it failed too.
+    ///
+    /// While the law a swap replaced is still at hand (the swap waits for its
+    /// law's first answer, or blends), it stands in instead: it ran the tick
+    /// before, so nothing needs seeding.
     #[inline]
     fn stand_in(&mut self, input: &ControlInput) -> Option<Vector2<f64>> {
+        if let Some(old) = self.blend.as_mut().map(|b| &mut b.old) {
+            let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| old.update(input)));
+            if let Ok(Ok(t)) = out {
+                if t.iter().all(|x| x.is_finite()) {
+                    self.stood_in_by = old.name();
+                    self.counters.stand_ins += 1;
+                    return Some(t);
+                }
+            }
+            // it fails too: it leaves, and the fallback stands in
+            if let Some(b) = self.blend.take() {
+                self.outbox.push(Event::Returned {
+                    old: b.old,
+                    buf: b.buf,
+                });
+            }
+        }
         let fb = self.fallback.as_mut()?;
+        self.stood_in_by = fb.name();
         if !self.standing_in {
             fb.activate(input);
             self.standing_in = true;
@@ -561,6 +625,26 @@ impl<'l, C: Clock> ControlCore<'l, C> {
                 Some(t)
             }
             _ => None,
+        }
+    }
+
+    /// The old law of a swap whose law has not answered yet.
+    #[inline]
+    fn handover_open(&mut self) -> Option<&mut LawBox<'l>> {
+        self.blend.as_mut().filter(|b| b.n == 0).map(|b| &mut b.old)
+    }
+
+    /// The new law answered (or failed, or the hold took over): the old law
+    /// of an immediate swap goes back to the manager.
+    #[inline]
+    fn end_handover(&mut self) {
+        if self.handover_open().is_some() {
+            if let Some(b) = self.blend.take() {
+                self.outbox.push(Event::Returned {
+                    old: b.old,
+                    buf: b.buf,
+                });
+            }
         }
     }
 
@@ -649,16 +733,14 @@ impl<'l, C: Clock> ControlCore<'l, C> {
                 self.standing_in = false;
                 let old = core::mem::replace(&mut self.law, law);
                 let from = old.name();
-                if blend_ticks > 0 {
-                    self.blend = Some(Blend {
-                        old,
-                        k: 0,
-                        n: blend_ticks,
-                        buf,
-                    });
-                } else {
-                    self.outbox.push(Event::Returned { old, buf });
-                }
+                // Kept until the new law takes over ([`Blend`]); with no
+                // blend, that is this tick for every law that answers.
+                self.blend = Some(Blend {
+                    old,
+                    k: 0,
+                    n: blend_ticks,
+                    buf,
+                });
                 Some((id, from))
             }
         }

@@ -1198,3 +1198,140 @@ fn with_no_fallback_a_missing_answer_holds() {
         }
     )));
 }
+
+/// The law a swap brings in misses its first ticks (a law process slow to
+/// wake): the old law, which ran the tick before, stands in until the first
+/// answer, the swap takes effect there, and its step is that tick's.
+#[test]
+fn a_swapped_in_law_that_misses_its_first_ticks_has_the_old_law_stand_in_until_it_answers() {
+    let old = Fake::new("a", [3.0, 3.0]);
+    let old_updates = old.updates.clone();
+    let fb = Fake::new("fb", [7.0, 7.0]);
+    let fb_activations = fb.activations.clone();
+    let (mut c, _) = core(old, Some(fb));
+    good_tick(&mut c, 0);
+    let silent = Patchy {
+        silent: vec![true, true, false],
+        k: 0,
+    };
+    c.submit(Command::Swap(Box::new(SwapCmd {
+        id: 9,
+        law: Box::new(silent),
+        at_tick: None,
+        transfer: false,
+        blend_ticks: 0,
+        buf: state_buf(),
+    })))
+    .ok()
+    .unwrap();
+    let outs: Vec<TickOutput> = (1..5).map(|k| good_tick(&mut c, k)).collect();
+    let seen: Vec<(f64, &str, bool, bool)> = outs
+        .iter()
+        .map(|o| (o.tau[0], o.law, o.flags.stand_in, o.flags.swap))
+        .collect();
+    assert_eq!(
+        seen,
+        [
+            (3.0, "a", true, false),
+            (3.0, "a", true, false),
+            (1.0, "external", false, true),
+            (1.0, "external", false, false)
+        ],
+        "the old law's torque until the first answer"
+    );
+    assert_eq!(outs[2].torque_step, Vector2::new(2.0, 2.0));
+    assert_eq!(
+        old_updates.load(Ordering::SeqCst),
+        3,
+        "tick 0 and two stand-ins"
+    );
+    assert_eq!(
+        fb_activations.load(Ordering::SeqCst),
+        0,
+        "the fallback is not needed"
+    );
+    assert_eq!((c.counters().overruns, c.counters().stand_ins), (2, 2));
+    let ev = events(&mut c);
+    let names: Vec<String> = ev
+        .iter()
+        .map(|e| match e {
+            Event::SwapDone {
+                id,
+                tick,
+                from,
+                to,
+                torque_step,
+            } => format!("swap {id} at {tick}: {from} -> {to}, step {torque_step:?}"),
+            Event::Returned { old, .. } => format!("returned {}", old.name()),
+            _ => "other".into(),
+        })
+        .collect();
+    assert_eq!(
+        names,
+        ["returned a", "swap 9 at 3: a -> external, step [2.0, 2.0]"]
+    );
+}
+
+/// A swapped-in law that never answers: the old law stands in up to the
+/// overrun limit; then the swap is reported (no step of its own: it never
+/// commanded), the alarm names it, and the fallback takes over.
+#[test]
+fn a_swapped_in_law_that_never_answers_is_reported_swapped_then_replaced_by_the_fallback() {
+    let limit = SafetyCfg::default().overrun_limit as u64;
+    let (mut c, _) = core(
+        Fake::new("a", [3.0, 3.0]),
+        Some(Fake::new("fb", [7.0, 7.0])),
+    );
+    good_tick(&mut c, 0);
+    c.submit(Command::Swap(Box::new(SwapCmd {
+        id: 9,
+        law: Box::new(Patchy {
+            silent: vec![true; 100],
+            k: 0,
+        }),
+        at_tick: None,
+        transfer: false,
+        blend_ticks: 0,
+        buf: state_buf(),
+    })))
+    .ok()
+    .unwrap();
+    for k in 1..limit {
+        let o = good_tick(&mut c, k);
+        assert_eq!(
+            (o.tau[0], o.law, o.flags.stand_in),
+            (3.0, "a", true),
+            "tick {k}"
+        );
+    }
+    let o = good_tick(&mut c, limit);
+    assert_eq!((o.tau[0], o.law, o.flags.stand_in), (7.0, "fb", false));
+    let ev = events(&mut c);
+    let order: Vec<String> = ev
+        .iter()
+        .map(|e| match e {
+            Event::SwapDone {
+                tick,
+                to,
+                torque_step,
+                ..
+            } => format!("swap at {tick} to {to}, step {torque_step:?}"),
+            Event::Returned { old, .. } => format!("returned {}", old.name()),
+            Event::Faulted {
+                tick,
+                law,
+                fallback,
+                ..
+            } => format!("fault at {tick}: {} -> {fallback}", law.name()),
+            _ => "other".into(),
+        })
+        .collect();
+    assert_eq!(
+        order,
+        [
+            "returned a".to_string(),
+            format!("swap at {limit} to external, step [0.0, 0.0]"),
+            format!("fault at {limit}: external -> fb"),
+        ]
+    );
+}
