@@ -167,7 +167,7 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
         Some(p) => scenario::commands::CommandsFile::load(p)?.commands,
         None => Vec::new(),
     };
-    let scheduled = schedule::build(
+    let (scheduled, scheduled_params) = schedule::build(
         &cfg,
         &namespace,
         &law_name,
@@ -208,6 +208,7 @@ fn run(cli: &Cli) -> anyhow::Result<ControllerSummary> {
             .test_supervisor_wedge_after_s
             .map(Duration::from_secs_f64),
         next_id,
+        scheduled_params,
         law: law_name.clone(),
         ready: ready_tx,
     };

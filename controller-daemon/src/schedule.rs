@@ -96,7 +96,9 @@ fn apply_overrides(
 }
 
 /// The commands of `swap_at` and `commands`, built, with ids from 0, in the
-/// order the loop takes them. Without `commands`, `--swap-at` keeps its
+/// order the loop takes them, and per id the parameters a swap's law was
+/// built with (`None` for a reset): the supervisor takes them as the running
+/// law's when that swap lands, as it does a request's. Without `commands`, `--swap-at` keeps its
 /// order on the command line (as it always had); with them, both are merged
 /// by tick (`--swap-at` first on a tie).
 pub fn build(
@@ -106,7 +108,7 @@ pub fn build(
     default_blend: u32,
     swap_at: &[String],
     commands: &[ScheduledCommand],
-) -> anyhow::Result<Vec<LoopCmd>> {
+) -> anyhow::Result<(Vec<LoopCmd>, Vec<Option<toml::Table>>)> {
     let mut items = Vec::with_capacity(swap_at.len() + commands.len());
     for s in swap_at {
         let (tick, _, _) = parse_swap_at(cfg, s)?;
@@ -122,6 +124,7 @@ pub fn build(
         params: cfg.law_params(start_law),
     };
     let mut out = Vec::with_capacity(items.len());
+    let mut built_with = Vec::with_capacity(items.len());
     for (id, item) in items.iter().enumerate() {
         let id = id as u64;
         let cmd = match item {
@@ -193,9 +196,10 @@ pub fn build(
                 }
             }
         };
+        built_with.push(matches!(cmd, LoopCmd::Swap(_)).then(|| running.params.clone()));
         out.push(cmd);
     }
-    Ok(out)
+    Ok((out, built_with))
 }
 
 fn swap(
@@ -252,7 +256,7 @@ mod tests {
                 command: OperatorCommand::Reset,
             },
         ];
-        let built = build(
+        let (built, params) = build(
             &cfg,
             &ipc_types::Namespace::new("unit").unwrap(),
             "ct-nominal",
@@ -261,6 +265,18 @@ mod tests {
             &commands,
         )
         .unwrap();
+        // what each swap's law was built with (the set's law: the swap's
+        // parameters and its override); nothing for the reset
+        let omega = |p: &Option<toml::Table>| p.as_ref().map(|p| p.get("omega_f").cloned());
+        assert_eq!(
+            params.iter().map(omega).collect::<Vec<_>>(),
+            [
+                Some(cfg.law_params("adaptive-indirect").get("omega_f").cloned()),
+                Some(Some(toml::Value::Float(20.0))),
+                Some(None),
+                None
+            ]
+        );
         let order: Vec<_> = built.iter().map(tick_of).collect();
         assert_eq!(
             order,
@@ -273,7 +289,7 @@ mod tests {
         );
         // Without commands, --swap-at keeps its command-line order.
         let two = vec!["3:pd".to_string(), "1:ct-exact".to_string()];
-        let built = build(
+        let (built, _) = build(
             &cfg,
             &ipc_types::Namespace::new("unit").unwrap(),
             "ct-nominal",

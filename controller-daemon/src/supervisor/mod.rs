@@ -52,6 +52,8 @@ pub struct Supervisor {
     pub test_wedge_after: Option<Duration>,
     /// The first `next_id` ids were used by scheduled swaps.
     pub next_id: u64,
+    /// Per scheduled id, the parameters its swap's law was built with.
+    pub scheduled_params: Vec<Option<toml::Table>>,
     /// The law running at start.
     pub law: String,
     /// Told once the control service is served (or why it cannot be).
@@ -111,6 +113,7 @@ impl Supervisor {
             self.default_blend_ticks,
             &self.law,
         );
+        control.scheduled_params = self.scheduled_params;
         let mut live = Live::new(&self.law);
         let mut window = Window::default();
         let mut line = StatusLine::new(self.status_interval);

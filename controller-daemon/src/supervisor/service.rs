@@ -308,6 +308,9 @@ pub struct Control<R> {
     /// (they become the running law's when it lands).
     law_params: toml::Table,
     params_in_flight: Option<toml::Table>,
+    /// Per scheduled id (below `first_request_id`), the parameters its
+    /// swap's law was built with: the running law's once it lands.
+    pub scheduled_params: Vec<Option<toml::Table>>,
     /// Learned states of the laws swapped out, for `--resume`.
     shelf: HashMap<String, Vec<f64>>,
     waiting: HashMap<u64, Waiting<R>>,
@@ -333,6 +336,7 @@ impl<R> Control<R> {
             first_request_id: next_id,
             default_blend_ticks,
             params_in_flight: None,
+            scheduled_params: Vec::new(),
             shelf: HashMap::new(),
             waiting: HashMap::new(),
             events: Default::default(),
@@ -683,7 +687,16 @@ impl<R> Control<R> {
                 };
                 self.events
                     .swap_applied(tick, from, to, torque_step, origin);
-                if let Some(params) = self.params_in_flight.take() {
+                // A scheduled swap lands with its own parameters; a
+                // request's are the ones in flight.
+                let params = if id < self.first_request_id {
+                    self.scheduled_params
+                        .get_mut(id as usize)
+                        .and_then(Option::take)
+                } else {
+                    self.params_in_flight.take()
+                };
+                if let Some(params) = params {
                     if from == to {
                         self.events
                             .param_changes(tick, to, &self.law_params, &params);
@@ -1402,6 +1415,54 @@ mod tests {
         assert!(r.is_none(), "set refused: {r:?}");
         assert!(
             matches!(rx.try_recv(), Ok(LoopCmd::Swap(cmd)) if cmd.law.name() == "pd" && cmd.transfer)
+        );
+    }
+
+    /// A scheduled swap (`--swap-at`, a replay's command) lands with the
+    /// parameters its law was built with: a later `set` starts from those,
+    /// not from the law it replaced.
+    #[test]
+    fn a_scheduled_swap_makes_its_parameters_the_running_law_s() {
+        let cfg = ScenarioConfig::load(None).unwrap();
+        let (tx, rx) = crossbeam_channel::bounded(4);
+        let mut c: Control<u32> = Control::new(
+            cfg.clone(),
+            ipc_types::Namespace::new("unit").unwrap(),
+            tx,
+            1,
+            0,
+            "ct-nominal",
+        );
+        let mut built_with = cfg.law_params("adaptive-indirect");
+        built_with.insert("omega_f".into(), toml::Value::Float(15.0));
+        c.scheduled_params = vec![Some(built_with.clone())];
+        let (mut live, mut st) = (Live::new("ct-nominal"), Stats::default());
+        c.on_report(
+            Report::Event(Event::SwapDone {
+                id: 0,
+                tick: 2000,
+                from: "ct-nominal",
+                to: "adaptive-indirect",
+                torque_step: [0.0; 2],
+            }),
+            &mut live,
+            &mut st,
+        );
+        assert_eq!(live.law, "adaptive-indirect");
+        assert_eq!(c.law_params, built_with);
+        let set = ControlRequest::new(RequestKind::Set, "", "gamma_min = 0.5");
+        let r = ask(&mut c, set, &live, &mut st);
+        if let Some((_, reply)) = &r {
+            panic!("set refused: {reply:?}");
+        }
+        let Ok(LoopCmd::Swap(cmd)) = rx.try_recv() else {
+            panic!("no set sent")
+        };
+        assert!(cmd.law.name() == "adaptive-indirect" && cmd.transfer);
+        assert_eq!(
+            c.params_in_flight.as_ref().and_then(|p| p.get("omega_f")),
+            Some(&toml::Value::Float(15.0)),
+            "the set starts from the scheduled swap's parameters"
         );
     }
 
