@@ -452,17 +452,8 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         self.prev_tau = Some(tau);
         // The swap takes effect on the tick its law first commands (the
         // swap's own tick, unless the old law stood in for it).
-        if self.handover_open().is_none() {
-            if let Some((id, from, _)) = self.swap_waiting.take() {
-                flags.swap = true;
-                self.outbox.push(Event::SwapDone {
-                    id,
-                    tick,
-                    from,
-                    to: self.law.name(),
-                    torque_step: step.into(),
-                });
-            }
+        if self.handover_open().is_none() && self.swap_done(tick, step.into()) {
+            flags.swap = true;
         }
         self.unrecorded = Some((tick, e, tau));
         Some(TickOutput {
@@ -533,22 +524,13 @@ impl<'l, C: Clock> ControlCore<'l, C> {
         if let Some(th) = self.law.theta_hat() {
             self.faulted_theta = Some(th);
         }
-        if let Some((id, from, made)) = self.swap_waiting {
-            if made < tick {
-                // The new law fails before its first answer (the old one
-                // stood in until now): its swap is reported first, with no
-                // step of its own (it never commanded), then the fault. A law
-                // that fails on the swap's own tick is reported as before:
-                // the fault, then the swap with the fallback's step.
-                self.swap_waiting = None;
-                self.outbox.push(Event::SwapDone {
-                    id,
-                    tick,
-                    from,
-                    to: self.law.name(),
-                    torque_step: [0.0; 2],
-                });
-            }
+        if self.swap_waiting.is_some_and(|(_, _, made)| made < tick) {
+            // The new law fails before its first answer (the old one stood in
+            // until now): its swap is reported first, with no step of its own
+            // (it never commanded), then the fault. A law that fails on the
+            // swap's own tick is reported as before: the fault, then the swap
+            // with the fallback's step.
+            self.swap_done(tick, [0.0; 2]);
         }
         match self.fallback.take() {
             Some(mut fb) => {
@@ -626,6 +608,23 @@ impl<'l, C: Clock> ControlCore<'l, C> {
             }
             _ => None,
         }
+    }
+
+    /// Reports the waiting swap as done on `tick`, to the active law, with
+    /// `step`; false if none waits.
+    #[inline]
+    fn swap_done(&mut self, tick: u64, step: [f64; 2]) -> bool {
+        let Some((id, from, _)) = self.swap_waiting.take() else {
+            return false;
+        };
+        self.outbox.push(Event::SwapDone {
+            id,
+            tick,
+            from,
+            to: self.law.name(),
+            torque_step: step,
+        });
+        true
     }
 
     /// The old law of a swap whose law has not answered yet.

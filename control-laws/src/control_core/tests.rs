@@ -903,7 +903,12 @@ fn the_controlled_stop_holds_then_ends_and_cannot_be_reset() {
 
 // ---- swaps ------------------------------------------------------------------
 
-fn swap_to(law: Fake, at: Option<u64>, transfer: bool, blend: u32) -> Command<'static> {
+fn swap_to(
+    law: impl Controller + 'static,
+    at: Option<u64>,
+    transfer: bool,
+    blend: u32,
+) -> Command<'static> {
     Command::Swap(Box::new(SwapCmd {
         id: 7,
         law: Box::new(law),
@@ -1214,16 +1219,7 @@ fn a_swapped_in_law_that_misses_its_first_ticks_has_the_old_law_stand_in_until_i
         silent: vec![true, true, false],
         k: 0,
     };
-    c.submit(Command::Swap(Box::new(SwapCmd {
-        id: 9,
-        law: Box::new(silent),
-        at_tick: None,
-        transfer: false,
-        blend_ticks: 0,
-        buf: state_buf(),
-    })))
-    .ok()
-    .unwrap();
+    c.submit(swap_to(silent, None, false, 0)).ok().unwrap();
     let outs: Vec<TickOutput> = (1..5).map(|k| good_tick(&mut c, k)).collect();
     let seen: Vec<(f64, &str, bool, bool)> = outs
         .iter()
@@ -1268,7 +1264,7 @@ fn a_swapped_in_law_that_misses_its_first_ticks_has_the_old_law_stand_in_until_i
         .collect();
     assert_eq!(
         names,
-        ["returned a", "swap 9 at 3: a -> external, step [2.0, 2.0]"]
+        ["returned a", "swap 7 at 3: a -> external, step [2.0, 2.0]"]
     );
 }
 
@@ -1283,19 +1279,11 @@ fn a_swapped_in_law_that_never_answers_is_reported_swapped_then_replaced_by_the_
         Some(Fake::new("fb", [7.0, 7.0])),
     );
     good_tick(&mut c, 0);
-    c.submit(Command::Swap(Box::new(SwapCmd {
-        id: 9,
-        law: Box::new(Patchy {
-            silent: vec![true; 100],
-            k: 0,
-        }),
-        at_tick: None,
-        transfer: false,
-        blend_ticks: 0,
-        buf: state_buf(),
-    })))
-    .ok()
-    .unwrap();
+    let silent = Patchy {
+        silent: vec![true; 100],
+        k: 0,
+    };
+    c.submit(swap_to(silent, None, false, 0)).ok().unwrap();
     for k in 1..limit {
         let o = good_tick(&mut c, k);
         assert_eq!(
